@@ -1,0 +1,134 @@
+//! Errors of the catalog, each naming the thing at fault.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the catalog.
+#[derive(Debug, thiserror::Error)]
+pub enum CatalogError {
+    /// SQLite refused an operation.
+    #[error("catalog database error: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file at fault.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// No catalog exists where one was expected.
+    #[error("no catalog at {0} (create one with `fowm catalog init`, or point --home/--catalog at an existing one)")]
+    NotFound(PathBuf),
+    /// The file is a SQLite database but not a fowm catalog.
+    #[error("{0} is not a fowm catalog (its SQLite application id is {1:#x})")]
+    NotACatalog(PathBuf, i32),
+    /// The catalog was written by a newer fowm.
+    #[error("catalog {path} has schema version {found}, newer than this fowm understands ({supported}); upgrade fowm rather than open it with this one")]
+    TooNew {
+        /// The catalog file.
+        path: PathBuf,
+        /// Version found in the file.
+        found: u32,
+        /// Newest version this build knows.
+        supported: u32,
+    },
+    /// A migration step failed; the catalog was left at its old version.
+    #[error("upgrading catalog {path} from schema version {from} to {to} failed (nothing was changed): {source}")]
+    Migration {
+        /// The catalog file.
+        path: PathBuf,
+        /// Version before the step.
+        from: u32,
+        /// Version the step aimed at.
+        to: u32,
+        /// Why it failed.
+        source: rusqlite::Error,
+    },
+    /// A query term that cannot be understood.
+    #[error("{0}")]
+    Query(String),
+    /// Metadata that breaks the schema rules.
+    #[error("{origin}: {source}")]
+    Meta {
+        /// Which input (file, line, or episode) carried it.
+        origin: String,
+        /// The rule broken.
+        source: fowm_schemas::SchemaError,
+    },
+    /// An episode file named by metadata does not exist.
+    #[error("{origin}: episode file {file} does not exist")]
+    MissingFile {
+        /// Which input carried the metadata.
+        origin: String,
+        /// The missing file.
+        file: PathBuf,
+    },
+    /// An episode file does not have the hash its metadata claims.
+    #[error("{origin}: episode file {file} has hash {actual}, but its metadata says {claimed}")]
+    HashMismatch {
+        /// Which input carried the metadata.
+        origin: String,
+        /// The file.
+        file: PathBuf,
+        /// Hash the metadata gives.
+        claimed: String,
+        /// Hash of the bytes on disk.
+        actual: String,
+    },
+    /// A file is already catalogued under another id.
+    #[error("{origin}: file {file} is already catalogued as episode {existing}")]
+    FileTaken {
+        /// Which input carried the metadata.
+        origin: String,
+        /// The file.
+        file: String,
+        /// The id already pointing at it.
+        existing: String,
+    },
+    /// No episode matches an id or id prefix.
+    #[error("no episode with id {0:?}")]
+    NoSuchEpisode(String),
+    /// An id prefix matches several episodes.
+    #[error("episode id prefix {prefix:?} is ambiguous: it matches {count} episodes")]
+    AmbiguousId {
+        /// The prefix given.
+        prefix: String,
+        /// How many ids start with it.
+        count: usize,
+    },
+    /// No subset of that name.
+    #[error("no subset named {0:?}")]
+    NoSuchSubset(String),
+    /// A subset of that name exists already.
+    #[error("a subset named {0:?} exists already (use `subset refresh` to update it, or delete it first)")]
+    SubsetExists(String),
+    /// No run of that name.
+    #[error("no run named {0:?}")]
+    NoSuchRun(String),
+    /// A run of that name exists already.
+    #[error("a run named {0:?} exists already")]
+    RunExists(String),
+    /// A name (tag, subset, run) that breaks the naming rules.
+    #[error("{what} {name:?} is not allowed: {why}")]
+    BadName {
+        /// What kind of name.
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The rule.
+        why: &'static str,
+    },
+    /// A statement given to the read-only SQL entry point tried to change something.
+    #[error("read-only catalog connection refused the statement: {0}")]
+    ReadOnly(String),
+}
+
+impl CatalogError {
+    /// Wraps an I/O error with the path it concerns.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        CatalogError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

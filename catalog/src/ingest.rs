@@ -1,0 +1,228 @@
+//! Adding episode metadata to the catalog (insert or update).
+
+use std::path::{Path, PathBuf};
+
+use rusqlite::{params, OptionalExtension, Transaction};
+
+use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, Timestamp};
+
+use crate::hash::file_hash;
+use crate::{Catalog, CatalogError, Result};
+
+/// What to do when metadata names a file that is not there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MissingFiles {
+    /// Refuse the whole batch (the default): a row without its file is a broken promise.
+    Error,
+    /// Catalogue the row without a hash; `verify` will report it as missing.
+    Allow,
+}
+
+/// How [`Catalog::add`] treats the files behind the metadata.
+#[derive(Debug, Clone)]
+pub struct IngestOptions {
+    /// Missing files: refuse or allow. Episodes still `recording` are always allowed.
+    pub missing: MissingFiles,
+    /// Read every file to compute (and check) its hash. Off only for generated benchmark data
+    /// whose files do not exist.
+    pub hash_files: bool,
+    /// Rows per transaction; smaller batches let other writers in between.
+    pub batch_size: usize,
+}
+
+impl Default for IngestOptions {
+    fn default() -> Self {
+        IngestOptions {
+            missing: MissingFiles::Error,
+            hash_files: true,
+            batch_size: usize::MAX,
+        }
+    }
+}
+
+impl IngestOptions {
+    /// Takes the metadata as given without looking at files (benchmarks, generated data).
+    pub fn trusted() -> Self {
+        IngestOptions {
+            missing: MissingFiles::Allow,
+            hash_files: false,
+            batch_size: usize::MAX,
+        }
+    }
+}
+
+/// One piece of metadata to add, with where it came from (for error messages).
+#[derive(Debug, Clone)]
+pub struct IngestItem {
+    /// File and position the metadata was read from, e.g. `meta/ep1.json` or `all.jsonl:12`.
+    pub origin: String,
+    /// The metadata; a relative `file` is read relative to the episodes folder.
+    pub meta: EpisodeMeta,
+}
+
+/// What [`Catalog::add`] did.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct AddReport {
+    /// Rows that were new.
+    pub inserted: usize,
+    /// Rows that replaced an existing row with the same id (or file).
+    pub updated: usize,
+    /// Every id written, in input order.
+    pub ids: Vec<String>,
+}
+
+struct Prepared {
+    origin: String,
+    meta: EpisodeMeta,
+    stored_file: String,
+}
+
+impl Catalog {
+    /// Inserts or updates one row per item. Every item is validated (and, by default, its file
+    /// hashed and checked against any hash the metadata claims) before anything is written, so a
+    /// bad item rejects the whole call and leaves the catalog unchanged.
+    pub fn add(&mut self, items: Vec<IngestItem>, opts: &IngestOptions) -> Result<AddReport> {
+        let prepared = items
+            .into_iter()
+            .map(|item| self.prepare(item, opts))
+            .collect::<Result<Vec<_>>>()?;
+        let mut report = AddReport::default();
+        let now = Timestamp::now().to_string();
+        for batch in prepared.chunks(opts.batch_size.max(1)) {
+            let (ins, upd, ids) = self.write(|tx| write_batch(tx, batch, &now))?;
+            report.inserted += ins;
+            report.updated += upd;
+            report.ids.extend(ids);
+        }
+        Ok(report)
+    }
+
+    fn prepare(&self, item: IngestItem, opts: &IngestOptions) -> Result<Prepared> {
+        let IngestItem { origin, mut meta } = item;
+        meta.validate().map_err(|source| CatalogError::Meta {
+            origin: origin.clone(),
+            source,
+        })?;
+        let file: PathBuf = self.resolve_path(&self.stored_path(Path::new(&meta.file)));
+        if opts.hash_files {
+            match std::fs::metadata(&file) {
+                Ok(m) if m.is_file() => {
+                    let actual = file_hash(&file)?;
+                    if let Some(claimed) = &meta.content_hash {
+                        if claimed != &actual {
+                            return Err(CatalogError::HashMismatch {
+                                origin,
+                                file,
+                                claimed: claimed.clone(),
+                                actual,
+                            });
+                        }
+                    }
+                    meta.content_hash = Some(actual);
+                }
+                Ok(_) => {
+                    return Err(CatalogError::io(
+                        &file,
+                        std::io::Error::other("is not a regular file"),
+                    ))
+                }
+                Err(_)
+                    if opts.missing == MissingFiles::Allow
+                        || meta.status == EpisodeStatus::Recording =>
+                {
+                    meta.content_hash = None;
+                }
+                Err(_) => return Err(CatalogError::MissingFile { origin, file }),
+            }
+        }
+        let stored_file = self.stored_path(&file);
+        meta.file = stored_file.clone();
+        Ok(Prepared {
+            origin,
+            meta,
+            stored_file,
+        })
+    }
+}
+
+const UPSERT: &str = "INSERT INTO episodes (id, task, source, variant, status, success, return, \
+    length, fps, duration_s, operator, robot, started_at, ended_at, file, content_hash, meta_json, \
+    added_at, run, checkpoint, trial) \
+    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21) \
+    ON CONFLICT (id) DO UPDATE SET task = excluded.task, source = excluded.source, \
+    variant = excluded.variant, status = excluded.status, success = excluded.success, \
+    return = excluded.return, length = excluded.length, fps = excluded.fps, \
+    duration_s = excluded.duration_s, operator = excluded.operator, robot = excluded.robot, \
+    started_at = excluded.started_at, ended_at = excluded.ended_at, file = excluded.file, \
+    content_hash = excluded.content_hash, meta_json = excluded.meta_json, \
+    added_at = excluded.added_at, run = excluded.run, checkpoint = excluded.checkpoint, \
+    trial = excluded.trial";
+
+fn write_batch(
+    tx: &Transaction,
+    batch: &[Prepared],
+    now: &str,
+) -> Result<(usize, usize, Vec<String>)> {
+    let mut by_file = tx.prepare_cached("SELECT id FROM episodes WHERE file = ?1")?;
+    let mut exists = tx.prepare_cached("SELECT 1 FROM episodes WHERE id = ?1")?;
+    let mut upsert = tx.prepare_cached(UPSERT)?;
+    let (mut inserted, mut updated) = (0, 0);
+    let mut ids = Vec::with_capacity(batch.len());
+    for p in batch {
+        let mut meta = p.meta.clone();
+        let owner: Option<String> = by_file
+            .query_row([&p.stored_file], |r| r.get(0))
+            .optional()?;
+        let id = match (&meta.id, owner) {
+            (Some(id), Some(owner)) if owner != id.as_str() => {
+                return Err(CatalogError::FileTaken {
+                    origin: p.origin.clone(),
+                    file: p.stored_file.clone(),
+                    existing: owner,
+                })
+            }
+            (Some(id), _) => id.clone(),
+            (None, Some(owner)) => {
+                owner
+                    .parse::<EpisodeId>()
+                    .map_err(|source| CatalogError::Meta {
+                        origin: format!("catalogued episode {owner}"),
+                        source,
+                    })?
+            }
+            (None, None) => EpisodeId::generate(),
+        };
+        meta.id = Some(id.clone());
+        if exists.exists([id.as_str()])? {
+            updated += 1;
+        } else {
+            inserted += 1;
+        }
+        let json = serde_json::to_string(&meta).expect("metadata serialises");
+        upsert.execute(params![
+            id.as_str(),
+            meta.task,
+            meta.source.as_str(),
+            meta.variant,
+            meta.status.as_str(),
+            meta.success.map(i64::from),
+            meta.return_,
+            meta.length as i64,
+            meta.fps,
+            meta.duration_s(),
+            meta.operator,
+            meta.robot,
+            meta.started_at.to_string(),
+            meta.ended_at.map(|t| t.to_string()),
+            p.stored_file,
+            meta.content_hash,
+            json,
+            now,
+            meta.run,
+            meta.checkpoint,
+            meta.trial,
+        ])?;
+        ids.push(id.to_string());
+    }
+    Ok((inserted, updated, ids))
+}

@@ -1,0 +1,196 @@
+//! Opening, creating and upgrading the catalog database.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use rusqlite::{Connection, OpenFlags, Transaction, TransactionBehavior};
+
+use crate::home::normalize;
+use crate::migration::{self, APPLICATION_ID, CURRENT_VERSION};
+use crate::{CatalogError, Home, Result};
+
+/// How long a writer waits for another process's transaction before giving up. Recorders,
+/// learners and people share one catalog; none of their transactions is long.
+pub const BUSY_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// An open catalog. Every write goes through an `IMMEDIATE` transaction, so concurrent processes
+/// queue rather than fail, and a crash never leaves half a change.
+pub struct Catalog {
+    conn: Connection,
+    path: PathBuf,
+    episodes_dir: PathBuf,
+}
+
+impl Catalog {
+    /// Creates the catalog (and the home and episodes folders) if missing, or opens and upgrades
+    /// the existing one. Running it twice is harmless.
+    pub fn create(home: &Home) -> Result<Self> {
+        let path = home.catalog_path();
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| CatalogError::io(parent, e))?;
+        }
+        let episodes = home.episodes_dir();
+        std::fs::create_dir_all(&episodes).map_err(|e| CatalogError::io(&episodes, e))?;
+        Self::open_inner(home, true)
+    }
+
+    /// Opens an existing catalog, upgrading an older schema in one transaction. A missing file,
+    /// a file that is not a fowm catalog, and a catalog newer than this build are errors.
+    pub fn open(home: &Home) -> Result<Self> {
+        if !home.catalog_path().exists() {
+            return Err(CatalogError::NotFound(home.catalog_path().to_path_buf()));
+        }
+        Self::open_inner(home, false)
+    }
+
+    /// A connection that cannot change anything (SQLite read-only mode plus `query_only`), for
+    /// ad-hoc SQL from people and scripts.
+    pub fn open_read_only(home: &Home) -> Result<Connection> {
+        let path = home.catalog_path();
+        if !path.exists() {
+            return Err(CatalogError::NotFound(path.to_path_buf()));
+        }
+        let conn = Connection::open_with_flags(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )?;
+        conn.busy_timeout(BUSY_TIMEOUT)?;
+        conn.pragma_update(None, "query_only", true)?;
+        check_identity(&conn, path, false)?;
+        Ok(conn)
+    }
+
+    fn open_inner(home: &Home, create: bool) -> Result<Self> {
+        let path = home.catalog_path().to_path_buf();
+        let conn = Connection::open(&path)?;
+        conn.busy_timeout(BUSY_TIMEOUT)?;
+        // A file that is not SQLite at all fails on the first read: name it.
+        let found = check_identity(&conn, &path, create)?;
+        conn.pragma_update(None, "foreign_keys", true)?;
+        if found < CURRENT_VERSION {
+            // WAL must be chosen outside a transaction; it persists in the file.
+            conn.pragma_update_and_check(None, "journal_mode", "wal", |_| Ok(()))?;
+        }
+        conn.pragma_update(None, "synchronous", "NORMAL")?;
+        let mut cat = Catalog {
+            conn,
+            path: path.clone(),
+            episodes_dir: normalize(&home.episodes_dir()),
+        };
+        if found < CURRENT_VERSION {
+            cat.upgrade()?;
+        }
+        Ok(cat)
+    }
+
+    fn upgrade(&mut self) -> Result<()> {
+        let path = self.path.clone();
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)?;
+        // Another process may have upgraded while we waited for the lock.
+        let from = migration::version(&tx)?;
+        if from > CURRENT_VERSION {
+            return Err(CatalogError::TooNew {
+                path,
+                found: from,
+                supported: CURRENT_VERSION,
+            });
+        }
+        if from < CURRENT_VERSION {
+            migration::apply(&tx, from, CURRENT_VERSION).map_err(|(to, source)| {
+                CatalogError::Migration {
+                    path: path.clone(),
+                    from,
+                    to,
+                    source,
+                }
+            })?;
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// The database file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The folder relative episode paths are read against.
+    pub fn episodes_dir(&self) -> &Path {
+        &self.episodes_dir
+    }
+
+    /// The schema version of the open file (always [`CURRENT_VERSION`] after opening).
+    pub fn schema_version(&self) -> Result<u32> {
+        Ok(migration::version(&self.conn)?)
+    }
+
+    /// The connection, for reads.
+    pub(crate) fn conn(&self) -> &Connection {
+        &self.conn
+    }
+
+    /// Runs `f` in an `IMMEDIATE` transaction and commits it if `f` succeeds.
+    pub(crate) fn write<T>(&mut self, f: impl FnOnce(&Transaction) -> Result<T>) -> Result<T> {
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)?;
+        let out = f(&tx)?;
+        tx.commit()?;
+        Ok(out)
+    }
+
+    /// How a file path is stored: relative to the episodes folder when inside it (so the home can
+    /// move), else absolute.
+    pub fn stored_path(&self, file: &Path) -> String {
+        let abs = if file.is_absolute() {
+            normalize(file)
+        } else {
+            normalize(&self.episodes_dir.join(file))
+        };
+        match abs.strip_prefix(&self.episodes_dir) {
+            Ok(rel) => rel.to_string_lossy().into_owned(),
+            Err(_) => abs.to_string_lossy().into_owned(),
+        }
+    }
+
+    /// The file a stored path names.
+    pub fn resolve_path(&self, stored: &str) -> PathBuf {
+        let p = Path::new(stored);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.episodes_dir.join(p)
+        }
+    }
+}
+
+/// Checks that `conn` is a fowm catalog (or, when `allow_empty`, an empty database) and returns
+/// its schema version.
+fn check_identity(conn: &Connection, path: &Path, allow_empty: bool) -> Result<u32> {
+    let app: i32 = conn
+        .query_row("PRAGMA application_id", [], |r| r.get(0))
+        .map_err(|e| match e {
+            rusqlite::Error::SqliteFailure(f, _) if f.code == rusqlite::ErrorCode::NotADatabase => {
+                CatalogError::NotACatalog(path.to_path_buf(), 0)
+            }
+            other => other.into(),
+        })?;
+    let version = migration::version(conn)?;
+    if app == APPLICATION_ID {
+        if version > CURRENT_VERSION {
+            return Err(CatalogError::TooNew {
+                path: path.to_path_buf(),
+                found: version,
+                supported: CURRENT_VERSION,
+            });
+        }
+        return Ok(version);
+    }
+    let tables: i64 = conn.query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0))?;
+    if app == 0 && version == 0 && tables == 0 && allow_empty {
+        return Ok(0);
+    }
+    Err(CatalogError::NotACatalog(path.to_path_buf(), app))
+}

@@ -1,0 +1,84 @@
+//! Tags: free labels people put on episodes (`checked`, `blurry`, `demo-day`).
+
+use rusqlite::params;
+use serde::Serialize;
+
+use crate::{Catalog, CatalogError, Result};
+
+/// What a tagging call changed.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct TagReport {
+    /// Full ids of the episodes touched.
+    pub episodes: Vec<String>,
+    /// (episode, tag) pairs newly added.
+    pub added: usize,
+    /// (episode, tag) pairs removed.
+    pub removed: usize,
+}
+
+/// Checks a tag (or subset or run) name: 1 to 64 characters of letters, digits and `-_.:/+`, so it
+/// can be written in a query without quoting.
+pub fn check_name(what: &'static str, name: &str) -> Result<()> {
+    let why = if name.is_empty() || name.len() > 64 {
+        Some("it must be 1 to 64 characters")
+    } else if !name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || "-_.:/+".contains(c))
+    {
+        Some("use letters, digits and - _ . : / + only")
+    } else {
+        None
+    };
+    match why {
+        Some(why) => Err(CatalogError::BadName {
+            what,
+            name: name.to_string(),
+            why,
+        }),
+        None => Ok(()),
+    }
+}
+
+impl Catalog {
+    /// Adds and removes tags on the episodes named by id or unique prefix, in one transaction.
+    /// Adding a tag already present and removing one that is absent are not errors.
+    pub fn tag(&mut self, ids: &[String], add: &[String], remove: &[String]) -> Result<TagReport> {
+        for t in add.iter().chain(remove) {
+            check_name("tag", t)?;
+        }
+        let episodes = ids
+            .iter()
+            .map(|i| self.resolve_id(i))
+            .collect::<Result<Vec<_>>>()?;
+        self.write(|tx| {
+            let mut report = TagReport {
+                episodes: episodes.clone(),
+                ..Default::default()
+            };
+            let mut ins =
+                tx.prepare_cached("INSERT OR IGNORE INTO tags (tag, episode_id) VALUES (?1, ?2)")?;
+            let mut del =
+                tx.prepare_cached("DELETE FROM tags WHERE tag = ?1 AND episode_id = ?2")?;
+            for id in &episodes {
+                for t in add {
+                    report.added += ins.execute(params![t, id])?;
+                }
+                for t in remove {
+                    report.removed += del.execute(params![t, id])?;
+                }
+            }
+            Ok(report)
+        })
+    }
+
+    /// Every tag in use with its episode count, most used first.
+    pub fn tags(&self) -> Result<Vec<(String, u64)>> {
+        let mut stmt = self.conn().prepare_cached(
+            "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY count(*) DESC, tag",
+        )?;
+        let v = stmt
+            .query_map([], |r| Ok((r.get(0)?, r.get::<_, i64>(1)? as u64)))?
+            .collect::<rusqlite::Result<Vec<_>>>()?;
+        Ok(v)
+    }
+}

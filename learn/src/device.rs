@@ -1,0 +1,91 @@
+//! Which compute device the learner runs on.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// The device a user asks for (`--device cpu|cuda|auto`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DeviceChoice {
+    /// Always the CPU.
+    Cpu,
+    /// The first CUDA device; an error if there is none.
+    Cuda,
+    /// CUDA when present, else the CPU.
+    #[default]
+    Auto,
+}
+
+/// A device request that cannot be met.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum DeviceError {
+    /// `cuda` was asked for on a machine without a usable CUDA device.
+    #[error(
+        "--device cuda was requested, but libtorch finds no CUDA device (use --device cpu or auto)"
+    )]
+    NoCuda,
+    /// A name outside cpu/cuda/auto.
+    #[error("unknown device {0:?}; expected cpu, cuda or auto")]
+    Unknown(String),
+}
+
+impl FromStr for DeviceChoice {
+    type Err = DeviceError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "cpu" => Ok(DeviceChoice::Cpu),
+            "cuda" | "gpu" => Ok(DeviceChoice::Cuda),
+            "auto" => Ok(DeviceChoice::Auto),
+            other => Err(DeviceError::Unknown(other.to_string())),
+        }
+    }
+}
+
+impl fmt::Display for DeviceChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            DeviceChoice::Cpu => "cpu",
+            DeviceChoice::Cuda => "cuda",
+            DeviceChoice::Auto => "auto",
+        })
+    }
+}
+
+impl DeviceChoice {
+    /// The `tch` device this choice resolves to on this machine.
+    pub fn resolve(self) -> Result<tch::Device, DeviceError> {
+        match self {
+            DeviceChoice::Cpu => Ok(tch::Device::Cpu),
+            DeviceChoice::Cuda if tch::Cuda::is_available() => Ok(tch::Device::Cuda(0)),
+            DeviceChoice::Cuda => Err(DeviceError::NoCuda),
+            DeviceChoice::Auto => Ok(tch::Device::cuda_if_available()),
+        }
+    }
+}
+
+/// What libtorch sees on this machine.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DeviceReport {
+    /// Whether a CUDA device is usable.
+    pub cuda: bool,
+    /// Number of CUDA devices.
+    pub cuda_devices: i64,
+    /// Whether cuDNN is usable.
+    pub cudnn: bool,
+    /// Intra-op CPU threads libtorch uses.
+    pub cpu_threads: i32,
+    /// Where `auto` would run.
+    pub auto_device: String,
+}
+
+impl DeviceReport {
+    /// Asks libtorch.
+    pub fn probe() -> Self {
+        DeviceReport {
+            cuda: tch::Cuda::is_available(),
+            cuda_devices: tch::Cuda::device_count(),
+            cudnn: tch::Cuda::cudnn_is_available(),
+            cpu_threads: tch::get_num_threads(),
+            auto_device: format!("{:?}", tch::Device::cuda_if_available()),
+        }
+    }
+}

@@ -1,0 +1,19 @@
+//! The shared vocabulary of fowm: what an episode *is* (its identity, where it came from, how it
+//! ended, who labelled it), and the types other crates exchange about it. This crate owns the
+//! episode metadata record that the recorder writes into every episode file and the catalog
+//! indexes, together with its generated JSON Schema. It does no I/O beyond serde.
+
+pub mod episode;
+pub mod error;
+pub mod id;
+pub mod time;
+
+pub use episode::{
+    episode_metadata_schema, CameraSpec, EpisodeMeta, EpisodeStatus, LabelProvenance, Source,
+};
+pub use error::SchemaError;
+pub use id::EpisodeId;
+pub use time::Timestamp;
+
+/// The version of the fowm software, written into every record it produces.
+pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");

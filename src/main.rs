@@ -1,0 +1,41 @@
+//! `fowm`: the one command. A thin shell: it parses arguments (each crate owns its own clap
+//! types), calls the library crates, and prints. All behaviour lives in the crates.
+
+mod catalog_cmd;
+mod cli;
+mod episode_cmd;
+mod learn_cmd;
+mod output;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+use cli::{Cli, Command};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Catalog(args) => catalog_cmd::run(&cli, args),
+        Command::Episode(args) => episode_cmd::run(&cli, args),
+        Command::Learn(args) => learn_cmd::run(&cli, args),
+        Command::Sim | Command::Record | Command::Convert => {
+            let name = cli.command.name();
+            eprintln!(
+                "fowm {name}: this build has no `{name}` subcommands yet; see `fowm {name} --help` \
+                 for what it will cover"
+            );
+            Ok(ExitCode::from(2))
+        }
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::from(1)
+        }
+    }
+}
