@@ -136,11 +136,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             let mut cat = open()?;
             let mut targets = ids.clone();
             if let Some(q) = query {
-                targets.extend(
-                    cat.query_ids(&Query::parse(q)?)?
-                        .into_iter()
-                        .map(|(i, _)| i),
-                );
+                targets.extend(cat.query_ids(&Query::parse(q)?)?);
             }
             if targets.is_empty() {
                 bail!("no episodes named: give ids or --query");
@@ -447,13 +443,14 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
 
 fn list(cli: &Cli, cat: &Catalog, q: &Query, limit: usize, ids_only: bool) -> anyhow::Result<()> {
     let limit = (limit > 0).then_some(limit);
-    let rows: Vec<EpisodeRow> = cat.query(q, limit)?;
     if ids_only {
-        for r in &rows {
-            println!("{}", r.id);
+        let ids = cat.query_ids(q)?;
+        for id in ids.iter().take(limit.unwrap_or(usize::MAX)) {
+            println!("{id}");
         }
         return Ok(());
     }
+    let rows: Vec<EpisodeRow> = cat.query(q, limit)?;
     if cli.json {
         return json(&rows);
     }

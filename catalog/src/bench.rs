@@ -136,11 +136,7 @@ pub fn run(
         ));
     }
     // Tag 1% "blurry" and 5% "checked", as curation would.
-    let ids: Vec<String> = cat
-        .query_ids(&Query::all())?
-        .into_iter()
-        .map(|(i, _)| i)
-        .collect();
+    let ids = cat.query_ids(&Query::all())?;
     let blurry: Vec<String> = ids.iter().step_by(100).cloned().collect();
     let checked: Vec<String> = ids.iter().skip(3).step_by(20).cloned().collect();
     cat.tag(&blurry, &["blurry".into()], &[])?;

@@ -21,7 +21,7 @@ pub enum MissingFiles {
 /// How [`Catalog::add`] treats the files behind the metadata.
 #[derive(Debug, Clone)]
 pub struct IngestOptions {
-    /// Missing files: refuse or allow. Episodes still `recording` are always allowed.
+    /// Missing files: refuse or allow. Episodes still `recording` are neither checked nor hashed.
     pub missing: MissingFiles,
     /// Read every file to compute (and check) its hash. Off only for generated benchmark data
     /// whose files do not exist.
@@ -104,7 +104,11 @@ impl Catalog {
             source,
         })?;
         let file: PathBuf = self.resolve_path(&self.stored_path(Path::new(&meta.file)));
-        if opts.hash_files {
+        if meta.status == EpisodeStatus::Recording {
+            // Still being written: any hash would be stale at once. Recovery or the recorder's
+            // clean finish hashes it.
+            meta.content_hash = None;
+        } else if opts.hash_files {
             match std::fs::metadata(&file) {
                 Ok(m) if m.is_file() => {
                     let actual = file_hash(&file)?;
@@ -126,12 +130,7 @@ impl Catalog {
                         std::io::Error::other("is not a regular file"),
                     ))
                 }
-                Err(_)
-                    if opts.missing == MissingFiles::Allow
-                        || meta.status == EpisodeStatus::Recording =>
-                {
-                    meta.content_hash = None;
-                }
+                Err(_) if opts.missing == MissingFiles::Allow => meta.content_hash = None,
                 Err(_) => return Err(CatalogError::MissingFile { origin, file }),
             }
         }
@@ -145,18 +144,21 @@ impl Catalog {
     }
 }
 
-const UPSERT: &str = "INSERT INTO episodes (id, task, source, variant, status, success, return, \
-    length, fps, duration_s, operator, robot, started_at, ended_at, file, content_hash, meta_json, \
+// New rows and existing rows take separate plain statements: an upsert would make SQLite keep a
+// statement journal for every row, which costs bulk ingest about a tenth of its time.
+const INSERT: &str = "INSERT INTO episodes (id, task, source, variant, status, success, return, \
+    length, fps, duration_s, operator, robot, started_at, ended_at, file, content_hash, \
     added_at, run, checkpoint, trial) \
-    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21) \
-    ON CONFLICT (id) DO UPDATE SET task = excluded.task, source = excluded.source, \
-    variant = excluded.variant, status = excluded.status, success = excluded.success, \
-    return = excluded.return, length = excluded.length, fps = excluded.fps, \
-    duration_s = excluded.duration_s, operator = excluded.operator, robot = excluded.robot, \
-    started_at = excluded.started_at, ended_at = excluded.ended_at, file = excluded.file, \
-    content_hash = excluded.content_hash, meta_json = excluded.meta_json, \
-    added_at = excluded.added_at, run = excluded.run, checkpoint = excluded.checkpoint, \
-    trial = excluded.trial";
+    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20)";
+
+const UPDATE: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, status = ?5, \
+    success = ?6, return = ?7, length = ?8, fps = ?9, duration_s = ?10, operator = ?11, \
+    robot = ?12, started_at = ?13, ended_at = ?14, file = ?15, content_hash = ?16, \
+    added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20 WHERE id = ?1 RETURNING seq";
+
+const INSERT_META: &str = "INSERT INTO episode_meta (seq, meta_json) VALUES (?1, ?2)";
+
+const UPDATE_META: &str = "UPDATE episode_meta SET meta_json = ?2 WHERE seq = ?1";
 
 fn write_batch(
     tx: &Transaction,
@@ -165,7 +167,10 @@ fn write_batch(
 ) -> Result<(usize, usize, Vec<String>)> {
     let mut by_file = tx.prepare_cached("SELECT id FROM episodes WHERE file = ?1")?;
     let mut exists = tx.prepare_cached("SELECT 1 FROM episodes WHERE id = ?1")?;
-    let mut upsert = tx.prepare_cached(UPSERT)?;
+    let mut insert = tx.prepare_cached(INSERT)?;
+    let mut update = tx.prepare_cached(UPDATE)?;
+    let mut insert_meta = tx.prepare_cached(INSERT_META)?;
+    let mut update_meta = tx.prepare_cached(UPDATE_META)?;
     let (mut inserted, mut updated) = (0, 0);
     let mut ids = Vec::with_capacity(batch.len());
     for p in batch {
@@ -173,7 +178,8 @@ fn write_batch(
         let owner: Option<String> = by_file
             .query_row([&p.stored_file], |r| r.get(0))
             .optional()?;
-        let id = match (&meta.id, owner) {
+        // (id, whether a row with that id exists already)
+        let (id, existed) = match (&meta.id, owner) {
             (Some(id), Some(owner)) if owner != id.as_str() => {
                 return Err(CatalogError::FileTaken {
                     origin: p.origin.clone(),
@@ -181,25 +187,28 @@ fn write_batch(
                     existing: owner,
                 })
             }
-            (Some(id), _) => id.clone(),
+            (Some(id), Some(_)) => (id.clone(), true),
+            // The episode may be catalogued with its file elsewhere (moved).
+            (Some(id), None) => (id.clone(), exists.exists([id.as_str()])?),
             (None, Some(owner)) => {
-                owner
+                let id = owner
                     .parse::<EpisodeId>()
                     .map_err(|source| CatalogError::Meta {
                         origin: format!("catalogued episode {owner}"),
                         source,
-                    })?
+                    })?;
+                (id, true)
             }
-            (None, None) => EpisodeId::generate(),
+            (None, None) => (EpisodeId::generate(), false),
         };
         meta.id = Some(id.clone());
-        if exists.exists([id.as_str()])? {
+        if existed {
             updated += 1;
         } else {
             inserted += 1;
         }
         let json = serde_json::to_string(&meta).expect("metadata serialises");
-        upsert.execute(params![
+        let row = params![
             id.as_str(),
             meta.task,
             meta.source.as_str(),
@@ -216,12 +225,18 @@ fn write_batch(
             meta.ended_at.map(|t| t.to_string()),
             p.stored_file,
             meta.content_hash,
-            json,
             now,
             meta.run,
             meta.checkpoint,
             meta.trial,
-        ])?;
+        ];
+        if existed {
+            let seq: i64 = update.query_row(row, |r| r.get(0))?;
+            update_meta.execute(params![seq, json])?;
+        } else {
+            insert.execute(row)?;
+            insert_meta.execute(params![tx.last_insert_rowid(), json])?;
+        }
         ids.push(id.to_string());
     }
     Ok((inserted, updated, ids))

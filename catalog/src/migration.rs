@@ -26,7 +26,8 @@ pub const STEPS: &[Step] = &[
         summary: "episodes, tags and frozen subsets",
         sql: r#"
 CREATE TABLE episodes (
-    id            TEXT PRIMARY KEY,
+    seq           INTEGER PRIMARY KEY,
+    id            TEXT NOT NULL UNIQUE,
     task          TEXT NOT NULL,
     source        TEXT NOT NULL,
     variant       TEXT NOT NULL,
@@ -42,17 +43,25 @@ CREATE TABLE episodes (
     ended_at      TEXT,
     file          TEXT NOT NULL UNIQUE,
     content_hash  TEXT,
-    meta_json     TEXT NOT NULL,
     added_at      TEXT NOT NULL
 );
-CREATE INDEX episodes_group ON episodes (task, source, variant, success, return, duration_s);
-CREATE INDEX episodes_started ON episodes (started_at);
+-- The full metadata lives beside the row, not in it: the indexed table stays narrow, so queries
+-- that touch thousands of rows read few pages.
+CREATE TABLE episode_meta (
+    seq        INTEGER PRIMARY KEY REFERENCES episodes (seq) ON DELETE CASCADE,
+    meta_json  TEXT NOT NULL
+);
+-- Covering indexes: grouped statistics read only episodes_group; id lists filtered by task (and
+-- source, variant) or by start time come out of an index without touching the table.
+CREATE INDEX episodes_group ON episodes (task, source, variant, success, return, duration_s, started_at, id);
+CREATE INDEX episodes_started ON episodes (started_at, id);
+-- Tags point at the row number, so a tag query reaches each row in one lookup.
 CREATE TABLE tags (
-    tag         TEXT NOT NULL,
-    episode_id  TEXT NOT NULL REFERENCES episodes (id) ON DELETE CASCADE,
-    PRIMARY KEY (tag, episode_id)
+    tag  TEXT NOT NULL,
+    seq  INTEGER NOT NULL REFERENCES episodes (seq) ON DELETE CASCADE,
+    PRIMARY KEY (tag, seq)
 ) WITHOUT ROWID;
-CREATE INDEX tags_episode ON tags (episode_id);
+CREATE INDEX tags_seq ON tags (seq);
 CREATE TABLE subsets (
     name           TEXT PRIMARY KEY,
     query          TEXT NOT NULL,
@@ -78,9 +87,9 @@ ALTER TABLE episodes ADD COLUMN run TEXT;
 ALTER TABLE episodes ADD COLUMN checkpoint TEXT;
 ALTER TABLE episodes ADD COLUMN trial INTEGER;
 UPDATE episodes SET
-    run = json_extract(meta_json, '$.run'),
-    checkpoint = json_extract(meta_json, '$.checkpoint'),
-    trial = json_extract(meta_json, '$.trial');
+    run = (SELECT json_extract(meta_json, '$.run') FROM episode_meta m WHERE m.seq = episodes.seq),
+    checkpoint = (SELECT json_extract(meta_json, '$.checkpoint') FROM episode_meta m WHERE m.seq = episodes.seq),
+    trial = (SELECT json_extract(meta_json, '$.trial') FROM episode_meta m WHERE m.seq = episodes.seq);
 CREATE INDEX episodes_run ON episodes (run, trial);
 CREATE TABLE runs (
     name            TEXT PRIMARY KEY,

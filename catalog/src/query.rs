@@ -288,13 +288,13 @@ impl Query {
                 format!("{col} IN ({})", placeholders(values.len()))
             }
             Kind::Tag | Kind::Subset => {
-                let table = if def.kind == Kind::Tag {
-                    "SELECT episode_id FROM tags WHERE tag"
+                let member = if def.kind == Kind::Tag {
+                    "seq IN (SELECT seq FROM tags WHERE tag"
                 } else {
-                    "SELECT episode_id FROM subset_members WHERE subset"
+                    "id IN (SELECT episode_id FROM subset_members WHERE subset"
                 };
                 params.extend(values.iter().map(|v| Value::Text(v.clone())));
-                format!("id IN ({table} IN ({}))", placeholders(values.len()))
+                format!("{member} IN ({}))", placeholders(values.len()))
             }
             Kind::Success => {
                 let mut alts = Vec::new();
@@ -387,17 +387,21 @@ fn placeholders(n: usize) -> String {
     vec!["?"; n].join(", ")
 }
 
-/// One whitespace-separated term, each character marked with whether it was quoted.
-struct Term(Vec<(char, bool)>);
+/// One whitespace-separated term as typed, and its characters each marked with whether it was
+/// quoted.
+struct Term {
+    raw: String,
+    chars: Vec<(char, bool)>,
+}
 
 impl Term {
     fn raw(&self) -> String {
-        self.0.iter().map(|(c, _)| c).collect()
+        self.raw.clone()
     }
 
     /// Splits into (negated, key, operator, values).
     fn split(&self) -> std::result::Result<(bool, String, Op, Vec<String>), &'static str> {
-        let chars = &self.0;
+        let chars = &self.chars;
         let mut i = 0;
         let negated = matches!(chars.first(), Some(('-', false)));
         if negated {
@@ -443,36 +447,37 @@ impl Term {
 fn tokenize(text: &str) -> Result<Vec<Term>> {
     let mut terms = Vec::new();
     let mut cur: Vec<(char, bool)> = Vec::new();
+    let mut start: Option<usize> = None;
     let mut quote: Option<char> = None;
-    for c in text.chars() {
+    for (at, c) in text.char_indices() {
         match quote {
             Some(q) if c == q => quote = None,
             Some(_) => cur.push((c, true)),
-            None if c == '"' || c == '\'' => {
-                quote = Some(c);
-                // An empty quoted value ("") still needs to count as present.
-                cur.push(('\0', true));
-            }
             None if c.is_whitespace() => {
-                if !cur.is_empty() {
-                    terms.push(Term(std::mem::take(&mut cur)));
+                if let Some(s) = start.take() {
+                    terms.push(Term {
+                        raw: text[s..at].to_string(),
+                        chars: std::mem::take(&mut cur),
+                    });
                 }
+                continue;
             }
+            None if c == '"' || c == '\'' => quote = Some(c),
             None => cur.push((c, false)),
         }
+        start.get_or_insert(at);
     }
-    if let Some(q) = quote {
-        let raw: String = cur.iter().map(|(c, _)| c).filter(|c| **c != '\0').collect();
-        return Err(CatalogError::Query(format!(
-            "query term {raw:?}: unterminated {q} quote"
-        )));
-    }
-    if !cur.is_empty() {
-        terms.push(Term(cur));
-    }
-    // Drop the markers now that quoting has been recorded.
-    for t in &mut terms {
-        t.0.retain(|(c, q)| !(*c == '\0' && *q));
+    if let Some(s) = start {
+        if let Some(q) = quote {
+            return Err(CatalogError::Query(format!(
+                "query term {:?}: unterminated {q} quote",
+                &text[s..]
+            )));
+        }
+        terms.push(Term {
+            raw: text[s..].to_string(),
+            chars: cur,
+        });
     }
     Ok(terms)
 }

@@ -105,10 +105,18 @@ impl crate::Catalog {
         Ok(rows)
     }
 
-    /// Ids (and content hashes) of the episodes matching `query`, in the same order as
-    /// [`Catalog::query`]: what subsets freeze and converters read.
-    pub fn query_ids(&self, query: &crate::Query) -> Result<Vec<(String, Option<String>)>> {
-        ids_matching(self.conn(), query)
+    /// Ids of the episodes matching `query`, in the same order as [`Catalog::query`]: what
+    /// converters and scripts read. The common filters are answered from covering indexes.
+    pub fn query_ids(&self, query: &crate::Query) -> Result<Vec<String>> {
+        let sql = format!(
+            "SELECT id FROM episodes WHERE {} ORDER BY started_at, id",
+            query.where_sql()
+        );
+        let mut stmt = self.conn().prepare_cached(&sql)?;
+        let rows = stmt
+            .query_map(rusqlite::params_from_iter(query.params()), |r| r.get(0))?
+            .collect::<rusqlite::Result<Vec<_>>>()?;
+        Ok(rows)
     }
 
     /// Number of episodes matching `query`.
@@ -176,7 +184,8 @@ impl crate::Catalog {
     pub fn get(&self, id_or_prefix: &str) -> Result<EpisodeRecord> {
         let id = self.resolve_id(id_or_prefix)?;
         let (json, added_at): (String, String) = self.conn().query_row(
-            "SELECT meta_json, added_at FROM episodes WHERE id = ?1",
+            "SELECT m.meta_json, e.added_at FROM episodes e JOIN episode_meta m ON m.seq = e.seq \
+             WHERE e.id = ?1",
             [&id],
             |r| Ok((r.get(0)?, r.get(1)?)),
         )?;
@@ -190,7 +199,9 @@ impl crate::Catalog {
         };
         Ok(EpisodeRecord {
             meta,
-            tags: strings("SELECT tag FROM tags WHERE episode_id = ?1 ORDER BY tag")?,
+            tags: strings(
+                "SELECT t.tag FROM tags t JOIN episodes e ON e.seq = t.seq WHERE e.id = ?1 ORDER BY t.tag",
+            )?,
             subsets: strings(
                 "SELECT DISTINCT subset FROM subset_members WHERE episode_id = ?1 ORDER BY subset",
             )?,
@@ -199,8 +210,9 @@ impl crate::Catalog {
     }
 }
 
-/// (id, content hash) of the episodes matching `query` on any connection or transaction.
-pub(crate) fn ids_matching(
+/// (id, content hash) of the episodes matching `query`, in catalog order, on any connection or
+/// transaction: what a subset freezes.
+pub(crate) fn members_matching(
     conn: &rusqlite::Connection,
     query: &crate::Query,
 ) -> Result<Vec<(String, Option<String>)>> {

@@ -57,6 +57,7 @@ impl Catalog {
         conn.busy_timeout(BUSY_TIMEOUT)?;
         conn.pragma_update(None, "query_only", true)?;
         check_identity(&conn, path, false)?;
+        tune(&conn)?;
         Ok(conn)
     }
 
@@ -67,11 +68,19 @@ impl Catalog {
         // A file that is not SQLite at all fails on the first read: name it.
         let found = check_identity(&conn, &path, create)?;
         conn.pragma_update(None, "foreign_keys", true)?;
+        if found == 0 {
+            // Larger pages make shallower trees: bulk ingest and range queries touch fewer pages.
+            // Only possible before the first table exists.
+            conn.pragma_update(None, "page_size", 16_384)?;
+        }
         if found < CURRENT_VERSION {
             // WAL must be chosen outside a transaction; it persists in the file.
             conn.pragma_update_and_check(None, "journal_mode", "wal", |_| Ok(()))?;
         }
+        // WAL with NORMAL sync: a crash or power cut never corrupts the catalog, though the last
+        // commits before a power cut may roll back (the episode files, being the truth, remain).
         conn.pragma_update(None, "synchronous", "NORMAL")?;
+        tune(&conn)?;
         let mut cat = Catalog {
             conn,
             path: path.clone(),
@@ -193,4 +202,13 @@ fn check_identity(conn: &Connection, path: &Path, allow_empty: bool) -> Result<u
         return Ok(0);
     }
     Err(CatalogError::NotACatalog(path.to_path_buf(), app))
+}
+
+/// Page cache and memory-mapped reads sized for catalogs of a million episodes: queries that touch
+/// thousands of rows then stay in memory instead of going through read() per page.
+fn tune(conn: &Connection) -> Result<()> {
+    conn.pragma_update(None, "cache_size", -262_144)?; // KiB: 256 MiB
+    conn.pragma_update_and_check(None, "mmap_size", 1i64 << 30, |_| Ok(()))?;
+    conn.pragma_update(None, "temp_store", "memory")?;
+    Ok(())
 }

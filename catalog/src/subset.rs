@@ -12,7 +12,7 @@ use serde::Serialize;
 use fowm_schemas::Timestamp;
 
 use crate::hash::members_hash;
-use crate::record::ids_matching;
+use crate::record::members_matching;
 use crate::tag::check_name;
 use crate::{Catalog, CatalogError, Query, Result};
 
@@ -95,7 +95,7 @@ impl Catalog {
             if taken {
                 return Err(CatalogError::SubsetExists(name.to_string()));
             }
-            let members = ids_matching(tx, &q)?;
+            let members = members_matching(tx, &q)?;
             tx.execute(
                 "INSERT INTO subsets (name, query, content_hash, episode_count, created_at) \
                  VALUES (?1, ?2, ?3, ?4, ?5)",
@@ -209,7 +209,7 @@ impl Catalog {
         let now = Timestamp::now().to_string();
         self.write(|tx| {
             let old = members_of(tx, name)?;
-            let new = ids_matching(tx, &q)?;
+            let new = members_matching(tx, &q)?;
             let old_map: HashMap<&str, &Option<String>> =
                 old.iter().map(|(i, h)| (i.as_str(), h)).collect();
             let new_set: HashSet<&str> = new.iter().map(|(i, _)| i.as_str()).collect();

@@ -56,9 +56,9 @@ impl Catalog {
                 ..Default::default()
             };
             let mut ins =
-                tx.prepare_cached("INSERT OR IGNORE INTO tags (tag, episode_id) VALUES (?1, ?2)")?;
+                tx.prepare_cached("INSERT OR IGNORE INTO tags (tag, seq) SELECT ?1, seq FROM episodes WHERE id = ?2")?;
             let mut del =
-                tx.prepare_cached("DELETE FROM tags WHERE tag = ?1 AND episode_id = ?2")?;
+                tx.prepare_cached("DELETE FROM tags WHERE tag = ?1 AND seq = (SELECT seq FROM episodes WHERE id = ?2)")?;
             for id in &episodes {
                 for t in add {
                     report.added += ins.execute(params![t, id])?;

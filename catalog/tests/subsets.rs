@@ -1,0 +1,174 @@
+//! Frozen subsets: later episodes never change them silently; refresh reports and applies.
+
+mod common;
+
+use common::Fixture;
+use fowm_catalog::{CatalogError, IngestOptions};
+use serde_json::json;
+
+#[test]
+fn base_and_diverse_stay_frozen_until_refreshed() {
+    let mut f = Fixture::new();
+    let items = vec![
+        f.episode("bc1", json!({"started_at": "2026-03-01T10:00:00Z"})),
+        f.episode(
+            "bc2",
+            json!({"started_at": "2026-03-01T11:00:00Z", "success": false}),
+        ),
+        f.episode(
+            "tele1",
+            json!({"source": "teleop", "started_at": "2026-03-01T12:00:00Z"}),
+        ),
+        f.episode("pick1", json!({"task": "pick"})),
+    ];
+    f.add(items);
+    let base = f.cat.create_subset("base", "task=reach source=bc").unwrap();
+    let diverse = f
+        .cat
+        .create_subset("diverse", "task=reach source=bc,teleop")
+        .unwrap();
+    assert_eq!(base.members.len(), 2);
+    assert_eq!(diverse.members.len(), 3);
+    let hash = base.subset.content_hash.clone();
+
+    // New matching episodes arrive: the subset does not move.
+    let more = vec![f.episode("bc3", json!({"started_at": "2026-03-02T10:00:00Z"}))];
+    f.add(more);
+    let again = f.cat.subset("base").unwrap();
+    assert_eq!(again.members, base.members);
+    assert_eq!(again.subset.content_hash, hash);
+    assert_eq!(f.ids("subset=base").len(), 2);
+
+    // A dry run reports without applying.
+    let dry = f.cat.refresh_subset("base", true).unwrap();
+    assert_eq!(dry.added.len(), 1);
+    assert!(!dry.applied);
+    assert_eq!(f.cat.subset("base").unwrap().subset.content_hash, hash);
+
+    let r = f.cat.refresh_subset("base", false).unwrap();
+    assert!(r.applied);
+    assert_eq!(r.removed, Vec::<String>::new());
+    let now = f.cat.subset("base").unwrap();
+    assert_eq!(now.members.len(), 3);
+    assert_eq!(now.subset.content_hash, r.new_hash);
+    assert_ne!(r.new_hash, hash);
+    assert!(now.subset.refreshed_at.is_some());
+
+    // Refreshing again changes nothing.
+    let same = f.cat.refresh_subset("base", false).unwrap();
+    assert!(!same.applied && same.added.is_empty() && same.old_hash == same.new_hash);
+
+    let d = f.cat.diff_subsets("base", "diverse").unwrap();
+    assert_eq!(d.only_a.len(), 1, "bc3 is only in the refreshed base");
+    assert_eq!(d.only_b.len(), 1, "tele1 is only in diverse");
+    assert_eq!(d.common, 2);
+}
+
+#[test]
+fn subsets_notice_changed_and_missing_episodes() {
+    let mut f = Fixture::new();
+    let items = vec![f.episode("a", json!({})), f.episode("b", json!({}))];
+    let ids = f.add(items).ids;
+    let s = f.cat.create_subset("s", "").unwrap();
+    assert!(s.changed.is_empty() && s.missing.is_empty());
+
+    // The file of `a` is rewritten and re-added: same id, new hash.
+    std::fs::write(f.home.episodes_dir().join("a.ep"), "rewritten").unwrap();
+    let item = f.episode("a2", json!({"id": ids[0], "file": "a.ep"}));
+    std::fs::write(f.home.episodes_dir().join("a.ep"), "rewritten").unwrap();
+    f.cat.add(vec![item], &IngestOptions::default()).unwrap();
+    let s = f.cat.subset("s").unwrap();
+    assert_eq!(s.changed, vec![ids[0].clone()]);
+    let r = f.cat.refresh_subset("s", true).unwrap();
+    assert_eq!(r.changed, vec![ids[0].clone()]);
+    assert_ne!(
+        r.old_hash, r.new_hash,
+        "the content hash covers file contents"
+    );
+}
+
+#[test]
+fn subset_names_and_lifecycle() {
+    let mut f = Fixture::new();
+    let items = vec![f.episode("a", json!({}))];
+    f.add(items);
+    f.cat.create_subset("base", "task=reach").unwrap();
+    assert!(matches!(
+        f.cat.create_subset("base", "task=pick"),
+        Err(CatalogError::SubsetExists(_))
+    ));
+    assert!(matches!(
+        f.cat.create_subset("two words", ""),
+        Err(CatalogError::BadName { .. })
+    ));
+    assert!(matches!(
+        f.cat.create_subset("q", "colour=red"),
+        Err(CatalogError::Query(_))
+    ));
+    let empty = f.cat.create_subset("none", "task=pick").unwrap();
+    assert_eq!(empty.members.len(), 0);
+    assert_eq!(f.cat.subsets().unwrap().len(), 2);
+    f.cat.delete_subset("base").unwrap();
+    assert!(matches!(
+        f.cat.subset("base"),
+        Err(CatalogError::NoSuchSubset(_))
+    ));
+    assert!(matches!(
+        f.cat.delete_subset("base"),
+        Err(CatalogError::NoSuchSubset(_))
+    ));
+    assert_eq!(f.ids("").len(), 1, "deleting a subset keeps its episodes");
+}
+
+#[test]
+fn runs_record_the_subset_hash() {
+    let mut f = Fixture::new();
+    let items = vec![f.episode("a", json!({}))];
+    f.add(items);
+    let s = f.cat.create_subset("base", "task=reach").unwrap();
+    let run = fowm_catalog::Run {
+        name: "pre-1".into(),
+        kind: fowm_catalog::RunKind::Pretrain,
+        task: Some("reach".into()),
+        config: Some("lr = 3e-4".into()),
+        offline_subset: Some("base".into()),
+        subset_hash: None,
+        parent_run: None,
+        created_at: String::new(),
+        notes: None,
+    };
+    let made = f.cat.create_run(&run).unwrap();
+    assert_eq!(
+        made.subset_hash.as_deref(),
+        Some(s.subset.content_hash.as_str())
+    );
+    assert!(matches!(
+        f.cat.create_run(&run),
+        Err(CatalogError::RunExists(_))
+    ));
+    let ck = f
+        .cat
+        .add_checkpoint("pre-1", 1000, "runs/pre-1/1000.safetensors", None, None)
+        .unwrap();
+    assert_eq!(ck.id, "pre-1@1000");
+    assert_eq!(f.cat.checkpoints("pre-1").unwrap(), vec![ck]);
+    assert!(f.cat.add_checkpoint("nope", 1, "x", None, None).is_err());
+    let child = fowm_catalog::Run {
+        name: "ft-1".into(),
+        kind: fowm_catalog::RunKind::Finetune,
+        parent_run: Some("pre-1".into()),
+        offline_subset: None,
+        ..run.clone()
+    };
+    f.cat.create_run(&child).unwrap();
+    let orphan = fowm_catalog::Run {
+        name: "ft-2".into(),
+        parent_run: Some("missing".into()),
+        ..child
+    };
+    assert!(matches!(
+        f.cat.create_run(&orphan),
+        Err(CatalogError::NoSuchRun(_))
+    ));
+    assert_eq!(f.cat.runs().unwrap().len(), 2);
+}

@@ -1,0 +1,53 @@
+//! `verify`: missing, changed and orphan files are all reported; a clean catalog is clean.
+
+mod common;
+
+use common::Fixture;
+use serde_json::json;
+
+#[test]
+fn verify_reports_each_kind_of_problem() {
+    let mut f = Fixture::new();
+    let items = vec![
+        f.episode("a", json!({})),
+        f.episode("b", json!({})),
+        f.episode("c", json!({})),
+    ];
+    let ids = f.add(items).ids;
+    let clean = f.cat.verify(&mut |_, _| {}).unwrap();
+    assert!(clean.is_clean(), "{clean:?}");
+    assert_eq!((clean.checked, clean.ok), (3, 3));
+
+    let eps = f.home.episodes_dir();
+    std::fs::remove_file(eps.join("a.ep")).unwrap();
+    std::fs::write(eps.join("b.ep"), "tampered").unwrap();
+    std::fs::create_dir_all(eps.join("old")).unwrap();
+    std::fs::write(eps.join("old/stray.mcap"), "x").unwrap();
+    std::fs::write(eps.join(".DS_Store"), "x").unwrap();
+
+    let r = f.cat.verify(&mut |_, _| {}).unwrap();
+    assert!(!r.is_clean());
+    assert_eq!(r.ok, 1);
+    assert_eq!(r.missing.len(), 1);
+    assert_eq!(r.missing[0].id, ids[0]);
+    assert_eq!(r.changed.len(), 1);
+    assert_eq!(r.changed[0].id, ids[1]);
+    assert_ne!(r.changed[0].expected, r.changed[0].actual);
+    assert_eq!(
+        r.orphans,
+        vec![eps.join("old/stray.mcap")],
+        "hidden files are not orphans"
+    );
+}
+
+#[test]
+fn recording_rows_are_unhashed_not_failures() {
+    let mut f = Fixture::new();
+    let mut item = f.episode("live", json!({"status": "recording", "success": null}));
+    // Still being written: the catalog takes it without a hash.
+    item.meta.content_hash = None;
+    f.add(vec![item]);
+    let r = f.cat.verify(&mut |_, _| {}).unwrap();
+    assert!(r.is_clean());
+    assert_eq!(r.unhashed.len(), 1);
+}

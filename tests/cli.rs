@@ -1,0 +1,381 @@
+//! The `fowm` command end to end, as a user runs it: the README's catalog walk-through, bad input,
+//! two writers at once, and the catalog read by independent tools (Python's sqlite3, jsonschema).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn fowm(home: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
+    c.env("FOWM_HOME", home).env_remove("FOWM_CATALOG");
+    c
+}
+
+/// Runs and expects success; returns stdout.
+fn ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn json_of(cmd: &mut Command) -> Value {
+    let text = ok(cmd.arg("--json"));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{cmd:?}: not JSON ({e}): {text}"))
+}
+
+fn run(cmd: &mut Command) -> Output {
+    cmd.output().unwrap()
+}
+
+/// The project's test Python (set up by scripts/setup).
+fn python() -> PathBuf {
+    let p = std::env::var_os("FOWM_TEST_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    assert!(
+        p.exists(),
+        "{} not found: run scripts/setup (or scripts/test)",
+        p.display()
+    );
+    p
+}
+
+fn py(script: &str, args: &[&Path]) -> String {
+    let out = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// A home with 40 generated episodes added.
+fn demo_home() -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    let meta = dir.path().join("meta");
+    ok(fowm(&home).args(["catalog", "init"]));
+    ok(fowm(&home)
+        .args(["catalog", "demo-data", "--episodes", "40", "--out"])
+        .arg(&meta));
+    let mut add = fowm(&home);
+    add.args(["catalog", "add", "--meta"]);
+    for e in std::fs::read_dir(&meta).unwrap() {
+        add.arg(e.unwrap().path());
+    }
+    assert!(ok(&mut add).contains("added 40 new"));
+    (dir, home, meta)
+}
+
+#[test]
+fn help_lists_every_subcommand() {
+    let out = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).arg("--help"));
+    for sub in ["sim", "record", "episode", "catalog", "convert", "learn"] {
+        assert!(
+            out.contains(&format!("  {sub} ")),
+            "{sub} missing from --help:\n{out}"
+        );
+        let help = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args([sub, "--help"]));
+        assert!(help.contains("Usage: fowm"), "{sub} --help: {help}");
+    }
+    for opt in ["--home", "--catalog", "--json", "--version"] {
+        assert!(out.contains(opt), "{opt} missing");
+    }
+    let v = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).arg("--version"));
+    assert_eq!(v.trim(), format!("fowm {}", env!("CARGO_PKG_VERSION")));
+}
+
+#[test]
+fn walk_through() {
+    let (dir, home, _meta) = demo_home();
+    let ls = ok(fowm(&home).args(["catalog", "ls", "--limit", "5"]));
+    assert_eq!(ls.lines().count(), 6, "header + 5 rows:\n{ls}");
+
+    let rows = json_of(fowm(&home).args(["catalog", "query", "task=reach source=bc,teleop"]));
+    let rows = rows.as_array().unwrap();
+    assert!(!rows.is_empty());
+    assert!(rows
+        .iter()
+        .all(|r| r["task"] == "reach" && (r["source"] == "bc" || r["source"] == "teleop")));
+
+    let stats = json_of(fowm(&home).args(["catalog", "stats", "--by", "task"]));
+    let total: u64 = stats
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["episodes"].as_u64().unwrap())
+        .sum();
+    assert_eq!(total, 40);
+
+    // Curate: tag, then freeze base and diverse.
+    let first = rows[0]["id"].as_str().unwrap().to_string();
+    ok(fowm(&home).args(["catalog", "tag", &first[..12], "--add", "checked"]));
+    let tagged = ok(fowm(&home).args(["catalog", "query", "--ids", "tag=checked"]));
+    assert_eq!(tagged.trim(), first);
+    let base = json_of(fowm(&home).args([
+        "catalog",
+        "subset",
+        "create",
+        "base",
+        "--query",
+        "task=reach source=bc",
+    ]));
+    let diverse = json_of(fowm(&home).args([
+        "catalog",
+        "subset",
+        "create",
+        "diverse",
+        "--query",
+        "task=reach source=bc,scripted",
+    ]));
+    assert!(base["content_hash"]
+        .as_str()
+        .unwrap()
+        .starts_with("sha256:"));
+    let list = json_of(fowm(&home).args(["catalog", "subset", "list"]));
+    assert_eq!(list.as_array().unwrap().len(), 2);
+    let diff = json_of(fowm(&home).args(["catalog", "subset", "diff", "base", "diverse"]));
+    assert_eq!(diff["only_a"].as_array().unwrap().len(), 0);
+    assert_eq!(
+        diff["common"].as_u64().unwrap() + diff["only_b"].as_array().unwrap().len() as u64,
+        diverse["members"].as_array().unwrap().len() as u64
+    );
+
+    // More data arrives: the subset stays frozen until refreshed.
+    let more = dir.path().join("more");
+    ok(fowm(&home)
+        .args([
+            "catalog",
+            "demo-data",
+            "--episodes",
+            "20",
+            "--seed",
+            "2",
+            "--out",
+        ])
+        .arg(&more));
+    let mut add = fowm(&home);
+    add.args(["catalog", "add", "--meta"]);
+    for e in std::fs::read_dir(&more).unwrap() {
+        add.arg(e.unwrap().path());
+    }
+    ok(&mut add);
+    let shown = json_of(fowm(&home).args(["catalog", "subset", "show", "base"]));
+    assert_eq!(shown["members"], base["members"]);
+    let matching = ok(fowm(&home).args(["catalog", "query", "--ids", "task=reach source=bc"]));
+    let frozen = base["members"].as_array().unwrap().len();
+    assert!(
+        matching.lines().count() > frozen,
+        "seed 2 adds reach bc episodes"
+    );
+    let refresh = json_of(fowm(&home).args(["catalog", "subset", "refresh", "base"]));
+    assert_eq!(refresh["applied"], true);
+    assert_eq!(
+        refresh["added"].as_array().unwrap().len(),
+        matching.lines().count() - frozen
+    );
+    let now = json_of(fowm(&home).args(["catalog", "subset", "show", "base"]));
+    assert_eq!(
+        now["episode_count"].as_u64().unwrap() as usize,
+        matching.lines().count()
+    );
+
+    let show = json_of(fowm(&home).args(["catalog", "show", &first]));
+    assert_eq!(show["tags"], serde_json::json!(["checked"]));
+    assert_eq!(show["meta"]["id"], first.as_str());
+
+    // verify: clean, then a deleted and a changed file, then an orphan.
+    assert!(ok(fowm(&home).args(["catalog", "verify"])).contains("60 ok"));
+    let files: Vec<PathBuf> = std::fs::read_dir(home.join("episodes/demo"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    std::fs::remove_file(&files[0]).unwrap();
+    std::fs::write(&files[1], "changed").unwrap();
+    std::fs::write(home.join("episodes/stray.mcap"), "x").unwrap();
+    let v = run(fowm(&home).args(["catalog", "verify"]));
+    assert_eq!(v.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&v.stdout);
+    assert!(text.contains("1 missing, 1 changed"), "{text}");
+    assert!(text.contains("1 orphan"), "{text}");
+    assert!(text.contains(&files[0].display().to_string()));
+
+    // Read-only SQL.
+    let n = json_of(fowm(&home).args(["catalog", "sql", "SELECT count(*) AS n FROM episodes"]));
+    assert_eq!(n[0]["n"], 60);
+    for bad in [
+        "DELETE FROM episodes",
+        "DROP TABLE episodes",
+        "UPDATE episodes SET task = 'x'",
+    ] {
+        let out = run(fowm(&home).args(["catalog", "sql", bad]));
+        assert!(!out.status.success(), "{bad} ran");
+    }
+    assert_eq!(
+        json_of(fowm(&home).args(["catalog", "sql", "SELECT count(*) AS n FROM episodes"]))[0]["n"],
+        60
+    );
+}
+
+#[test]
+fn bad_input_gets_a_clear_error() {
+    let (dir, home, _) = demo_home();
+    let out = run(fowm(&home).args(["catalog", "query", "task=reach colour=red"]));
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("\"colour=red\"") && err.contains("valid keys"),
+        "{err}"
+    );
+
+    let bad = dir.path().join("bad.json");
+    std::fs::write(
+        &bad,
+        r#"{"task": "reach", "source": "bc", "variant": "base", "sucess": true}"#,
+    )
+    .unwrap();
+    let out = run(fowm(&home).args(["catalog", "add", "--meta"]).arg(&bad));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("bad.json") && err.contains("sucess"), "{err}");
+
+    let lines = dir.path().join("two.jsonl");
+    std::fs::write(&lines, "{\"task\": \"reach\"}\n\n{not json\n").unwrap();
+    let err = String::from_utf8_lossy(
+        &run(fowm(&home).args(["catalog", "add", "--meta"]).arg(&lines)).stderr,
+    )
+    .into_owned();
+    assert!(err.contains("two.jsonl:1"), "{err}");
+
+    let nowhere = dir.path().join("nowhere");
+    let out = run(fowm(&nowhere).args(["catalog", "ls"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("fowm catalog init"),
+        "{err}"
+    );
+    assert!(!nowhere.exists(), "reading must not create a catalog");
+
+    let err = String::from_utf8_lossy(&run(fowm(&home).args(["catalog", "show", "ZZZZ"])).stderr)
+        .into_owned();
+    assert!(err.contains("no episode with id \"ZZZZ\""), "{err}");
+}
+
+#[test]
+fn two_processes_adding_at_once_lose_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    ok(fowm(&home).args(["catalog", "init"]));
+    let mut lists = Vec::new();
+    for w in 0..2 {
+        let eps = home.join(format!("episodes/w{w}"));
+        std::fs::create_dir_all(&eps).unwrap();
+        let mut text = String::new();
+        for i in 0..1000 {
+            let file = eps.join(format!("{i}.ep"));
+            std::fs::write(&file, format!("writer {w} episode {i}")).unwrap();
+            let m = serde_json::json!({
+                "task": "reach", "source": "bc", "variant": "base", "success": i % 2 == 0,
+                "length": 10, "fps": 10.0, "started_at": "2026-02-01T00:00:00Z",
+                "file": file, "operator": format!("writer-{w}"),
+            });
+            text.push_str(&m.to_string());
+            text.push('\n');
+        }
+        let list = dir.path().join(format!("w{w}.jsonl"));
+        std::fs::write(&list, text).unwrap();
+        lists.push(list);
+    }
+    // One transaction per row, so the two writers interleave.
+    let children: Vec<_> = lists
+        .iter()
+        .map(|l| {
+            fowm(&home)
+                .args(["catalog", "add", "--batch-size", "1", "--meta"])
+                .arg(l)
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for c in children {
+        let out = c.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // Counted by an independent reader.
+    let counts = py(
+        "import sqlite3, sys\n\
+         c = sqlite3.connect(sys.argv[1])\n\
+         print(c.execute('PRAGMA integrity_check').fetchone()[0])\n\
+         for op, n in c.execute('SELECT operator, count(DISTINCT file) FROM episodes GROUP BY operator ORDER BY operator'):\n\
+         \x20   print(op, n)\n",
+        &[&home.join("catalog.sqlite")],
+    );
+    assert_eq!(counts, "ok\nwriter-0 1000\nwriter-1 1000\n");
+}
+
+#[test]
+fn independent_readers_accept_what_we_write() {
+    let (_dir, home, meta) = demo_home();
+    ok(fowm(&home).args([
+        "catalog",
+        "subset",
+        "create",
+        "base",
+        "--query",
+        "source=bc",
+    ]));
+    // Python's sqlite3 reads the catalog: schema version, tables, and every stored metadata
+    // record parses as JSON that agrees with its row.
+    let out = py(
+        "import sqlite3, sys, json\n\
+         c = sqlite3.connect(sys.argv[1])\n\
+         assert c.execute('PRAGMA integrity_check').fetchone()[0] == 'ok'\n\
+         print(c.execute('PRAGMA user_version').fetchone()[0])\n\
+         print(c.execute('PRAGMA journal_mode').fetchone()[0])\n\
+         n = 0\n\
+         for id_, task, src, js in c.execute('SELECT id, task, source, meta_json FROM episodes JOIN episode_meta USING (seq)'):\n\
+         \x20   m = json.loads(js)\n\
+         \x20   assert (m['id'], m['task'], m['source']) == (id_, task, src), (id_, m)\n\
+         \x20   n += 1\n\
+         print(n)\n\
+         print(c.execute(\"SELECT episode_count FROM subsets WHERE name = 'base'\").fetchone()[0] ==\n\
+         \x20     c.execute(\"SELECT count(*) FROM subset_members WHERE subset = 'base'\").fetchone()[0])\n",
+        &[&home.join("catalog.sqlite")],
+    );
+    assert_eq!(out, "2\nwal\n40\nTrue\n");
+
+    // jsonschema validates our metadata against our generated schema, and rejects a broken one.
+    let schema = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["episode", "schema"]));
+    let schema_file = meta.join("schema.json.txt");
+    std::fs::write(&schema_file, schema).unwrap();
+    let out = py(
+        "import json, sys, glob, os, jsonschema\n\
+         schema = json.load(open(sys.argv[1]))\n\
+         jsonschema.Draft202012Validator.check_schema(schema)\n\
+         v = jsonschema.Draft202012Validator(schema)\n\
+         files = sorted(glob.glob(os.path.join(sys.argv[2], '*.json')))\n\
+         for f in files:\n\
+         \x20   v.validate(json.load(open(f)))\n\
+         bad = json.load(open(files[0])); bad['source'] = 'human'\n\
+         print(len(files), v.is_valid(bad))\n",
+        &[&schema_file, &meta],
+    );
+    assert_eq!(out, "40 False\n");
+}
