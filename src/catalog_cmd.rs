@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context};
 
 use fowm_catalog::cli::{CatalogArgs, CatalogCommand, SubsetCommand};
+use fowm_catalog::home::normalize;
 use fowm_catalog::{
     bench, demo, Catalog, EpisodeRow, GroupKey, Home, IngestItem, IngestOptions, MissingFiles,
     Query,
@@ -522,9 +523,11 @@ fn read_metadata(files: &[PathBuf]) -> anyhow::Result<Vec<IngestItem>> {
         let mut push = |origin: String, value: serde_json::Value| -> anyhow::Result<()> {
             let mut meta: EpisodeMeta = serde_json::from_value(value)
                 .with_context(|| format!("{origin}: not valid episode metadata"))?;
+            // Relative to the metadata file, made absolute now: the catalog reads a relative
+            // path as relative to the episodes folder.
             let p = Path::new(&meta.file);
             if p.is_relative() {
-                meta.file = base.join(p).to_string_lossy().into_owned();
+                meta.file = normalize(&base.join(p)).to_string_lossy().into_owned();
             }
             items.push(IngestItem { origin, meta });
             Ok(())

@@ -229,6 +229,67 @@ fn walk_through() {
 }
 
 #[test]
+fn metadata_paths_are_read_relative_to_the_metadata_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    ok(fowm(&home).args(["catalog", "init"]));
+    // Sidecar metadata next to an episode inside the home, and a batch file elsewhere.
+    let inside = home.join("episodes/2026-03");
+    std::fs::create_dir_all(&inside).unwrap();
+    std::fs::write(inside.join("a.mcap"), "a").unwrap();
+    let meta = r#"{"task": "reach", "source": "teleop", "variant": "base", "success": true,
+        "length": 5, "fps": 10, "started_at": "2026-03-01T00:00:00Z", "file": "a.mcap"}"#;
+    std::fs::write(inside.join("a.json"), meta).unwrap();
+    let outside = dir.path().join("lab");
+    std::fs::create_dir_all(&outside).unwrap();
+    std::fs::write(outside.join("b.mcap"), "b").unwrap();
+    std::fs::write(
+        outside.join("batch.json"),
+        format!("[{}]", meta.replace("a.mcap", "b.mcap")),
+    )
+    .unwrap();
+    // Metadata named relative to the current folder, as a user types it.
+    ok(fowm(&home).current_dir(dir.path()).args([
+        "catalog",
+        "add",
+        "--meta",
+        "home/episodes/2026-03/a.json",
+        "lab/batch.json",
+    ]));
+    let files =
+        json_of(fowm(&home).args(["catalog", "sql", "SELECT file FROM episodes ORDER BY file"]));
+    let mut got: Vec<String> = files
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["file"].as_str().unwrap().to_string())
+        .collect();
+    got.sort();
+    let mut want = vec![
+        "2026-03/a.mcap".to_string(),
+        outside.join("b.mcap").to_string_lossy().into_owned(),
+    ];
+    want.sort();
+    assert_eq!(
+        got, want,
+        "inside the home: relative to episodes/; outside: absolute"
+    );
+    // Adding the same sidecar again updates, it does not duplicate.
+    let again = json_of(
+        fowm(&home)
+            .args(["catalog", "add", "--meta"])
+            .arg(inside.join("a.json")),
+    );
+    assert_eq!(
+        (again["inserted"].as_u64(), again["updated"].as_u64()),
+        (Some(0), Some(1))
+    );
+    // Only episode files belong under episodes/: verify lists the sidecar JSON as an orphan.
+    let v = run(fowm(&home).args(["catalog", "verify"]));
+    assert!(String::from_utf8_lossy(&v.stdout).contains("a.json"));
+}
+
+#[test]
 fn bad_input_gets_a_clear_error() {
     let (dir, home, _) = demo_home();
     let out = run(fowm(&home).args(["catalog", "query", "task=reach colour=red"]));

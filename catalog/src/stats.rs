@@ -76,7 +76,9 @@ impl FromStr for GroupKey {
 /// Statistics of one group.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StatsRow {
-    /// (key, value) per grouping key; `None` where the value is unknown.
+    /// (key, value) per grouping key, in grouping order; `None` where the value is unknown. In
+    /// JSON, an object such as `{"task": "reach", "source": "bc"}`.
+    #[serde(serialize_with = "group_as_object")]
     pub group: Vec<(String, Option<String>)>,
     /// Episodes in the group.
     pub episodes: u64,
@@ -150,4 +152,16 @@ impl Catalog {
             .filter(|r| r.episodes > 0 || by.is_empty())
             .collect())
     }
+}
+
+fn group_as_object<S: serde::Serializer>(
+    group: &[(String, Option<String>)],
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(group.len()))?;
+    for (k, v) in group {
+        m.serialize_entry(k, v)?;
+    }
+    m.end()
 }
