@@ -97,6 +97,14 @@ fn help_lists_every_subcommand() {
 }
 
 #[test]
+fn the_command_carries_libtorchs_cuda_backend() {
+    // So that the same build uses a GPU where one exists.
+    let r = json_of(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["learn", "devices"]));
+    assert_eq!(r["cuda_backend"], true, "{r}");
+    assert!(r["cpu_threads"].as_i64().unwrap() >= 1);
+}
+
+#[test]
 fn walk_through() {
     let (dir, home, _meta) = demo_home();
     let ls = ok(fowm(&home).args(["catalog", "ls", "--limit", "5"]));

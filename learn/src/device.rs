@@ -67,6 +67,9 @@ impl DeviceChoice {
 pub struct DeviceReport {
     /// Whether a CUDA device is usable.
     pub cuda: bool,
+    /// Whether libtorch's CUDA backend (libtorch_cuda) is loaded in this process: without it CUDA
+    /// is unusable even where a GPU exists.
+    pub cuda_backend: bool,
     /// Number of CUDA devices.
     pub cuda_devices: i64,
     /// Whether cuDNN is usable.
@@ -82,10 +85,22 @@ impl DeviceReport {
     pub fn probe() -> Self {
         DeviceReport {
             cuda: tch::Cuda::is_available(),
+            cuda_backend: cuda_backend_loaded(),
             cuda_devices: tch::Cuda::device_count(),
             cudnn: tch::Cuda::cudnn_is_available(),
             cpu_threads: tch::get_num_threads(),
             auto_device: format!("{:?}", tch::Device::cuda_if_available()),
         }
     }
+}
+
+/// Whether libtorch_cuda is mapped into this process (Linux: read from /proc/self/maps).
+fn cuda_backend_loaded() -> bool {
+    std::fs::read_to_string("/proc/self/maps").is_ok_and(|m| m.contains("libtorch_cuda.so"))
+}
+
+/// Whether the libtorch this build linked against ships a CUDA backend (the PyPI wheel does).
+pub fn libtorch_has_cuda_backend() -> bool {
+    option_env!("FOWM_LIBTORCH_LIB")
+        .is_some_and(|lib| std::path::Path::new(lib).join("libtorch_cuda.so").exists())
 }

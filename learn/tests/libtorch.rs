@@ -65,3 +65,14 @@ fn device_choice_resolves() {
     }
     assert!("tpu".parse::<DeviceChoice>().is_err());
 }
+
+#[test]
+fn cuda_backend_is_linked_when_libtorch_has_one() {
+    // The default --as-needed link drops libtorch_cuda; the build script keeps it.
+    let report = fowm_learn::DeviceReport::probe();
+    assert_eq!(
+        report.cuda_backend,
+        fowm_learn::device::libtorch_has_cuda_backend(),
+        "{report:?}"
+    );
+}
