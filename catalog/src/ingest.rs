@@ -103,7 +103,8 @@ impl Catalog {
             origin: origin.clone(),
             source,
         })?;
-        let file: PathBuf = self.resolve_path(&self.stored_path(Path::new(&meta.file)));
+        let stored_file = self.stored_path(Path::new(&meta.file));
+        let file: PathBuf = self.resolve_path(&stored_file);
         if meta.status == EpisodeStatus::Recording {
             // Still being written: any hash would be stale at once. Recovery or the recorder's
             // clean finish hashes it.
@@ -130,11 +131,15 @@ impl Catalog {
                         std::io::Error::other("is not a regular file"),
                     ))
                 }
-                Err(_) if opts.missing == MissingFiles::Allow => meta.content_hash = None,
-                Err(_) => return Err(CatalogError::MissingFile { origin, file }),
+                // A claimed hash is kept: verify checks it if the file turns up.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                    if opts.missing == MissingFiles::Error {
+                        return Err(CatalogError::MissingFile { origin, file });
+                    }
+                }
+                Err(e) => return Err(CatalogError::io(&file, e)),
             }
         }
-        let stored_file = self.stored_path(&file);
         meta.file = stored_file.clone();
         Ok(Prepared {
             origin,
