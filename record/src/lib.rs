@@ -4,6 +4,7 @@
 //! detectors, teleoperation inputs, scripted policies, the MCAP episode writer and crash recovery.
 //! Episodes it records are catalogued through `fowm-catalog`.
 //!
-//! This crate is still empty: it arrives with the xArm/sim and recorder issues. Its place in the
-//! workspace (and its dependencies on `fowm-schemas` and `fowm-catalog`) is fixed now so the
-//! layering holds from the start.
+//! So far it holds [`xarm`]'s wire protocol (frames, status, registers, codes, versions,
+//! reports); the client, the simulated controller, cameras, detectors and the recorder follow.
+
+pub mod xarm;

@@ -1,0 +1,18 @@
+//! The UFactory xArm controller protocol (shared/specs/xarm-protocol.md), written from the spec:
+//! command frames on port 502, the status byte, register numbers, controller error and warning
+//! codes, firmware versions and the layouts they select, and the report streams (30001–30003).
+//! Everything here is pure encoding and decoding over byte slices, so the TCP client and the
+//! simulated controller share one implementation and every parser can be fuzzed.
+
+pub mod code;
+pub mod error;
+pub mod frame;
+pub mod register;
+pub mod report;
+pub mod status;
+pub mod version;
+
+pub use error::ProtocolError;
+pub use frame::{Request, Response};
+pub use status::Status;
+pub use version::FirmwareVersion;
