@@ -2,13 +2,17 @@
 //! value or an error, never a panic, and never claims more bytes than it was given.
 
 use fowm_record::xarm::report::{split_report, NormalReport, RealReport, RichReport};
-use fowm_record::xarm::{FirmwareVersion, Request, Response};
+use fowm_record::xarm::{gripper, Command, FirmwareVersion, Request, Response};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 fn exercise(buf: &[u8]) {
-    if let Ok(Some((_, used))) = Request::decode(buf) {
+    if let Ok(Some((req, used))) = Request::decode(buf) {
         assert!(used <= buf.len());
+        let _ = Command::decode(req.register, &req.params);
+    }
+    for register in [11, 12, 19, 21, 23, 30, 124, 127, 128, 254] {
+        let _ = Command::decode(register, buf);
     }
     if let Ok(Some((r, used))) = Response::decode(buf) {
         assert!(used <= buf.len());
@@ -22,6 +26,9 @@ fn exercise(buf: &[u8]) {
     }
     let _ = RealReport::parse(buf);
     let _ = RichReport::parse(buf);
+    if let Ok(words) = gripper::parse_read_reply(buf) {
+        let _ = gripper::join_i32(&words);
+    }
 }
 
 #[test]

@@ -5,13 +5,16 @@
 //! simulated controller share one implementation and every parser can be fuzzed.
 
 pub mod code;
+pub mod command;
 pub mod error;
 pub mod frame;
+pub mod gripper;
 pub mod register;
 pub mod report;
 pub mod status;
 pub mod version;
 
+pub use command::Command;
 pub use error::ProtocolError;
 pub use frame::{Request, Response};
 pub use status::Status;
