@@ -7,6 +7,7 @@ pub mod episode;
 pub mod error;
 pub mod id;
 pub mod time;
+pub mod units;
 
 pub use episode::{
     episode_metadata_schema, CameraSpec, EpisodeMeta, EpisodeStatus, LabelProvenance, Source,
@@ -14,6 +15,7 @@ pub use episode::{
 pub use error::SchemaError;
 pub use id::EpisodeId;
 pub use time::Timestamp;
+pub use units::{Millimetres, MillimetresPerSecond, MillimetresPerSecond2, Radians};
 
 /// The version of the fowm software, written into every record it produces.
 pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -6,6 +6,7 @@
 
 pub mod code;
 pub mod command;
+pub mod envelope;
 pub mod error;
 pub mod frame;
 pub mod gripper;
