@@ -4,6 +4,7 @@
 //! Everything here is pure encoding and decoding over byte slices, so the TCP client and the
 //! simulated controller share one implementation and every parser can be fuzzed.
 
+pub mod client;
 pub mod code;
 pub mod command;
 pub mod envelope;
