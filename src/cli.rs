@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use fowm_catalog::cli::CatalogArgs;
 use fowm_catalog::Home;
 use fowm_learn::cli::LearnArgs;
+use fowm_record::cli::SimArgs;
 
 use crate::episode_cmd::EpisodeArgs;
 
@@ -49,7 +50,7 @@ impl Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// The simulated xArm rig: a controller speaking the real protocol, scenes, rendered cameras.
-    Sim,
+    Sim(SimArgs),
     /// Record teleoperation, policy and exploration episodes into MCAP files and the catalog.
     Record,
     /// Look at episode files; print the episode metadata JSON Schema.
@@ -66,7 +67,7 @@ impl Command {
     /// The subcommand's name as typed.
     pub fn name(&self) -> &'static str {
         match self {
-            Command::Sim => "sim",
+            Command::Sim(_) => "sim",
             Command::Record => "record",
             Command::Episode(_) => "episode",
             Command::Catalog(_) => "catalog",

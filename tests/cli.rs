@@ -105,6 +105,54 @@ fn the_command_carries_libtorchs_cuda_backend() {
 }
 
 #[test]
+fn sim_serve_speaks_the_protocol_to_our_client() {
+    use std::io::BufRead;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fowm"))
+        .args([
+            "--json",
+            "sim",
+            "serve",
+            "--port",
+            "0",
+            "--rich-port",
+            "0",
+            "--real-port",
+            "0",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addrs: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
+    let port = |k: &str| -> u16 {
+        addrs[k]
+            .as_str()
+            .unwrap()
+            .rsplit(':')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let cfg = fowm_record::xarm::client::ClientConfig {
+        command_port: port("command"),
+        report_port: Some(port("real_report")),
+        ..fowm_record::xarm::client::ClientConfig::new("127.0.0.1")
+    };
+    let envelope = fowm_record::xarm::envelope::Envelope::new(Default::default()).unwrap();
+    let result = fowm_record::xarm::client::XArmClient::connect(cfg, envelope).and_then(|mut c| {
+        c.bring_up(0)?;
+        Ok((c.version().axes, c.state()?))
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(result.unwrap(), (7, 2), "an xArm 7, ready after bring-up");
+}
+
+#[test]
 fn walk_through() {
     let (dir, home, _meta) = demo_home();
     let ls = ok(fowm(&home).args(["catalog", "ls", "--limit", "5"]));

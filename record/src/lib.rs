@@ -7,5 +7,6 @@
 //! So far it holds [`xarm`]'s wire protocol (frames, status, registers, codes, versions,
 //! reports); the client, the simulated controller, cameras, detectors and the recorder follow.
 
+pub mod cli;
 pub mod sim;
 pub mod xarm;

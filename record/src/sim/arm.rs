@@ -293,7 +293,16 @@ impl Arm {
         }
     }
 
-    fn motion(&mut self, mode: u8, target: [f32; 6], speed: f32, queued: bool) -> Reply {
+    fn motion(&mut self, mode: u8, mut target: [f32; 6], speed: f32, queued: bool) -> Reply {
+        // From firmware 2.4.101, +inf in an axis means "keep the current value" (the vendor SDK
+        // sends it for axes the caller left out).
+        if self.version.inf_keeps_axis() {
+            for (t, now) in target.iter_mut().zip(self.pose) {
+                if *t == f32::INFINITY {
+                    *t = now;
+                }
+            }
+        }
         let count = |a: &Arm| {
             if queued {
                 (a.queue.len() as u16).to_be_bytes().to_vec()

@@ -1,0 +1,35 @@
+//! Command-line arguments of `fowm sim` (and later `fowm record`), parsed here and executed by the
+//! `fowm` binary.
+
+use std::net::IpAddr;
+
+use clap::{Args, Subcommand};
+
+/// `fowm sim ...`
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: SimCommand,
+}
+
+/// The sim subcommands.
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Run the simulated xArm 7 controller: the command port and the 30002/30003 report streams,
+    /// speaking the real protocol, until interrupted (Ctrl-C).
+    Serve {
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: IpAddr,
+        /// Command port (a real arm uses 502, which needs root or CAP_NET_BIND_SERVICE).
+        #[arg(long, default_value_t = 502)]
+        port: u16,
+        /// Rich report port (the vendor SDK only knows 30002).
+        #[arg(long, default_value_t = 30002)]
+        rich_port: u16,
+        /// Real-time report port.
+        #[arg(long, default_value_t = 30003)]
+        real_port: u16,
+    },
+}

@@ -1,0 +1,54 @@
+//! `fowm sim ...`
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+use fowm_record::cli::{SimArgs, SimCommand};
+use fowm_record::sim::{ControllerConfig, SimController};
+
+use crate::cli::Cli;
+
+pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
+    match args.command {
+        SimCommand::Serve {
+            host,
+            port,
+            rich_port,
+            real_port,
+        } => {
+            let cfg = ControllerConfig {
+                command_port: port,
+                rich_port: Some(rich_port),
+                real_port: Some(real_port),
+                ..ControllerConfig::real_ports(host)
+            };
+            let sim = SimController::start(cfg).with_context(|| {
+                format!(
+                    "cannot listen on {host} ports {port}, {rich_port}, {real_port} (ports below 1024 \
+                     need root or CAP_NET_BIND_SERVICE: try --port 5020; is another controller running?)"
+                )
+            })?;
+            let addrs = serde_json::json!({
+                "command": sim.command_addr().to_string(),
+                "rich_report": sim.rich_addr().map(|a| a.to_string()),
+                "real_report": sim.real_addr().map(|a| a.to_string()),
+                "version": fowm_record::sim::controller::XARM7_VERSION,
+            });
+            if cli.json {
+                println!("{addrs}");
+            } else {
+                println!(
+                    "simulated xArm 7 ({}) serving commands on {}, reports on {} (rich) and {} (real-time); Ctrl-C stops it",
+                    fowm_record::sim::controller::XARM7_VERSION,
+                    sim.command_addr(),
+                    sim.rich_addr().map(|a| a.to_string()).unwrap_or_default(),
+                    sim.real_addr().map(|a| a.to_string()).unwrap_or_default(),
+                );
+            }
+            loop {
+                std::thread::sleep(std::time::Duration::from_secs(3600));
+            }
+        }
+    }
+}
