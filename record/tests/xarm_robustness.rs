@@ -1,35 +1,11 @@
 //! The protocol parsers take any bytes a socket may deliver: random and mutated input ends in a
 //! value or an error, never a panic, and never claims more bytes than it was given.
 
-use fowm_record::xarm::report::{split_report, NormalReport, RealReport, RichReport};
-use fowm_record::xarm::{gripper, Command, FirmwareVersion, Request, Response};
+use fowm_record::xarm::report::{RealReport, RichReport};
+use fowm_record::xarm::robustness::exercise_parsers;
+use fowm_record::xarm::{Request, Response};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-
-fn exercise(buf: &[u8]) {
-    if let Ok(Some((req, used))) = Request::decode(buf) {
-        assert!(used <= buf.len());
-        let _ = Command::decode(req.register, &req.params);
-    }
-    for register in [11, 12, 19, 21, 23, 30, 124, 127, 128, 254] {
-        let _ = Command::decode(register, buf);
-    }
-    if let Ok(Some((r, used))) = Response::decode(buf) {
-        assert!(used <= buf.len());
-        let _ = FirmwareVersion::parse(&r.payload);
-    }
-    if let Ok(Some((frame, used))) = split_report(buf) {
-        assert!(used <= buf.len() && frame.len() == used);
-        let _ = RealReport::parse(frame);
-        let _ = NormalReport::parse(frame);
-        let _ = RichReport::parse(frame);
-    }
-    let _ = RealReport::parse(buf);
-    let _ = RichReport::parse(buf);
-    if let Ok(words) = gripper::parse_read_reply(buf) {
-        let _ = gripper::join_i32(&words);
-    }
-}
 
 #[test]
 fn random_bytes_never_panic() {
@@ -37,7 +13,7 @@ fn random_bytes_never_panic() {
     for _ in 0..20_000 {
         let n = rng.random_range(0..700);
         let buf: Vec<u8> = (0..n).map(|_| rng.random()).collect();
-        exercise(&buf);
+        exercise_parsers(&buf);
     }
 }
 
@@ -75,6 +51,6 @@ fn mutated_valid_frames_never_panic() {
                 _ => buf.extend((0..rng.random_range(0..50)).map(|_| rng.random::<u8>())),
             }
         }
-        exercise(&buf);
+        exercise_parsers(&buf);
     }
 }

@@ -13,6 +13,7 @@ pub mod frame;
 pub mod gripper;
 pub mod register;
 pub mod report;
+pub mod robustness;
 pub mod status;
 pub mod version;
 
