@@ -8,6 +8,7 @@ use fowm_record::cli::{SimArgs, SimCommand};
 use fowm_record::sim::{ControllerConfig, SimController};
 
 use crate::cli::Cli;
+use crate::output::Table;
 
 pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
     match args.command {
@@ -49,6 +50,25 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
             loop {
                 std::thread::sleep(std::time::Duration::from_secs(3600));
             }
+        }
+        SimCommand::Bench { calls, seconds } => {
+            let b = fowm_record::sim::bench::run(calls, seconds)?;
+            let mut t = Table::new(&["call", "round trips", "p50 µs", "p99 µs"]);
+            for l in &b.latency {
+                t.row(vec![
+                    l.call.to_string(),
+                    l.n.to_string(),
+                    format!("{:.0}", l.p50_us),
+                    format!("{:.0}", l.p99_us),
+                ]);
+            }
+            t.print();
+            let s = &b.streaming;
+            println!(
+                "servo streaming: {:.1} Hz achieved of {:.0} Hz (target 100); lateness p50 {:.3} ms, p99 {:.3} ms (target p99 <= 2 ms); {} overrun(s)",
+                s.achieved_hz, s.target_hz, s.jitter_p50_ms, s.jitter_p99_ms, s.overruns
+            );
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

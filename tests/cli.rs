@@ -153,6 +153,27 @@ fn sim_serve_speaks_the_protocol_to_our_client() {
 }
 
 #[test]
+fn sim_bench_runs_and_reports_each_figure() {
+    // Behaviour only: the figures themselves are for people to read, not for a test to time.
+    let out = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args([
+        "sim",
+        "bench",
+        "--calls",
+        "5",
+        "--seconds",
+        "0.1",
+    ]));
+    for call in [
+        "get_state",
+        "get_position",
+        "get_joint_angles",
+        "servo streaming",
+    ] {
+        assert!(out.contains(call), "{call} missing:\n{out}");
+    }
+}
+
+#[test]
 fn walk_through() {
     let (dir, home, _meta) = demo_home();
     let ls = ok(fowm(&home).args(["catalog", "ls", "--limit", "5"]));

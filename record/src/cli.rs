@@ -32,4 +32,14 @@ pub enum SimCommand {
         #[arg(long, default_value_t = 30003)]
         real_port: u16,
     },
+    /// Measure the client against the simulated controller: round-trip latency per call, and the
+    /// servo streaming rate and jitter at 100 Hz (rendering figures arrive with the renderer).
+    Bench {
+        /// Round trips per call kind.
+        #[arg(long, default_value_t = 2000)]
+        calls: usize,
+        /// Seconds of servo streaming.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
 }

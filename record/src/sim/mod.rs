@@ -2,6 +2,7 @@
 //! loopback so that the client that drives a real arm is the code under test.
 
 pub mod arm;
+pub mod bench;
 pub mod controller;
 pub mod fault;
 
