@@ -5,6 +5,8 @@ pub mod arm;
 pub mod bench;
 pub mod controller;
 pub mod fault;
+pub mod scene;
+pub mod task;
 
 pub use controller::{ControllerConfig, SimController};
 pub use fault::Faults;
