@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use fowm_record::cli::{SimArgs, SimCommand};
+use fowm_record::sim::task::TaskSpec;
 use fowm_record::sim::{ControllerConfig, SimController};
 
 use crate::cli::Cli;
@@ -17,8 +18,16 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
             port,
             rich_port,
             real_port,
+            ref task,
+            ref variant,
+            seed,
         } => {
+            let task = match task {
+                Some(t) => Some((TaskSpec::parse(t, variant)?, seed)),
+                None => None,
+            };
             let cfg = ControllerConfig {
+                task,
                 command_port: port,
                 rich_port: Some(rich_port),
                 real_port: Some(real_port),
@@ -35,6 +44,7 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
                 "rich_report": sim.rich_addr().map(|a| a.to_string()),
                 "real_report": sim.real_addr().map(|a| a.to_string()),
                 "version": fowm_record::sim::controller::XARM7_VERSION,
+                "task": task.map(|(t, seed)| format!("{} {} seed {seed}", t.kind, t.variant.as_str())),
             });
             if cli.json {
                 println!("{addrs}");

@@ -31,6 +31,16 @@ pub enum SimCommand {
         /// Real-time report port.
         #[arg(long, default_value_t = 30003)]
         real_port: u16,
+        /// Put the arm in a task's scene: reach, pick or kitchen.
+        #[arg(long)]
+        task: Option<String>,
+        /// The task's variant (reach: base, distractor, shape; pick: base, distractor, colour;
+        /// kitchen: base, distractor).
+        #[arg(long, default_value = "base", requires = "task")]
+        variant: String,
+        /// Seed of the start state.
+        #[arg(long, default_value_t = 0, requires = "task")]
+        seed: u64,
     },
     /// Measure the client against the simulated controller: round-trip latency per call, and the
     /// servo streaming rate and jitter at 100 Hz (rendering figures arrive with the renderer).

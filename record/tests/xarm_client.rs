@@ -229,3 +229,48 @@ fn nothing_listening_is_a_connect_error() {
     assert!(matches!(e, XarmError::Connect { .. }), "{e}");
     assert!(e.to_string().contains(&port.to_string()));
 }
+
+#[test]
+fn a_pick_driven_through_the_client_scores_in_the_scene() {
+    use fowm_record::sim::task::TaskSpec;
+    let spec = TaskSpec::parse("pick", "base").unwrap();
+    let s = SimController::start(ControllerConfig {
+        task: Some((spec, 7)),
+        ..ControllerConfig::loopback_any_port()
+    })
+    .unwrap();
+    let mut c = client(&s, 1000);
+    let grip = s
+        .with_scene(|_, scene| scene.objects[0].grip_point())
+        .unwrap();
+    assert_eq!(s.with_scene(|t, scene| t.reward(scene)), Some(0.0));
+    c.bring_up(0).unwrap();
+    c.gripper_enable(true).unwrap();
+    c.gripper_speed(3000).unwrap();
+    let go = |c: &mut XArmClient, p: [f32; 3]| {
+        for _ in 0..40 {
+            c.step_to(at(p[0], p[1], p[2]), Speed(250.0), Acc(2000.0))
+                .unwrap();
+            let now = c.position().unwrap();
+            if (0..3).all(|i| (now[i] - p[i]).abs() < 0.5) {
+                return;
+            }
+        }
+        panic!("did not reach {p:?}");
+    };
+    go(&mut c, [grip[0], grip[1], grip[2] + 60.0]);
+    go(&mut c, grip);
+    c.gripper_move(c.envelope().gripper(0).unwrap()).unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    assert_eq!(
+        s.with_scene(|t, scene| t.reward(scene)),
+        Some(0.5),
+        "grasped"
+    );
+    go(&mut c, [grip[0], grip[1], grip[2] + 70.0]);
+    assert_eq!(
+        s.with_scene(|t, scene| t.reward(scene)),
+        Some(1.0),
+        "lifted"
+    );
+}

@@ -107,6 +107,15 @@ impl Arm {
         self.gripper_position
     }
 
+    /// Puts the arm at `pose` and the gripper at `pulses` (target and position), as a scene's start
+    /// state requires; the queue is emptied.
+    pub fn place(&mut self, pose: [f32; 6], pulses: f32) {
+        self.pose = pose;
+        self.queue.clear();
+        self.gripper_target = pulses;
+        self.gripper_position = pulses;
+    }
+
     /// Sets the gripper error code (fault injection).
     pub fn set_gripper_error(&mut self, code: u8) {
         self.gripper_error = code;

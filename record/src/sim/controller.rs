@@ -9,7 +9,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::sim::arm::Arm;
+use crate::sim::arm::{Arm, START_POSE};
+use crate::sim::scene::{Scene, MM_PER_PULSE};
+use crate::sim::task::TaskSpec;
 use crate::sim::Faults;
 use crate::xarm::frame::{Request, Response, PROTOCOL_HEARTBEAT};
 use crate::xarm::{Command, FirmwareVersion};
@@ -35,6 +37,8 @@ pub struct ControllerConfig {
     pub real_hz: f32,
     /// The version string served.
     pub version: FirmwareVersion,
+    /// The task whose scene the arm acts in, and the seed of its start state.
+    pub task: Option<(TaskSpec, u64)>,
 }
 
 impl ControllerConfig {
@@ -48,6 +52,7 @@ impl ControllerConfig {
             rich_hz: 5.0,
             real_hz: 100.0,
             version: FirmwareVersion::parse(XARM7_VERSION.as_bytes()).expect("valid"),
+            task: None,
         }
     }
 
@@ -63,20 +68,63 @@ impl ControllerConfig {
     }
 }
 
+/// The arm, the scene it acts in (if a task was given), and the time they were last advanced.
+struct World {
+    arm: Arm,
+    scene: Option<(TaskSpec, Scene)>,
+    clock: Instant,
+}
+
+impl World {
+    fn new(cfg: &ControllerConfig) -> Self {
+        let mut arm = Arm::new(cfg.version.clone());
+        let scene = cfg.task.map(|(spec, seed)| {
+            let scene = spec.start(seed);
+            let [x, y, z] = scene.ee;
+            arm.place(
+                [x, y, z, START_POSE[3], START_POSE[4], START_POSE[5]],
+                scene.opening / MM_PER_PULSE,
+            );
+            (spec, scene)
+        });
+        World {
+            arm,
+            scene,
+            clock: Instant::now(),
+        }
+    }
+
+    /// Brings the arm and the scene up to now.
+    fn advance(&mut self) {
+        let now = Instant::now();
+        let dt = now.duration_since(self.clock).as_secs_f32();
+        self.clock = now;
+        self.arm.advance(dt);
+        if let Some((_, scene)) = &mut self.scene {
+            let p = self.arm.pose();
+            scene.update([p[0], p[1], p[2]], self.arm.gripper_position());
+        }
+    }
+}
+
 struct Shared {
-    arm: Mutex<(Arm, Instant)>,
+    world: Mutex<World>,
     faults: Faults,
     stop: AtomicBool,
 }
 
 impl Shared {
+    fn world<R>(&self, f: impl FnOnce(&mut World) -> R) -> R {
+        let mut w = self.world.lock().unwrap_or_else(|p| p.into_inner());
+        w.advance();
+        let out = f(&mut w);
+        // A command may have moved the arm or the gripper at once (servo, placement).
+        w.advance();
+        out
+    }
+
     fn with_arm<R>(&self, f: impl FnOnce(&mut Arm) -> R) -> R {
-        let mut g = self.arm.lock().unwrap_or_else(|p| p.into_inner());
-        let now = Instant::now();
-        let dt = now.duration_since(g.1).as_secs_f32();
-        g.1 = now;
-        g.0.advance(dt);
-        f(&mut g.0)
+        self.world(|w| f(&mut w.arm))
     }
 }
 
@@ -93,7 +141,7 @@ impl SimController {
     /// Binds the ports and starts serving.
     pub fn start(cfg: ControllerConfig) -> std::io::Result<Self> {
         let shared = Arc::new(Shared {
-            arm: Mutex::new((Arm::new(cfg.version.clone()), Instant::now())),
+            world: Mutex::new(World::new(&cfg)),
             faults: Faults::default(),
             stop: AtomicBool::new(false),
         });
@@ -150,6 +198,12 @@ impl SimController {
     /// Looks at (or changes) the simulated arm, with time brought up to now.
     pub fn with_arm<R>(&self, f: impl FnOnce(&mut Arm) -> R) -> R {
         self.shared.with_arm(f)
+    }
+
+    /// Looks at the task's scene (ground truth), with time brought up to now; `None` without a task.
+    pub fn with_scene<R>(&self, f: impl FnOnce(&TaskSpec, &Scene) -> R) -> Option<R> {
+        self.shared
+            .world(|w| w.scene.as_ref().map(|(spec, scene)| f(spec, scene)))
     }
 
     /// Stops serving and waits for the threads.
