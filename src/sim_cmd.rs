@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use fowm_record::cli::{SimArgs, SimCommand};
+use fowm_record::sim::render::{render, write_png, Camera};
 use fowm_record::sim::task::TaskSpec;
 use fowm_record::sim::{ControllerConfig, SimController};
 
@@ -61,8 +62,41 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
                 std::thread::sleep(std::time::Duration::from_secs(3600));
             }
         }
+        SimCommand::Render {
+            ref task,
+            ref variant,
+            seed,
+            size,
+            ref out,
+        } => {
+            let spec = TaskSpec::parse(task, variant)?;
+            let scene = spec.start(seed);
+            let images: Vec<_> = Camera::for_names(spec.cameras(), size)
+                .iter()
+                .map(|c| render(&scene, c))
+                .collect();
+            write_png(out, &images).with_context(|| format!("writing {}", out.display()))?;
+            if !cli.json {
+                println!(
+                    "wrote {} ({} camera(s): {}) for {} {} seed {seed}",
+                    out.display(),
+                    images.len(),
+                    spec.cameras().join(", "),
+                    spec.kind,
+                    spec.variant.as_str()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         SimCommand::Bench { calls, seconds } => {
             let b = fowm_record::sim::bench::run(calls, seconds)?;
+            for r in &b.render {
+                let target = if r.size >= 224 { 200 } else { 1000 };
+                println!(
+                    "render {0}x{0}: {1:.0} frames/s on one core over {2} frames (target >= {target})",
+                    r.size, r.fps, r.frames
+                );
+            }
             let mut t = Table::new(&["call", "round trips", "p50 µs", "p99 µs"]);
             for l in &b.latency {
                 t.row(vec![

@@ -153,6 +153,38 @@ fn sim_serve_speaks_the_protocol_to_our_client() {
 }
 
 #[test]
+fn sim_render_writes_every_camera_into_a_png() {
+    let dir = tempfile::tempdir().unwrap();
+    for (task, size, cameras) in [("reach", 224u32, 1u32), ("kitchen", 84, 2)] {
+        let out = dir.path().join(format!("{task}.png"));
+        ok(Command::new(env!("CARGO_BIN_EXE_fowm"))
+            .args([
+                "sim",
+                "render",
+                "--task",
+                task,
+                "--seed",
+                "3",
+                "--size",
+                &size.to_string(),
+                "--out",
+            ])
+            .arg(&out));
+        let png = std::fs::read(&out).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        let dim = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
+        assert_eq!(
+            (dim(16), dim(20)),
+            (size * cameras, size),
+            "{task}: cameras side by side"
+        );
+    }
+    let bad = run(Command::new(env!("CARGO_BIN_EXE_fowm"))
+        .args(["sim", "render", "--task", "push", "--out", "x.png"]));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("reach, pick and kitchen"));
+}
+
+#[test]
 fn sim_bench_runs_and_reports_each_figure() {
     // Behaviour only: the figures themselves are for people to read, not for a test to time.
     let out = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args([

@@ -42,8 +42,27 @@ pub enum SimCommand {
         #[arg(long, default_value_t = 0, requires = "task")]
         seed: u64,
     },
-    /// Measure the client against the simulated controller: round-trip latency per call, and the
-    /// servo streaming rate and jitter at 100 Hz (rendering figures arrive with the renderer).
+    /// Write what each camera of a task's start state sees, side by side, into one PNG.
+    Render {
+        /// reach, pick or kitchen.
+        #[arg(long)]
+        task: String,
+        /// The task's variant.
+        #[arg(long, default_value = "base")]
+        variant: String,
+        /// Seed of the start state.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Image size (square), pixels: 224 and 84 are the pipeline's sizes.
+        #[arg(long, default_value_t = 224)]
+        size: usize,
+        /// The PNG to write.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Measure rendering frames/s at 224 and 84 pixels on one core, the client's round-trip
+    /// latency per call against the simulated controller, and servo streaming rate and jitter at
+    /// 100 Hz.
     Bench {
         /// Round trips per call kind.
         #[arg(long, default_value_t = 2000)]

@@ -1,6 +1,7 @@
-//! `fowm sim bench`: what the client achieves against the simulated controller over loopback TCP
-//! on this machine — per-call round-trip latency, and the servo streaming rate and its jitter at a
-//! 100 Hz schedule. Not a test: people run it to see what their PC does.
+//! `fowm sim bench`: rendering frames/s on one core, and what the client achieves against the
+//! simulated controller over loopback TCP on this machine — per-call round-trip latency, and the
+//! servo streaming rate and its jitter at a 100 Hz schedule. Not a test: people run it to see what
+//! their PC does.
 
 use std::time::{Duration, Instant};
 
@@ -39,9 +40,44 @@ pub struct Streaming {
     pub overruns: usize,
 }
 
+/// Rendering speed at one image size, on the calling thread (one core).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderSpeed {
+    /// Image side, pixels.
+    pub size: usize,
+    /// Frames rendered.
+    pub frames: usize,
+    /// Frames per second.
+    pub fps: f64,
+}
+
+/// Renders the front camera of a pick scene with distractors (the busiest scene) `frames` times
+/// at `size`, moving the end-effector between frames so nothing is cached.
+pub fn render_speed(size: usize, frames: usize) -> RenderSpeed {
+    use crate::sim::render::{render, Camera};
+    let spec = crate::sim::task::TaskSpec::parse("pick", "distractor").expect("valid task");
+    let mut scene = spec.start(0);
+    let cam = Camera::front(size);
+    let start = Instant::now();
+    let mut checksum = 0u64;
+    for i in 0..frames.max(1) {
+        let ee = scene.ee;
+        scene.update([ee[0], ee[1], 250.0 + (i % 20) as f32], 850.0);
+        checksum = checksum.wrapping_add(render(&scene, &cam).rgb[0] as u64);
+    }
+    std::hint::black_box(checksum);
+    RenderSpeed {
+        size,
+        frames: frames.max(1),
+        fps: frames.max(1) as f64 / start.elapsed().as_secs_f64(),
+    }
+}
+
 /// All figures.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimBench {
+    /// Rendering at 224 and 84 pixels.
+    pub render: Vec<RenderSpeed>,
     /// Round trips per call.
     pub latency: Vec<Latency>,
     /// Servo streaming.
@@ -132,6 +168,10 @@ pub fn run(calls: usize, seconds: f64) -> Result<SimBench, XarmError> {
     let _ = c.emergency_stop();
     late.sort_by(f64::total_cmp);
     Ok(SimBench {
+        render: vec![
+            render_speed(224, calls.clamp(10, 500)),
+            render_speed(84, calls.clamp(10, 2000)),
+        ],
         latency,
         streaming: Streaming {
             target_hz: 100.0,

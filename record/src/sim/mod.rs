@@ -5,6 +5,7 @@ pub mod arm;
 pub mod bench;
 pub mod controller;
 pub mod fault;
+pub mod render;
 pub mod scene;
 pub mod task;
 
