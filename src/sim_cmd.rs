@@ -90,6 +90,26 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
         }
         SimCommand::Bench { calls, seconds } => {
             let b = fowm_record::sim::bench::run(calls, seconds)?;
+            if cli.json {
+                let s = &b.streaming;
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "render": b.render.iter().map(|r| serde_json::json!({
+                            "size": r.size, "frames": r.frames, "fps": r.fps,
+                        })).collect::<Vec<_>>(),
+                        "latency": b.latency.iter().map(|l| serde_json::json!({
+                            "call": l.call, "n": l.n, "p50_us": l.p50_us, "p99_us": l.p99_us,
+                        })).collect::<Vec<_>>(),
+                        "streaming": {
+                            "target_hz": s.target_hz, "achieved_hz": s.achieved_hz,
+                            "jitter_p50_ms": s.jitter_p50_ms, "jitter_p99_ms": s.jitter_p99_ms,
+                            "overruns": s.overruns,
+                        },
+                    })
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             for r in &b.render {
                 let target = if r.size >= 224 { 200 } else { 1000 };
                 println!(

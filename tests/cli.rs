@@ -196,6 +196,8 @@ fn sim_bench_runs_and_reports_each_figure() {
         "0.1",
     ]));
     for call in [
+        "render 224x224",
+        "render 84x84",
         "get_state",
         "get_position",
         "get_joint_angles",
@@ -203,6 +205,17 @@ fn sim_bench_runs_and_reports_each_figure() {
     ] {
         assert!(out.contains(call), "{call} missing:\n{out}");
     }
+    let j = json_of(Command::new(env!("CARGO_BIN_EXE_fowm")).args([
+        "sim",
+        "bench",
+        "--calls",
+        "5",
+        "--seconds",
+        "0.1",
+    ]));
+    assert_eq!(j["render"].as_array().unwrap().len(), 2);
+    assert_eq!(j["latency"].as_array().unwrap().len(), 3);
+    assert!(j["streaming"]["achieved_hz"].as_f64().unwrap() > 0.0);
 }
 
 #[test]
@@ -226,6 +239,8 @@ fn walk_through() {
         .map(|r| r["episodes"].as_u64().unwrap())
         .sum();
     assert_eq!(total, 40);
+    assert_eq!(stats[0]["group"], serde_json::json!({"task": "kitchen"}));
+    assert!(stats[0]["success_rate"].as_f64().is_some());
 
     // Curate: tag, then freeze base and diverse.
     let first = rows[0]["id"].as_str().unwrap().to_string();
