@@ -267,6 +267,14 @@ fn a_pick_driven_through_the_client_scores_in_the_scene() {
         Some(0.5),
         "grasped"
     );
+    let width = s
+        .with_scene(|_, scene| scene.objects[0].grip_width)
+        .unwrap();
+    let reported = c.gripper_position().unwrap();
+    assert!(
+        (reported as f32 - width * 10.0).abs() <= 1.0,
+        "the fingers stall on the prism: {reported}"
+    );
     go(&mut c, [grip[0], grip[1], grip[2] + 70.0]);
     assert_eq!(
         s.with_scene(|t, scene| t.reward(scene)),

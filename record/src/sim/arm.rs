@@ -116,6 +116,13 @@ impl Arm {
         self.gripper_position = pulses;
     }
 
+    /// Keeps the gripper from closing past `pulses`: the fingers stall on a held object.
+    pub fn stall_gripper_at(&mut self, pulses: f32) {
+        if self.gripper_position < pulses {
+            self.gripper_position = pulses;
+        }
+    }
+
     /// Sets the gripper error code (fault injection).
     pub fn set_gripper_error(&mut self, code: u8) {
         self.gripper_error = code;

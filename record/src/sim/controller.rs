@@ -103,6 +103,10 @@ impl World {
         if let Some((_, scene)) = &mut self.scene {
             let p = self.arm.pose();
             scene.update([p[0], p[1], p[2]], self.arm.gripper_position());
+            // What the gripper reports while holding is the object's width, as on the real one.
+            if scene.held.is_some() {
+                self.arm.stall_gripper_at(scene.opening / MM_PER_PULSE);
+            }
         }
     }
 }
