@@ -457,7 +457,7 @@ impl XArmClient {
         if r.status.cannot_move() {
             let state = self.state()?;
             return Err(XarmError::CannotMove {
-                register: register::name(m.command().encode(None).0),
+                register: register::name(r.register),
                 state,
             });
         }

@@ -333,14 +333,6 @@ impl Command {
             _ => return Ok(None),
         }))
     }
-
-    /// Whether the command moves the arm (and so must pass the safety envelope first).
-    pub fn is_motion(&self) -> bool {
-        matches!(
-            self,
-            Command::MoveLine { .. } | Command::MoveJoint { .. } | Command::ServoCartesian { .. }
-        )
-    }
 }
 
 #[cfg(test)]
