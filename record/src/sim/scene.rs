@@ -131,6 +131,10 @@ impl Scene {
                 if let Some(i) = self.graspable(before) {
                     self.held = Some(i);
                     self.opening = self.objects[i].grip_width;
+                    // Closing fingers centre the object between them, but do not slide it up
+                    // or down: it is held at the height it was grasped.
+                    let o = &mut self.objects[i];
+                    o.grip_offset[2] = (self.ee[2] - o.position[2]).clamp(5.0, o.height);
                 }
             }
         }
@@ -157,10 +161,8 @@ impl Scene {
     fn carry(&mut self, i: usize) {
         let o = &mut self.objects[i];
         let g = o.grip_offset;
-        // The grip point rides with the end-effector, at the height it was grasped.
-        let grip_z = g[2].clamp(5.0, o.height);
-        o.position = [self.ee[0] - g[0], self.ee[1] - g[1], self.ee[2] - grip_z];
-        o.grip_offset[2] = grip_z;
+        // The grip point rides with the end-effector.
+        o.position = [self.ee[0] - g[0], self.ee[1] - g[1], self.ee[2] - g[2]];
     }
 
     fn drop_object(&mut self, i: usize) {
@@ -233,6 +235,18 @@ mod tests {
         s.update([360.0, 10.0, 240.0], 850.0);
         assert_eq!(s.held, None);
         assert_eq!(s.lift(0), 0.0);
+    }
+
+    #[test]
+    fn an_object_is_held_at_the_height_it_was_grasped() {
+        let mut s = scene();
+        s.update([350.0, 0.0, 110.0], 850.0);
+        s.update([350.0, 0.0, 110.0], 0.0);
+        assert_eq!(s.held, Some(0));
+        s.update([350.0, 0.0, 110.0], 0.0);
+        assert_eq!(s.lift(0), 0.0, "grasping does not move it up or down");
+        s.update([350.0, 0.0, 190.0], 0.0);
+        assert!((s.lift(0) - 80.0).abs() < 1e-3, "{}", s.lift(0));
     }
 
     #[test]
