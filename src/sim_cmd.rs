@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use fowm_record::cli::{SimArgs, SimCommand};
+use fowm_record::detect::bench::{all_specs, score, Agreement, DetectorScore};
 use fowm_record::sim::render::{render, write_png, Camera};
 use fowm_record::sim::task::TaskSpec;
 use fowm_record::sim::{ControllerConfig, SimController};
@@ -88,8 +89,20 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        SimCommand::Bench { calls, seconds } => {
+        SimCommand::Bench {
+            calls,
+            seconds,
+            states,
+        } => {
             let b = fowm_record::sim::bench::run(calls, seconds)?;
+            let detectors: Vec<DetectorScore> = if states == 0 {
+                Vec::new()
+            } else {
+                all_specs()
+                    .into_iter()
+                    .map(|spec| score(spec, states, 1, 224))
+                    .collect()
+            };
             if cli.json {
                 let s = &b.streaming;
                 println!(
@@ -106,6 +119,15 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
                             "jitter_p50_ms": s.jitter_p50_ms, "jitter_p99_ms": s.jitter_p99_ms,
                             "overruns": s.overruns,
                         },
+                        "detectors": detectors.iter().map(|d| serde_json::json!({
+                            "task": d.spec.kind.to_string(),
+                            "variant": d.spec.variant.as_str(),
+                            "detector": d.detector,
+                            "states": d.states,
+                            "success": agreement_json(&d.success),
+                            "grasped": d.grasped.as_ref().map(agreement_json),
+                            "level_agreement": d.level_right as f64 / d.states as f64,
+                        })).collect::<Vec<_>>(),
                     })
                 );
                 return Ok(ExitCode::SUCCESS);
@@ -132,7 +154,54 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
                 "servo streaming: {:.1} Hz achieved of {:.0} Hz (target 100); lateness p50 {:.3} ms, p99 {:.3} ms (target p99 <= 2 ms); {} overrun(s)",
                 s.achieved_hz, s.target_hz, s.jitter_p50_ms, s.jitter_p99_ms, s.overruns
             );
+            if !detectors.is_empty() {
+                println!(
+                    "success detectors against the sim's ground truth, {states} random states per task and variant at 224x224 (target: precision and recall >= 0.95):"
+                );
+                let mut t = Table::new(&[
+                    "task",
+                    "variant",
+                    "detector",
+                    "successes",
+                    "precision",
+                    "recall",
+                    "grasp precision",
+                    "grasp recall",
+                    "level right",
+                ]);
+                for d in &detectors {
+                    let (gp, gr) = d.grasped.map_or(("-".into(), "-".into()), |g| {
+                        (
+                            format!("{:.3}", g.precision()),
+                            format!("{:.3}", g.recall()),
+                        )
+                    });
+                    t.row(vec![
+                        d.spec.kind.to_string(),
+                        d.spec.variant.as_str().to_string(),
+                        d.detector.clone(),
+                        d.success.positives().to_string(),
+                        format!("{:.3}", d.success.precision()),
+                        format!("{:.3}", d.success.recall()),
+                        gp,
+                        gr,
+                        format!("{:.1}%", 100.0 * d.level_right as f64 / d.states as f64),
+                    ]);
+                }
+                t.print();
+            }
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+fn agreement_json(a: &Agreement) -> serde_json::Value {
+    serde_json::json!({
+        "precision": a.precision(),
+        "recall": a.recall(),
+        "true_pos": a.true_pos,
+        "false_pos": a.false_pos,
+        "false_neg": a.false_neg,
+        "true_neg": a.true_neg,
+    })
 }

@@ -194,6 +194,8 @@ fn sim_bench_runs_and_reports_each_figure() {
         "5",
         "--seconds",
         "0.1",
+        "--states",
+        "20",
     ]));
     for call in [
         "render 224x224",
@@ -202,6 +204,10 @@ fn sim_bench_runs_and_reports_each_figure() {
         "get_position",
         "get_joint_angles",
         "servo streaming",
+        "success detectors",
+        "reach-object-over-target v1",
+        "pick-grasp-lift v1",
+        "kitchen-pot-in-sink v1",
     ] {
         assert!(out.contains(call), "{call} missing:\n{out}");
     }
@@ -212,7 +218,20 @@ fn sim_bench_runs_and_reports_each_figure() {
         "5",
         "--seconds",
         "0.1",
+        "--states",
+        "5",
     ]));
+    let detectors = j["detectors"].as_array().unwrap();
+    assert_eq!(detectors.len(), 8, "every task and variant");
+    for d in detectors {
+        assert_eq!(d["states"], 5);
+        let s = &d["success"];
+        let judged: u64 = ["true_pos", "false_pos", "false_neg", "true_neg"]
+            .iter()
+            .map(|k| s[k].as_u64().unwrap())
+            .sum();
+        assert_eq!(judged, 5, "{d}");
+    }
     assert_eq!(j["render"].as_array().unwrap().len(), 2);
     assert_eq!(j["latency"].as_array().unwrap().len(), 3);
     assert!(j["streaming"]["achieved_hz"].as_f64().unwrap() > 0.0);

@@ -61,8 +61,8 @@ pub enum SimCommand {
         out: std::path::PathBuf,
     },
     /// Measure rendering frames/s at 224 and 84 pixels on one core, the client's round-trip
-    /// latency per call against the simulated controller, and servo streaming rate and jitter at
-    /// 100 Hz.
+    /// latency per call against the simulated controller, servo streaming rate and jitter at
+    /// 100 Hz, and the success detectors' precision and recall against the sim's ground truth.
     Bench {
         /// Round trips per call kind.
         #[arg(long, default_value_t = 2000)]
@@ -70,5 +70,9 @@ pub enum SimCommand {
         /// Seconds of servo streaming.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Random states per task and variant on which the success detectors are scored
+        /// against the sim's ground truth (0 skips them).
+        #[arg(long, default_value_t = 500)]
+        states: usize,
     },
 }

@@ -4,9 +4,13 @@
 //! detectors, teleoperation inputs, scripted policies, the MCAP episode writer and crash recovery.
 //! Episodes it records are catalogued through `fowm-catalog`.
 //!
-//! So far it holds [`xarm`]'s wire protocol (frames, status, registers, codes, versions,
-//! reports); the client, the simulated controller, cameras, detectors and the recorder follow.
+//! So far: [`xarm`] (wire protocol, safety envelope, client), [`sim`] (the simulated controller,
+//! scenes, tasks, renderer), [`camera`] (frames, sources, calibration, crop; RealSense behind the
+//! feature), [`observation`] and [`detect`] (the success detectors). The recorder follows.
 
+pub mod camera;
 pub mod cli;
+pub mod detect;
+pub mod observation;
 pub mod sim;
 pub mod xarm;

@@ -1,5 +1,6 @@
-//! The simulated rig. So far: the simulated xArm controller, which speaks the real protocol on
-//! loopback so that the client that drives a real arm is the code under test.
+//! The simulated rig: the simulated xArm controller, which speaks the real protocol on loopback so
+//! that the client that drives a real arm is the code under test, the scene and tasks it acts in,
+//! and the renderer the sim cameras use.
 
 pub mod arm;
 pub mod bench;

@@ -3,6 +3,7 @@
 //! viewpoints: a third-person front camera, and a top view for kitchen. Deterministic: the same
 //! scene gives the same bytes.
 
+use crate::camera::calibration::{CameraModel, CameraPose, Intrinsics};
 use crate::sim::scene::{Object, Rgb, Scene, Shape, TABLE_Z};
 
 /// One camera: where it is, where it looks, its field of view and image size.
@@ -48,6 +49,30 @@ impl Camera {
             fov_deg: 38.0,
             width: size,
             height: size,
+        }
+    }
+
+    /// Its calibration: the intrinsics and pose the renderer uses, exactly.
+    pub fn model(&self) -> CameraModel {
+        let f = norm(sub(self.look_at, self.eye));
+        let right = norm(cross(f, self.up));
+        let up = cross(right, f);
+        let focal = (self.height as f32 / 2.0) / (self.fov_deg.to_radians() / 2.0).tan();
+        CameraModel {
+            intrinsics: Intrinsics {
+                fx: focal,
+                fy: focal,
+                ppx: self.width as f32 / 2.0,
+                ppy: self.height as f32 / 2.0,
+                width: self.width,
+                height: self.height,
+            },
+            pose: CameraPose {
+                eye: self.eye,
+                right,
+                down: up.map(|v| -v),
+                forward: f,
+            },
         }
     }
 
@@ -119,8 +144,25 @@ fn norm(a: V3) -> V3 {
     [a[0] / l, a[1] / l, a[2] / l]
 }
 
+/// Depth along the optical axis, millimetres, as a RealSense Z16 stream gives it (0 = nothing
+/// there, the background).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DepthImage {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// `width * height` values, row-major.
+    pub mm: Vec<u16>,
+}
+
 /// Renders `scene` from `cam`.
 pub fn render(scene: &Scene, cam: &Camera) -> Image {
+    render_rgbd(scene, cam).0
+}
+
+/// Renders `scene` from `cam`, with the depth of every pixel (rounded to whole millimetres).
+pub fn render_rgbd(scene: &Scene, cam: &Camera) -> (Image, DepthImage) {
     let mut r = Raster::new(cam);
     // Table, with a hole where the sink is.
     let (x0, x1, y0, y1) = (0.0, 900.0, -450.0, 450.0);
@@ -168,7 +210,23 @@ pub fn render(scene: &Scene, cam: &Camera) -> Image {
         METAL,
     );
     r.prism([ex, ey, ez + 70.0], 30.0, 230.0, 12, [200, 200, 205]);
-    r.image
+    let mm = r
+        .depth
+        .iter()
+        .map(|&z| {
+            if z.is_finite() {
+                z.round().clamp(1.0, u16::MAX as f32) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    let depth = DepthImage {
+        width: r.image.width,
+        height: r.image.height,
+        mm,
+    };
+    (r.image, depth)
 }
 
 struct Raster {

@@ -27,7 +27,10 @@ pub const AREA_Y: (f32, f32) = (-130.0, 130.0);
 /// Number of fixed evaluation starts per task (the paper evaluates 18 episodes).
 pub const EVAL_STARTS: usize = 18;
 
-const GREY: Rgb = [120, 120, 130];
+/// The pot: a slate blue-grey.
+const POT: Rgb = [95, 112, 140];
+/// The teapot: a similar blue-grey with a touch of violet (the paper's "similar colour").
+const TEAPOT: Rgb = [125, 105, 140];
 const YELLOW: Rgb = [220, 190, 40];
 
 /// A task name or variant that does not exist.
@@ -315,7 +318,7 @@ impl TaskSpec {
                     spot[0].clamp(AREA_X.0, AREA_X.1),
                     spot[1].clamp(AREA_Y.0, AREA_Y.1),
                 ];
-                objects.push(placed(pot("pot", Shape::Pot, GREY), spot));
+                objects.push(placed(pot("pot", Shape::Pot, POT), spot));
                 ee_z = 250.0;
                 if self.variant == Variant::Distractor {
                     let p = loop {
@@ -325,7 +328,7 @@ impl TaskSpec {
                             break p;
                         }
                     };
-                    objects.push(placed(pot("teapot", Shape::Teapot, [130, 122, 138]), p));
+                    objects.push(placed(pot("teapot", Shape::Teapot, TEAPOT), p));
                 }
             }
         }
