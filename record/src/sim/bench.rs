@@ -3,7 +3,7 @@
 //! servo streaming rate and its jitter at a 100 Hz schedule. Not a test: people run it to see what
 //! their PC does.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use fowm_schemas::{MillimetresPerSecond, MillimetresPerSecond2};
 
@@ -11,6 +11,7 @@ use crate::sim::arm::START_POSE;
 use crate::sim::{ControllerConfig, SimController};
 use crate::xarm::client::{ClientConfig, XArmClient, XarmError};
 use crate::xarm::envelope::{Envelope, EnvelopeConfig};
+use crate::xarm::pacer::Pacer;
 
 /// Latency figures of one call, microseconds.
 #[derive(Debug, Clone, PartialEq)]
@@ -131,23 +132,17 @@ pub fn run(calls: usize, seconds: f64) -> Result<SimBench, XarmError> {
     time("get_joint_angles", &mut c, &|c| c.joint_angles().map(drop))?;
 
     c.bring_up(1)?;
-    let period = Duration::from_secs_f64(0.01);
     let start = Instant::now();
     let steps = (seconds * 100.0).round().max(1.0) as usize;
     let mut late = Vec::with_capacity(steps);
     let mut overruns = 0;
+    let mut pacer = Pacer::new(100.0);
     for i in 0..steps {
-        let slot = start + period * i as u32;
-        let now = Instant::now();
-        if now < slot {
-            std::thread::sleep(slot - now);
-        }
-        let began = Instant::now();
-        let lateness = began.duration_since(slot).as_secs_f64() * 1e3;
-        if lateness > 10.0 {
+        let slot = pacer.wait();
+        if slot.overrun {
             overruns += 1;
         }
-        late.push(lateness);
+        late.push(slot.late_ms);
         // A small circle around the start pose, as a teleoperator's stream might be.
         let a = i as f32 * 0.05;
         let target = [

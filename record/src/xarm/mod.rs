@@ -11,6 +11,7 @@ pub mod envelope;
 pub mod error;
 pub mod frame;
 pub mod gripper;
+pub mod pacer;
 pub mod register;
 pub mod report;
 pub mod robustness;
