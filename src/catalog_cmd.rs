@@ -197,6 +197,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                 t.print();
             }
         }
+        CatalogCommand::Rebuild { replace } => rebuild(cli, &home, *replace)?,
         CatalogCommand::Verify => {
             let cat = open()?;
             let report = cat.verify(&mut |done, total| {
@@ -574,4 +575,93 @@ fn duration(s: f64) -> String {
     } else {
         format!("{s:.1} s")
     }
+}
+
+/// `fowm catalog rebuild`: every non-hidden `.mcap` file under the episodes folder, read through,
+/// its last episode metadata record catalogued with the file's real path and hash.
+fn rebuild(cli: &Cli, home: &Home, replace: bool) -> anyhow::Result<()> {
+    let db = home.catalog_path().to_path_buf();
+    if db.exists() {
+        if !replace {
+            anyhow::bail!(
+                "{} exists; pass --replace to rebuild it (the old one is kept as a .bak file)",
+                db.display()
+            );
+        }
+        let stamp = fowm_schemas::Timestamp::now()
+            .to_string()
+            .replace([':', '.'], "");
+        let bak = db.with_extension(format!("sqlite.bak-{stamp}"));
+        for suffix in ["", "-wal", "-shm"] {
+            let from = PathBuf::from(format!("{}{suffix}", db.display()));
+            if from.exists() {
+                let to = PathBuf::from(format!("{}{suffix}", bak.display()));
+                std::fs::rename(&from, &to)
+                    .with_context(|| format!("moving {} aside", from.display()))?;
+            }
+        }
+        eprintln!("kept the old catalog as {}", bak.display());
+    }
+    let mut cat = Catalog::create(home)?;
+    let mut files = Vec::new();
+    collect_mcap(&home.episodes_dir(), &mut files)?;
+    files.sort();
+    let mut items = Vec::new();
+    let mut skipped = Vec::new();
+    for f in &files {
+        match fowm_record::episode::reader::read(f) {
+            Ok(s) => match s.meta {
+                Some(mut meta) => {
+                    meta.file = f.to_string_lossy().into_owned();
+                    // The hash is recomputed from the bytes on disk.
+                    meta.content_hash = None;
+                    items.push(IngestItem {
+                        origin: f.display().to_string(),
+                        meta,
+                    });
+                }
+                None => skipped.push((f.clone(), "no episode metadata record".to_string())),
+            },
+            Err(e) => skipped.push((f.clone(), e.to_string())),
+        }
+    }
+    let report = cat.add(items, &IngestOptions::default())?;
+    if cli.json {
+        json(&serde_json::json!({
+            "files": files.len(),
+            "catalogued": report.ids.len(),
+            "skipped": skipped.iter().map(|(f, why)| serde_json::json!({"file": f, "why": why})).collect::<Vec<_>>(),
+        }))?;
+    } else {
+        for (f, why) in &skipped {
+            println!("skipped   {}  ({why})", f.display());
+        }
+        println!(
+            "rebuilt {} from {} episode file(s): {} catalogued, {} skipped",
+            db.display(),
+            files.len(),
+            report.ids.len(),
+            skipped.len()
+        );
+    }
+    Ok(())
+}
+
+fn collect_mcap(dir: &Path, out: &mut Vec<PathBuf>) -> anyhow::Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for e in entries {
+        let e = e.with_context(|| format!("reading {}", dir.display()))?;
+        let p = e.path();
+        if e.file_name().to_string_lossy().starts_with('.') {
+            continue;
+        }
+        if p.is_dir() {
+            collect_mcap(&p, out)?;
+        } else if p.extension().is_some_and(|x| x == "mcap") {
+            out.push(p);
+        }
+    }
+    Ok(())
 }

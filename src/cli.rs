@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 use fowm_catalog::cli::CatalogArgs;
 use fowm_catalog::Home;
 use fowm_learn::cli::LearnArgs;
-use fowm_record::cli::SimArgs;
+use fowm_record::cli::{RecordArgs, SimArgs};
 
 use crate::episode_cmd::EpisodeArgs;
 
@@ -52,7 +52,7 @@ pub enum Command {
     /// The simulated xArm rig: a controller speaking the real protocol, scenes, rendered cameras.
     Sim(SimArgs),
     /// Record teleoperation, policy and exploration episodes into MCAP files and the catalog.
-    Record,
+    Record(RecordArgs),
     /// Look at episode files; print the episode metadata JSON Schema.
     Episode(EpisodeArgs),
     /// Curate episodes: add, list, query, tag, subsets, stats, verify.
@@ -68,7 +68,7 @@ impl Command {
     pub fn name(&self) -> &'static str {
         match self {
             Command::Sim(_) => "sim",
-            Command::Record => "record",
+            Command::Record(_) => "record",
             Command::Episode(_) => "episode",
             Command::Catalog(_) => "catalog",
             Command::Convert => "convert",

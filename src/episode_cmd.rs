@@ -1,10 +1,14 @@
 //! `fowm episode ...`
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::{Args, Subcommand};
+use fowm_catalog::Catalog;
 
 use crate::cli::Cli;
+use crate::output::Table;
 
 /// `fowm episode ...`
 #[derive(Debug, Args)]
@@ -20,14 +24,118 @@ pub enum EpisodeCommand {
     /// Print the JSON Schema of episode metadata (the record in every episode file and the input
     /// of `fowm catalog add`).
     Schema,
+    /// What an episode file holds: channels and message counts, duration, drops, and the
+    /// reward/success timeline. Takes a file path or a catalogued id (or unique id prefix).
+    Show {
+        /// Episode id (or prefix) in the catalog, or a path to an episode file.
+        episode: String,
+    },
 }
 
-pub fn run(_cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
-    match args.command {
+pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
+    match &args.command {
         EpisodeCommand::Schema => {
             let schema = fowm_schemas::episode_metadata_schema();
             println!("{}", serde_json::to_string_pretty(&schema)?);
         }
+        EpisodeCommand::Show { episode } => show(cli, episode)?,
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The file an argument names: a path that exists, else a catalogued id.
+pub fn episode_file(cli: &Cli, arg: &str) -> anyhow::Result<PathBuf> {
+    let p = Path::new(arg);
+    if p.is_file() {
+        return Ok(p.to_path_buf());
+    }
+    let home = cli.home();
+    let cat = Catalog::open(&home).with_context(|| {
+        format!("{arg} is not a file, and looking it up as an episode id needs the catalog")
+    })?;
+    let rec = cat.get(arg)?;
+    Ok(cat.resolve_path(&rec.meta.file))
+}
+
+fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
+    let path = episode_file(cli, arg)?;
+    let s = fowm_record::episode::reader::read(&path)?;
+    if cli.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    println!("file      {}", path.display());
+    match &s.meta {
+        Some(m) => {
+            println!(
+                "episode   {}  {} {}  source {}  status {}",
+                m.id.as_ref().map(|i| i.to_string()).unwrap_or_default(),
+                m.task,
+                m.variant,
+                m.source,
+                m.status
+            );
+            println!(
+                "result    success {}  return {}  {} steps at {} Hz  policy {}",
+                m.success.map_or("-".into(), |b| b.to_string()),
+                m.return_.map_or("-".into(), |r| format!("{r:.2}")),
+                m.length,
+                m.fps,
+                m.policy.clone().unwrap_or_default()
+            );
+            let extra = |k: &str| m.extra.get(k).map(|v| v.to_string()).unwrap_or("-".into());
+            println!(
+                "counters  camera drops {}  control overruns {}  envelope clamps {}",
+                extra("camera_drops"),
+                extra("control_overruns"),
+                extra("envelope_clamps")
+            );
+            if let Some(why) = m.extra.get("abort_reason") {
+                println!("aborted   {why}");
+            }
+            if let Some(r) = m.extra.get("recovery") {
+                println!("recovered {r}");
+            }
+        }
+        None => println!("episode   (no metadata record)"),
+    }
+    println!(
+        "file      {} messages over {:.2} s; {}",
+        s.messages,
+        s.duration_s(),
+        if s.complete {
+            "finished".to_string()
+        } else {
+            format!(
+                "not finished ({})",
+                s.stopped.clone().unwrap_or("no footer".into())
+            )
+        }
+    );
+    let mut t = Table::new(&["channel", "schema", "encoding", "messages"]);
+    for c in &s.channels {
+        t.row(vec![
+            c.topic.clone(),
+            c.schema.clone(),
+            c.encoding.clone(),
+            c.messages.to_string(),
+        ]);
+    }
+    t.print();
+    // One character per observation: . nothing, - grasped (0.5), # success level.
+    let line: String = s
+        .detections
+        .iter()
+        .map(|d| {
+            if d.success {
+                '#'
+            } else if d.reward > 0.0 {
+                '-'
+            } else {
+                '.'
+            }
+        })
+        .collect();
+    println!("reward    {line}  (. 0, - partial, # success; one per step)");
+    Ok(())
 }

@@ -6,6 +6,7 @@ mod cli;
 mod episode_cmd;
 mod learn_cmd;
 mod output;
+mod record_cmd;
 mod sim_cmd;
 
 use std::process::ExitCode;
@@ -21,7 +22,8 @@ fn main() -> ExitCode {
         Command::Episode(args) => episode_cmd::run(&cli, args),
         Command::Learn(args) => learn_cmd::run(&cli, args),
         Command::Sim(args) => sim_cmd::run(&cli, args),
-        Command::Record | Command::Convert => {
+        Command::Record(args) => record_cmd::run(&cli, args),
+        Command::Convert => {
             let name = cli.command.name();
             eprintln!(
                 "fowm {name}: this build has no `{name}` subcommands yet; see `fowm {name} --help` \

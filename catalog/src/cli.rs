@@ -93,6 +93,14 @@ pub enum CatalogCommand {
     /// Check that every row's file exists with its recorded hash and list orphan files; exit
     /// status 0 only when all is well.
     Verify,
+    /// Re-create the catalog from the episode files' metadata records (the files are the source
+    /// of truth). An existing catalog is kept as CATALOG.bak-TIME when --replace is given, and
+    /// left alone otherwise.
+    Rebuild {
+        /// Replace an existing catalog (it is renamed, not deleted).
+        #[arg(long)]
+        replace: bool,
+    },
     /// Run one read-only SQL statement against the catalog.
     Sql {
         /// The statement, e.g. "SELECT task, count(*) FROM episodes GROUP BY task".

@@ -76,3 +76,78 @@ pub enum SimCommand {
         states: usize,
     },
 }
+
+/// `fowm record ...`
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// What to record.
+    #[command(subcommand)]
+    pub command: RecordCommand,
+}
+
+/// Where and what to record, shared by the recording subcommands.
+#[derive(Debug, Clone, Args)]
+pub struct RigArgs {
+    /// The rig: `sim` (the simulated controller in-process, driven over TCP by the same client
+    /// as a real arm, with rendered cameras).
+    #[arg(long, default_value = "sim")]
+    pub rig: String,
+    /// reach, pick or kitchen.
+    #[arg(long)]
+    pub task: String,
+    /// The task's variant.
+    #[arg(long, default_value = "base")]
+    pub variant: String,
+    /// Episodes to record.
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u64,
+    /// Seed of the first episode's start state (and policy noise); episode i uses seed + i.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Start at the task's fixed evaluation positions (in turn) instead of seeded ones.
+    #[arg(long)]
+    pub eval: bool,
+    /// Control steps before the time limit (default: the task's).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Keep going after the detector reports success (until the time limit).
+    #[arg(long)]
+    pub no_end_on_success: bool,
+    /// Who operates the rig.
+    #[arg(long)]
+    pub operator: Option<String>,
+    /// Sim only: simulated seconds per wall second (faster than real time for bulk recording).
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// Camera image side, pixels.
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+}
+
+/// The record subcommands.
+#[derive(Debug, Subcommand)]
+pub enum RecordCommand {
+    /// Run a policy: `scripted[:noise=N]` (a noisy expert for the sim tasks; the default noise
+    /// gives about 50 % success) or `explore`.
+    Policy {
+        /// Rig and episodes.
+        #[command(flatten)]
+        rig: RigArgs,
+        /// The policy.
+        #[arg(long, default_value = "scripted")]
+        policy: String,
+        /// The source recorded in the metadata: bc, rl or scripted.
+        #[arg(long, default_value = "bc")]
+        source: String,
+    },
+    /// Scripted exploration: smooth random motion with pushes into the workspace boundary (the
+    /// paper's "diverse" trajectories).
+    Explore {
+        /// Rig and episodes.
+        #[command(flatten)]
+        rig: RigArgs,
+    },
+    /// Salvage the episodes a crashed recorder left `recording` (also done whenever a recorder
+    /// starts).
+    Recover,
+}

@@ -11,6 +11,10 @@
 pub mod camera;
 pub mod cli;
 pub mod detect;
+pub mod episode;
 pub mod observation;
+pub mod policy;
+pub mod recorder;
+pub mod rig;
 pub mod sim;
 pub mod xarm;

@@ -2,7 +2,7 @@
 //! with their calibration. Detectors, policies and the recorder all read this one type, so the
 //! sim rig and the real rig cannot drift apart.
 
-use fowm_schemas::Millimetres;
+use fowm_schemas::{Millimetres, Radians};
 
 use crate::camera::calibration::CameraModel;
 use crate::camera::frame::{Frame, FrameSet, StreamKind};
@@ -14,6 +14,8 @@ use crate::sim::scene::{Scene, MM_PER_PULSE};
 pub struct Proprio {
     /// End-effector (tool centre point) position in the base frame.
     pub ee: [Millimetres; 3],
+    /// End-effector orientation: roll, pitch, yaw.
+    pub rpy: [Radians; 3],
     /// Gripper opening as the gripper reports it (fingers stop at the width of what they hold).
     pub gripper_opening: Millimetres,
     /// The opening last commanded.
@@ -24,6 +26,29 @@ impl Proprio {
     /// The end-effector position as plain millimetres.
     pub fn ee_mm(&self) -> [f32; 3] {
         self.ee.map(|m| m.get())
+    }
+
+    /// Whether the fingers stopped short of where they were sent while closing: they are on
+    /// something (the paper's "gripper stuck" flag).
+    pub fn gripper_stuck(&self) -> bool {
+        self.gripper_command.get() < self.gripper_opening.get() - 2.0
+    }
+
+    /// The paper's 8-dimensional proprioceptive state: position (mm), orientation (rad), opening
+    /// (mm), and 1 when the gripper is stuck on something, else 0.
+    pub fn vector(&self) -> [f32; 8] {
+        let [x, y, z] = self.ee_mm();
+        let [r, p, w] = self.rpy.map(|a| a.get());
+        [
+            x,
+            y,
+            z,
+            r,
+            p,
+            w,
+            self.gripper_opening.get(),
+            if self.gripper_stuck() { 1.0 } else { 0.0 },
+        ]
     }
 }
 
@@ -47,6 +72,9 @@ pub struct Observation {
     pub proprio: Proprio,
     /// One view per camera, in the task's camera order.
     pub views: Vec<CameraView>,
+    /// The sim's ground truth, for scripted experts only: never recorded as an observation,
+    /// never seen by detectors or learners, and absent on a real rig.
+    pub truth: Option<Scene>,
 }
 
 impl Observation {
@@ -67,7 +95,11 @@ impl Observation {
                 });
             }
         }
-        Observation { proprio, views }
+        Observation {
+            proprio,
+            views,
+            truth: None,
+        }
     }
 
     /// The view of camera `name`.
@@ -90,6 +122,12 @@ impl Observation {
             .collect();
         let proprio = Proprio {
             ee: scene.ee.map(Millimetres),
+            rpy: [
+                crate::sim::arm::START_POSE[3],
+                crate::sim::arm::START_POSE[4],
+                crate::sim::arm::START_POSE[5],
+            ]
+            .map(Radians),
             gripper_opening: Millimetres(scene.opening),
             gripper_command: Millimetres(gripper_command_pulses * MM_PER_PULSE),
         };

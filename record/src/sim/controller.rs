@@ -39,6 +39,9 @@ pub struct ControllerConfig {
     pub version: FirmwareVersion,
     /// The task whose scene the arm acts in, and the seed of its start state.
     pub task: Option<(TaskSpec, u64)>,
+    /// Simulated seconds per wall-clock second (1 = real time). Faster-than-real-time runs let
+    /// tests and demos record many episodes quickly; report streams keep their wall-clock rates.
+    pub time_scale: f32,
 }
 
 impl ControllerConfig {
@@ -53,6 +56,7 @@ impl ControllerConfig {
             real_hz: 100.0,
             version: FirmwareVersion::parse(XARM7_VERSION.as_bytes()).expect("valid"),
             task: None,
+            time_scale: 1.0,
         }
     }
 
@@ -73,31 +77,37 @@ struct World {
     arm: Arm,
     scene: Option<(TaskSpec, Scene)>,
     clock: Instant,
+    time_scale: f32,
 }
 
 impl World {
     fn new(cfg: &ControllerConfig) -> Self {
-        let mut arm = Arm::new(cfg.version.clone());
-        let scene = cfg.task.map(|(spec, seed)| {
-            let scene = spec.start(seed);
-            let [x, y, z] = scene.ee;
-            arm.place(
-                [x, y, z, START_POSE[3], START_POSE[4], START_POSE[5]],
-                scene.opening / MM_PER_PULSE,
-            );
-            (spec, scene)
-        });
-        World {
-            arm,
-            scene,
+        let mut w = World {
+            arm: Arm::new(cfg.version.clone()),
+            scene: None,
             clock: Instant::now(),
+            time_scale: cfg.time_scale.max(0.01),
+        };
+        if let Some((spec, seed)) = cfg.task {
+            w.set_scene(spec, spec.start(seed));
         }
+        w
+    }
+
+    /// Replaces the scene and puts the arm where the scene has the end-effector.
+    fn set_scene(&mut self, spec: TaskSpec, scene: Scene) {
+        let [x, y, z] = scene.ee;
+        self.arm.place(
+            [x, y, z, START_POSE[3], START_POSE[4], START_POSE[5]],
+            scene.opening / MM_PER_PULSE,
+        );
+        self.scene = Some((spec, scene));
     }
 
     /// Brings the arm and the scene up to now.
     fn advance(&mut self) {
         let now = Instant::now();
-        let dt = now.duration_since(self.clock).as_secs_f32();
+        let dt = now.duration_since(self.clock).as_secs_f32() * self.time_scale;
         self.clock = now;
         self.arm.advance(dt);
         if let Some((_, scene)) = &mut self.scene {
@@ -113,7 +123,7 @@ impl World {
 
 struct Shared {
     world: Mutex<World>,
-    faults: Faults,
+    faults: Arc<Faults>,
     stop: AtomicBool,
 }
 
@@ -146,7 +156,7 @@ impl SimController {
     pub fn start(cfg: ControllerConfig) -> std::io::Result<Self> {
         let shared = Arc::new(Shared {
             world: Mutex::new(World::new(&cfg)),
-            faults: Faults::default(),
+            faults: Arc::new(Faults::default()),
             stop: AtomicBool::new(false),
         });
         let mut threads = Vec::new();
@@ -199,6 +209,11 @@ impl SimController {
         &self.shared.faults
     }
 
+    /// The fault switches, to flip from another thread while the rig is busy.
+    pub fn faults_handle(&self) -> Arc<Faults> {
+        self.shared.faults.clone()
+    }
+
     /// Looks at (or changes) the simulated arm, with time brought up to now.
     pub fn with_arm<R>(&self, f: impl FnOnce(&mut Arm) -> R) -> R {
         self.shared.with_arm(f)
@@ -208,6 +223,26 @@ impl SimController {
     pub fn with_scene<R>(&self, f: impl FnOnce(&TaskSpec, &Scene) -> R) -> Option<R> {
         self.shared
             .world(|w| w.scene.as_ref().map(|(spec, scene)| f(spec, scene)))
+    }
+
+    /// Starts a new episode's scene: the objects as in `scene`, the arm placed at its
+    /// end-effector with the gripper at its opening (as a person resetting the rig would).
+    pub fn reset_scene(&self, spec: TaskSpec, scene: Scene) {
+        self.shared.world(|w| w.set_scene(spec, scene));
+    }
+
+    /// A feed of the current scene for the sim cameras: a copy of the ground truth each call,
+    /// `None` once the controller has stopped or when it has no task.
+    pub fn scene_feed(&self) -> crate::camera::sim::SceneFeed {
+        let shared = self.shared.clone();
+        Box::new(move || {
+            if shared.stop.load(Ordering::SeqCst)
+                || shared.faults.cameras_dead.load(Ordering::SeqCst)
+            {
+                return None;
+            }
+            shared.world(|w| w.scene.as_ref().map(|(_, s)| s.clone()))
+        })
     }
 
     /// Stops serving and waits for the threads.

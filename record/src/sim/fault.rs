@@ -18,6 +18,8 @@ pub struct Faults {
     pub error_on_motion: AtomicU8,
     /// Report this gripper error code (0 = none).
     pub gripper_error: AtomicU8,
+    /// The sim cameras stop delivering (as an unplugged camera does).
+    pub cameras_dead: AtomicBool,
 }
 
 impl Faults {
@@ -37,5 +39,6 @@ impl Faults {
         self.reply_delay_ms.store(0, Ordering::SeqCst);
         self.error_on_motion.store(0, Ordering::SeqCst);
         self.gripper_error.store(0, Ordering::SeqCst);
+        self.cameras_dead.store(false, Ordering::SeqCst);
     }
 }

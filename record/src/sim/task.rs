@@ -153,6 +153,16 @@ impl TaskSpec {
         }
     }
 
+    /// Control steps an episode may take before its time limit: room for the scripted expert
+    /// about twice over.
+    pub fn episode_steps(&self) -> u64 {
+        match self.kind {
+            TaskKind::Reach => 15,
+            TaskKind::Pick => 40,
+            TaskKind::Kitchen => 50,
+        }
+    }
+
     /// Camera names: a front (third-person) camera, plus a top view for kitchen.
     pub fn cameras(&self) -> &'static [&'static str] {
         match self.kind {

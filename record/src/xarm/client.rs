@@ -144,8 +144,15 @@ impl ClientConfig {
 /// The latest real-time report and when it arrived.
 type Latest = Arc<Mutex<Option<(RealReport, Instant)>>>;
 
+/// A report and its host arrival time, ns since the Unix epoch.
+pub type TimedReport = (RealReport, u64);
+
+/// Report subscribers; each gets every report while its queue has room.
+type Subscribers = Arc<Mutex<Vec<std::sync::mpsc::SyncSender<TimedReport>>>>;
+
 struct ReportReader {
     latest: Latest,
+    subscribers: Subscribers,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -248,6 +255,22 @@ impl XArmClient {
         let r = self.reports.as_ref()?;
         let g = r.latest.lock().unwrap_or_else(|p| p.into_inner());
         g.map(|(rep, at)| (rep, at.elapsed()))
+    }
+
+    /// Every real-time report from now on, with its arrival time, on a queue of `capacity`
+    /// (reports that find it full are dropped, so a slow reader never stalls the client);
+    /// `None` when reports are not being read.
+    pub fn subscribe_reports(
+        &self,
+        capacity: usize,
+    ) -> Option<std::sync::mpsc::Receiver<TimedReport>> {
+        let r = self.reports.as_ref()?;
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity.max(1));
+        r.subscribers
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(tx);
+        Some(rx)
     }
 
     /// Sends one command and waits for its reply. Private: motion reaches it only from
@@ -612,8 +635,9 @@ fn resolve(host: &str, port: u16) -> Result<SocketAddr, XarmError> {
 /// after a drop, so a lost report socket does not take the command connection with it.
 fn start_reports(addr: SocketAddr) -> ReportReader {
     let latest: Latest = Arc::new(Mutex::new(None));
+    let subscribers: Subscribers = Arc::new(Mutex::new(Vec::new()));
     let stop = Arc::new(AtomicBool::new(false));
-    let (l, s) = (latest.clone(), stop.clone());
+    let (l, s, subs) = (latest.clone(), stop.clone(), subscribers.clone());
     let thread = std::thread::spawn(move || {
         while !s.load(Ordering::SeqCst) {
             let Ok(mut stream) = TcpStream::connect_timeout(&addr, Duration::from_millis(500))
@@ -639,6 +663,17 @@ fn start_reports(addr: SocketAddr) -> ReportReader {
                             if let Ok(r) = RealReport::parse(frame) {
                                 *l.lock().unwrap_or_else(|p| p.into_inner()) =
                                     Some((r, Instant::now()));
+                                let at = std::time::SystemTime::now()
+                                    .duration_since(std::time::UNIX_EPOCH)
+                                    .map_or(0, |d| d.as_nanos() as u64);
+                                let mut subs = subs.lock().unwrap_or_else(|p| p.into_inner());
+                                // A subscriber that went away is forgotten; a full one skips.
+                                subs.retain(|tx| {
+                                    !matches!(
+                                        tx.try_send((r, at)),
+                                        Err(std::sync::mpsc::TrySendError::Disconnected(_))
+                                    )
+                                });
                             }
                             buf.drain(..used);
                         }
@@ -651,6 +686,7 @@ fn start_reports(addr: SocketAddr) -> ReportReader {
     });
     ReportReader {
         latest,
+        subscribers,
         stop,
         thread: Some(thread),
     }

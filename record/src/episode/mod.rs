@@ -1,0 +1,73 @@
+//! Episode files: one MCAP file per episode (shared/DESIGN.md). Cameras as
+//! `foxglove.CompressedImage` (JPEG, protobuf) with a latched `foxglove.CameraCalibration`; robot
+//! state at the report rate, actions, proprioception and detections at the control rate, and
+//! episode events, each a JSON channel with a JSON Schema; the episode metadata in an MCAP
+//! Metadata record named `episode` (written at the start and again at the end: readers take the
+//! last); the task configuration as an attachment. zstd chunks are closed at least once a second,
+//! so a crash loses at most the last second. `log_time` is one host clock (ns since the Unix
+//! epoch) for every channel; device time goes in `publish_time` and in the messages.
+
+pub mod reader;
+pub mod recover;
+pub mod schema;
+pub mod writer;
+
+pub use reader::{EpisodeSummary, MessageCount};
+pub use recover::{recover_file, RecoveryReport};
+pub use writer::EpisodeWriter;
+
+/// The name of the MCAP Metadata record holding the episode metadata.
+pub const META_RECORD: &str = "episode";
+/// The key in that record whose value is the metadata as JSON.
+pub const META_KEY: &str = "meta_json";
+
+/// What can go wrong with an episode file.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    /// Reading or writing the file failed (a full disk shows up here).
+    #[error("episode file {path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The MCAP layer failed.
+    #[error("episode file {path}: {source}")]
+    Mcap {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        source: mcap::McapError,
+    },
+    /// The file holds no usable episode metadata record.
+    #[error("episode file {path} has no episode metadata record ({why})")]
+    NoMetadata {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is missing.
+        why: String,
+    },
+    /// Encoding a camera frame failed.
+    #[error("episode file {path}: encoding a frame of camera {camera}: {why}")]
+    Encode {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The camera.
+        camera: String,
+        /// Why.
+        why: String,
+    },
+}
+
+/// Nanoseconds since the Unix epoch, now.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// `{sec, nsec}` of a time in ns, as Foxglove's JSON schemas have it.
+pub fn json_time(ns: u64) -> serde_json::Value {
+    serde_json::json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
+}

@@ -1,0 +1,224 @@
+//! The message schemas of an episode file: Foxglove's `CompressedImage` and `CameraCalibration`
+//! as protobuf (with the FileDescriptorSet Foxglove needs embedded, names exactly as it expects),
+//! and JSON Schemas for the robot and episode channels.
+
+use prost::Message;
+use prost_types::field_descriptor_proto::{Label, Type};
+use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
+
+/// `foxglove.CompressedImage`.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct CompressedImage {
+    /// Capture time.
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<prost_types::Timestamp>,
+    /// The encoded image.
+    #[prost(bytes = "vec", tag = "2")]
+    pub data: Vec<u8>,
+    /// `jpeg`, `png`, ...
+    #[prost(string, tag = "3")]
+    pub format: String,
+    /// The camera's frame.
+    #[prost(string, tag = "4")]
+    pub frame_id: String,
+}
+
+/// `foxglove.CameraCalibration`.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct CameraCalibration {
+    /// When this calibration took effect.
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<prost_types::Timestamp>,
+    /// Image width.
+    #[prost(fixed32, tag = "2")]
+    pub width: u32,
+    /// Image height.
+    #[prost(fixed32, tag = "3")]
+    pub height: u32,
+    /// `plumb_bob` etc.
+    #[prost(string, tag = "4")]
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    #[prost(double, repeated, tag = "5")]
+    pub d: Vec<f64>,
+    /// Intrinsic matrix, row-major 3×3.
+    #[prost(double, repeated, tag = "6")]
+    pub k: Vec<f64>,
+    /// Rectification, row-major 3×3.
+    #[prost(double, repeated, tag = "7")]
+    pub r: Vec<f64>,
+    /// Projection, row-major 3×4.
+    #[prost(double, repeated, tag = "8")]
+    pub p: Vec<f64>,
+    /// The camera's frame.
+    #[prost(string, tag = "9")]
+    pub frame_id: String,
+}
+
+/// A protobuf timestamp from ns since the Unix epoch.
+pub fn timestamp(ns: u64) -> prost_types::Timestamp {
+    prost_types::Timestamp {
+        seconds: (ns / 1_000_000_000) as i64,
+        nanos: (ns % 1_000_000_000) as i32,
+    }
+}
+
+fn field(
+    name: &str,
+    number: i32,
+    ty: Type,
+    label: Label,
+    type_name: Option<&str>,
+) -> FieldDescriptorProto {
+    FieldDescriptorProto {
+        name: Some(name.into()),
+        number: Some(number),
+        label: Some(label as i32),
+        r#type: Some(ty as i32),
+        type_name: type_name.map(str::to_string),
+        json_name: Some(name.into()),
+        ..Default::default()
+    }
+}
+
+fn timestamp_file() -> FileDescriptorProto {
+    FileDescriptorProto {
+        name: Some("google/protobuf/timestamp.proto".into()),
+        package: Some("google.protobuf".into()),
+        message_type: vec![DescriptorProto {
+            name: Some("Timestamp".into()),
+            field: vec![
+                field("seconds", 1, Type::Int64, Label::Optional, None),
+                field("nanos", 2, Type::Int32, Label::Optional, None),
+            ],
+            ..Default::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..Default::default()
+    }
+}
+
+/// The binary FileDescriptorSet of `foxglove.<message>` (`CompressedImage` or
+/// `CameraCalibration`), with its dependency on `google.protobuf.Timestamp`.
+pub fn foxglove_descriptor(message: &str) -> Vec<u8> {
+    let ts = Some(".google.protobuf.Timestamp");
+    let o = Label::Optional;
+    let fields = match message {
+        "CompressedImage" => vec![
+            field("timestamp", 1, Type::Message, o, ts),
+            field("frame_id", 4, Type::String, o, None),
+            field("data", 2, Type::Bytes, o, None),
+            field("format", 3, Type::String, o, None),
+        ],
+        "CameraCalibration" => vec![
+            field("timestamp", 1, Type::Message, o, ts),
+            field("frame_id", 9, Type::String, o, None),
+            field("width", 2, Type::Fixed32, o, None),
+            field("height", 3, Type::Fixed32, o, None),
+            field("distortion_model", 4, Type::String, o, None),
+            field("D", 5, Type::Double, Label::Repeated, None),
+            field("K", 6, Type::Double, Label::Repeated, None),
+            field("R", 7, Type::Double, Label::Repeated, None),
+            field("P", 8, Type::Double, Label::Repeated, None),
+        ],
+        other => panic!("no descriptor for foxglove.{other}"),
+    };
+    let file = FileDescriptorProto {
+        name: Some(format!("foxglove/{message}.proto")),
+        package: Some("foxglove".into()),
+        dependency: vec!["google/protobuf/timestamp.proto".into()],
+        message_type: vec![DescriptorProto {
+            name: Some(message.into()),
+            field: fields,
+            ..Default::default()
+        }],
+        syntax: Some("proto3".into()),
+        ..Default::default()
+    };
+    FileDescriptorSet {
+        file: vec![timestamp_file(), file],
+    }
+    .encode_to_vec()
+}
+
+fn time_schema() -> serde_json::Value {
+    serde_json::json!({
+        "type": "object",
+        "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
+        "required": ["sec", "nsec"]
+    })
+}
+
+fn numbers(n: usize) -> serde_json::Value {
+    serde_json::json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n})
+}
+
+/// The JSON channels: (topic, schema name, JSON Schema).
+pub fn json_channels() -> Vec<(&'static str, &'static str, serde_json::Value)> {
+    let t = time_schema();
+    vec![
+        (
+            "/robot/state",
+            "fowm.RobotState",
+            serde_json::json!({
+                "title": "fowm.RobotState",
+                "description": "The controller's real-time report (30003): state, mode, joints (rad), TCP pose (mm, rad), torques.",
+                "type": "object",
+                "properties": {"timestamp": t, "state": {"type": "integer"}, "mode": {"type": "integer"},
+                    "joints": numbers(7), "pose": numbers(6), "torques": numbers(7)},
+                "required": ["timestamp", "state", "mode", "joints", "pose", "torques"]
+            }),
+        ),
+        (
+            "/robot/action",
+            "fowm.Action",
+            serde_json::json!({
+                "title": "fowm.Action",
+                "description": "The action of one control step, in the task's [-1, 1] space, and what the safety envelope and schedule made of it.",
+                "type": "object",
+                "properties": {"timestamp": t, "step": {"type": "integer", "minimum": 0},
+                    "action": {"type": "array", "items": {"type": "number"}},
+                    "clamped": {"type": "boolean"}, "overrun": {"type": "boolean"}},
+                "required": ["timestamp", "step", "action", "clamped", "overrun"]
+            }),
+        ),
+        (
+            "/observation/proprio",
+            "fowm.Proprio",
+            serde_json::json!({
+                "title": "fowm.Proprio",
+                "description": "Proprioception at each observation: x, y, z (mm), roll, pitch, yaw (rad), gripper opening (mm), gripper stuck (0/1); plus the commanded opening.",
+                "type": "object",
+                "properties": {"timestamp": t, "step": {"type": "integer", "minimum": 0},
+                    "state": numbers(8), "gripper_command_mm": {"type": "number"}},
+                "required": ["timestamp", "step", "state", "gripper_command_mm"]
+            }),
+        ),
+        (
+            "/detection",
+            "fowm.Detection",
+            serde_json::json!({
+                "title": "fowm.Detection",
+                "description": "The success detector's verdict on each observation.",
+                "type": "object",
+                "properties": {"timestamp": t, "step": {"type": "integer", "minimum": 0},
+                    "reward": {"type": "number"}, "success": {"type": "boolean"},
+                    "confidence": {"type": "number"}, "detector": {"type": "string"},
+                    "version": {"type": "integer"}},
+                "required": ["timestamp", "step", "reward", "success", "confidence", "detector", "version"]
+            }),
+        ),
+        (
+            "/events",
+            "fowm.Event",
+            serde_json::json!({
+                "title": "fowm.Event",
+                "description": "Episode events: start, end, abort, label.",
+                "type": "object",
+                "properties": {"timestamp": t, "event": {"enum": ["start", "end", "abort", "label"]},
+                    "detail": {"type": "string"}},
+                "required": ["timestamp", "event", "detail"]
+            }),
+        ),
+    ]
+}

@@ -1,0 +1,360 @@
+//! Writing one episode file. The file is created new (never over an existing one), chunks are
+//! zstd-compressed and closed at least every [`FLUSH_EVERY`], and [`EpisodeWriter::finish`] writes
+//! the final metadata, the summary, and syncs the file and its folder to disk before returning.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use fowm_schemas::{CameraSpec, EpisodeMeta};
+use prost::Message;
+
+use crate::camera::calibration::Intrinsics;
+use crate::camera::frame::{Frame, PixelFormat};
+use crate::detect::Detection;
+use crate::episode::schema::{self, CameraCalibration, CompressedImage};
+use crate::episode::{json_time, EpisodeError, META_KEY, META_RECORD};
+use crate::observation::Proprio;
+use crate::xarm::report::RealReport;
+
+/// Chunks are closed at least this often, bounding what a crash can lose.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// JPEG quality of camera frames.
+pub const JPEG_QUALITY: u8 = 90;
+
+/// An episode file being written.
+pub struct EpisodeWriter {
+    path: PathBuf,
+    w: Option<mcap::Writer<BufWriter<File>>>,
+    channels: HashMap<String, u16>,
+    sequence: HashMap<u16, u32>,
+    last_flush: Instant,
+    messages: u64,
+}
+
+impl EpisodeWriter {
+    /// Creates `path` (which must not exist) with every channel of an episode recorded with
+    /// `cameras`, the metadata record (`meta` as it stands at the start), and `config` (JSON)
+    /// attached.
+    pub fn create(
+        path: &Path,
+        meta: &EpisodeMeta,
+        cameras: &[CameraSpec],
+        config: &serde_json::Value,
+    ) -> Result<Self, EpisodeError> {
+        let io = |source| EpisodeError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(io)?;
+        let w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(4 << 20))
+            .profile("")
+            .library(format!("fowm/{}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(|source| EpisodeError::Mcap {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        let mut me = EpisodeWriter {
+            path: path.to_path_buf(),
+            w: Some(w),
+            channels: HashMap::new(),
+            sequence: HashMap::new(),
+            last_flush: Instant::now(),
+            messages: 0,
+        };
+        me.add_channels(cameras)?;
+        me.metadata(meta)?;
+        let data = serde_json::to_vec_pretty(config).expect("JSON values serialise");
+        let now = crate::episode::now_ns();
+        me.mcap(|w| {
+            w.attach(&mcap::Attachment {
+                log_time: now,
+                create_time: now,
+                name: "task-config.json".into(),
+                media_type: "application/json".into(),
+                data: data.into(),
+            })
+        })?;
+        me.flush()?;
+        Ok(me)
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    fn mcap<R>(
+        &mut self,
+        f: impl FnOnce(&mut mcap::Writer<BufWriter<File>>) -> mcap::McapResult<R>,
+    ) -> Result<R, EpisodeError> {
+        let w = self.w.as_mut().expect("not finished");
+        f(w).map_err(|source| EpisodeError::Mcap {
+            path: self.path.clone(),
+            source,
+        })
+    }
+
+    fn add_channels(&mut self, cameras: &[CameraSpec]) -> Result<(), EpisodeError> {
+        let image = schema::foxglove_descriptor("CompressedImage");
+        let calib = schema::foxglove_descriptor("CameraCalibration");
+        for cam in cameras {
+            let mut meta = BTreeMap::new();
+            if let Some(d) = &cam.device {
+                meta.insert("device".to_string(), d.clone());
+            }
+            let s = self.mcap(|w| w.add_schema("foxglove.CompressedImage", "protobuf", &image))?;
+            let c = self
+                .mcap(|w| w.add_channel(s, &format!("/{}/image", cam.name), "protobuf", &meta))?;
+            self.channels.insert(format!("{}/image", cam.name), c);
+            let s =
+                self.mcap(|w| w.add_schema("foxglove.CameraCalibration", "protobuf", &calib))?;
+            let c = self.mcap(|w| {
+                w.add_channel(s, &format!("/{}/calibration", cam.name), "protobuf", &meta)
+            })?;
+            self.channels.insert(format!("{}/calibration", cam.name), c);
+        }
+        for (topic, name, js) in schema::json_channels() {
+            let data = serde_json::to_vec(&js).expect("JSON values serialise");
+            let s = self.mcap(|w| w.add_schema(name, "jsonschema", &data))?;
+            let c = self.mcap(|w| w.add_channel(s, topic, "json", &BTreeMap::new()))?;
+            self.channels
+                .insert(topic.trim_start_matches('/').to_string(), c);
+        }
+        Ok(())
+    }
+
+    fn write(
+        &mut self,
+        key: &str,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), EpisodeError> {
+        let id = *self
+            .channels
+            .get(key)
+            .unwrap_or_else(|| panic!("channel {key} exists"));
+        let seq = self.sequence.entry(id).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: *seq,
+            log_time,
+            publish_time,
+        };
+        self.mcap(|w| w.write_to_known_channel(&header, data))?;
+        self.messages += 1;
+        if self.last_flush.elapsed() >= FLUSH_EVERY {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn json(&mut self, key: &str, log_time: u64, v: serde_json::Value) -> Result<(), EpisodeError> {
+        let data = serde_json::to_vec(&v).expect("JSON values serialise");
+        self.write(key, log_time, log_time, &data)
+    }
+
+    /// Closes the current chunk and pushes it to the OS: everything so far survives a crash of
+    /// this process.
+    pub fn flush(&mut self) -> Result<(), EpisodeError> {
+        self.last_flush = Instant::now();
+        self.mcap(|w| w.flush())
+    }
+
+    /// Writes (or rewrites) the episode metadata record.
+    pub fn metadata(&mut self, meta: &EpisodeMeta) -> Result<(), EpisodeError> {
+        let mut m = BTreeMap::new();
+        m.insert(
+            META_KEY.to_string(),
+            serde_json::to_string(meta).expect("metadata serialises"),
+        );
+        m.insert("task".into(), meta.task.clone());
+        m.insert("variant".into(), meta.variant.clone());
+        m.insert("source".into(), meta.source.to_string());
+        m.insert("status".into(), meta.status.to_string());
+        self.mcap(|w| {
+            w.write_metadata(&mcap::records::Metadata {
+                name: META_RECORD.into(),
+                metadata: m,
+            })
+        })
+    }
+
+    /// A colour frame, JPEG-encoded, at `log_time` (host ns); its device time goes in
+    /// `publish_time`.
+    pub fn image(&mut self, frame: &Frame, log_time: u64) -> Result<(), EpisodeError> {
+        let rgb = match frame.format {
+            PixelFormat::Rgb8 => frame.packed(),
+            PixelFormat::Bgr8 => frame
+                .packed()
+                .chunks(3)
+                .flat_map(|p| [p[2], p[1], p[0]])
+                .collect(),
+            PixelFormat::Z16 => {
+                return Err(EpisodeError::Encode {
+                    path: self.path.clone(),
+                    camera: frame.camera.clone(),
+                    why: "depth frames are not JPEG-encoded".into(),
+                })
+            }
+        };
+        let mut jpeg = Vec::new();
+        jpeg_encoder::Encoder::new(&mut jpeg, JPEG_QUALITY)
+            .encode(
+                &rgb,
+                frame.width as u16,
+                frame.height as u16,
+                jpeg_encoder::ColorType::Rgb,
+            )
+            .map_err(|e| EpisodeError::Encode {
+                path: self.path.clone(),
+                camera: frame.camera.clone(),
+                why: e.to_string(),
+            })?;
+        let msg = CompressedImage {
+            timestamp: Some(schema::timestamp(log_time)),
+            data: jpeg,
+            format: "jpeg".into(),
+            frame_id: frame.camera.clone(),
+        };
+        let device = (frame.device_time_ms * 1e6).max(0.0) as u64;
+        self.write(
+            &format!("{}/image", frame.camera),
+            log_time,
+            device,
+            &msg.encode_to_vec(),
+        )
+    }
+
+    /// A camera's calibration (latched: once per episode, and again after any change).
+    pub fn calibration(
+        &mut self,
+        camera: &str,
+        k: &Intrinsics,
+        log_time: u64,
+    ) -> Result<(), EpisodeError> {
+        let (fx, fy, cx, cy) = (k.fx as f64, k.fy as f64, k.ppx as f64, k.ppy as f64);
+        let msg = CameraCalibration {
+            timestamp: Some(schema::timestamp(log_time)),
+            width: k.width as u32,
+            height: k.height as u32,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: vec![fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: vec![fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            frame_id: camera.to_string(),
+        };
+        self.write(
+            &format!("{camera}/calibration"),
+            log_time,
+            log_time,
+            &msg.encode_to_vec(),
+        )
+    }
+
+    /// A real-time robot report.
+    pub fn state(&mut self, r: &RealReport, log_time: u64) -> Result<(), EpisodeError> {
+        let a = &r.arm;
+        self.json(
+            "robot/state",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "state": a.state, "mode": a.mode,
+                "joints": a.joints, "pose": a.pose, "torques": a.torques}),
+        )
+    }
+
+    /// The action of step `step`.
+    pub fn action(
+        &mut self,
+        step: u64,
+        action: &[f32],
+        clamped: bool,
+        overrun: bool,
+        log_time: u64,
+    ) -> Result<(), EpisodeError> {
+        self.json(
+            "robot/action",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "step": step, "action": action,
+                "clamped": clamped, "overrun": overrun}),
+        )
+    }
+
+    /// Proprioception observed at step `step`.
+    pub fn proprio(&mut self, step: u64, p: &Proprio, log_time: u64) -> Result<(), EpisodeError> {
+        self.json(
+            "observation/proprio",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "step": step, "state": p.vector(),
+                "gripper_command_mm": p.gripper_command.get()}),
+        )
+    }
+
+    /// The detector's verdict at step `step`.
+    pub fn detection(
+        &mut self,
+        step: u64,
+        d: &Detection,
+        log_time: u64,
+    ) -> Result<(), EpisodeError> {
+        self.json(
+            "detection",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "step": step, "reward": d.reward,
+                "success": d.success, "confidence": d.confidence, "detector": d.detector,
+                "version": d.version}),
+        )
+    }
+
+    /// An episode event (`start`, `end`, `abort`, `label`).
+    pub fn event(&mut self, event: &str, detail: &str, log_time: u64) -> Result<(), EpisodeError> {
+        self.json(
+            "events",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "event": event, "detail": detail}),
+        )
+    }
+
+    /// Writes the final metadata and the summary, and syncs the file and its folder.
+    pub fn finish(mut self, meta: &EpisodeMeta) -> Result<PathBuf, EpisodeError> {
+        self.metadata(meta)?;
+        self.mcap(|w| w.finish().map(drop))?;
+        let w = self.w.take().expect("not finished");
+        let io = |source| EpisodeError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        let file = w
+            .into_inner()
+            .into_inner()
+            .map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        if let Some(dir) = self.path.parent() {
+            // The new file's directory entry must reach the disk too.
+            if let Ok(d) = File::open(dir) {
+                let _ = d.sync_all();
+            }
+        }
+        Ok(self.path.clone())
+    }
+}

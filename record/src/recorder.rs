@@ -1,0 +1,360 @@
+//! The episode recorder: runs a policy on a rig for one episode and writes it to an MCAP file and
+//! the catalog. The catalog row goes in as `recording` before the first step; a clean end finishes
+//! the file, syncs it, hashes it and marks the row `complete` (or `aborted`, with the reason) in
+//! one transaction. Opening a recorder first recovers every episode a crashed recorder left
+//! `recording`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions, Query};
+use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, LabelProvenance, Source, Timestamp};
+
+use crate::episode::{now_ns, recover_file, EpisodeError, EpisodeWriter, RecoveryReport};
+use crate::policy::{Policy, PolicyError};
+use crate::rig::{Rig, RigError, Start, Transition};
+
+/// What can stop a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The catalog.
+    #[error(transparent)]
+    Catalog(#[from] CatalogError),
+    /// The episode file.
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+    /// The rig, before the episode could start.
+    #[error(transparent)]
+    Rig(#[from] RigError),
+    /// The policy.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+}
+
+/// How one episode is recorded.
+#[derive(Debug, Clone)]
+pub struct EpisodeOptions {
+    /// Where the actions come from.
+    pub source: Source,
+    /// Who operated the rig.
+    pub operator: Option<String>,
+    /// Where to start.
+    pub start: Start,
+    /// Seed of the policy's randomness.
+    pub seed: u64,
+    /// Control steps before the episode ends (time limit).
+    pub max_steps: u64,
+    /// End as soon as the detector reports success.
+    pub end_on_success: bool,
+    /// Finetuning run, checkpoint and trial index the episode belongs to.
+    pub run: Option<String>,
+    /// See `run`.
+    pub checkpoint: Option<String>,
+    /// See `run`.
+    pub trial: Option<u32>,
+    /// Free-form metadata additions.
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeOutcome {
+    /// Its id.
+    pub id: String,
+    /// Its metadata as catalogued.
+    pub meta: EpisodeMeta,
+    /// Why it stopped early, if it did.
+    pub aborted: Option<String>,
+    /// Seconds spent finishing the file (metadata, summary, fsync, hash, catalog).
+    pub save_s: f64,
+}
+
+/// Records episodes into a catalog home.
+pub struct Recorder {
+    catalog: Catalog,
+    home: Home,
+}
+
+impl Recorder {
+    /// Opens (creating if needed) the catalog at `home` and recovers what a crash left behind;
+    /// returns the recorder and what was recovered.
+    pub fn open(home: &Home) -> Result<(Self, Vec<RecoveryReport>), RecordError> {
+        let catalog = if home.catalog_path().exists() {
+            Catalog::open(home)?
+        } else {
+            Catalog::create(home)?
+        };
+        let mut r = Recorder {
+            catalog,
+            home: home.clone(),
+        };
+        let recovered = r.recover()?;
+        Ok((r, recovered))
+    }
+
+    /// The catalog.
+    pub fn catalog(&self) -> &Catalog {
+        &self.catalog
+    }
+
+    /// Recovers every episode still marked `recording` (its recorder is gone: a live recorder
+    /// holds no catalog rows open across processes, so any such row is a crash). Files that are
+    /// missing altogether are marked aborted with the reason.
+    pub fn recover(&mut self) -> Result<Vec<RecoveryReport>, RecordError> {
+        let q = Query::parse("status=recording").expect("a valid query");
+        let ids = self.catalog.query_ids(&q)?;
+        let mut out = Vec::new();
+        for id in ids {
+            let rec = self.catalog.get(&id)?;
+            let path = self.catalog.resolve_path(&rec.meta.file);
+            if !path.exists() {
+                let mut meta = rec.meta.clone();
+                meta.status = EpisodeStatus::Aborted;
+                meta.extra.insert(
+                    "abort_reason".into(),
+                    "the recorder stopped before creating the file".into(),
+                );
+                self.catalog.add(
+                    vec![IngestItem {
+                        origin: format!("recovery of {id}"),
+                        meta,
+                    }],
+                    &IngestOptions {
+                        missing: fowm_catalog::MissingFiles::Allow,
+                        ..IngestOptions::default()
+                    },
+                )?;
+                continue;
+            }
+            // Originals go in a hidden folder, which `catalog verify` does not count as orphans.
+            let keep = self.home.episodes_dir().join(".crashed");
+            let report = recover_file(&path, Some(rec.meta.clone()), &keep)?;
+            let mut meta = report.meta.clone();
+            meta.file = rec.meta.file.clone();
+            meta.content_hash = None;
+            self.catalog.add(
+                vec![IngestItem {
+                    origin: format!("recovery of {}", path.display()),
+                    meta,
+                }],
+                &IngestOptions::default(),
+            )?;
+            out.push(report);
+        }
+        Ok(out)
+    }
+
+    /// Records one episode of `policy` on `rig`. `stop` ends it early and cleanly (Ctrl-C).
+    /// A rig failure mid-episode (robot error, lost camera) stops the arm and ends the episode as
+    /// `aborted` with the reason; its file stays valid.
+    pub fn record(
+        &mut self,
+        rig: &mut dyn Rig,
+        policy: &mut dyn Policy,
+        opts: &EpisodeOptions,
+        stop: &AtomicBool,
+    ) -> Result<EpisodeOutcome, RecordError> {
+        let spec = rig.spec();
+        let id = EpisodeId::generate();
+        let file = format!("{id}.mcap");
+        let path = self.home.episodes_dir().join(&file);
+        policy.reset(opts.seed);
+        let mut extra = opts.extra.clone();
+        if let Start::Eval(i) = opts.start {
+            extra.insert("eval_start".into(), i.into());
+        }
+        let mut meta = EpisodeMeta {
+            id: Some(id.clone()),
+            task: spec.kind.to_string(),
+            source: opts.source,
+            variant: spec.variant.as_str().to_string(),
+            robot: Some(rig.robot()),
+            cameras: rig.cameras(),
+            fps: rig.fps(),
+            operator: opts.operator.clone(),
+            notes: None,
+            policy: Some(policy.name()),
+            checkpoint: opts.checkpoint.clone(),
+            run: opts.run.clone(),
+            trial: opts.trial,
+            seed: Some(match opts.start {
+                Start::Seed(s) => s,
+                Start::Eval(_) => opts.seed,
+            }),
+            started_at: Timestamp::now(),
+            ended_at: None,
+            status: EpisodeStatus::Recording,
+            success: None,
+            return_: None,
+            length: 0,
+            file: file.clone(),
+            content_hash: None,
+            software_version: Some(format!("fowm {}", env!("CARGO_PKG_VERSION"))),
+            label: None,
+            extra,
+        };
+        self.catalog.add(
+            vec![IngestItem {
+                origin: format!("recorder ({file})"),
+                meta: meta.clone(),
+            }],
+            &IngestOptions::default(),
+        )?;
+        let config = serde_json::json!({
+            "task": spec.kind.to_string(), "variant": spec.variant.as_str(),
+            "action_dim": spec.action_dim(), "cameras": spec.cameras(),
+            "fps": rig.fps(), "max_steps": opts.max_steps, "end_on_success": opts.end_on_success,
+            "policy": policy.name(),
+        });
+        let mut w = EpisodeWriter::create(&path, &meta, &meta.cameras, &config)?;
+        let mut run = Run::default();
+        let result = run.steps(&mut w, rig, policy, opts, stop);
+        let aborted = match result {
+            Ok(reason) => reason,
+            Err(StepError::Episode(e)) => return Err(e.into()),
+            Err(StepError::Failed(reason)) => {
+                rig.stop();
+                Some(reason)
+            }
+        };
+        let t = now_ns();
+        match &aborted {
+            Some(why) => w.event("abort", why, t)?,
+            None => w.event("end", if run.success { "success" } else { "time limit" }, t)?,
+        }
+        let save = std::time::Instant::now();
+        meta.ended_at = Some(Timestamp::now());
+        meta.length = run.steps;
+        meta.return_ = Some(run.return_);
+        meta.success = Some(run.success);
+        meta.label = run
+            .detector
+            .map(|(name, version)| LabelProvenance::Detector {
+                name: name.to_string(),
+                version: version.to_string(),
+            });
+        meta.status = if aborted.is_some() {
+            EpisodeStatus::Aborted
+        } else {
+            EpisodeStatus::Complete
+        };
+        if let Some(why) = &aborted {
+            meta.extra.insert("abort_reason".into(), why.clone().into());
+        }
+        meta.extra
+            .insert("control_overruns".into(), run.overruns.into());
+        meta.extra
+            .insert("envelope_clamps".into(), run.clamps.into());
+        meta.extra
+            .insert("camera_drops".into(), rig.dropped_frames().into());
+        w.finish(&meta)?;
+        let report = self.catalog.add(
+            vec![IngestItem {
+                origin: format!("recorder ({file})"),
+                meta: meta.clone(),
+            }],
+            &IngestOptions::default(),
+        )?;
+        let rec = self.catalog.get(&report.ids[0])?;
+        Ok(EpisodeOutcome {
+            id: report.ids[0].clone(),
+            meta: rec.meta,
+            aborted,
+            save_s: save.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// Why the step loop stopped early.
+enum StepError {
+    /// The file could not be written: the recording itself failed.
+    Episode(EpisodeError),
+    /// The rig or policy failed: the episode is aborted, the file kept.
+    Failed(String),
+}
+
+impl From<EpisodeError> for StepError {
+    fn from(e: EpisodeError) -> Self {
+        StepError::Episode(e)
+    }
+}
+
+#[derive(Default)]
+struct Run {
+    steps: u64,
+    return_: f64,
+    success: bool,
+    overruns: u64,
+    clamps: u64,
+    detector: Option<(&'static str, u32)>,
+    calibrated: bool,
+}
+
+impl Run {
+    fn observe(
+        &mut self,
+        w: &mut EpisodeWriter,
+        step: u64,
+        t: &Transition,
+    ) -> Result<(), EpisodeError> {
+        let now = now_ns();
+        let obs = &t.observation;
+        for v in &obs.views {
+            if !self.calibrated {
+                w.calibration(&v.name, &v.color.intrinsics, now)?;
+            }
+            w.image(&v.color, now)?;
+        }
+        self.calibrated = true;
+        w.proprio(step, &obs.proprio, now)?;
+        w.detection(step, &t.detection, now)?;
+        self.detector = Some((t.detection.detector, t.detection.version));
+        self.success = t.detection.success;
+        Ok(())
+    }
+
+    fn reports(&mut self, w: &mut EpisodeWriter, rig: &mut dyn Rig) -> Result<(), EpisodeError> {
+        for (r, at) in rig.drain_reports() {
+            w.state(&r, at)?;
+        }
+        Ok(())
+    }
+
+    /// Runs the episode; `Ok(Some(reason))` when stopped by the operator.
+    fn steps(
+        &mut self,
+        w: &mut EpisodeWriter,
+        rig: &mut dyn Rig,
+        policy: &mut dyn Policy,
+        opts: &EpisodeOptions,
+        stop: &AtomicBool,
+    ) -> Result<Option<String>, StepError> {
+        let mut t = rig
+            .reset(opts.start)
+            .map_err(|e| StepError::Failed(format!("reset: {e}")))?;
+        w.event("start", &format!("{:?}", opts.start), now_ns())?;
+        self.observe(w, 0, &t)?;
+        while self.steps < opts.max_steps {
+            if opts.end_on_success && t.detection.success {
+                break;
+            }
+            if stop.load(Ordering::SeqCst) {
+                return Ok(Some("interrupted by the operator".into()));
+            }
+            let a = policy
+                .act(&t.observation)
+                .map_err(|e| StepError::Failed(format!("policy: {e}")))?;
+            let sent = now_ns();
+            let next = rig.step(&a);
+            self.reports(w, rig)?;
+            let next = next.map_err(|e| StepError::Failed(e.to_string()))?;
+            w.action(self.steps, &a, next.clamped, next.overrun, sent)?;
+            self.steps += 1;
+            self.overruns += u64::from(next.overrun);
+            self.clamps += u64::from(next.clamped);
+            self.return_ += next.detection.reward as f64;
+            self.observe(w, self.steps, &next)?;
+            t = next;
+        }
+        Ok(None)
+    }
+}

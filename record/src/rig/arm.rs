@@ -1,0 +1,180 @@
+//! The rig around an xArm: the TCP client (every motion through its safety envelope), a camera
+//! source, the task's detector, and the control schedule. Each step moves the end-effector by the
+//! action's displacement in position mode (mode 0, wait for arrival), sets the gripper, waits for
+//! the step's slot, then reads the pose, the gripper and the cameras and asks the detector.
+
+use std::sync::mpsc::Receiver;
+use std::time::Duration;
+
+use fowm_schemas::{CameraSpec, Millimetres, MillimetresPerSecond, MillimetresPerSecond2, Radians};
+
+use crate::camera::calibration::CameraModel;
+use crate::camera::FrameSource;
+use crate::detect::Detector;
+use crate::observation::{Observation, Proprio};
+use crate::rig::action::ActionSpace;
+use crate::rig::{RigError, Transition};
+use crate::sim::scene::MM_PER_PULSE;
+use crate::sim::task::TaskSpec;
+use crate::xarm::client::{TimedReport, XArmClient};
+use crate::xarm::pacer::Pacer;
+
+/// How long a camera may take to deliver a frame set before the episode is aborted.
+pub const CAMERA_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// How an arm rig is set up.
+#[derive(Debug, Clone)]
+pub struct ArmRigConfig {
+    /// The task.
+    pub spec: TaskSpec,
+    /// Control steps per second (rig time).
+    pub fps: f64,
+    /// Rig seconds per wall second (1 on a real arm; the sim may run faster).
+    pub time_scale: f64,
+    /// Linear speed of each step.
+    pub speed: MillimetresPerSecond,
+    /// Linear acceleration of each step.
+    pub acc: MillimetresPerSecond2,
+    /// Tool orientation held throughout (roll, pitch, yaw; gripper pointing down).
+    pub rpy: [f32; 3],
+    /// Robot description for metadata.
+    pub robot: String,
+    /// Cameras for metadata.
+    pub cameras: Vec<CameraSpec>,
+}
+
+/// An xArm with cameras and a detector.
+pub struct ArmRig {
+    cfg: ArmRigConfig,
+    client: XArmClient,
+    cameras: Box<dyn FrameSource>,
+    poses: Vec<(String, CameraModel)>,
+    detector: Box<dyn Detector>,
+    actions: ActionSpace,
+    pacer: Pacer,
+    gripper_cmd: f32,
+    reports: Option<Receiver<TimedReport>>,
+}
+
+impl ArmRig {
+    /// Brings the arm up in position mode, enables the gripper, and wires the cameras.
+    pub fn new(
+        cfg: ArmRigConfig,
+        mut client: XArmClient,
+        cameras: Box<dyn FrameSource>,
+        poses: Vec<(String, CameraModel)>,
+        detector: Box<dyn Detector>,
+    ) -> Result<Self, RigError> {
+        client.bring_up(0)?;
+        client.gripper_enable(true)?;
+        client.gripper_speed(3000)?;
+        let reports = client.subscribe_reports(1024);
+        let gripper_cmd = client.gripper_position()? as f32;
+        Ok(ArmRig {
+            pacer: Pacer::new(cfg.fps * cfg.time_scale),
+            actions: ActionSpace { spec: cfg.spec },
+            cfg,
+            client,
+            cameras,
+            poses,
+            detector,
+            gripper_cmd,
+            reports,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ArmRigConfig {
+        &self.cfg
+    }
+
+    /// The client, for resets that move the arm.
+    pub fn client(&mut self) -> &mut XArmClient {
+        &mut self.client
+    }
+
+    /// Records the gripper target the rig last sent (a reset may have placed it).
+    pub fn set_gripper_command(&mut self, pulses: f32) {
+        self.gripper_cmd = pulses;
+    }
+
+    /// Restarts the control schedule (after a reset, which takes its own time).
+    pub fn restart_schedule(&mut self) {
+        self.pacer = Pacer::new(self.cfg.fps * self.cfg.time_scale);
+        self.pacer.wait();
+    }
+
+    /// Reads pose, gripper and cameras, and judges the observation.
+    pub fn observe(&mut self, clamped: bool, overrun: bool) -> Result<Transition, RigError> {
+        let pose = self.client.position()?;
+        let opening = self.client.gripper_position()? as f32 * MM_PER_PULSE;
+        let frames = self.cameras.next(CAMERA_TIMEOUT)?;
+        let proprio = Proprio {
+            ee: [pose[0], pose[1], pose[2]].map(Millimetres),
+            rpy: [pose[3], pose[4], pose[5]].map(Radians),
+            gripper_opening: Millimetres(opening),
+            gripper_command: Millimetres(self.gripper_cmd * MM_PER_PULSE),
+        };
+        let observation = Observation::new(proprio, frames, &self.poses);
+        let detection = self.detector.detect(&observation)?;
+        Ok(Transition {
+            observation,
+            detection,
+            clamped,
+            overrun,
+        })
+    }
+
+    /// One control step.
+    pub fn step(&mut self, action: &[f32]) -> Result<Transition, RigError> {
+        if !self.actions.fits(action) {
+            return Err(RigError::BadAction {
+                action: action.to_vec(),
+                dim: self.actions.dim(),
+            });
+        }
+        let (delta, gripper) = self.actions.decode(action);
+        let p = self.client.position()?;
+        let r = self.cfg.rpy;
+        let target = [
+            p[0] + delta[0],
+            p[1] + delta[1],
+            p[2] + delta[2],
+            r[0],
+            r[1],
+            r[2],
+        ];
+        let clamps = if delta.iter().any(|d| d.abs() > 1e-3) {
+            self.client.step_to(target, self.cfg.speed, self.cfg.acc)?
+        } else {
+            Vec::new()
+        };
+        if let Some(g) = gripper {
+            if (g - self.gripper_cmd).abs() >= 1.0 {
+                let checked = self.client.envelope().gripper(g.round() as i32)?;
+                self.client.gripper_move(checked)?;
+                self.gripper_cmd = g.round();
+            }
+        }
+        let slot = self.pacer.wait();
+        self.observe(!clamps.is_empty(), slot.overrun)
+    }
+
+    /// Reports received since the last call.
+    pub fn drain_reports(&mut self) -> Vec<TimedReport> {
+        self.reports
+            .as_ref()
+            .map(|rx| rx.try_iter().collect())
+            .unwrap_or_default()
+    }
+
+    /// Camera frames dropped so far.
+    pub fn dropped_frames(&self) -> u64 {
+        self.cameras.dropped()
+    }
+
+    /// Stops the arm.
+    pub fn stop(&mut self) {
+        let _ = self.client.emergency_stop();
+    }
+}

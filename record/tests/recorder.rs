@@ -1,0 +1,282 @@
+//! The recorder on the sim rig: episodes of several policies and tasks land in the catalog as
+//! complete, hashed files that the Python `mcap` reader (an independent implementation) reads
+//! channel by channel; faults end episodes as aborted with valid files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use fowm_catalog::{Home, Query};
+use fowm_record::policy;
+use fowm_record::recorder::{EpisodeOptions, EpisodeOutcome, Recorder};
+use fowm_record::rig::{Rig, SimRig, SimRigConfig, Start};
+use fowm_record::sim::task::TaskSpec;
+use fowm_schemas::{EpisodeStatus, Source};
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("FOWM_TEST_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"));
+    assert!(
+        p.exists(),
+        "{} not found: run scripts/setup (or scripts/test)",
+        p.display()
+    );
+    p
+}
+
+/// What the independent reader found in each file.
+fn python_check(mode: &str, files: &[PathBuf]) -> Vec<serde_json::Value> {
+    let out = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_episode.py"))
+        .arg(mode)
+        .args(files)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice::<serde_json::Value>(&out.stdout)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+fn rig(task: &str) -> SimRig {
+    SimRig::start(SimRigConfig {
+        image_size: 84,
+        time_scale: 20.0,
+        ..SimRigConfig::new(TaskSpec::parse(task, "base").unwrap())
+    })
+    .unwrap()
+}
+
+fn opts(source: Source, seed: u64, max_steps: u64) -> EpisodeOptions {
+    EpisodeOptions {
+        source,
+        operator: Some("test".into()),
+        start: Start::Seed(seed),
+        seed,
+        max_steps,
+        end_on_success: true,
+        run: None,
+        checkpoint: None,
+        trial: None,
+        extra: serde_json::Map::new(),
+    }
+}
+
+fn record(
+    rec: &mut Recorder,
+    rig: &mut dyn Rig,
+    desc: &str,
+    source: Source,
+    seed: u64,
+    steps: u64,
+) -> EpisodeOutcome {
+    let mut p = policy::parse(desc, rig.spec()).unwrap();
+    rec.record(
+        rig,
+        p.as_mut(),
+        &opts(source, seed, steps),
+        &AtomicBool::new(false),
+    )
+    .unwrap()
+}
+
+#[test]
+fn twenty_episodes_land_complete_and_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = Home::new(dir.path());
+    let (mut rec, recovered) = Recorder::open(&home).unwrap();
+    assert!(recovered.is_empty());
+    let mut outcomes = Vec::new();
+    let mut pick = rig("pick");
+    for i in 0..10 {
+        outcomes.push(record(&mut rec, &mut pick, "scripted", Source::Bc, i, 12));
+    }
+    for i in 0..6 {
+        outcomes.push(record(
+            &mut rec,
+            &mut pick,
+            "explore",
+            Source::Scripted,
+            100 + i,
+            8,
+        ));
+    }
+    drop(pick);
+    let mut kitchen = rig("kitchen");
+    for i in 0..2 {
+        outcomes.push(record(&mut rec, &mut kitchen, "scripted", Source::Bc, i, 6));
+    }
+    drop(kitchen);
+    let mut reach = rig("reach");
+    for i in 0..2 {
+        outcomes.push(record(
+            &mut rec,
+            &mut reach,
+            "explore",
+            Source::Scripted,
+            i,
+            6,
+        ));
+    }
+    drop(reach);
+
+    let cat = rec.catalog();
+    assert_eq!(cat.count(&Query::all()).unwrap(), 20);
+    assert_eq!(
+        cat.count(&Query::parse("status=complete").unwrap())
+            .unwrap(),
+        20
+    );
+    assert_eq!(
+        cat.count(&Query::parse("task=pick source=bc").unwrap())
+            .unwrap(),
+        10
+    );
+    let files: Vec<PathBuf> = outcomes
+        .iter()
+        .map(|o| cat.resolve_path(&o.meta.file))
+        .collect();
+    for (o, f) in outcomes.iter().zip(&files) {
+        let m = &o.meta;
+        assert_eq!(m.status, EpisodeStatus::Complete);
+        assert!(
+            m.success.is_some() && m.label.is_some(),
+            "labelled by the detector"
+        );
+        let hash = fowm_catalog::hash::file_hash(f).unwrap();
+        assert_eq!(
+            m.content_hash.as_deref(),
+            Some(hash.as_str()),
+            "hash of the finished file"
+        );
+        assert!(o.save_s < 1.0, "finishing took {} s", o.save_s);
+    }
+    for (o, found) in outcomes.iter().zip(python_check("seekable", &files)) {
+        let m = &o.meta;
+        assert_eq!(found["problems"], serde_json::json!([]), "{found}");
+        let t = &found["topics"];
+        let steps = m.length;
+        for cam in m.cameras.iter().map(|c| c.name.as_str()) {
+            assert_eq!(
+                t[format!("/{cam}/image")],
+                steps + 1,
+                "one frame per observation"
+            );
+            assert_eq!(t[format!("/{cam}/calibration")], 1);
+            assert_eq!(
+                found["schemas"][format!("/{cam}/image")],
+                serde_json::json!(["foxglove.CompressedImage", "protobuf", "protobuf"])
+            );
+        }
+        assert_eq!(t["/robot/action"], steps);
+        assert_eq!(t["/detection"], steps + 1);
+        assert_eq!(t["/observation/proprio"], steps + 1);
+        assert_eq!(t["/events"], 2);
+        assert!(
+            t["/robot/state"].as_u64().unwrap() > 0,
+            "robot state recorded"
+        );
+        let metas = found["metadata"].as_array().unwrap();
+        assert_eq!(metas.first().unwrap()["meta"]["status"], "recording");
+        assert_eq!(metas.last().unwrap()["meta"]["status"], "complete");
+        assert_eq!(
+            found["attachments"],
+            serde_json::json!(["task-config.json"])
+        );
+    }
+    // Kitchen records both cameras.
+    assert_eq!(outcomes[16].meta.cameras.len(), 2);
+}
+
+#[test]
+fn faults_abort_the_episode_and_keep_a_valid_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = Home::new(dir.path());
+    let (mut rec, _) = Recorder::open(&home).unwrap();
+    let mut pick = rig("pick");
+    let stop = AtomicBool::new(false);
+    let mut p = policy::parse("explore", pick.spec()).unwrap();
+
+    // A collision on the next motion: the arm stops and the episode ends as aborted.
+    pick.controller()
+        .faults()
+        .error_on_motion
+        .store(31, Ordering::SeqCst);
+    let robot = rec
+        .record(&mut pick, p.as_mut(), &opts(Source::Scripted, 1, 10), &stop)
+        .unwrap();
+    let why = robot.aborted.clone().unwrap();
+    assert!(why.contains("31"), "{why}");
+    assert_eq!(robot.meta.status, EpisodeStatus::Aborted);
+    assert_eq!(
+        pick.controller().with_arm(|a| a.state()),
+        4,
+        "the arm is stopped"
+    );
+    pick.controller().faults().clear();
+
+    // The cameras stop delivering mid-episode (as an unplugged camera does).
+    let faults = pick.controller().faults_handle();
+    let killer = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(150));
+        faults.cameras_dead.store(true, Ordering::SeqCst);
+    });
+    let cams = rec
+        .record(
+            &mut pick,
+            p.as_mut(),
+            &opts(Source::Scripted, 2, 1000),
+            &stop,
+        )
+        .unwrap();
+    killer.join().unwrap();
+    let why = cams.aborted.clone().unwrap();
+    assert!(why.contains("camera") && !why.starts_with("reset"), "{why}");
+    assert!(
+        cams.meta.length > 0,
+        "it failed mid-episode, after some steps"
+    );
+    pick.controller().faults().clear();
+
+    // Ctrl-C: a clean finish of what was recorded.
+    let interrupted = rec
+        .record(
+            &mut pick,
+            p.as_mut(),
+            &opts(Source::Scripted, 3, 10),
+            &AtomicBool::new(true),
+        )
+        .unwrap();
+    assert_eq!(
+        interrupted.aborted.as_deref(),
+        Some("interrupted by the operator")
+    );
+
+    let cat = rec.catalog();
+    let files: Vec<PathBuf> = [&robot, &cams, &interrupted]
+        .iter()
+        .map(|o| cat.resolve_path(&o.meta.file))
+        .collect();
+    for found in python_check("seekable", &files) {
+        assert_eq!(found["problems"], serde_json::json!([]));
+        let last = found["metadata"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .clone();
+        assert_eq!(last["meta"]["status"], "aborted", "{found}");
+        assert!(last["meta"]["extra"]["abort_reason"].is_string());
+    }
+    assert_eq!(
+        cat.count(&Query::parse("status=aborted").unwrap()).unwrap(),
+        3
+    );
+}

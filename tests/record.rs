@@ -1,0 +1,156 @@
+//! Recording through the `fowm` command as a user runs it: episodes on the sim rig, a recorder
+//! killed with SIGKILL mid-episode and recovered, the catalog rebuilt from the files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fowm_catalog::{Catalog, Home, Query};
+use serde_json::Value;
+
+fn fowm(home: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
+    c.env("FOWM_HOME", home).env_remove("FOWM_CATALOG");
+    c
+}
+
+fn ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn json_of(cmd: &mut Command) -> Value {
+    let text = ok(cmd.arg("--json"));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{cmd:?}: not JSON ({e}): {text}"))
+}
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("FOWM_TEST_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    assert!(p.exists(), "{} not found: run scripts/setup", p.display());
+    p
+}
+
+fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+fn count(home: &Path, q: &str) -> u64 {
+    match Catalog::open(&Home::new(home)) {
+        Ok(c) => c.count(&Query::parse(q).unwrap()).unwrap_or(0),
+        Err(_) => 0,
+    }
+}
+
+#[test]
+fn a_recorder_killed_mid_episode_is_recovered_and_the_rest_is_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    let mut child = fowm(&home)
+        .args([
+            "record",
+            "policy",
+            "--task",
+            "pick",
+            "--episodes",
+            "50",
+            "--time-scale",
+            "2",
+            "--size",
+            "84",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Let two episodes finish and a third run for a while, then pull the plug.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut recording_since = None;
+    loop {
+        assert!(Instant::now() < deadline, "the recorder made no progress");
+        std::thread::sleep(Duration::from_millis(100));
+        let done = count(&home, "status=complete");
+        let live = count(&home, "status=recording");
+        if done >= 2 && live == 1 {
+            let since = *recording_since.get_or_insert_with(Instant::now);
+            if since.elapsed() >= Duration::from_millis(2500) {
+                break;
+            }
+        } else {
+            recording_since = None;
+        }
+    }
+    child.kill().unwrap(); // SIGKILL: no destructor, no flush, no finish
+    let killed_at = now_ns();
+    child.wait().unwrap();
+    let complete = count(&home, "status=complete");
+
+    let reports = json_of(fowm(&home).args(["record", "recover"]));
+    let reports = reports.as_array().unwrap();
+    assert_eq!(reports.len(), 1, "{reports:?}");
+    let r = &reports[0];
+    assert!(r["messages"].as_u64().unwrap() > 0);
+    let last = r["last_log_time"].as_u64().unwrap();
+    let lost_s = killed_at.saturating_sub(last) as f64 / 1e9;
+    // Chunks close every second; allow for the kill landing just before a close, plus polling.
+    assert!(lost_s < 1.6, "lost the last {lost_s:.2} s");
+    assert_eq!(count(&home, "status=recovered"), 1);
+    assert_eq!(
+        count(&home, "status=complete"),
+        complete,
+        "finished episodes untouched"
+    );
+    assert!(
+        Path::new(r["original"].as_str().unwrap()).exists(),
+        "the original bytes are kept"
+    );
+    // Every file matches its catalogued hash; the kept original is not an orphan.
+    let verify = fowm(&home).args(["catalog", "verify"]).output().unwrap();
+    assert!(
+        verify.status.success(),
+        "{}",
+        String::from_utf8_lossy(&verify.stdout)
+    );
+    // Nothing left to recover.
+    assert_eq!(
+        json_of(fowm(&home).args(["record", "recover"])),
+        serde_json::json!([])
+    );
+
+    // The independent reader streams the recovered file (no summary to lean on).
+    let recovered = r["path"].as_str().unwrap();
+    let out = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("record/tests/python/check_episode.py"))
+        .args(["stream", recovered])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let found: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let found = &found[0];
+    assert_eq!(found["problems"], serde_json::json!([]));
+    assert!(found["topics"]["/front/image"].as_u64().unwrap() > 0);
+    let last_meta = found["metadata"].as_array().unwrap().last().unwrap();
+    assert_eq!(last_meta["meta"]["status"], "recovered");
+
+    // `episode show` reads it; the catalog rebuilt from the files has every episode.
+    let show = ok(fowm(&home).args(["episode", "show", recovered]));
+    assert!(show.contains("status recovered"), "{show}");
+    let total = count(&home, "");
+    let rebuilt = json_of(fowm(&home).args(["catalog", "rebuild", "--replace"]));
+    assert_eq!(rebuilt["catalogued"].as_u64().unwrap(), total, "{rebuilt}");
+    assert_eq!(count(&home, "status=recovered"), 1);
+    assert_eq!(count(&home, "status=complete"), complete);
+}
