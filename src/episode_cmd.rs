@@ -30,6 +30,18 @@ pub enum EpisodeCommand {
         /// Episode id (or prefix) in the catalog, or a path to an episode file.
         episode: String,
     },
+    /// A contact sheet (PNG): frames from across the episode, every camera, with time and
+    /// reward under each.
+    Sheet {
+        /// Episode id (or prefix) in the catalog, or a path to an episode file.
+        episode: String,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Moments to show.
+        #[arg(long, default_value_t = 12)]
+        frames: usize,
+    },
 }
 
 pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
@@ -39,6 +51,22 @@ pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
             println!("{}", serde_json::to_string_pretty(&schema)?);
         }
         EpisodeCommand::Show { episode } => show(cli, episode)?,
+        EpisodeCommand::Sheet {
+            episode,
+            out,
+            frames,
+        } => {
+            if *frames == 0 {
+                anyhow::bail!("--frames must be at least 1");
+            }
+            let path = episode_file(cli, episode)?;
+            let n = fowm_record::episode::sheet::write_sheet(&path, out, *frames)?;
+            println!(
+                "wrote {} ({n} moments of {})",
+                out.display(),
+                path.display()
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -17,6 +17,9 @@ use crate::cli::Cli;
 use crate::output::Table;
 
 pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
+    if let RecordCommand::Bench { seconds } = &args.command {
+        return bench(cli, *seconds);
+    }
     let home = cli.home();
     let (mut recorder, recovered) = Recorder::open(&home)
         .with_context(|| format!("opening the catalog at {}", home.catalog_path().display()))?;
@@ -30,6 +33,7 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let (rig_args, policy_desc, source) = match &args.command {
+        RecordCommand::Bench { .. } => unreachable!("handled above"),
         RecordCommand::Recover => {
             if cli.json {
                 println!("{}", serde_json::to_string_pretty(&recovered)?);
@@ -50,6 +54,7 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
             (rig, policy.as_str(), source)
         }
         RecordCommand::Explore { rig } => (rig, "explore", Source::Scripted),
+        RecordCommand::Teleop { rig } => return teleop(cli, &mut recorder, rig),
     };
     let spec = TaskSpec::parse(&rig_args.task, &rig_args.variant)?;
     let mut policy = policy::parse(policy_desc, spec)?;
@@ -148,10 +153,220 @@ fn open_rig(args: &RigArgs, spec: TaskSpec) -> anyhow::Result<Box<dyn Rig>> {
             .context("starting the sim rig")?;
             Ok(Box::new(rig))
         }
-        other if other.starts_with("xarm://") => bail!(
-            "recording on a real arm ({other}) needs its cameras and their calibration, which this \
-             build does not wire up yet; the xArm client itself is ready (see README)"
-        ),
+        other if other.starts_with("xarm://") => real_rig(args, spec, &other["xarm://".len()..]),
         other => bail!("unknown rig {other:?}: use sim or xarm://HOST"),
     }
+}
+
+/// The cameras named on the command line: (name, serial).
+fn camera_args(args: &RigArgs) -> anyhow::Result<Vec<(String, String)>> {
+    args.cameras
+        .iter()
+        .map(|c| {
+            let (name, dev) = c
+                .split_once('=')
+                .with_context(|| format!("--camera {c}: expected NAME=realsense:SERIAL"))?;
+            let serial = dev
+                .strip_prefix("realsense:")
+                .with_context(|| format!("--camera {c}: only realsense:SERIAL cameras exist"))?;
+            Ok((name.to_string(), serial.to_string()))
+        })
+        .collect()
+}
+
+fn real_rig(args: &RigArgs, spec: TaskSpec, host: &str) -> anyhow::Result<Box<dyn Rig>> {
+    use fowm_record::rig::real::{read_calibration, RealRig, RealRigConfig};
+    if host.is_empty() {
+        bail!("--rig xarm://HOST needs the control box's address, e.g. xarm://192.168.1.222");
+    }
+    let cams = camera_args(args)?;
+    let calib_path = args.calibration.as_ref().context(
+        "a real rig needs --calibration FILE with each camera's pose (the success detectors map \
+         pixels to the table with it)",
+    )?;
+    let calib = read_calibration(calib_path)?;
+    let mut cameras = Vec::new();
+    for (name, serial) in &cams {
+        let pose = *calib
+            .get(name)
+            .with_context(|| format!("{} has no pose for camera {name}", calib_path.display()))?;
+        cameras.push((name.clone(), format!("realsense:{serial}"), pose));
+    }
+    let source = realsense_cameras(&cams, args.size)?;
+    let prompt: fowm_record::rig::real::Prompt = Box::new(|msg: &str| {
+        eprintln!("{msg}");
+        let mut line = String::new();
+        std::io::stdin().read_line(&mut line).is_ok() && line.trim() != "q"
+    });
+    let rig = RealRig::connect(
+        RealRigConfig {
+            spec,
+            host: host.to_string(),
+            fps: 5.0,
+            envelope: Default::default(),
+            cameras,
+        },
+        source,
+        prompt,
+    )
+    .with_context(|| format!("connecting to the arm at {host}"))?;
+    Ok(Box::new(rig))
+}
+
+#[cfg(feature = "realsense")]
+fn realsense_cameras(
+    cams: &[(String, String)],
+    size: usize,
+) -> anyhow::Result<Box<dyn fowm_record::camera::FrameSource>> {
+    use fowm_record::camera::realsense::{RealSenseCamera, RealSenseConfig};
+    let mut set: Vec<Box<dyn fowm_record::camera::FrameSource>> = Vec::new();
+    for (name, serial) in cams {
+        let cam = RealSenseCamera::open(RealSenseConfig {
+            serial: Some(serial.clone()),
+            depth: true,
+            ..RealSenseConfig::new(name, size)
+        })?;
+        set.push(Box::new(cam));
+    }
+    Ok(Box::new(fowm_record::camera::CameraSet::new(set)))
+}
+
+#[cfg(not(feature = "realsense"))]
+fn realsense_cameras(
+    _cams: &[(String, String)],
+    _size: usize,
+) -> anyhow::Result<Box<dyn fowm_record::camera::FrameSource>> {
+    bail!(
+        "this fowm was built without RealSense support; build it with \
+         `cargo build --release --features realsense` (needs librealsense >= 2.56)"
+    )
+}
+
+fn teleop(cli: &Cli, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<ExitCode> {
+    use fowm_record::policy::teleop::{Teleop, TerminalKeys};
+    let spec = TaskSpec::parse(&args.task, &args.variant)?;
+    let mut rig = open_rig(args, spec)?;
+    let keys = TerminalKeys::open().context("teleoperation needs an interactive terminal")?;
+    let mut policy = Teleop::new(spec, Box::new(keys));
+    recorder.set_progress(Box::new(|s| {
+        eprint!(
+            "\r\x1b[2K{}  {:5.1} s  step {:3}  reward {:.1}  success {}  drops {}",
+            &s.id[s.id.len().saturating_sub(6)..],
+            s.elapsed_s,
+            s.step,
+            s.reward,
+            if s.success { "yes" } else { "no" },
+            s.drops
+        );
+    }));
+    let never = AtomicBool::new(false);
+    let mut recorded = 0;
+    for i in 0..args.episodes {
+        eprint!(
+            "\r\nepisode {} of at most {}: {} {}. Enter starts; then arrows x/y, w/s z, space \
+             gripper; y success, n failure, x discard, q quit\r\n",
+            i + 1,
+            args.episodes,
+            spec.kind,
+            spec.variant.as_str()
+        );
+        if !policy.wait_for_start() {
+            break;
+        }
+        let opts = EpisodeOptions {
+            source: Source::Teleop,
+            operator: args.operator.clone(),
+            start: if args.eval {
+                Start::Eval((i % 18) as usize)
+            } else {
+                Start::Seed(args.seed + i)
+            },
+            seed: args.seed + i,
+            max_steps: args.max_steps.unwrap_or(300),
+            end_on_success: !args.no_end_on_success,
+            run: None,
+            checkpoint: None,
+            trial: None,
+            extra: serde_json::Map::new(),
+        };
+        let out = recorder.record(rig.as_mut(), &mut policy, &opts, &never)?;
+        recorded += 1;
+        eprint!(
+            "\r\n{}: {} steps, success {} ({}), {}\r\n",
+            out.id,
+            out.meta.length,
+            out.meta.success.map_or("-".into(), |b| b.to_string()),
+            match &out.meta.label {
+                Some(fowm_schemas::LabelProvenance::Human { .. }) => "marked by the operator",
+                _ => "by the detector",
+            },
+            out.aborted
+                .clone()
+                .unwrap_or_else(|| out.meta.status.to_string())
+        );
+        if out.quit {
+            break;
+        }
+    }
+    drop(policy);
+    if !cli.json {
+        println!("recorded {recorded} teleoperated episode(s)");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench(cli: &Cli, seconds: f64) -> anyhow::Result<ExitCode> {
+    if !seconds.is_finite() || seconds <= 0.0 {
+        bail!("--seconds must be positive");
+    }
+    let dir = tempfile::tempdir().context("making a scratch folder")?;
+    let mut rows = Vec::new();
+    for capture in [false, true] {
+        eprintln!(
+            "recording {seconds} s of two cameras at 30 fps + state at 100 Hz ({})...",
+            if capture {
+                "640x480 captures"
+            } else {
+                "sim frames"
+            }
+        );
+        rows.push(fowm_record::episode::bench::run(
+            dir.path(),
+            seconds,
+            capture,
+        )?);
+    }
+    if cli.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut t = Table::new(&[
+        "input",
+        "frames",
+        "dropped",
+        "cpu % of a core",
+        "vs 50% target",
+        "MB/s",
+        "frame p50 ms",
+        "frame p99 ms",
+        "save s",
+        "vs 1 s target",
+    ]);
+    for r in &rows {
+        t.row(vec![
+            r.input.clone(),
+            r.frames.to_string(),
+            r.dropped.to_string(),
+            format!("{:.1}", r.cpu_percent),
+            format!("{:.2}x", r.cpu_percent / 50.0),
+            format!("{:.2}", r.mb_per_s),
+            format!("{:.2}", r.frame_p50_ms),
+            format!("{:.2}", r.frame_p99_ms),
+            format!("{:.3}", r.save_s),
+            format!("{:.3}x", r.save_s / 1.0),
+        ]);
+    }
+    t.print();
+    println!("targets: 0 dropped, CPU <= 50% of one core, save <= 1 s (ratios below 1x meet them)");
+    Ok(ExitCode::SUCCESS)
 }

@@ -154,3 +154,93 @@ fn a_recorder_killed_mid_episode_is_recovered_and_the_rest_is_intact() {
     assert_eq!(count(&home, "status=recovered"), 1);
     assert_eq!(count(&home, "status=complete"), complete);
 }
+
+#[test]
+fn record_show_sheet_and_bench_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    let rows = json_of(fowm(&home).args([
+        "record",
+        "policy",
+        "--task",
+        "kitchen",
+        "--episodes",
+        "2",
+        "--time-scale",
+        "20",
+        "--size",
+        "84",
+        "--max-steps",
+        "8",
+    ]));
+    assert_eq!(rows.as_array().unwrap().len(), 2);
+    let id = rows[0]["id"].as_str().unwrap().to_string();
+    let explored = json_of(fowm(&home).args([
+        "record",
+        "explore",
+        "--task",
+        "reach",
+        "--episodes",
+        "1",
+        "--time-scale",
+        "20",
+        "--size",
+        "84",
+        "--max-steps",
+        "5",
+    ]));
+    assert_eq!(explored[0]["meta"]["source"], "scripted");
+    assert_eq!(explored[0]["meta"]["policy"], "explore");
+
+    let shown = json_of(fowm(&home).args(["episode", "show", &id]));
+    assert_eq!(shown["complete"], true);
+    let topics: Vec<&str> = shown["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["topic"].as_str().unwrap())
+        .collect();
+    assert!(
+        topics.contains(&"/front/image") && topics.contains(&"/top/image"),
+        "{topics:?}"
+    );
+    assert_eq!(
+        shown["detections"].as_array().unwrap().len() as u64,
+        shown["meta"]["length"].as_u64().unwrap() + 1
+    );
+
+    let png = dir.path().join("sheet.png");
+    let out = ok(fowm(&home)
+        .args(["episode", "sheet", &id, "--frames", "4", "--out"])
+        .arg(&png));
+    assert!(out.contains("4 moments"), "{out}");
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"));
+
+    // Bad input is named.
+    let bad = fowm(&home)
+        .args(["episode", "show", "01NOSUCHEPISODE"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let bad = fowm(&home)
+        .args([
+            "record",
+            "policy",
+            "--task",
+            "pick",
+            "--policy",
+            "scripted:noise=7",
+        ])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("noise must be a number from 0 to 1"));
+
+    // The bench runs both inputs (figures are for people; here only that it reports them).
+    let b = json_of(fowm(&home).args(["record", "bench", "--seconds", "1"]));
+    let b = b.as_array().unwrap();
+    assert_eq!(b.len(), 2);
+    for r in b {
+        assert!(r["frames"].as_u64().unwrap() > 0 && r["save_s"].as_f64().unwrap() >= 0.0);
+    }
+}

@@ -89,9 +89,17 @@ pub struct RecordArgs {
 #[derive(Debug, Clone, Args)]
 pub struct RigArgs {
     /// The rig: `sim` (the simulated controller in-process, driven over TCP by the same client
-    /// as a real arm, with rendered cameras).
+    /// as a real arm, with rendered cameras) or `xarm://HOST` (a real control box).
     #[arg(long, default_value = "sim")]
     pub rig: String,
+    /// Real rig: a camera, as NAME=realsense:SERIAL (repeat for each; the tasks use `front`,
+    /// and kitchen also `top`).
+    #[arg(long = "camera", value_name = "NAME=realsense:SERIAL")]
+    pub cameras: Vec<String>,
+    /// Real rig: the cameras' measured poses (JSON: {"front": {"eye": [x,y,z], "look_at":
+    /// [x,y,z]}}, mm in the robot base frame), which the success detectors need.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<std::path::PathBuf>,
     /// reach, pick or kitchen.
     #[arg(long)]
     pub task: String,
@@ -127,6 +135,14 @@ pub struct RigArgs {
 /// The record subcommands.
 #[derive(Debug, Subcommand)]
 pub enum RecordCommand {
+    /// Keyboard teleoperation in this terminal: arrows move in x/y, w/s up/down, space opens or
+    /// closes the gripper; Enter starts an episode, y/n end it as success/failure (overriding the
+    /// detector), x discards it, q quits. A status line shows the episode as it runs.
+    Teleop {
+        /// Rig and episodes (--episodes is the most to record; q stops earlier).
+        #[command(flatten)]
+        rig: RigArgs,
+    },
     /// Run a policy: `scripted[:noise=N]` (a noisy expert for the sim tasks; the default noise
     /// gives about 50 % success) or `explore`.
     Policy {
@@ -150,4 +166,12 @@ pub enum RecordCommand {
     /// Salvage the episodes a crashed recorder left `recording` (also done whenever a recorder
     /// starts).
     Recover,
+    /// Can this PC keep up? Two cameras at 30 fps plus state at 100 Hz into the episode writer
+    /// for one episode, from sim-size frames and from 640x480 captures: drops, CPU, MB/s, save
+    /// time.
+    Bench {
+        /// Seconds per episode.
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+    },
 }

@@ -10,7 +10,7 @@ use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions, Query
 use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, LabelProvenance, Source, Timestamp};
 
 use crate::episode::{now_ns, recover_file, EpisodeError, EpisodeWriter, RecoveryReport};
-use crate::policy::{Policy, PolicyError};
+use crate::policy::{OperatorVerdict, Policy, PolicyError};
 use crate::rig::{Rig, RigError, Start, Transition};
 
 /// What can stop a recording.
@@ -66,12 +66,35 @@ pub struct EpisodeOutcome {
     pub aborted: Option<String>,
     /// Seconds spent finishing the file (metadata, summary, fsync, hash, catalog).
     pub save_s: f64,
+    /// The operator asked to stop recording altogether.
+    pub quit: bool,
 }
+
+/// The live state of an episode, for a status line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepStatus {
+    /// The episode's id.
+    pub id: String,
+    /// Steps taken.
+    pub step: u64,
+    /// Seconds since the episode started.
+    pub elapsed_s: f64,
+    /// The detector's latest reward level.
+    pub reward: f32,
+    /// The detector's latest success verdict.
+    pub success: bool,
+    /// Camera frames dropped so far.
+    pub drops: u64,
+}
+
+/// Called after every step with the episode's state.
+pub type Progress = Box<dyn FnMut(&StepStatus) + Send>;
 
 /// Records episodes into a catalog home.
 pub struct Recorder {
     catalog: Catalog,
     home: Home,
+    progress: Option<Progress>,
 }
 
 impl Recorder {
@@ -86,6 +109,7 @@ impl Recorder {
         let mut r = Recorder {
             catalog,
             home: home.clone(),
+            progress: None,
         };
         let recovered = r.recover()?;
         Ok((r, recovered))
@@ -94,6 +118,11 @@ impl Recorder {
     /// The catalog.
     pub fn catalog(&self) -> &Catalog {
         &self.catalog
+    }
+
+    /// Calls `f` after every step (a live status line).
+    pub fn set_progress(&mut self, f: Progress) {
+        self.progress = Some(f);
     }
 
     /// Recovers every episode still marked `recording` (its recorder is gone: a live recorder
@@ -206,17 +235,34 @@ impl Recorder {
             "policy": policy.name(),
         });
         let mut w = EpisodeWriter::create(&path, &meta, &meta.cameras, &config)?;
-        let mut run = Run::default();
+        let mut run = Run {
+            id: id.to_string(),
+            started: Some(std::time::Instant::now()),
+            progress: self.progress.take(),
+            ..Run::default()
+        };
         let result = run.steps(&mut w, rig, policy, opts, stop);
+        self.progress = run.progress.take();
         let aborted = match result {
             Ok(reason) => reason,
-            Err(StepError::Episode(e)) => return Err(e.into()),
+            Err(StepError::Episode(e)) => {
+                // The file cannot be written (a full disk): stop the arm and say so. What was
+                // flushed stays readable, and the row stays `recording`, so `fowm record
+                // recover` salvages it once there is room again.
+                rig.stop();
+                return Err(e.into());
+            }
             Err(StepError::Failed(reason)) => {
                 rig.stop();
                 Some(reason)
             }
         };
         let t = now_ns();
+        if let Some(mark) = run.operator_mark {
+            let what = if mark { "success" } else { "failure" };
+            w.event("label", &format!("operator marked {what}"), t)?;
+            run.success = mark;
+        }
         match &aborted {
             Some(why) => w.event("abort", why, t)?,
             None => w.event("end", if run.success { "success" } else { "time limit" }, t)?,
@@ -226,12 +272,17 @@ impl Recorder {
         meta.length = run.steps;
         meta.return_ = Some(run.return_);
         meta.success = Some(run.success);
-        meta.label = run
-            .detector
-            .map(|(name, version)| LabelProvenance::Detector {
-                name: name.to_string(),
-                version: version.to_string(),
-            });
+        meta.label = if run.operator_mark.is_some() {
+            Some(LabelProvenance::Human {
+                operator: opts.operator.clone(),
+            })
+        } else {
+            run.detector
+                .map(|(name, version)| LabelProvenance::Detector {
+                    name: name.to_string(),
+                    version: version.to_string(),
+                })
+        };
         meta.status = if aborted.is_some() {
             EpisodeStatus::Aborted
         } else {
@@ -254,12 +305,17 @@ impl Recorder {
             }],
             &IngestOptions::default(),
         )?;
+        if run.discarded {
+            self.catalog
+                .tag(&report.ids, &["discarded".to_string()], &[])?;
+        }
         let rec = self.catalog.get(&report.ids[0])?;
         Ok(EpisodeOutcome {
             id: report.ids[0].clone(),
             meta: rec.meta,
             aborted,
             save_s: save.elapsed().as_secs_f64(),
+            quit: run.quit,
         })
     }
 }
@@ -280,6 +336,12 @@ impl From<EpisodeError> for StepError {
 
 #[derive(Default)]
 struct Run {
+    id: String,
+    started: Option<std::time::Instant>,
+    progress: Option<Progress>,
+    operator_mark: Option<bool>,
+    discarded: bool,
+    quit: bool,
     steps: u64,
     return_: f64,
     success: bool,
@@ -343,6 +405,25 @@ impl Run {
             let a = policy
                 .act(&t.observation)
                 .map_err(|e| StepError::Failed(format!("policy: {e}")))?;
+            match policy.verdict() {
+                Some(OperatorVerdict::Success) => {
+                    self.operator_mark = Some(true);
+                    return Ok(None);
+                }
+                Some(OperatorVerdict::Failure) => {
+                    self.operator_mark = Some(false);
+                    return Ok(None);
+                }
+                Some(OperatorVerdict::Discard) => {
+                    self.discarded = true;
+                    return Ok(Some("discarded by the operator".into()));
+                }
+                Some(OperatorVerdict::Quit) => {
+                    self.quit = true;
+                    return Ok(Some("the operator quit".into()));
+                }
+                None => {}
+            }
             let sent = now_ns();
             let next = rig.step(&a);
             self.reports(w, rig)?;
@@ -353,6 +434,16 @@ impl Run {
             self.clamps += u64::from(next.clamped);
             self.return_ += next.detection.reward as f64;
             self.observe(w, self.steps, &next)?;
+            if let Some(p) = self.progress.as_mut() {
+                p(&StepStatus {
+                    id: self.id.clone(),
+                    step: self.steps,
+                    elapsed_s: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+                    reward: next.detection.reward,
+                    success: next.detection.success,
+                    drops: rig.dropped_frames(),
+                });
+            }
             t = next;
         }
         Ok(None)

@@ -280,3 +280,52 @@ fn faults_abort_the_episode_and_keep_a_valid_file() {
         3
     );
 }
+
+#[test]
+fn teleop_keys_drive_the_arm_and_the_operator_labels() {
+    use fowm_record::policy::teleop::{Key, ScriptedKeys, Teleop};
+    use fowm_schemas::LabelProvenance;
+    let dir = tempfile::tempdir().unwrap();
+    let home = Home::new(dir.path());
+    let (mut rec, _) = Recorder::open(&home).unwrap();
+    let mut pick = rig("pick");
+    let stop = AtomicBool::new(false);
+    let o = |seed| EpisodeOptions {
+        source: Source::Teleop,
+        ..opts(Source::Teleop, seed, 100)
+    };
+    // Three steps up, then "success": the mark overrides the detector (which saw nothing).
+    let keys = ScriptedKeys::new(vec![
+        vec![Key::Char('w')],
+        vec![Key::Char('w')],
+        vec![Key::Char('w')],
+        vec![Key::Char('y')],
+    ]);
+    let mut t = Teleop::new(pick.spec(), Box::new(keys));
+    let marked = rec.record(&mut pick, &mut t, &o(1), &stop).unwrap();
+    assert_eq!(marked.meta.length, 3);
+    assert_eq!(marked.meta.success, Some(true));
+    assert_eq!(
+        marked.meta.label,
+        Some(LabelProvenance::Human {
+            operator: Some("test".into())
+        })
+    );
+    let z: Vec<f32> = pick.controller().with_arm(|a| a.pose()).to_vec();
+    assert!(z[2] > 250.0 + 50.0, "three steps of 20 mm up: z = {}", z[2]);
+    // Discard: kept, aborted, tagged; quit: flagged for the caller.
+    let mut t = Teleop::new(
+        pick.spec(),
+        Box::new(ScriptedKeys::new(vec![vec![Key::Char('x')]])),
+    );
+    let discarded = rec.record(&mut pick, &mut t, &o(2), &stop).unwrap();
+    assert_eq!(discarded.meta.status, EpisodeStatus::Aborted);
+    let tags = rec.catalog().get(&discarded.id).unwrap().tags;
+    assert_eq!(tags, vec!["discarded".to_string()]);
+    let mut t = Teleop::new(
+        pick.spec(),
+        Box::new(ScriptedKeys::new(vec![vec![Key::Esc]])),
+    );
+    let quit = rec.record(&mut pick, &mut t, &o(3), &stop).unwrap();
+    assert!(quit.quit);
+}

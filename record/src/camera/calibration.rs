@@ -33,6 +33,33 @@ pub struct CameraPose {
     pub forward: [f32; 3],
 }
 
+impl CameraPose {
+    /// The pose of a camera at `eye` looking at `target`, with `up` (roughly) up in the image:
+    /// how a person describes a mounted camera after measuring it.
+    pub fn looking_at(eye: [f32; 3], target: [f32; 3], up: [f32; 3]) -> Self {
+        let norm = |v: [f32; 3]| {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-9);
+            v.map(|x| x / l)
+        };
+        let cross = |a: [f32; 3], b: [f32; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let forward = norm([target[0] - eye[0], target[1] - eye[1], target[2] - eye[2]]);
+        let right = norm(cross(forward, up));
+        let image_up = cross(right, forward);
+        CameraPose {
+            eye,
+            right,
+            down: image_up.map(|v| -v),
+            forward,
+        }
+    }
+}
+
 /// Intrinsics plus pose: enough to map a pixel and its depth to a point on the robot's frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraModel {

@@ -10,6 +10,7 @@ pub mod drops;
 pub mod frame;
 #[cfg(feature = "realsense")]
 pub mod realsense;
+pub mod set;
 pub mod sim;
 pub mod source;
 
@@ -17,4 +18,5 @@ pub use calibration::{CameraModel, CameraPose, Intrinsics};
 pub use crop::SquareCrop;
 pub use drops::FrameCounter;
 pub use frame::{Frame, FrameSet, PixelFormat, StreamKind, TimeDomain};
+pub use set::CameraSet;
 pub use source::{CameraError, FrameSource};

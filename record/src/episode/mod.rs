@@ -7,9 +7,11 @@
 //! so a crash loses at most the last second. `log_time` is one host clock (ns since the Unix
 //! epoch) for every channel; device time goes in `publish_time` and in the messages.
 
+pub mod bench;
 pub mod reader;
 pub mod recover;
 pub mod schema;
+pub mod sheet;
 pub mod writer;
 
 pub use reader::{EpisodeSummary, MessageCount};

@@ -4,6 +4,7 @@
 
 pub mod explore;
 pub mod scripted;
+pub mod teleop;
 
 use crate::observation::Observation;
 use crate::sim::task::TaskSpec;
@@ -27,6 +28,19 @@ pub enum PolicyError {
     },
 }
 
+/// How an operator ended an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OperatorVerdict {
+    /// Marked a success (overrides the detector).
+    Success,
+    /// Marked a failure (overrides the detector).
+    Failure,
+    /// Thrown away: kept on disk, catalogued as aborted and tagged `discarded`.
+    Discard,
+    /// End this episode and record no more.
+    Quit,
+}
+
 /// A policy.
 pub trait Policy: Send {
     /// A description for episode metadata (`scripted:noise=0.3`).
@@ -35,6 +49,11 @@ pub trait Policy: Send {
     fn reset(&mut self, seed: u64);
     /// The action for `obs`, in the task's action space.
     fn act(&mut self, obs: &Observation) -> Result<Vec<f32>, PolicyError>;
+    /// An operator's verdict on the episode, once given (teleoperation); scripted and learned
+    /// policies never give one.
+    fn verdict(&mut self) -> Option<OperatorVerdict> {
+        None
+    }
 }
 
 /// Builds a policy from its description: `scripted[:noise=N]` or `explore`.

@@ -6,6 +6,7 @@
 
 pub mod action;
 pub mod arm;
+pub mod real;
 pub mod sim;
 
 use fowm_schemas::CameraSpec;
@@ -19,6 +20,7 @@ use crate::xarm::envelope::EnvelopeError;
 
 pub use action::ActionSpace;
 pub use arm::{ArmRig, ArmRigConfig};
+pub use real::{RealRig, RealRigConfig};
 pub use sim::{SimRig, SimRigConfig};
 
 /// Where an episode starts.

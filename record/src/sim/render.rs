@@ -54,9 +54,6 @@ impl Camera {
 
     /// Its calibration: the intrinsics and pose the renderer uses, exactly.
     pub fn model(&self) -> CameraModel {
-        let f = norm(sub(self.look_at, self.eye));
-        let right = norm(cross(f, self.up));
-        let up = cross(right, f);
         let focal = (self.height as f32 / 2.0) / (self.fov_deg.to_radians() / 2.0).tan();
         CameraModel {
             intrinsics: Intrinsics {
@@ -67,12 +64,7 @@ impl Camera {
                 width: self.width,
                 height: self.height,
             },
-            pose: CameraPose {
-                eye: self.eye,
-                right,
-                down: up.map(|v| -v),
-                forward: f,
-            },
+            pose: CameraPose::looking_at(self.eye, self.look_at, self.up),
         }
     }
 
