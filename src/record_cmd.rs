@@ -71,15 +71,12 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
         .context("installing the Ctrl-C handler")?;
     }
     let mut outcomes = Vec::new();
-    let mut table = Table::new(&[
-        "episode", "id", "start", "steps", "success", "return", "status", "save s",
-    ]);
     for i in 0..rig_args.episodes {
         if stop.load(Ordering::SeqCst) {
             break;
         }
         let start = if rig_args.eval {
-            Start::Eval((i % 18) as usize)
+            Start::Eval(((rig_args.seed + i) % 18) as usize)
         } else {
             Start::Seed(rig_args.seed + i)
         };
@@ -99,20 +96,19 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
             .record(rig.as_mut(), policy.as_mut(), &opts, &stop)
             .with_context(|| format!("recording episode {} of {}", i + 1, rig_args.episodes))?;
         let m = &out.meta;
-        let row = vec![
-            format!("{}/{}", i + 1, rig_args.episodes),
-            out.id.clone(),
-            format!("{start:?}"),
-            m.length.to_string(),
-            m.success.map_or("-".into(), |s| s.to_string()),
-            format!("{:.1}", m.return_.unwrap_or(0.0)),
-            m.status.to_string(),
-            format!("{:.3}", out.save_s),
-        ];
         if !cli.json {
-            eprintln!("{}", row.join("  "));
+            eprintln!(
+                "episode {}/{}  {}  {start:?}  {} steps  success {}  return {:.1}  {}  saved in {:.3} s",
+                i + 1,
+                rig_args.episodes,
+                out.id,
+                m.length,
+                m.success.map_or("-".into(), |s| s.to_string()),
+                m.return_.unwrap_or(0.0),
+                m.status,
+                out.save_s
+            );
         }
-        table.row(row);
         outcomes.push(out);
     }
     if cli.json {
@@ -122,7 +118,7 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
             .collect();
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
-        table.print();
+        // Each episode's row went to stderr as it finished; here the summary.
         let ok = outcomes
             .iter()
             .filter(|o| o.meta.success == Some(true))
@@ -277,7 +273,7 @@ fn teleop(cli: &Cli, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<
             source: Source::Teleop,
             operator: args.operator.clone(),
             start: if args.eval {
-                Start::Eval((i % 18) as usize)
+                Start::Eval(((args.seed + i) % 18) as usize)
             } else {
                 Start::Seed(args.seed + i)
             },

@@ -112,7 +112,8 @@ pub struct RigArgs {
     /// Seed of the first episode's start state (and policy noise); episode i uses seed + i.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Start at the task's fixed evaluation positions (in turn) instead of seeded ones.
+    /// Start at the task's fixed evaluation positions instead of seeded ones: episode i takes
+    /// position (seed + i) mod 18, so --seed 4 --episodes 1 is evaluation position 4.
     #[arg(long)]
     pub eval: bool,
     /// Control steps before the time limit (default: the task's).

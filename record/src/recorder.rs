@@ -295,8 +295,12 @@ impl Recorder {
             .insert("control_overruns".into(), run.overruns.into());
         meta.extra
             .insert("envelope_clamps".into(), run.clamps.into());
-        meta.extra
-            .insert("camera_drops".into(), rig.dropped_frames().into());
+        let drops: serde_json::Map<String, serde_json::Value> = rig
+            .camera_drops()
+            .into_iter()
+            .map(|(c, n)| (c, n.into()))
+            .collect();
+        meta.extra.insert("camera_drops".into(), drops.into());
         w.finish(&meta)?;
         let report = self.catalog.add(
             vec![IngestItem {

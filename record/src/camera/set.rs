@@ -34,4 +34,8 @@ impl FrameSource for CameraSet {
     fn dropped(&self) -> u64 {
         self.cameras.iter().map(|c| c.dropped()).sum()
     }
+
+    fn drops(&self) -> Vec<(String, u64)> {
+        self.cameras.iter().flat_map(|c| c.drops()).collect()
+    }
 }

@@ -55,4 +55,15 @@ pub trait FrameSource: Send {
 
     /// Frames the device skipped so far (frame-number gaps), per the source's own counting.
     fn dropped(&self) -> u64;
+
+    /// Frames skipped so far, per camera.
+    fn drops(&self) -> Vec<(String, u64)> {
+        let cams = self.cameras();
+        let n = self.dropped();
+        // A single-camera source owns all its drops; a multi-camera one overrides this.
+        cams.into_iter()
+            .enumerate()
+            .map(|(i, c)| (c, if i == 0 { n } else { 0 }))
+            .collect()
+    }
 }

@@ -42,6 +42,12 @@ pub enum EpisodeError {
         /// The cause.
         source: mcap::McapError,
     },
+    /// The file is not an MCAP file at all.
+    #[error("{path} is not an MCAP episode file (it does not start with the MCAP magic bytes)")]
+    NotMcap {
+        /// The file.
+        path: std::path::PathBuf,
+    },
     /// The file holds no usable episode metadata record.
     #[error("episode file {path} has no episode metadata record ({why})")]
     NoMetadata {

@@ -92,6 +92,11 @@ pub fn read(path: &Path) -> Result<EpisodeSummary, EpisodeError> {
         path: path.to_path_buf(),
         source,
     })?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(EpisodeError::NotMcap {
+            path: path.to_path_buf(),
+        });
+    }
     let mut s = EpisodeSummary {
         path: path.to_path_buf(),
         meta: None,

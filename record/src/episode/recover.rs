@@ -45,6 +45,11 @@ pub fn recover_file(
         source,
     };
     let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(EpisodeError::NotMcap {
+            path: path.to_path_buf(),
+        });
+    }
     let tmp = path.with_extension("mcap.recovering");
     let _ = std::fs::remove_file(&tmp);
     let file = std::fs::File::options()

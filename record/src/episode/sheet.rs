@@ -62,6 +62,11 @@ pub fn write_sheet(path: &Path, out: &Path, n: usize) -> Result<usize, EpisodeEr
         path: path.to_path_buf(),
         source,
     })?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(EpisodeError::NotMcap {
+            path: path.to_path_buf(),
+        });
+    }
     let reader = mcap::read::ChunkFlattener::new_with_options(
         &bytes,
         mcap::read::Options::IgnoreEndMagic.into(),

@@ -168,9 +168,14 @@ impl ArmRig {
             .unwrap_or_default()
     }
 
-    /// Camera frames dropped so far.
+    /// Camera frames dropped so far, all cameras.
     pub fn dropped_frames(&self) -> u64 {
         self.cameras.dropped()
+    }
+
+    /// Camera frames dropped so far, per camera.
+    pub fn camera_drops(&self) -> Vec<(String, u64)> {
+        self.cameras.drops()
     }
 
     /// Stops the arm.

@@ -95,6 +95,8 @@ pub trait Rig: Send {
     fn drain_reports(&mut self) -> Vec<(crate::xarm::report::RealReport, u64)>;
     /// Camera frames dropped so far (frame-number gaps), all cameras together.
     fn dropped_frames(&self) -> u64;
+    /// The same per camera.
+    fn camera_drops(&self) -> Vec<(String, u64)>;
     /// Stops the arm (an episode ended early, or the program is quitting).
     fn stop(&mut self);
 }

@@ -176,6 +176,10 @@ impl Rig for SimRig {
         self.rig.dropped_frames()
     }
 
+    fn camera_drops(&self) -> Vec<(String, u64)> {
+        self.rig.camera_drops()
+    }
+
     fn stop(&mut self) {
         self.rig.stop();
     }
