@@ -94,7 +94,19 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
         };
         let out = recorder
             .record(rig.as_mut(), policy.as_mut(), &opts, &stop)
-            .with_context(|| format!("recording episode {} of {}", i + 1, rig_args.episodes))?;
+            .map_err(|e| {
+                let full = e.is_disk_full();
+                let e = anyhow::Error::new(e)
+                    .context(format!("recording episode {} of {}", i + 1, rig_args.episodes));
+                if full {
+                    e.context(
+                        "the disk is full: the arm is stopped, and the episode's file is readable up \
+                         to its last closed chunk; free some space, then run `fowm record recover`",
+                    )
+                } else {
+                    e
+                }
+            })?;
         let m = &out.meta;
         if !cli.json {
             eprintln!(

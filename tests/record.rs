@@ -244,3 +244,65 @@ fn record_show_sheet_and_bench_from_the_command_line() {
         assert!(r["frames"].as_u64().unwrap() > 0 && r["save_s"].as_f64().unwrap() >= 0.0);
     }
 }
+
+/// Runs `script` in a private mount namespace (root only: it mounts a small tmpfs).
+fn in_private_mounts(script: &str) -> Option<std::process::Output> {
+    let probe = Command::new("unshare").args(["--mount", "true"]).output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: a private tmpfs needs root (unshare --mount)");
+        return None;
+    }
+    Some(
+        Command::new("unshare")
+            .args(["--mount", "sh", "-c", script])
+            .output()
+            .unwrap(),
+    )
+}
+
+#[test]
+fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    ok(fowm(&home).args(["catalog", "init"]));
+    let episodes = home.join("episodes");
+    std::fs::create_dir_all(&episodes).unwrap();
+    let bin = env!("CARGO_BIN_EXE_fowm");
+    // A 600 kB disk with 450 kB already taken: the first episode runs out of room mid-way.
+    let script = format!(
+        "set -e; mount -t tmpfs -o size=600k tmpfs {ep}; \
+         head -c 450000 /dev/zero > {ep}/.filler; \
+         if FOWM_HOME={home} {bin} record policy --task kitchen --episodes 3 --time-scale 20 \
+              --max-steps 50 2> {home}/err.txt; then echo recorded-anyway; exit 1; fi; \
+         cat {home}/err.txt; \
+         rm {ep}/.filler; \
+         FOWM_HOME={home} {bin} --json record recover > {home}/recovered.json; \
+         FOWM_HOME={home} {bin} catalog verify > {home}/verify.txt; \
+         FOWM_HOME={home} {bin} --json catalog query status=recovered > {home}/rows.json",
+        ep = episodes.display(),
+        home = home.display(),
+    );
+    let Some(out) = in_private_mounts(&script) else {
+        return;
+    };
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("No space left on device") && stdout.contains(".mcap"),
+        "the error names the cause and the file: {stdout}"
+    );
+    let recovered: Value =
+        serde_json::from_str(&std::fs::read_to_string(home.join("recovered.json")).unwrap())
+            .unwrap();
+    assert_eq!(recovered.as_array().unwrap().len(), 1, "{recovered}");
+    assert!(recovered[0]["messages"].as_u64().unwrap() > 0);
+    let rows: Value =
+        serde_json::from_str(&std::fs::read_to_string(home.join("rows.json")).unwrap()).unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 1);
+    let verify = std::fs::read_to_string(home.join("verify.txt")).unwrap();
+    assert!(verify.contains("0 missing, 0 changed"), "{verify}");
+}

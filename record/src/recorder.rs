@@ -30,6 +30,22 @@ pub enum RecordError {
     Policy(#[from] PolicyError),
 }
 
+impl RecordError {
+    /// Whether the disk ran out of space (anywhere in the chain of causes).
+    pub fn is_disk_full(&self) -> bool {
+        let mut e: Option<&(dyn std::error::Error + 'static)> = Some(self);
+        while let Some(err) = e {
+            if let Some(io) = err.downcast_ref::<std::io::Error>() {
+                if io.kind() == std::io::ErrorKind::StorageFull {
+                    return true;
+                }
+            }
+            e = err.source();
+        }
+        false
+    }
+}
+
 /// How one episode is recorded.
 #[derive(Debug, Clone)]
 pub struct EpisodeOptions {
