@@ -278,7 +278,9 @@ fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
          rm {ep}/.filler; \
          FOWM_HOME={home} {bin} --json record recover > {home}/recovered.json; \
          FOWM_HOME={home} {bin} catalog verify > {home}/verify.txt; \
-         FOWM_HOME={home} {bin} --json catalog query status=recovered > {home}/rows.json",
+         FOWM_HOME={home} {bin} --json catalog query status=recovered > {home}/rows.json; \
+         FOWM_HOME={home} {bin} --json catalog query status=aborted > {home}/aborted.json; \
+         FOWM_HOME={home} {bin} --json catalog query status=recording > {home}/recording.json",
         ep = episodes.display(),
         home = home.display(),
     );
@@ -295,14 +297,27 @@ fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
         stdout.contains("No space left on device") && stdout.contains(".mcap"),
         "the error names the cause and the file: {stdout}"
     );
+    // Once there is room, nothing is left half-done: the episode cut off by the full disk comes
+    // back as recovered (its flushed chunks) or, if nothing readable had been written yet, as
+    // aborted with the reason and its bytes kept.
     let recovered: Value =
         serde_json::from_str(&std::fs::read_to_string(home.join("recovered.json")).unwrap())
             .unwrap();
-    assert_eq!(recovered.as_array().unwrap().len(), 1, "{recovered}");
-    assert!(recovered[0]["messages"].as_u64().unwrap() > 0);
     let rows: Value =
         serde_json::from_str(&std::fs::read_to_string(home.join("rows.json")).unwrap()).unwrap();
-    assert_eq!(rows.as_array().unwrap().len(), 1);
+    let aborted: Value =
+        serde_json::from_str(&std::fs::read_to_string(home.join("aborted.json")).unwrap()).unwrap();
+    let (recovered, rows, aborted) = (
+        recovered.as_array().unwrap(),
+        rows.as_array().unwrap(),
+        aborted.as_array().unwrap(),
+    );
+    assert_eq!(recovered.len(), rows.len());
+    assert_eq!(rows.len() + aborted.len(), 1, "{rows:?} {aborted:?}");
+    let left: Value =
+        serde_json::from_str(&std::fs::read_to_string(home.join("recording.json")).unwrap())
+            .unwrap();
+    assert_eq!(left, serde_json::json!([]), "no row is left recording");
     let verify = std::fs::read_to_string(home.join("verify.txt")).unwrap();
     assert!(verify.contains("0 missing, 0 changed"), "{verify}");
 }

@@ -172,7 +172,44 @@ impl Recorder {
             }
             // Originals go in a hidden folder, which `catalog verify` does not count as orphans.
             let keep = self.home.episodes_dir().join(".crashed");
-            let report = recover_file(&path, Some(rec.meta.clone()), &keep)?;
+            let report = match recover_file(&path, Some(rec.meta.clone()), &keep) {
+                Ok(r) => r,
+                Err(EpisodeError::NotMcap { .. }) | Err(EpisodeError::NoMetadata { .. }) => {
+                    // Nothing readable was written (the disk filled, or the process died,
+                    // before the first flush). Keep the bytes, point the row at them, say so.
+                    std::fs::create_dir_all(&keep).map_err(|source| EpisodeError::Io {
+                        path: keep.clone(),
+                        source,
+                    })?;
+                    let name = path.file_name().map_or_else(
+                        || format!("{id}.mcap"),
+                        |n| n.to_string_lossy().into_owned(),
+                    );
+                    let kept = keep.join(format!("{name}.crashed"));
+                    std::fs::rename(&path, &kept).map_err(|source| EpisodeError::Io {
+                        path: path.clone(),
+                        source,
+                    })?;
+                    let mut meta = rec.meta.clone();
+                    meta.status = EpisodeStatus::Aborted;
+                    meta.file = kept.to_string_lossy().into_owned();
+                    meta.extra.insert(
+                        "abort_reason".into(),
+                        "the recorder stopped before anything readable was written; the bytes \
+                         it left are kept as this file"
+                            .into(),
+                    );
+                    self.catalog.add(
+                        vec![IngestItem {
+                            origin: format!("recovery of {}", path.display()),
+                            meta,
+                        }],
+                        &IngestOptions::default(),
+                    )?;
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
             let mut meta = report.meta.clone();
             meta.file = rec.meta.file.clone();
             meta.content_hash = None;
