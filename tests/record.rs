@@ -321,3 +321,61 @@ fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
     let verify = std::fs::read_to_string(home.join("verify.txt")).unwrap();
     assert!(verify.contains("0 missing, 0 changed"), "{verify}");
 }
+
+#[test]
+fn ctrl_c_finishes_the_episode_in_progress_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    let child = fowm(&home)
+        .args([
+            "record",
+            "policy",
+            "--task",
+            "pick",
+            "--episodes",
+            "50",
+            "--time-scale",
+            "2",
+            "--size",
+            "84",
+            "--no-end-on-success",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while count(&home, "status=recording") == 0 {
+        assert!(Instant::now() < deadline, "no episode started");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        count(&home, "status=recording"),
+        0,
+        "nothing left for recovery"
+    );
+    let rows = json_of(fowm(&home).args(["catalog", "query", "status=aborted"]));
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 1, "the interrupted episode, and no further one");
+    let id = rows[0]["id"].as_str().unwrap();
+    let shown = json_of(fowm(&home).args(["episode", "show", id]));
+    assert_eq!(shown["complete"], true, "a finished file");
+    assert_eq!(
+        shown["meta"]["extra"]["abort_reason"],
+        "interrupted by the operator"
+    );
+    let verify = fowm(&home).args(["catalog", "verify"]).output().unwrap();
+    assert!(verify.status.success());
+}
