@@ -4,9 +4,11 @@
 //! detectors, teleoperation inputs, scripted policies, the MCAP episode writer and crash recovery.
 //! Episodes it records are catalogued through `fowm-catalog`.
 //!
-//! So far: [`xarm`] (wire protocol, safety envelope, client), [`sim`] (the simulated controller,
+//! Modules: [`xarm`] (wire protocol, safety envelope, client), [`sim`] (the simulated controller,
 //! scenes, tasks, renderer), [`camera`] (frames, sources, calibration, crop; RealSense behind the
-//! feature), [`observation`] and [`detect`] (the success detectors). The recorder follows.
+//! feature), [`observation`], [`detect`] (the success detectors), [`rig`] (sim and real rigs),
+//! [`policy`] (scripted, exploration, teleoperation), [`episode`] (MCAP files, recovery) and
+//! [`recorder`].
 
 pub mod camera;
 pub mod cli;
