@@ -263,7 +263,9 @@ fn walk_through() {
 
     // Curate: tag, then freeze base and diverse.
     let first = rows[0]["id"].as_str().unwrap().to_string();
-    ok(fowm(&home).args(["catalog", "tag", &first[..12], "--add", "checked"]));
+    // A prefix that names one episode: the first 10 characters of a ULID are its millisecond,
+    // shared by episodes generated together, so take 8 of the random ones too.
+    ok(fowm(&home).args(["catalog", "tag", &first[..18], "--add", "checked"]));
     let tagged = ok(fowm(&home).args(["catalog", "query", "--ids", "tag=checked"]));
     assert_eq!(tagged.trim(), first);
     let base = json_of(fowm(&home).args([
