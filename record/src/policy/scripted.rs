@@ -12,12 +12,13 @@ use crate::policy::{Policy, PolicyError};
 use crate::rig::action::STEP_MM;
 use crate::sim::task::{TaskKind, TaskSpec};
 
-/// The noise that gives about half successes within the task's time limit (measured on the
-/// sim rig: reach 1.0, pick 0.45, kitchen 0.3).
+/// The noise that gives about half successes within the task's time limit. Measured on the sim
+/// rig (`fowm record policy --task T --episodes 20..30 --time-scale 10`, seeds from 0): reach
+/// 9/20 at 1.0, pick 17/30 at 0.4, kitchen 9/20 at 0.3.
 pub fn default_noise(kind: TaskKind) -> f32 {
     match kind {
         TaskKind::Reach => 1.0,
-        TaskKind::Pick => 0.45,
+        TaskKind::Pick => 0.4,
         TaskKind::Kitchen => 0.3,
     }
 }
