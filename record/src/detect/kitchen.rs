@@ -6,7 +6,9 @@
 
 use crate::detect::cloud::points;
 use crate::detect::colour::ColourClass;
-use crate::detect::{holding, margin_confidence, DetectError, Detection, Detector, DetectorConfig};
+use crate::detect::{
+    holding, margin_confidence, rgbd_view, DetectError, Detection, Detector, DetectorConfig,
+};
 use crate::observation::Observation;
 
 /// Depth band below the highest pot point that counts as its top face, mm.
@@ -29,29 +31,12 @@ impl KitchenDetector {
     }
 
     fn verdict(&self, reward: f32, confidence: f32) -> Detection {
-        Detection {
-            reward,
-            success: reward >= 1.0,
-            confidence,
-            detector: self.name(),
-            version: self.version(),
-        }
+        Detection::of(self, reward, confidence)
     }
 
     /// The pot's top-face centre (x, y) and height, if seen.
     pub fn pot(&self, obs: &Observation) -> Result<Option<([f32; 2], f32)>, DetectError> {
-        let view = obs.view("top").ok_or(DetectError::MissingStream {
-            detector: self.name(),
-            camera: "top",
-            stream: "color",
-        })?;
-        if view.depth.is_none() {
-            return Err(DetectError::MissingStream {
-                detector: self.name(),
-                camera: "top",
-                stream: "depth",
-            });
-        }
+        let view = rgbd_view(obs, self.name(), "top")?;
         let pts = points(view, ColourClass::Pot, |_| true);
         if pts.len() < MIN_PIXELS {
             return Ok(None);

@@ -136,6 +136,37 @@ pub fn for_task(spec: TaskSpec) -> Box<dyn Detector> {
     }
 }
 
+impl Detection {
+    /// `detector`'s verdict of `reward` (success is the top level, 1).
+    pub fn of(detector: &dyn Detector, reward: f32, confidence: f32) -> Self {
+        Detection {
+            reward,
+            success: reward >= 1.0,
+            confidence,
+            detector: detector.name(),
+            version: detector.version(),
+        }
+    }
+}
+
+/// Camera `camera`'s view in `obs`, which must carry depth as well as colour.
+pub(crate) fn rgbd_view<'a>(
+    obs: &'a Observation,
+    detector: &'static str,
+    camera: &'static str,
+) -> Result<&'a crate::observation::CameraView, DetectError> {
+    let missing = |stream| DetectError::MissingStream {
+        detector,
+        camera,
+        stream,
+    };
+    let view = obs.view(camera).ok_or(missing("color"))?;
+    if view.depth.is_none() {
+        return Err(missing("depth"));
+    }
+    Ok(view)
+}
+
 /// Whether the gripper's fingers stopped on something while closing.
 pub(crate) fn holding(obs: &Observation, cfg: &DetectorConfig) -> bool {
     let p = &obs.proprio;

@@ -4,7 +4,9 @@
 //! this: the grasp height on the object varies from grasp to grasp.
 
 use crate::detect::cloud::points;
-use crate::detect::{holding, margin_confidence, DetectError, Detection, Detector, DetectorConfig};
+use crate::detect::{
+    holding, margin_confidence, rgbd_view, DetectError, Detection, Detector, DetectorConfig,
+};
 use crate::observation::Observation;
 
 /// Horizontal radius around the fingers searched for the held object, mm.
@@ -27,13 +29,7 @@ impl PickDetector {
     }
 
     fn verdict(&self, reward: f32, confidence: f32) -> Detection {
-        Detection {
-            reward,
-            success: reward >= 1.0,
-            confidence,
-            detector: self.name(),
-            version: self.version(),
-        }
+        Detection::of(self, reward, confidence)
     }
 }
 
@@ -47,18 +43,7 @@ impl Detector for PickDetector {
     }
 
     fn detect(&self, obs: &Observation) -> Result<Detection, DetectError> {
-        let view = obs.view("front").ok_or(DetectError::MissingStream {
-            detector: self.name(),
-            camera: "front",
-            stream: "color",
-        })?;
-        if view.depth.is_none() {
-            return Err(DetectError::MissingStream {
-                detector: self.name(),
-                camera: "front",
-                stream: "depth",
-            });
-        }
+        let view = rgbd_view(obs, self.name(), "front")?;
         if !holding(obs, &self.cfg) {
             return Ok(self.verdict(0.0, 1.0));
         }

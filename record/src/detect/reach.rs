@@ -9,7 +9,9 @@
 
 use crate::detect::cloud::{fit_axis, on_plane, points};
 use crate::detect::colour::ColourClass;
-use crate::detect::{holding, margin_confidence, DetectError, Detection, Detector, DetectorConfig};
+use crate::detect::{
+    holding, margin_confidence, rgbd_view, DetectError, Detection, Detector, DetectorConfig,
+};
 use crate::observation::{CameraView, Observation};
 
 /// Objects standing on the table are lower than this above it, mm; a held object hangs higher.
@@ -32,29 +34,12 @@ impl ReachDetector {
     }
 
     fn verdict(&self, over: bool, confidence: f32) -> Detection {
-        Detection {
-            reward: if over { 1.0 } else { 0.0 },
-            success: over,
-            confidence,
-            detector: self.name(),
-            version: self.version(),
-        }
+        Detection::of(self, if over { 1.0 } else { 0.0 }, confidence)
     }
 
     /// The held object's axis (x, y), if it is seen.
     pub fn held_axis(&self, obs: &Observation) -> Result<Option<[f32; 2]>, DetectError> {
-        let view = obs.view("front").ok_or(DetectError::MissingStream {
-            detector: self.name(),
-            camera: "front",
-            stream: "color",
-        })?;
-        if view.depth.is_none() {
-            return Err(DetectError::MissingStream {
-                detector: self.name(),
-                camera: "front",
-                stream: "depth",
-            });
-        }
+        let view = rgbd_view(obs, self.name(), "front")?;
         let ee = obs.proprio.ee_mm();
         let floor = self.cfg.table_z + STANDING_MAX;
         let pts = points(view, ColourClass::Red, |p| {
@@ -149,7 +134,7 @@ impl Detector for ReachDetector {
         if !holding(obs, &self.cfg) {
             return Ok(self.verdict(false, 1.0));
         }
-        let view = obs.view("front").expect("checked by held_axis");
+        let view = rgbd_view(obs, self.name(), "front")?;
         let half = self.cfg.target_half;
         let target = self.target(view);
         let (Some(axis), Some((centre, area))) = (axis, target) else {

@@ -68,6 +68,42 @@ pub enum EpisodeError {
     },
 }
 
+/// The bytes of the episode file at `path`, refusing anything that is not MCAP.
+pub fn read_mcap(path: &std::path::Path) -> Result<Vec<u8>, EpisodeError> {
+    let bytes = std::fs::read(path).map_err(|source| EpisodeError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(EpisodeError::NotMcap {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(bytes)
+}
+
+/// Every record of `bytes` (the file at `path`) in file order, chunks unpacked, finished or not:
+/// a cut-off file ends with an error item where reading stopped.
+pub fn records<'a>(
+    path: &std::path::Path,
+    bytes: &'a [u8],
+) -> Result<mcap::read::ChunkFlattener<'a>, EpisodeError> {
+    mcap::read::ChunkFlattener::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+        .map_err(|source| EpisodeError::Mcap {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
+/// Syncs the folder holding `path`, so a new or renamed entry there survives a power loss.
+pub(crate) fn sync_parent(path: &std::path::Path) {
+    if let Some(dir) = path.parent() {
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+}
+
 /// Nanoseconds since the Unix epoch, now.
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now()

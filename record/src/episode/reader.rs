@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use fowm_schemas::EpisodeMeta;
 
-use crate::episode::{EpisodeError, META_KEY, META_RECORD};
+use crate::episode::{read_mcap, records, EpisodeError, META_KEY, META_RECORD};
 
 /// Messages on one channel.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -88,15 +88,7 @@ pub fn meta_of(
 
 /// Reads `path` through.
 pub fn read(path: &Path) -> Result<EpisodeSummary, EpisodeError> {
-    let bytes = std::fs::read(path).map_err(|source| EpisodeError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(EpisodeError::NotMcap {
-            path: path.to_path_buf(),
-        });
-    }
+    let bytes = read_mcap(path)?;
     let mut s = EpisodeSummary {
         path: path.to_path_buf(),
         meta: None,
@@ -107,14 +99,7 @@ pub fn read(path: &Path) -> Result<EpisodeSummary, EpisodeError> {
         complete: false,
         stopped: None,
     };
-    let reader = mcap::read::ChunkFlattener::new_with_options(
-        &bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    )
-    .map_err(|source| EpisodeError::Mcap {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let reader = records(path, &bytes)?;
     let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
     let mut index: BTreeMap<u16, usize> = BTreeMap::new();
     let mut detection_channel = None;

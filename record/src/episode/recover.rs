@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use fowm_schemas::{EpisodeMeta, EpisodeStatus, Timestamp};
 
 use crate::episode::reader::meta_of;
-use crate::episode::{EpisodeError, META_KEY, META_RECORD};
+use crate::episode::{read_mcap, sync_parent, EpisodeError, META_KEY, META_RECORD};
 
 /// What a recovery kept.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -44,12 +44,7 @@ pub fn recover_file(
         path: path.to_path_buf(),
         source,
     };
-    let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(EpisodeError::NotMcap {
-            path: path.to_path_buf(),
-        });
-    }
+    let bytes = read_mcap(path)?;
     let tmp = path.with_extension("mcap.recovering");
     let _ = std::fs::remove_file(&tmp);
     let file = std::fs::File::options()
@@ -180,11 +175,7 @@ pub fn recover_file(
     let original = keep_dir.join(format!("{name}.crashed"));
     std::fs::rename(path, &original).map_err(|e| io(path, e))?;
     std::fs::rename(&tmp, path).map_err(|e| io(path, e))?;
-    if let Some(dir) = path.parent() {
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
+    sync_parent(path);
     Ok(RecoveryReport {
         path: path.to_path_buf(),
         original,

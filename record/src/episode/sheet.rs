@@ -9,7 +9,7 @@ use std::path::Path;
 use prost::Message;
 
 use crate::episode::schema::CompressedImage;
-use crate::episode::EpisodeError;
+use crate::episode::{read_mcap, records, EpisodeError};
 use crate::sim::render::{write_png, Image};
 
 /// 3×5 glyphs, one row per 3 bits, top row first.
@@ -58,23 +58,8 @@ fn text(img: &mut Image, x0: usize, y0: usize, s: &str, scale: usize) {
 
 /// Writes the sheet of the episode in `path` to `out`; returns how many moments it shows.
 pub fn write_sheet(path: &Path, out: &Path, n: usize) -> Result<usize, EpisodeError> {
-    let bytes = std::fs::read(path).map_err(|source| EpisodeError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(EpisodeError::NotMcap {
-            path: path.to_path_buf(),
-        });
-    }
-    let reader = mcap::read::ChunkFlattener::new_with_options(
-        &bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    )
-    .map_err(|source| EpisodeError::Mcap {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = read_mcap(path)?;
+    let reader = records(path, &bytes)?;
     let mut topics: BTreeMap<u16, String> = BTreeMap::new();
     // log_time -> camera -> jpeg; log_time -> (reward, success)
     let mut frames: BTreeMap<u64, BTreeMap<String, Vec<u8>>> = BTreeMap::new();

@@ -15,7 +15,7 @@ use crate::camera::calibration::Intrinsics;
 use crate::camera::frame::{Frame, PixelFormat};
 use crate::detect::Detection;
 use crate::episode::schema::{self, CameraCalibration, CompressedImage};
-use crate::episode::{json_time, EpisodeError, META_KEY, META_RECORD};
+use crate::episode::{json_time, sync_parent, EpisodeError, META_KEY, META_RECORD};
 use crate::observation::Proprio;
 use crate::xarm::report::RealReport;
 
@@ -349,12 +349,8 @@ impl EpisodeWriter {
             .into_inner()
             .map_err(|e| io(e.into_error()))?;
         file.sync_all().map_err(io)?;
-        if let Some(dir) = self.path.parent() {
-            // The new file's directory entry must reach the disk too.
-            if let Ok(d) = File::open(dir) {
-                let _ = d.sync_all();
-            }
-        }
+        // The new file's directory entry must reach the disk too.
+        sync_parent(&self.path);
         Ok(self.path.clone())
     }
 }

@@ -54,6 +54,9 @@ pub struct ArmRig {
     pacer: Pacer,
     gripper_cmd: f32,
     reports: Option<Receiver<TimedReport>>,
+    /// The end-effector position the last observation read, which the next step moves from
+    /// (the client re-reads the live position for the envelope's checks).
+    observed: Option<[f32; 3]>,
 }
 
 impl ArmRig {
@@ -80,6 +83,7 @@ impl ArmRig {
             detector,
             gripper_cmd,
             reports,
+            observed: None,
         })
     }
 
@@ -107,6 +111,7 @@ impl ArmRig {
     /// Reads pose, gripper and cameras, and judges the observation.
     pub fn observe(&mut self, clamped: bool, overrun: bool) -> Result<Transition, RigError> {
         let pose = self.client.position()?;
+        self.observed = Some([pose[0], pose[1], pose[2]]);
         let opening = self.client.gripper_position()? as f32 * MM_PER_PULSE;
         let frames = self.cameras.next(CAMERA_TIMEOUT)?;
         let proprio = Proprio {
@@ -134,7 +139,13 @@ impl ArmRig {
             });
         }
         let (delta, gripper) = self.actions.decode(action);
-        let p = self.client.position()?;
+        let p = match self.observed {
+            Some(p) => p,
+            None => {
+                let p = self.client.position()?;
+                [p[0], p[1], p[2]]
+            }
+        };
         let r = self.cfg.rpy;
         let target = [
             p[0] + delta[0],
