@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 use fowm_catalog::cli::CatalogArgs;
 use fowm_catalog::Home;
+use fowm_convert::cli::ConvertArgs;
 use fowm_learn::cli::LearnArgs;
 use fowm_record::cli::{RecordArgs, SimArgs};
 
@@ -58,21 +59,7 @@ pub enum Command {
     /// Curate episodes: add, list, query, tag, subsets, stats, verify.
     Catalog(CatalogArgs),
     /// Turn catalog subsets into LeRobot v3 datasets and replay buffers.
-    Convert,
+    Convert(ConvertArgs),
     /// The FOWM learner: offline pretraining, online finetuning, evaluation.
     Learn(LearnArgs),
-}
-
-impl Command {
-    /// The subcommand's name as typed.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Command::Sim(_) => "sim",
-            Command::Record(_) => "record",
-            Command::Episode(_) => "episode",
-            Command::Catalog(_) => "catalog",
-            Command::Convert => "convert",
-            Command::Learn(_) => "learn",
-        }
-    }
 }

@@ -3,6 +3,7 @@
 
 mod catalog_cmd;
 mod cli;
+mod convert_cmd;
 mod episode_cmd;
 mod learn_cmd;
 mod output;
@@ -23,14 +24,7 @@ fn main() -> ExitCode {
         Command::Learn(args) => learn_cmd::run(&cli, args),
         Command::Sim(args) => sim_cmd::run(&cli, args),
         Command::Record(args) => record_cmd::run(&cli, args),
-        Command::Convert => {
-            let name = cli.command.name();
-            eprintln!(
-                "fowm {name}: this build has no `{name}` subcommands yet; see `fowm {name} --help` \
-                 for what it will cover"
-            );
-            Ok(ExitCode::from(2))
-        }
+        Command::Convert(args) => convert_cmd::run(&cli, args),
     };
     match result {
         Ok(code) => code,

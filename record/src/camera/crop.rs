@@ -95,7 +95,7 @@ impl SquareCrop {
             });
         }
         let data = match frame.format {
-            PixelFormat::Rgb8 | PixelFormat::Bgr8 => self.area(frame),
+            PixelFormat::Rgb8 | PixelFormat::Bgr8 => self.area(&frame.data, frame.stride),
             PixelFormat::Z16 => self.nearest(frame),
         };
         Ok(Frame {
@@ -123,15 +123,26 @@ impl SquareCrop {
         out
     }
 
+    /// Crops and area-resizes 3-byte pixels (`stride` bytes per row, `in_width` × `in_height`
+    /// of them) into a packed `size` × `size` image: how converters bring recorded images to a
+    /// training size without a [`Frame`].
+    ///
+    /// # Panics
+    /// If `data` is shorter than `stride * in_height` or `stride < in_width * 3`.
+    pub fn resize_rgb(&self, data: &[u8], stride: usize) -> Vec<u8> {
+        assert!(stride >= self.in_width * 3 && data.len() >= stride * self.in_height);
+        self.area(data, stride)
+    }
+
     /// Separable box filter with fractional edge weights: exact area averaging.
-    fn area(&self, f: &Frame) -> Vec<u8> {
+    fn area(&self, data: &[u8], stride: usize) -> Vec<u8> {
         let (x0, y0) = self.offset();
         let side = self.side();
         let taps = taps(side, self.size);
         // Horizontal pass into f32 rows of the cropped square.
         let mut horiz = vec![0f32; side * self.size * 3];
         for y in 0..side {
-            let row = &f.data[(y0 + y) * f.stride..];
+            let row = &data[(y0 + y) * stride..];
             for (ox, t) in taps.iter().enumerate() {
                 let mut acc = [0f32; 3];
                 for &(sx, w) in t {

@@ -187,11 +187,12 @@ pub fn json_channels() -> Vec<(&'static str, &'static str, serde_json::Value)> {
             "fowm.Proprio",
             serde_json::json!({
                 "title": "fowm.Proprio",
-                "description": "Proprioception at each observation: x, y, z (mm), roll, pitch, yaw (rad), gripper opening (mm), gripper stuck (0/1); plus the commanded opening.",
+                "description": "Proprioception at each observation. Recorded by fowm: x, y, z (mm), roll, pitch, yaw (rad), gripper opening (mm), gripper stuck (0/1), plus the commanded opening; imported episodes keep their dataset's state vector and have no commanded opening.",
                 "type": "object",
                 "properties": {"timestamp": t, "step": {"type": "integer", "minimum": 0},
-                    "state": numbers(8), "gripper_command_mm": {"type": "number"}},
-                "required": ["timestamp", "step", "state", "gripper_command_mm"]
+                    "state": {"type": "array", "items": {"type": "number"}, "minItems": 1},
+                    "gripper_command_mm": {"type": "number"}},
+                "required": ["timestamp", "step", "state"]
             }),
         ),
         (

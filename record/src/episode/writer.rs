@@ -245,6 +245,31 @@ impl EpisodeWriter {
         )
     }
 
+    /// An already encoded colour image (`format` as Foxglove names it: `jpeg`, `png`) of
+    /// `camera` at `log_time`, device time `device_ns`: how imported frames keep their exact
+    /// pixels (PNG) instead of being re-encoded lossily.
+    pub fn encoded_image(
+        &mut self,
+        camera: &str,
+        format: &str,
+        data: Vec<u8>,
+        log_time: u64,
+        device_ns: u64,
+    ) -> Result<(), EpisodeError> {
+        let msg = CompressedImage {
+            timestamp: Some(schema::timestamp(log_time)),
+            data,
+            format: format.into(),
+            frame_id: camera.to_string(),
+        };
+        self.write(
+            &format!("{camera}/image"),
+            log_time,
+            device_ns,
+            &msg.encode_to_vec(),
+        )
+    }
+
     /// A camera's calibration (latched: once per episode, and again after any change).
     pub fn calibration(
         &mut self,
@@ -310,6 +335,21 @@ impl EpisodeWriter {
         )
     }
 
+    /// A state vector of any length observed at step `step` (imported episodes, whose robots
+    /// report other states than ours).
+    pub fn state_vector(
+        &mut self,
+        step: u64,
+        state: &[f32],
+        log_time: u64,
+    ) -> Result<(), EpisodeError> {
+        self.json(
+            "observation/proprio",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "step": step, "state": state}),
+        )
+    }
+
     /// The detector's verdict at step `step`.
     pub fn detection(
         &mut self,
@@ -323,6 +363,24 @@ impl EpisodeWriter {
             serde_json::json!({"timestamp": json_time(log_time), "step": step, "reward": d.reward,
                 "success": d.success, "confidence": d.confidence, "detector": d.detector,
                 "version": d.version}),
+        )
+    }
+
+    /// A reward and success at step `step` that no detector of ours computed (imported
+    /// episodes): `detector` names where they came from.
+    pub fn given_reward(
+        &mut self,
+        step: u64,
+        reward: f32,
+        success: bool,
+        detector: &str,
+        log_time: u64,
+    ) -> Result<(), EpisodeError> {
+        self.json(
+            "detection",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "step": step, "reward": reward,
+                "success": success, "confidence": 1.0, "detector": detector, "version": 1}),
         )
     }
 

@@ -1,0 +1,152 @@
+//! What a conversion reads: a named subset or a query, resolved against the catalog into episode
+//! files with the hashes they must have, plus the content hash that identifies exactly this data.
+
+use std::path::PathBuf;
+
+use fowm_catalog::hash::{file_hash, members_hash};
+use fowm_catalog::{Catalog, Query};
+use fowm_schemas::EpisodeMeta;
+
+use crate::ConvertError;
+
+/// Which episodes to convert.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Selection {
+    /// A named subset: its frozen members, in frozen order.
+    Subset(String),
+    /// A catalog query, evaluated now (oldest first).
+    Query(String),
+}
+
+impl std::fmt::Display for Selection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Selection::Subset(n) => write!(f, "subset {n}"),
+            Selection::Query(q) => write!(f, "query {q:?}"),
+        }
+    }
+}
+
+/// One episode of a resolved selection.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Member {
+    /// Episode id.
+    pub id: String,
+    /// Its catalogued metadata.
+    pub meta: EpisodeMeta,
+    /// Its file, resolved against the episodes folder.
+    pub path: PathBuf,
+    /// The file hash the selection froze (a subset) or the catalog holds (a query).
+    pub expected_hash: Option<String>,
+}
+
+impl Member {
+    /// Hashes the file and refuses it if it is not the one frozen.
+    pub fn check_hash(&self) -> Result<(), ConvertError> {
+        let Some(expected) = &self.expected_hash else {
+            return Ok(());
+        };
+        let found = file_hash(&self.path).map_err(|e| ConvertError::Damaged {
+            id: self.id.clone(),
+            path: self.path.clone(),
+            why: e.to_string(),
+        })?;
+        if &found != expected {
+            return Err(ConvertError::Changed {
+                id: self.id.clone(),
+                path: self.path.clone(),
+                expected: expected.clone(),
+                found,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A selection resolved against the catalog.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resolved {
+    /// What was asked for.
+    pub selection: Selection,
+    /// `sha256:` over the ordered (id, file hash) pairs: equal hashes mean the same data.
+    pub content_hash: String,
+    /// The episodes, in order.
+    pub members: Vec<Member>,
+}
+
+impl Selection {
+    /// Looks the episodes up. An empty result, or a subset member that has left the catalog, is
+    /// an error: converting "nothing" is never what was meant.
+    pub fn resolve(&self, catalog: &Catalog) -> Result<Resolved, ConvertError> {
+        let (pairs, content_hash) = match self {
+            Selection::Subset(name) => {
+                let detail = catalog.subset(name)?;
+                if !detail.missing.is_empty() {
+                    return Err(ConvertError::Mismatch(format!(
+                        "subset {name} names episodes no longer in the catalog: {}",
+                        detail.missing.join(", ")
+                    )));
+                }
+                (
+                    catalog.subset_members(name)?,
+                    detail.subset.content_hash.clone(),
+                )
+            }
+            Selection::Query(text) => {
+                let q = Query::parse(text)?;
+                let mut pairs = Vec::new();
+                for id in catalog.query_ids(&q)? {
+                    let rec = catalog.get(&id)?;
+                    pairs.push((id, rec.meta.content_hash.clone()));
+                }
+                let h = members_hash(pairs.iter().map(|(i, h)| (i.as_str(), h.as_deref())));
+                (pairs, h)
+            }
+        };
+        if pairs.is_empty() {
+            return Err(ConvertError::Options(format!(
+                "{self} selects no episodes; check it with `fowm catalog query`"
+            )));
+        }
+        let mut members = Vec::with_capacity(pairs.len());
+        for (id, hash) in pairs {
+            let rec = catalog.get(&id)?;
+            let path = catalog.resolve_path(&rec.meta.file);
+            members.push(Member {
+                id,
+                meta: rec.meta,
+                path,
+                expected_hash: hash,
+            });
+        }
+        Ok(Resolved {
+            selection: self.clone(),
+            content_hash,
+            members,
+        })
+    }
+}
+
+/// Runs `work` on `members` on up to `threads` threads at a time and hands each result to
+/// `consume` in member order (so output files come out in order while decoding runs in
+/// parallel). Stops at the first error `consume` returns.
+pub fn in_order<T: Send>(
+    members: &[Member],
+    threads: usize,
+    work: &(dyn Fn(&Member) -> T + Sync),
+    consume: &mut dyn FnMut(&Member, T) -> Result<(), ConvertError>,
+) -> Result<(), ConvertError> {
+    for batch in members.chunks(threads.max(1)) {
+        let results: Vec<T> = std::thread::scope(|s| {
+            let handles: Vec<_> = batch.iter().map(|m| s.spawn(move || work(m))).collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("converter thread panicked"))
+                .collect()
+        });
+        for (m, r) in batch.iter().zip(results) {
+            consume(m, r)?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,154 @@
+//! Shared by the converter tests: sim episodes recorded the way a user records them, the
+//! independent Python readers, and what an export should hold, computed from the episode files.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+
+use sha2::{Digest, Sha256};
+
+use fowm_catalog::{Catalog, Home};
+use fowm_convert::{read_steps, Selection, StepOptions};
+use fowm_record::policy::explore::Explore;
+use fowm_record::policy::scripted::{default_noise, NoisyExpert};
+use fowm_record::policy::Policy;
+use fowm_record::recorder::{EpisodeOptions, Recorder};
+use fowm_record::rig::sim::{SimRig, SimRigConfig};
+use fowm_record::rig::Start;
+use fowm_record::sim::task::TaskSpec;
+use fowm_schemas::Source;
+
+/// Records `n` episodes of `task`/`variant` on the sim rig (at most `max_steps` steps each),
+/// scripted unless `explore`; returns their ids.
+pub fn record(
+    home: &Home,
+    task: &str,
+    variant: &str,
+    n: u64,
+    max_steps: u64,
+    seed: u64,
+    explore: bool,
+) -> Vec<String> {
+    let (mut recorder, _) = Recorder::open(home).unwrap();
+    let spec = TaskSpec::parse(task, variant).unwrap();
+    let mut rig = SimRig::start(SimRigConfig {
+        time_scale: 20.0,
+        ..SimRigConfig::new(spec)
+    })
+    .unwrap();
+    let mut policy: Box<dyn Policy> = if explore {
+        Box::new(Explore::new(spec))
+    } else {
+        Box::new(NoisyExpert::new(spec, default_noise(spec.kind)))
+    };
+    let stop = AtomicBool::new(false);
+    (0..n)
+        .map(|i| {
+            let opts = EpisodeOptions {
+                source: if explore {
+                    Source::Scripted
+                } else {
+                    Source::Bc
+                },
+                operator: Some("test".into()),
+                start: Start::Seed(seed + i),
+                seed: seed + i,
+                max_steps,
+                end_on_success: true,
+                run: None,
+                checkpoint: None,
+                trial: None,
+                extra: serde_json::Map::new(),
+            };
+            recorder
+                .record(&mut rig, policy.as_mut(), &opts, &stop)
+                .unwrap()
+                .id
+        })
+        .collect()
+}
+
+/// The Python with LeRobot 0.6 (scripts/setup links it as .venv-lerobot).
+pub fn lerobot_python() -> PathBuf {
+    let p = std::env::var_os("FOWM_LEROBOT_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv-lerobot/bin/python")
+        });
+    assert!(
+        p.exists(),
+        "{} not found: run scripts/setup (or scripts/test)",
+        p.display()
+    );
+    p
+}
+
+/// Runs a Python script with LeRobot's environment kept offline and out of the user's caches.
+pub fn run_lerobot_python(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    let cache = tempfile::tempdir().unwrap();
+    Command::new(lerobot_python())
+        .args(args)
+        .env("HF_HUB_OFFLINE", "1")
+        .env("HF_DATASETS_OFFLINE", "1")
+        .env("HF_DATASETS_CACHE", cache.path().join("datasets"))
+        .env("HF_LEROBOT_HOME", cache.path().join("lerobot"))
+        .env("HF_HOME", cache.path().join("hf"))
+        .env_remove("LEROBOT_HOME")
+        .output()
+        .unwrap()
+}
+
+/// What an export of `sel` at `size` must hold, from the episode files themselves: rows with
+/// state, action, reward, done, success and a hash of every image's pixels.
+pub fn expected(catalog: &Catalog, sel: &Selection, size: usize) -> serde_json::Value {
+    let resolved = sel.resolve(catalog).unwrap();
+    let mut rows = Vec::new();
+    let mut episodes = Vec::new();
+    let mut tasks: Vec<String> = Vec::new();
+    let mut cameras = Vec::new();
+    let mut fps = 0.0;
+    for (e, m) in resolved.members.iter().enumerate() {
+        let s = read_steps(
+            &m.id,
+            &m.path,
+            m.meta.fps,
+            &StepOptions {
+                image_size: Some(size),
+                cameras: None,
+            },
+        )
+        .unwrap();
+        cameras = s
+            .cameras
+            .iter()
+            .map(|c| format!("observation.images.{c}"))
+            .collect();
+        fps = m.meta.fps;
+        let task = m
+            .meta
+            .extra
+            .get("lerobot_task")
+            .and_then(|v| v.as_str())
+            .map(String::from)
+            .unwrap_or_else(|| format!("{}:{}", m.meta.task, m.meta.variant));
+        if !tasks.contains(&task) {
+            tasks.push(task.clone());
+        }
+        episodes.push(serde_json::json!({"index": e, "from": rows.len(), "length": s.steps(), "task": task, "id": m.id}));
+        for k in 0..s.steps() {
+            let mut images = serde_json::Map::new();
+            for (c, name) in cameras.iter().enumerate() {
+                images.insert(
+                    name.clone(),
+                    hex::encode(Sha256::digest(s.image(c, k))).into(),
+                );
+            }
+            rows.push(serde_json::json!({
+                "observation.state": s.state(k), "action": s.action(k), "next.reward": s.rewards[k],
+                "next.done": k + 1 == s.steps(), "next.success": s.successes[k], "images": images,
+            }));
+        }
+    }
+    serde_json::json!({"fps": fps as u32, "image_size": size, "cameras": cameras, "tasks": tasks, "episodes": episodes, "rows": rows})
+}

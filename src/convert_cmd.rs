@@ -1,0 +1,323 @@
+//! `fowm convert ...`: LeRobot export, import and checks, replay buffers, the converter bench.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+use fowm_catalog::Catalog;
+use fowm_convert::bench::{self, BenchOptions};
+use fowm_convert::cli::{ConvertArgs, ConvertCommand};
+use fowm_convert::lerobot::check;
+use fowm_convert::lerobot::export::{export, ExportMode, ExportOptions};
+use fowm_convert::lerobot::import::{import, ImportOptions};
+use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
+use fowm_schemas::Source;
+
+use crate::cli::Cli;
+use crate::output::{json, Table};
+
+pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
+    let home = cli.home();
+    match &args.command {
+        ConvertCommand::Lerobot {
+            select,
+            out,
+            image_size,
+            cameras,
+            fps,
+            skip_bad,
+            threads,
+        } => {
+            let catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let selection = select.selection();
+            let mut opts = ExportOptions::new(out);
+            opts.image_size = *image_size;
+            opts.cameras = cameras.clone();
+            opts.fps = *fps;
+            opts.skip_bad = *skip_bad;
+            if let Some(t) = threads {
+                opts.threads = *t;
+            }
+            let rep = export(&catalog, &selection, &opts, &mut |done, total| {
+                eprint!("\rexporting {selection}: {done}/{total} episodes");
+            })
+            .with_context(|| format!("exporting {selection} to {}", out.display()))?;
+            eprintln!();
+            if cli.json {
+                json(&rep)?;
+                return Ok(ExitCode::SUCCESS);
+            }
+            match &rep.mode {
+                ExportMode::New => println!("new dataset {}", out.display()),
+                ExportMode::Appended { kept } => println!(
+                    "appended to {} ({kept} episodes were already there)",
+                    out.display()
+                ),
+                ExportMode::Rewritten { reason } => {
+                    println!("rewrote {} from scratch: {reason}", out.display())
+                }
+                ExportMode::UpToDate => println!(
+                    "{} already holds exactly {selection}; nothing to do",
+                    out.display()
+                ),
+            }
+            if !rep.exported.is_empty() {
+                let mut t =
+                    Table::new(&["episode_index", "episode", "frames", "worst alignment ms"]);
+                for e in &rep.exported {
+                    t.row(vec![
+                        e.episode_index.to_string(),
+                        e.id.clone(),
+                        e.frames.to_string(),
+                        format!("{:.2}", e.worst_alignment_ms),
+                    ]);
+                }
+                t.print();
+                let worst = rep
+                    .exported
+                    .iter()
+                    .map(|e| e.worst_alignment_ms)
+                    .fold(0.0, f64::max);
+                println!("worst alignment over these episodes: {worst:.2} ms");
+            }
+            for s in &rep.skipped {
+                println!("skipped {}: {}", s.id, s.error);
+            }
+            println!(
+                "{} episodes, {} frames in the dataset; {} frames written in {:.2} s ({:.0} frames/s)",
+                rep.total_episodes,
+                rep.total_frames,
+                rep.frames_written,
+                rep.seconds,
+                rep.frames_written as f64 / rep.seconds.max(1e-9)
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        ConvertCommand::Check { dir } => {
+            let rep = check(dir).with_context(|| format!("checking {}", dir.display()))?;
+            if cli.json {
+                json(&rep)?;
+            } else {
+                for v in &rep.violations {
+                    println!("{v}");
+                }
+                for n in &rep.notes {
+                    println!("note: {n}");
+                }
+                if rep.ok() {
+                    println!("{}: a valid LeRobot v3.0 dataset ({} episodes, {} frames, {} images decoded)", dir.display(), rep.episodes, rep.frames, rep.images_decoded);
+                } else {
+                    println!("{}: {} violation(s)", dir.display(), rep.violations.len());
+                }
+            }
+            Ok(if rep.ok() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
+        ConvertCommand::ImportLerobot {
+            dir,
+            source,
+            task,
+            variant,
+            operator,
+        } => {
+            let source: Source = source
+                .parse()
+                .with_context(|| format!("--source {source}"))?;
+            let mut catalog = Catalog::create(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let rep = import(
+                &mut catalog,
+                dir,
+                &ImportOptions {
+                    source,
+                    task: task.clone(),
+                    variant: variant.clone(),
+                    operator: operator.clone(),
+                },
+            )
+            .with_context(|| format!("importing {}", dir.display()))?;
+            if cli.json {
+                json(&rep)?;
+                return Ok(ExitCode::SUCCESS);
+            }
+            let mut t = Table::new(&["dataset episode", "id", "frames"]);
+            for e in &rep.episodes {
+                t.row(vec![
+                    e.dataset_index.to_string(),
+                    e.id.clone(),
+                    e.frames.to_string(),
+                ]);
+            }
+            t.print();
+            if !rep.ignored_features.is_empty() {
+                println!(
+                    "not imported (no place in an episode file): {}",
+                    rep.ignored_features.join(", ")
+                );
+            }
+            println!(
+                "imported {} episodes in {:.2} s",
+                rep.episodes.len(),
+                rep.seconds
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        ConvertCommand::Buffer {
+            subset,
+            query,
+            lerobot,
+            image_size,
+            cameras,
+            skip_bad,
+            no_cache,
+        } => {
+            let mut opts =
+                BufferOptions::new((!no_cache).then(|| home.root().join("cache/buffers")));
+            opts.image_size = *image_size;
+            opts.cameras = cameras.clone();
+            opts.skip_bad = *skip_bad;
+            let (b, info) = match (subset, query, lerobot) {
+                (_, _, Some(dir)) => ReplayBuffer::from_lerobot(dir, &opts)
+                    .with_context(|| format!("loading {}", dir.display()))?,
+                (Some(s), _, _) | (None, Some(s), None) => {
+                    let sel = if subset.is_some() {
+                        Selection::Subset(s.clone())
+                    } else {
+                        Selection::Query(s.clone())
+                    };
+                    let catalog = Catalog::open(&home).with_context(|| {
+                        format!("opening the catalog at {}", home.catalog_path().display())
+                    })?;
+                    ReplayBuffer::from_selection(&catalog, &sel, &opts)
+                        .with_context(|| format!("loading {sel}"))?
+                }
+                (None, None, None) => anyhow::bail!("name --subset, --query or --lerobot"),
+            };
+            if cli.json {
+                json(
+                    &serde_json::json!({"buffer": b, "transitions": b.transitions(), "observations": b.observations(), "load": info}),
+                )?;
+                return Ok(ExitCode::SUCCESS);
+            }
+            println!(
+                "{} episodes, {} transitions, {} observations; cameras {:?} at {}x{}; state {}, action {}",
+                b.episodes.len(), b.transitions(), b.observations(), b.cameras, b.image_size, b.image_size, b.state_dim, b.action_dim
+            );
+            if let Some(s) = &b.stats {
+                println!(
+                    "state mean {:?}",
+                    s.state
+                        .mean
+                        .iter()
+                        .map(|v| format!("{v:.3}"))
+                        .collect::<Vec<_>>()
+                );
+                println!(
+                    "action mean {:?} std {:?}",
+                    s.action
+                        .mean
+                        .iter()
+                        .map(|v| format!("{v:.3}"))
+                        .collect::<Vec<_>>(),
+                    s.action
+                        .std
+                        .iter()
+                        .map(|v| format!("{v:.3}"))
+                        .collect::<Vec<_>>()
+                );
+                println!("reward mean {:.3}", s.reward.mean[0]);
+            }
+            for (id, why) in &info.skipped {
+                println!("skipped {id}: {why}");
+            }
+            if let Some(n) = &info.cache_note {
+                println!("cache: {n}");
+            }
+            match &info.cache_file {
+                Some(f) => println!(
+                    "{} {} in {:.3} s",
+                    if info.cache_hit {
+                        "loaded from cache"
+                    } else {
+                        "built and cached as"
+                    },
+                    f.display(),
+                    info.seconds
+                ),
+                None => println!("built in {:.3} s (no cache)", info.seconds),
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        ConvertCommand::Bench {
+            episodes,
+            repeats,
+            image_size,
+            dir,
+            python,
+        } => {
+            let root = std::env::current_dir()?;
+            let python = python.clone().or_else(|| {
+                let p = root.join(".venv/bin/python");
+                p.exists().then_some(p)
+            });
+            let opts = BenchOptions {
+                dir: dir
+                    .clone()
+                    .unwrap_or_else(|| home.root().join("bench/convert")),
+                episodes: *episodes,
+                repeats: (*repeats).max(1),
+                image_size: *image_size,
+                python,
+                script: script_path(&root),
+            };
+            let rows = bench::run(&opts, &mut |m| eprintln!("{m}"))?;
+            if cli.json {
+                json(&rows)?;
+                return Ok(ExitCode::SUCCESS);
+            }
+            println!("\n{episodes} sim episodes per input, 224x224 JPEG recorded, {image_size}x{image_size} out; median of {repeats} runs");
+            let mut t = Table::new(&[
+                "input",
+                "into",
+                "frames",
+                "fowm frames/s",
+                "pyarrow frames/s",
+                "ratio",
+            ]);
+            for r in &rows {
+                t.row(vec![
+                    r.input.clone(),
+                    r.output.clone(),
+                    r.frames.to_string(),
+                    format!("{:.0}", r.median),
+                    r.baseline_median.map_or("-".into(), |b| format!("{b:.0}")),
+                    r.ratio.map_or("-".into(), |x| format!("{x:.2}x")),
+                ]);
+            }
+            t.print();
+            for r in rows.iter().filter(|r| r.output == "LeRobot") {
+                if let Some(n) = &r.note {
+                    println!("{}: {n}", r.input);
+                }
+            }
+            println!("targets: >= 2000 frames/s into LeRobot, >= 3x the pyarrow writer");
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// The baseline writer, found beside the checkout the command runs in.
+fn script_path(root: &std::path::Path) -> PathBuf {
+    let here = root.join("scripts/bench-pyarrow-writer.py");
+    if here.exists() {
+        return here;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/bench-pyarrow-writer.py")
+}
