@@ -28,15 +28,20 @@ pub fn decode(bytes: &[u8]) -> Result<Rgb, String> {
 }
 
 fn decode_jpeg(bytes: &[u8]) -> Result<Rgb, String> {
-    let mut d = jpeg_decoder::Decoder::new(bytes);
-    let pixels = d.decode().map_err(|e| format!("JPEG: {e}"))?;
+    use zune_jpeg::zune_core::bytestream::ZCursor;
+    use zune_jpeg::zune_core::colorspace::ColorSpace;
+    use zune_jpeg::zune_core::options::DecoderOptions;
+    let opts = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
+    let mut d = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(bytes), opts);
+    let data = d.decode().map_err(|e| format!("JPEG: {e:?}"))?;
     let info = d.info().ok_or("JPEG without a header")?;
     let (w, h) = (info.width as usize, info.height as usize);
-    let data = match info.pixel_format {
-        jpeg_decoder::PixelFormat::RGB24 => pixels,
-        jpeg_decoder::PixelFormat::L8 => pixels.iter().flat_map(|&v| [v, v, v]).collect(),
-        other => return Err(format!("JPEG pixel format {other:?} is not RGB")),
-    };
+    if data.len() != w * h * 3 {
+        return Err(format!(
+            "JPEG decoded to {} bytes, not {w}x{h} RGB",
+            data.len()
+        ));
+    }
     Ok(Rgb {
         width: w,
         height: h,

@@ -127,26 +127,73 @@ impl Selection {
     }
 }
 
-/// Runs `work` on `members` on up to `threads` threads at a time and hands each result to
-/// `consume` in member order (so output files come out in order while decoding runs in
-/// parallel). Stops at the first error `consume` returns.
+/// Runs `work` on `members` on `threads` worker threads and hands each result to `consume` in
+/// member order on the calling thread, so output files come out in order while decoding runs in
+/// parallel with writing. At most `2 × threads` results wait to be consumed (bounding memory).
+/// Stops at the first error `consume` returns.
 pub fn in_order<T: Send>(
     members: &[Member],
     threads: usize,
     work: &(dyn Fn(&Member) -> T + Sync),
     consume: &mut dyn FnMut(&Member, T) -> Result<(), ConvertError>,
 ) -> Result<(), ConvertError> {
-    for batch in members.chunks(threads.max(1)) {
-        let results: Vec<T> = std::thread::scope(|s| {
-            let handles: Vec<_> = batch.iter().map(|m| s.spawn(move || work(m))).collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("converter thread panicked"))
-                .collect()
-        });
-        for (m, r) in batch.iter().zip(results) {
-            consume(m, r)?;
+    use std::collections::BTreeMap;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    use std::sync::{mpsc, Condvar, Mutex};
+
+    let n = members.len();
+    let threads = threads.clamp(1, n.max(1));
+    let window = 2 * threads;
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let consumed = (Mutex::new(0usize), Condvar::new());
+    std::thread::scope(|s| {
+        let (tx, rx) = mpsc::channel::<(usize, T)>();
+        for _ in 0..threads {
+            let tx = tx.clone();
+            let (next, stop, consumed) = (&next, &stop, &consumed);
+            s.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= n {
+                    break;
+                }
+                {
+                    let (m, cv) = consumed;
+                    let mut done = m.lock().expect("no panics while held");
+                    while i >= *done + window && !stop.load(Ordering::SeqCst) {
+                        done = cv.wait(done).expect("no panics while held");
+                    }
+                }
+                if stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                if tx.send((i, work(&members[i]))).is_err() {
+                    break;
+                }
+            });
         }
-    }
-    Ok(())
+        drop(tx);
+        let mut pending = BTreeMap::new();
+        let mut want = 0;
+        let mut result = Ok(());
+        for (i, r) in rx.iter() {
+            pending.insert(i, r);
+            while let Some(r) = pending.remove(&want) {
+                result = consume(&members[want], r);
+                want += 1;
+                let (m, cv) = &consumed;
+                *m.lock().expect("no panics while held") = want;
+                cv.notify_all();
+                if result.is_err() {
+                    break;
+                }
+            }
+            if result.is_err() {
+                stop.store(true, Ordering::SeqCst);
+                consumed.1.notify_all();
+                break;
+            }
+        }
+        result
+    })
 }

@@ -127,7 +127,11 @@ pub fn read_steps(
     let mut detections: BTreeMap<u64, Stamped<(f32, bool)>> = BTreeMap::new();
     let mut footer = false;
     for rec in reader {
-        let rec = rec.map_err(|e| damaged(format!("reading stopped: {e}")))?;
+        let rec = rec.map_err(|e| {
+            damaged(format!(
+                "it is cut off or corrupt ({e}); if a recording was cut off, `fowm record recover` saves what was written"
+            ))
+        })?;
         use mcap::records::Record;
         match rec {
             Record::Channel(c) => {
@@ -210,7 +214,7 @@ pub fn read_steps(
     }
     if !footer || !bytes.ends_with(mcap::MAGIC) {
         return Err(damaged(
-            "the file ends early (no footer): it was cut off while recording; run `fowm record recover`"
+            "it is cut off (no footer): it was cut off while recording; `fowm record recover` saves what was written"
                 .into(),
         ));
     }

@@ -134,38 +134,39 @@ impl SquareCrop {
         self.area(data, stride)
     }
 
-    /// Separable box filter with fractional edge weights: exact area averaging.
+    /// Separable box filter with fractional edge weights: exact area averaging. The vertical pass
+    /// runs first, on whole rows (contiguous, so it vectorises), which leaves only `size` rows for
+    /// the horizontal pass.
     fn area(&self, data: &[u8], stride: usize) -> Vec<u8> {
         let (x0, y0) = self.offset();
         let side = self.side();
         let taps = taps(side, self.size);
-        // Horizontal pass into f32 rows of the cropped square.
-        let mut horiz = vec![0f32; side * self.size * 3];
-        for y in 0..side {
-            let row = &data[(y0 + y) * stride..];
-            for (ox, t) in taps.iter().enumerate() {
-                let mut acc = [0f32; 3];
-                for &(sx, w) in t {
-                    let p = (x0 + sx) * 3;
-                    for c in 0..3 {
-                        acc[c] += row[p + c] as f32 * w;
-                    }
+        let width = side * 3;
+        let mut vert = vec![0f32; self.size * width];
+        for (acc, t) in vert.chunks_exact_mut(width).zip(&taps) {
+            for &(sy, w) in t {
+                let src = &data[(y0 + sy) * stride + x0 * 3..][..width];
+                for (a, &v) in acc.iter_mut().zip(src) {
+                    *a += v as f32 * w;
                 }
-                horiz[(y * self.size + ox) * 3..][..3].copy_from_slice(&acc);
             }
         }
         let mut out = vec![0u8; self.size * self.size * 3];
-        for (oy, t) in taps.iter().enumerate() {
-            for ox in 0..self.size {
+        for (row, orow) in vert
+            .chunks_exact(width)
+            .zip(out.chunks_exact_mut(self.size * 3))
+        {
+            for (px, t) in orow.chunks_exact_mut(3).zip(&taps) {
                 let mut acc = [0f32; 3];
-                for &(sy, w) in t {
-                    let p = (sy * self.size + ox) * 3;
-                    for c in 0..3 {
-                        acc[c] += horiz[p + c] * w;
-                    }
+                for &(sx, w) in t {
+                    let p = &row[sx * 3..sx * 3 + 3];
+                    acc[0] += p[0] * w;
+                    acc[1] += p[1] * w;
+                    acc[2] += p[2] * w;
                 }
-                for c in 0..3 {
-                    out[(oy * self.size + ox) * 3 + c] = acc[c].round().clamp(0.0, 255.0) as u8;
+                for (o, a) in px.iter_mut().zip(acc) {
+                    // Non-negative sums: adding 0.5 and truncating rounds (and is much cheaper).
+                    *o = (a + 0.5).min(255.0) as u8;
                 }
             }
         }

@@ -1,0 +1,183 @@
+//! `fowm convert` as a user runs it: record on the sim rig, freeze a subset, export it to LeRobot,
+//! check it (and a broken copy), read it with pyarrow, import it elsewhere, load buffers (the
+//! second from the cache), and run the converter bench.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn fowm(home: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
+    c.env("FOWM_HOME", home).env_remove("FOWM_CATALOG");
+    c
+}
+
+fn ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("FOWM_TEST_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    assert!(
+        p.exists(),
+        "{} not found: run scripts/setup (or scripts/test)",
+        p.display()
+    );
+    p
+}
+
+#[test]
+fn export_check_import_and_buffers_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    ok(fowm(&home).args([
+        "record",
+        "policy",
+        "--task",
+        "reach",
+        "--episodes",
+        "3",
+        "--max-steps",
+        "6",
+        "--time-scale",
+        "20",
+    ]));
+    ok(fowm(&home).args([
+        "catalog",
+        "subset",
+        "create",
+        "base",
+        "--query",
+        "task=reach",
+    ]));
+    let ds = dir.path().join("ds");
+    let out = ok(fowm(&home)
+        .args(["convert", "lerobot", "--subset", "base", "--out"])
+        .arg(&ds));
+    assert!(
+        out.contains("new dataset") && out.contains("worst alignment over these episodes"),
+        "{out}"
+    );
+    let out = ok(fowm(&home).args(["convert", "check"]).arg(&ds));
+    assert!(
+        out.contains("a valid LeRobot v3.0 dataset (3 episodes"),
+        "{out}"
+    );
+
+    // pyarrow (which we did not write) reads the same rows the check counted.
+    let script = "import sys, pyarrow.parquet as pq, json\n\
+        t = pq.read_table(sys.argv[1] + '/data')\n\
+        info = json.load(open(sys.argv[1] + '/meta/info.json'))\n\
+        assert t.num_rows == info['total_frames'], (t.num_rows, info['total_frames'])\n\
+        assert str(t.schema.field('observation.state').type) == 'fixed_size_list<element: float>[8]'\n\
+        assert t.column('index').to_pylist() == list(range(t.num_rows))\n\
+        print(t.num_rows)";
+    let o = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .arg(&ds)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let again = ok(fowm(&home)
+        .args(["convert", "lerobot", "--subset", "base", "--out"])
+        .arg(&ds));
+    assert!(again.contains("nothing to do"), "{again}");
+    let bad = fowm(&home)
+        .args([
+            "convert", "lerobot", "--subset", "base", "--fps", "30", "--out",
+        ])
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("control rate of 5 Hz"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+
+    // A broken copy fails the check with a message naming the file.
+    let broken = dir.path().join("broken");
+    std::fs::create_dir_all(broken.join("meta")).unwrap();
+    for sub in ["data/chunk-000", "meta/episodes/chunk-000"] {
+        std::fs::create_dir_all(broken.join(sub)).unwrap();
+        for f in std::fs::read_dir(ds.join(sub)).unwrap() {
+            let f = f.unwrap();
+            std::fs::copy(f.path(), broken.join(sub).join(f.file_name())).unwrap();
+        }
+    }
+    for f in ["info.json", "stats.json"] {
+        std::fs::copy(ds.join("meta").join(f), broken.join("meta").join(f)).unwrap();
+    }
+    let o = fowm(&home)
+        .args(["convert", "check"])
+        .arg(&broken)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("[1] meta/tasks.parquet: missing"), "{text}");
+
+    // Import into another home, then buffers there: built once, then from the cache.
+    let other = dir.path().join("other");
+    let out = ok(fowm(&other)
+        .args(["convert", "import-lerobot"])
+        .arg(&ds)
+        .args(["--source", "bc", "--task", "reach"]));
+    assert!(out.contains("imported 3 episodes"), "{out}");
+    let first = ok(fowm(&other).args(["convert", "buffer", "--query", "task=reach"]));
+    assert!(
+        first.contains("3 episodes") && first.contains("built and cached"),
+        "{first}"
+    );
+    let second = ok(fowm(&other).args(["convert", "buffer", "--query", "task=reach"]));
+    assert!(second.contains("loaded from cache"), "{second}");
+    let lr = ok(fowm(&other)
+        .args(["convert", "buffer", "--no-cache", "--lerobot"])
+        .arg(&ds));
+    assert!(lr.contains("3 episodes") && lr.contains("no cache"), "{lr}");
+}
+
+#[test]
+fn the_bench_prints_both_conversions_against_the_pyarrow_writer() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    let out = ok(fowm(&home)
+        .args([
+            "convert",
+            "bench",
+            "--episodes",
+            "2",
+            "--repeats",
+            "1",
+            "--python",
+        ])
+        .arg(python())
+        .current_dir(env!("CARGO_MANIFEST_DIR")));
+    for want in [
+        "pick (1 camera)",
+        "kitchen (2 cameras)",
+        "LeRobot",
+        "buffer",
+        "pyarrow frames/s",
+    ] {
+        assert!(out.contains(want), "{want} missing:\n{out}");
+    }
+    let ratios = out
+        .lines()
+        .filter(|l| l.contains("LeRobot") && l.trim_end().ends_with('x'))
+        .count();
+    assert_eq!(
+        ratios, 2,
+        "a ratio against the baseline on each LeRobot line:\n{out}"
+    );
+}
