@@ -285,21 +285,11 @@ impl ReplayBuffer {
         }
         let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
         let n = self.image_bytes();
+        let plane = self.image_size * self.image_size;
         let images = self
             .images
             .iter()
-            .map(|imgs| {
-                // Channel-major frames back to interleaved pixels for the per-channel histogram.
-                let frames = imgs.len() / n.max(1);
-                let mut px = Vec::with_capacity(imgs.len());
-                let plane = self.image_size * self.image_size;
-                for fr in imgs.chunks_exact(n) {
-                    for i in 0..plane {
-                        px.extend([fr[i], fr[plane + i], fr[2 * plane + i]]);
-                    }
-                }
-                Stats::of_images(&px, frames)
-            })
+            .map(|imgs| Stats::of_chw_images(imgs, imgs.len() / n.max(1), plane))
             .collect();
         self.stats = Some(BufferStats {
             state: Stats::of_rows(&f(&self.states), self.state_dim),

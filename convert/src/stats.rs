@@ -82,6 +82,28 @@ impl Stats {
             hist[1][p[1] as usize] += 1;
             hist[2][p[2] as usize] += 1;
         }
+        Stats::of_histograms(&hist, frames)
+    }
+
+    /// The same as [`Stats::of_images`] for frames stored channel-major (CHW, `plane` pixels per
+    /// channel), as replay buffers hold them.
+    ///
+    /// # Panics
+    /// If there are no frames.
+    pub fn of_chw_images(data: &[u8], frames: usize, plane: usize) -> Stats {
+        assert!(frames > 0 && plane > 0, "statistics of no images");
+        let mut hist = [[0u64; 256]; 3];
+        for frame in data.chunks_exact(3 * plane) {
+            for (c, h) in hist.iter_mut().enumerate() {
+                for &v in &frame[c * plane..(c + 1) * plane] {
+                    h[v as usize] += 1;
+                }
+            }
+        }
+        Stats::of_histograms(&hist, frames)
+    }
+
+    fn of_histograms(hist: &[[u64; 256]; 3], frames: usize) -> Stats {
         let mut s = Stats::empty(3, frames as u64);
         for (c, h) in hist.iter().enumerate() {
             let n: u64 = h.iter().sum();
@@ -185,11 +207,11 @@ impl Stats {
     }
 
     /// The stats.json form: `{"min": [...], ...}`, images nested per channel as `[[[r]],[[g]],[[b]]]`;
-    /// `integer` features keep min, max and count as integers.
-    pub fn to_json(&self, image: bool, integer: bool) -> serde_json::Value {
+    /// `count` is an integer and everything else a float, as LeRobot writes them.
+    pub fn to_json(&self, image: bool) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         for (name, vals) in self.named() {
-            let as_int = name == "count" || (integer && (name == "min" || name == "max"));
+            let as_int = name == "count";
             let v: Vec<serde_json::Value> = vals
                 .iter()
                 .map(|&x| {
@@ -240,9 +262,21 @@ mod tests {
         assert_eq!(s.max, vec![1.0, 0.2, 3.0 / 255.0]);
         assert!((s.mean[0] - 0.5).abs() < 1e-12 && (s.std[0] - 0.5).abs() < 1e-12);
         assert!((s.quantiles[2][2] - 1.5 / 255.0).abs() < 1e-12);
-        let j = s.to_json(true, false);
+        let j = s.to_json(true);
         assert_eq!(j["mean"].as_array().unwrap().len(), 3);
         assert!(j["mean"][1][0][0].is_f64() && j["count"] == serde_json::json!([2]));
+    }
+
+    #[test]
+    fn channel_major_frames_give_the_same_statistics() {
+        let hwc: Vec<u8> = (0..2 * 4 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let mut chw = Vec::new();
+        for f in hwc.chunks_exact(12) {
+            for c in 0..3 {
+                chw.extend(f.chunks_exact(3).map(|p| p[c]));
+            }
+        }
+        assert_eq!(Stats::of_images(&hwc, 2), Stats::of_chw_images(&chw, 2, 4));
     }
 
     #[test]

@@ -120,6 +120,32 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     assert_eq!(v["lerobot"], "0.6.1");
     assert_eq!(v["rows"].as_u64(), Some(rep.total_frames));
 
+    // The golden reference: the same frames written by LeRobot's own writer give the same
+    // layout (info.json, every column type, statistics shapes, tasks) and the same values.
+    let golden = tmp.path().join("golden");
+    let diff = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/golden_diff.py");
+    let o = common::run_lerobot_python(&[diff.as_os_str(), out.as_os_str(), golden.as_os_str()]);
+    assert!(
+        o.status.success(),
+        "golden writer:\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let last = o
+        .stdout
+        .split(|&b| b == b'\n')
+        .rfind(|l| !l.is_empty())
+        .unwrap()
+        .to_vec();
+    let diffs: Vec<String> = serde_json::from_slice(&last).unwrap();
+    assert!(
+        diffs.is_empty(),
+        "ours differs from LeRobot's writer: {diffs:#?}"
+    );
+    assert!(
+        check(&golden).unwrap().ok(),
+        "our validator accepts LeRobot's own output"
+    );
+
     // The comparison is real: one action changed in what we claim to have written is caught.
     let mut wrong = exp.clone();
     let a = wrong["rows"][3]["action"][0].as_f64().unwrap();

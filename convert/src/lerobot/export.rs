@@ -678,31 +678,30 @@ fn check_same(man: &Manifest, s: &EpisodeSteps, reference: &str) -> Result<(), C
     let mut diffs = Vec::new();
     if s.cameras != man.cameras {
         diffs.push(format!(
-            "cameras {:?} instead of {:?}",
+            "cameras {:?}, not the {:?}",
             s.cameras, man.cameras
         ));
     }
     if s.state_dim != man.state_dim {
         diffs.push(format!(
-            "a state of {} values instead of {}",
+            "a state of {} values, not the {}",
             s.state_dim, man.state_dim
         ));
     }
     if s.action_dim != man.action_dim {
         diffs.push(format!(
-            "an action of {} values instead of {}",
+            "an action of {} values, not the {}",
             s.action_dim, man.action_dim
         ));
     }
     if diffs.is_empty() {
-        Ok(())
-    } else {
-        Err(ConvertError::Mismatch(format!(
-            "episode {} has {} (as episode {reference} has); pass --cameras or select episodes that match",
-            s.id,
-            diffs.join(" and ").replace(" instead of ", ", not the ")
-        )))
+        return Ok(());
     }
+    Err(ConvertError::Mismatch(format!(
+        "episode {} has {} of episode {reference}; pass --cameras or select episodes that match",
+        s.id,
+        diffs.join(" and ")
+    )))
 }
 
 fn data_schema(man: &Manifest) -> Arc<Schema> {
@@ -858,10 +857,7 @@ fn write_meta(dir: &Path, man: &Manifest) -> Result<(), ConvertError> {
             .collect();
         if !parts.is_empty() {
             let agg = Stats::aggregate(parts);
-            stats.insert(
-                name.clone(),
-                agg.to_json(*dtype == "image", *dtype == "int64"),
-            );
+            stats.insert(name.clone(), agg.to_json(*dtype == "image"));
         }
     }
     write_json(&meta.join("stats.json"), &serde_json::Value::Object(stats))?;
@@ -959,7 +955,6 @@ fn episodes_batch(
     push("meta/episodes/file_index", int_col(&|_| 0));
     for (name, dtype, _, _) in features {
         let image = *dtype == "image";
-        let integer = *dtype == "int64";
         for (si, stat) in [
             "min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99",
         ]
@@ -968,8 +963,9 @@ fn episodes_batch(
         {
             let col = format!("stats/{name}/{stat}");
             let values = |e: &ManifestEpisode| -> Vec<f64> { e.stats[name].named()[si].1.clone() };
-            let as_int = *stat == "count" || (integer && (*stat == "min" || *stat == "max"));
-            if as_int {
+            // As LeRobot writes them: counts as integers, every other statistic as doubles (the
+            // integer columns' min and max too).
+            if *stat == "count" {
                 let mut b = ListBuilder::new(Int64Builder::new());
                 for e in eps {
                     for v in values(e) {
