@@ -1,0 +1,550 @@
+//! The TOLD world model of the paper as its reference code defines it
+//! (shared/specs/fowm-algorithm.md §1): an image encoder per camera and a state encoder whose
+//! sigmoid latents are averaged, latent dynamics, a reward head, a deterministic tanh policy, an
+//! ensemble of Q functions and a state-value V, with the reference initialisation (orthogonal
+//! weights, zero biases, zeroed last layers of the reward head and of every Q).
+//!
+//! The parameters live in two variable stores: the model's (encoders, dynamics, reward, Qs, V),
+//! which one optimiser trains, and the policy's, which has its own optimiser — so the model's
+//! optimiser can never move the policy. A [`Target`] holds the EMA copies of the encoders and Qs.
+
+use tch::nn::{self, Init, Module};
+use tch::{Device, Kind, Tensor};
+
+/// Sizes of the model.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelConfig {
+    /// Cameras (each gets its own image encoder); 0 for a state-only model.
+    pub cameras: usize,
+    /// Square image side (84 in the paper).
+    pub image_size: i64,
+    /// State length; `None` for an image-only model.
+    pub state_dim: Option<i64>,
+    /// Action length.
+    pub action_dim: i64,
+    /// Latent size L (50).
+    pub latent_dim: i64,
+    /// Hidden size M of the MLPs (512).
+    pub mlp_dim: i64,
+    /// Hidden size E of the state encoder (256).
+    pub enc_dim: i64,
+    /// Channels C of the image encoder's convolutions (32).
+    pub num_channels: i64,
+    /// Members of the Q ensemble (5; TD-MPC uses 2).
+    pub num_q: usize,
+}
+
+impl ModelConfig {
+    /// The paper's sizes for `cameras` 84-pixel cameras, an optional state and `action_dim`.
+    pub fn paper(cameras: usize, state_dim: Option<i64>, action_dim: i64) -> Self {
+        ModelConfig {
+            cameras,
+            image_size: 84,
+            state_dim,
+            action_dim,
+            latent_dim: 50,
+            mlp_dim: 512,
+            enc_dim: 256,
+            num_channels: 32,
+            num_q: 5,
+        }
+    }
+
+    /// Side of the image encoder's last feature map: each convolution (kernels 7, 5, 3, 3,
+    /// stride 2, no padding) maps n to ⌊(n − k)/2⌋ + 1.
+    pub fn conv_out(&self) -> i64 {
+        [7, 5, 3, 3]
+            .iter()
+            .fold(self.image_size, |n, k| (n - k) / 2 + 1)
+    }
+}
+
+fn linear(p: nn::Path, i: i64, o: i64) -> nn::Linear {
+    nn::linear(
+        p,
+        i,
+        o,
+        nn::LinearConfig {
+            ws_init: Init::Orthogonal { gain: 1.0 },
+            bs_init: Some(Init::Const(0.0)),
+            bias: true,
+        },
+    )
+}
+
+/// A linear layer that starts at zero, weight and bias (the reference's last layer of the reward
+/// head and of each Q, so both start out predicting 0).
+fn zero_linear(p: nn::Path, i: i64, o: i64) -> nn::Linear {
+    nn::linear(
+        p,
+        i,
+        o,
+        nn::LinearConfig {
+            ws_init: Init::Const(0.0),
+            bs_init: Some(Init::Const(0.0)),
+            bias: true,
+        },
+    )
+}
+
+fn layer_norm(p: nn::Path, n: i64) -> nn::LayerNorm {
+    nn::layer_norm(p, vec![n], Default::default())
+}
+
+/// `mlp(in, M, out)`: Linear → LN → Mish → Linear → LN → Mish → Linear.
+fn mlp(p: &nn::Path, i: i64, m: i64, o: i64, zero_last: bool) -> nn::Sequential {
+    let last = if zero_last {
+        zero_linear(p / "2", m, o)
+    } else {
+        linear(p / "2", m, o)
+    };
+    nn::seq()
+        .add(linear(p / "0", i, m))
+        .add(layer_norm(p / "ln0", m))
+        .add_fn(|x| x.mish())
+        .add(linear(p / "1", m, m))
+        .add(layer_norm(p / "ln1", m))
+        .add_fn(|x| x.mish())
+        .add(last)
+}
+
+/// A Q (or V) network: Linear → LN → Tanh → Linear → ELU → Linear.
+fn q_net(p: &nn::Path, i: i64, m: i64, zero_last: bool) -> nn::Sequential {
+    let last = if zero_last {
+        zero_linear(p / "2", m, 1)
+    } else {
+        linear(p / "2", m, 1)
+    };
+    nn::seq()
+        .add(linear(p / "0", i, m))
+        .add(layer_norm(p / "ln0", m))
+        .add_fn(|x| x.tanh())
+        .add(linear(p / "1", m, m))
+        .add_fn(|x| x.elu())
+        .add(last)
+}
+
+/// The encoders: one per camera and one for the state, their latents averaged.
+#[derive(Debug)]
+pub struct Encoder {
+    images: Vec<nn::Sequential>,
+    state: Option<nn::Sequential>,
+}
+
+impl Encoder {
+    /// Builds the encoders under `p`.
+    pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
+        let c = cfg.num_channels;
+        let conv = |p: nn::Path, i: i64, k: i64| {
+            let mut conv = nn::conv2d(
+                p,
+                i,
+                c,
+                k,
+                nn::ConvConfig {
+                    stride: 2,
+                    ws_init: Init::Const(0.0),
+                    bs_init: Init::Const(0.0),
+                    ..Default::default()
+                },
+            );
+            // tch 0.26 creates an orthogonal 4-D weight as its flattened 2-D matrix (the conv then
+            // fails); re-initialising in place keeps the shape. ReLU gain √2, as the reference.
+            Init::Orthogonal { gain: 2f64.sqrt() }.set(&mut conv.ws);
+            conv
+        };
+        let flat = c * cfg.conv_out() * cfg.conv_out();
+        let l = cfg.latent_dim;
+        let images = (0..cfg.cameras)
+            .map(|i| {
+                let p = p / format!("image{i}");
+                nn::seq()
+                    // uint8 pixel values arrive as floats in 0..255; the net scales them.
+                    .add_fn(|x| x / 255.0)
+                    .add(conv(&p / "c0", 3, 7))
+                    .add_fn(|x| x.relu())
+                    .add(conv(&p / "c1", c, 5))
+                    .add_fn(|x| x.relu())
+                    .add(conv(&p / "c2", c, 3))
+                    .add_fn(|x| x.relu())
+                    .add(conv(&p / "c3", c, 3))
+                    .add_fn(|x| x.relu())
+                    .add_fn(|x| x.flatten(1, -1))
+                    .add(linear(&p / "out", flat, l))
+                    .add(layer_norm(&p / "ln", l))
+                    .add_fn(|x| x.sigmoid())
+            })
+            .collect();
+        let state = cfg.state_dim.map(|s| {
+            let p = p / "state";
+            nn::seq()
+                .add(linear(&p / "0", s, cfg.enc_dim))
+                .add_fn(|x| x.elu())
+                .add(linear(&p / "1", cfg.enc_dim, l))
+                .add(layer_norm(&p / "ln", l))
+                .add_fn(|x| x.sigmoid())
+        });
+        Encoder { images, state }
+    }
+
+    /// The latent [B, L] of `images` (one [B, 3, H, W] float tensor of 0..255 values per camera)
+    /// and `state` ([B, S]). Extra leading dimensions ([T, B, ...]) are folded into the batch and
+    /// restored.
+    pub fn forward(&self, images: &[Tensor], state: Option<&Tensor>) -> Tensor {
+        assert_eq!(
+            images.len(),
+            self.images.len(),
+            "one image batch per camera"
+        );
+        let mut parts = Vec::new();
+        for (enc, x) in self.images.iter().zip(images) {
+            let dims = x.size();
+            let lead = &dims[..dims.len() - 3];
+            let flat = x.reshape([
+                -1,
+                dims[dims.len() - 3],
+                dims[dims.len() - 2],
+                dims[dims.len() - 1],
+            ]);
+            let z = enc.forward(&flat);
+            let mut shape = lead.to_vec();
+            shape.push(-1);
+            parts.push(z.reshape(shape.as_slice()));
+        }
+        if let (Some(enc), Some(s)) = (&self.state, state) {
+            parts.push(enc.forward(s));
+        }
+        assert!(!parts.is_empty(), "the model has no inputs");
+        Tensor::stack(&parts, 0).mean_dim(0, false, Kind::Float)
+    }
+}
+
+/// The model's heads (dynamics, reward, Qs, V) with its encoders, in one variable store.
+#[derive(Debug)]
+pub struct Heads {
+    /// The encoders.
+    pub encoder: Encoder,
+    dynamics: nn::Sequential,
+    reward: nn::Sequential,
+    qs: Vec<nn::Sequential>,
+    v: nn::Sequential,
+}
+
+/// The Q ensemble alone (the target network keeps an EMA copy of it).
+#[derive(Debug)]
+pub struct QEnsemble {
+    qs: Vec<nn::Sequential>,
+}
+
+impl QEnsemble {
+    /// Builds `cfg.num_q` members under `p`.
+    pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
+        let i = cfg.latent_dim + cfg.action_dim;
+        QEnsemble {
+            qs: (0..cfg.num_q)
+                .map(|k| q_net(&(p / format!("q{k}")), i, cfg.mlp_dim, true))
+                .collect(),
+        }
+    }
+
+    /// Every member's Q(z, a), stacked: [K, B, 1], members evaluated one after another (the
+    /// reference's order).
+    pub fn all(&self, z: &Tensor, a: &Tensor) -> Tensor {
+        let x = Tensor::cat(&[z, a], -1);
+        Tensor::stack(
+            &self.qs.iter().map(|q| q.forward(&x)).collect::<Vec<_>>(),
+            0,
+        )
+    }
+
+    /// The element-wise minimum of members `pair.0` and `pair.1` (the reference draws two distinct
+    /// members per call and shares the pair across the batch).
+    pub fn min_of(&self, z: &Tensor, a: &Tensor, pair: (usize, usize)) -> Tensor {
+        assert_ne!(pair.0, pair.1, "two distinct members");
+        let x = Tensor::cat(&[z, a], -1);
+        self.qs[pair.0]
+            .forward(&x)
+            .minimum(&self.qs[pair.1].forward(&x))
+    }
+
+    /// Members.
+    pub fn len(&self) -> usize {
+        self.qs.len()
+    }
+
+    /// Whether there are no members.
+    pub fn is_empty(&self) -> bool {
+        self.qs.is_empty()
+    }
+}
+
+impl Heads {
+    fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
+        let (l, a, m) = (cfg.latent_dim, cfg.action_dim, cfg.mlp_dim);
+        let dyn_p = p / "dynamics";
+        let dynamics = mlp(&dyn_p, l + a, m, l, false)
+            .add(layer_norm(&dyn_p / "ln_out", l))
+            .add_fn(|x| x.sigmoid());
+        Heads {
+            encoder: Encoder::new(&(p / "encoder"), cfg),
+            dynamics,
+            reward: mlp(&(p / "reward"), l + a, m, 1, true),
+            qs: QEnsemble::new(&(p / "qs"), cfg).qs,
+            v: q_net(&(p / "v"), l, m, false),
+        }
+    }
+}
+
+/// The online model: encoders, dynamics, reward, Qs and V in `vars`; the policy in `pi_vars`.
+pub struct Told {
+    /// Sizes.
+    pub cfg: ModelConfig,
+    /// The model's parameters (one optimiser).
+    pub vars: nn::VarStore,
+    /// The policy's parameters (its own optimiser).
+    pub pi_vars: nn::VarStore,
+    heads: Heads,
+    qs: QEnsemble,
+    pi: nn::Sequential,
+}
+
+impl std::fmt::Debug for Told {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Told")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Told {
+    /// A freshly initialised model on `device`. Initialisation draws from libtorch's generator:
+    /// seed it (`tch::manual_seed`) for a reproducible model.
+    pub fn new(cfg: ModelConfig, device: Device) -> Self {
+        let vars = nn::VarStore::new(device);
+        let pi_vars = nn::VarStore::new(device);
+        let mut heads = Heads::new(&vars.root(), &cfg);
+        let qs = QEnsemble {
+            qs: std::mem::take(&mut heads.qs),
+        };
+        let root = pi_vars.root();
+        let pi = mlp(
+            &(&root / "pi"),
+            cfg.latent_dim,
+            cfg.mlp_dim,
+            cfg.action_dim,
+            false,
+        )
+        .add_fn(|x| x.tanh());
+        Told {
+            cfg,
+            vars,
+            pi_vars,
+            heads,
+            qs,
+            pi,
+        }
+    }
+
+    /// The latent of an observation (see [`Encoder::forward`]).
+    pub fn encode(&self, images: &[Tensor], state: Option<&Tensor>) -> Tensor {
+        self.heads.encoder.forward(images, state)
+    }
+
+    /// The next latent d(z, a), in (0, 1).
+    pub fn next(&self, z: &Tensor, a: &Tensor) -> Tensor {
+        self.heads.dynamics.forward(&Tensor::cat(&[z, a], -1))
+    }
+
+    /// The predicted reward R(z, a): [B, 1].
+    pub fn reward(&self, z: &Tensor, a: &Tensor) -> Tensor {
+        self.heads.reward.forward(&Tensor::cat(&[z, a], -1))
+    }
+
+    /// The policy's mean action tanh(f(z)).
+    pub fn pi(&self, z: &Tensor) -> Tensor {
+        self.pi.forward(z)
+    }
+
+    /// The online Q ensemble.
+    pub fn qs(&self) -> &QEnsemble {
+        &self.qs
+    }
+
+    /// V(z): [B, 1].
+    pub fn v(&self, z: &Tensor) -> Tensor {
+        self.heads.v.forward(z)
+    }
+
+    /// Parameters per part, by variable-name prefix, for reports and checks.
+    pub fn parameter_counts(&self) -> Vec<(String, i64)> {
+        let mut parts: Vec<(String, i64)> = Vec::new();
+        let vars = self
+            .vars
+            .variables()
+            .into_iter()
+            .chain(self.pi_vars.variables());
+        for (name, t) in vars {
+            let mut it = name.split('.');
+            let part = match it.next() {
+                Some("encoder") => format!("encoder.{}", it.next().unwrap_or("")),
+                Some(p) => p.to_string(),
+                None => String::new(),
+            };
+            let n = t.numel() as i64;
+            match parts.iter_mut().find(|(p, _)| *p == part) {
+                Some((_, c)) => *c += n,
+                None => parts.push((part, n)),
+            }
+        }
+        parts.sort();
+        parts
+    }
+}
+
+/// The target network: EMA copies of the online encoders and Q ensemble (the only parts the
+/// reference ever updates or reads from its target).
+pub struct Target {
+    /// Its parameters.
+    pub vars: nn::VarStore,
+    /// The encoders.
+    pub encoder: Encoder,
+    /// The Q ensemble.
+    pub qs: QEnsemble,
+}
+
+impl Target {
+    /// A copy of `model`'s encoders and Qs.
+    pub fn of(model: &Told) -> Self {
+        let mut vars = nn::VarStore::new(model.vars.device());
+        let root = vars.root();
+        let encoder = Encoder::new(&(&root / "encoder"), &model.cfg);
+        let qs = QEnsemble::new(&(&root / "qs"), &model.cfg);
+        vars.freeze();
+        let t = Target { vars, encoder, qs };
+        t.copy_from(model, 1.0);
+        t
+    }
+
+    /// θ̄ ← θ̄ + τ·(θ − θ̄) for every encoder and Q parameter (τ = 1 copies).
+    pub fn copy_from(&self, model: &Told, tau: f64) {
+        let online = model.vars.variables();
+        tch::no_grad(|| {
+            for (name, mut t) in self.vars.variables() {
+                let src = online
+                    .get(&name)
+                    .unwrap_or_else(|| panic!("online model has {name}"));
+                if tau >= 1.0 {
+                    t.copy_(src);
+                } else {
+                    let d = (src - &t) * tau;
+                    let _ = t.g_add_(&d);
+                }
+            }
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(m: &Told, part: &str) -> i64 {
+        m.parameter_counts()
+            .iter()
+            .filter(|(p, _)| p == part)
+            .map(|(_, n)| n)
+            .sum()
+    }
+
+    #[test]
+    fn parameter_counts_match_the_reference_architecture() {
+        // xarm_lift, modality `all`: one 84-pixel camera, state 4, action 4.
+        let m = Told::new(ModelConfig::paper(1, Some(4), 4), Device::Cpu);
+        assert_eq!(count(&m, "encoder.image0"), 63_414);
+        assert_eq!(count(&m, "encoder.state"), 14_230);
+        assert_eq!(count(&m, "dynamics"), 318_614);
+        assert_eq!(count(&m, "reward"), 293_377);
+        assert_eq!(count(&m, "pi"), 292_868);
+        assert_eq!(count(&m, "qs"), 1_461_765);
+        assert_eq!(count(&m, "v"), 290_305);
+        let total: i64 = m.parameter_counts().iter().map(|(_, n)| n).sum();
+        assert_eq!(total, 2_734_573);
+        // hopper: state 11 only, action 3.
+        let h = Told::new(ModelConfig::paper(0, Some(11), 3), Device::Cpu);
+        let total: i64 = h.parameter_counts().iter().map(|(_, n)| n).sum();
+        assert_eq!(total, 2_668_854);
+    }
+
+    #[test]
+    fn initialisation_follows_the_reference() {
+        tch::manual_seed(0);
+        let m = Told::new(ModelConfig::paper(1, Some(4), 4), Device::Cpu);
+        let vars = m.vars.variables();
+        let zero = |n: &str| vars[n].abs().max().double_value(&[]) == 0.0;
+        for k in 0..5 {
+            assert!(zero(&format!("qs.q{k}.2.weight")) && zero(&format!("qs.q{k}.2.bias")));
+        }
+        assert!(zero("reward.2.weight") && zero("reward.2.bias"));
+        assert!(!zero("v.2.weight"), "V's last layer is not zeroed");
+        for (name, t) in &vars {
+            if name.ends_with(".bias") && !name.contains("ln") {
+                assert_eq!(t.abs().max().double_value(&[]), 0.0, "{name}");
+            }
+        }
+        // Orthogonal, gain 1: a square layer's W·Wᵀ is the identity.
+        let w = &vars["dynamics.1.weight"];
+        let eye = Tensor::eye(512, (Kind::Float, Device::Cpu));
+        assert!((w.matmul(&w.tr()) - eye).abs().max().double_value(&[]) < 1e-4);
+        // Convolutions: rows orthogonal with gain √2.
+        let c = vars["encoder.image0.c1.weight"].reshape([32, -1]);
+        let g = c.matmul(&c.tr()) - Tensor::eye(32, (Kind::Float, Device::Cpu)) * 2.0;
+        assert!(g.abs().max().double_value(&[]) < 1e-4);
+    }
+
+    #[test]
+    fn shapes_ranges_and_the_target_copy() {
+        tch::manual_seed(1);
+        let cfg = ModelConfig::paper(2, Some(8), 4);
+        let m = Told::new(cfg, Device::Cpu);
+        let img = |b: i64| Tensor::rand([b, 3, 84, 84], (Kind::Float, Device::Cpu)) * 255.0;
+        let s = Tensor::randn([6, 8], (Kind::Float, Device::Cpu));
+        let z = m.encode(&[img(6), img(6)], Some(&s));
+        assert_eq!(z.size(), [6, 50]);
+        assert!(z.min().double_value(&[]) > 0.0 && z.max().double_value(&[]) < 1.0);
+        let a = Tensor::rand([6, 4], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let n = m.next(&z, &a);
+        assert_eq!(n.size(), [6, 50]);
+        assert!(n.min().double_value(&[]) > 0.0 && n.max().double_value(&[]) < 1.0);
+        assert_eq!(
+            m.reward(&z, &a).abs().max().double_value(&[]),
+            0.0,
+            "the reward head starts at 0"
+        );
+        assert_eq!(m.qs().all(&z, &a).size(), [5, 6, 1]);
+        let pi = m.pi(&z);
+        assert!(pi.abs().max().double_value(&[]) < 1.0);
+        // A [T, B, ...] stack encodes as T·B images.
+        let stacked = m.encode(
+            &[
+                img(12).reshape([2, 6, 3, 84, 84]),
+                img(12).reshape([2, 6, 3, 84, 84]),
+            ],
+            None,
+        );
+        assert_eq!(stacked.size(), [2, 6, 50]);
+
+        let target = Target::of(&m);
+        let t = &target.vars.variables()["encoder.image1.out.weight"];
+        assert!(t.equal(&m.vars.variables()["encoder.image1.out.weight"]));
+        tch::no_grad(|| {
+            let mut w = m.vars.variables()["encoder.image1.out.weight"].shallow_clone();
+            let _ = w.g_add_scalar_(1.0);
+        });
+        target.copy_from(&m, 0.01);
+        let diff = &m.vars.variables()["encoder.image1.out.weight"] - t;
+        assert!(
+            (diff - 0.99).abs().max().double_value(&[]) < 1e-5,
+            "EMA moves 1 % of the way"
+        );
+    }
+}
