@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod device;
+pub mod losses;
 pub mod model;
 
 pub use device::{DeviceChoice, DeviceReport};

@@ -1,0 +1,188 @@
+//! Every loss term of one update, the PER priorities, the policy loss and the gradients match an
+//! independent PyTorch eager computation written from the spec
+//! (tests/python/reference_losses.py), on the same weights and batch.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use tch::{Device, Kind, Tensor};
+
+use fowm_learn::losses::{model_losses, policy_loss, Batch, LossConfig};
+use fowm_learn::model::{ModelConfig, Target, Told};
+
+/// Python with torch 2.13.0 (the libtorch we link): FOWM_TORCH_PYTHON, else the venv behind the
+/// checkout's `.torch` link.
+fn torch_python() -> PathBuf {
+    if let Some(p) = std::env::var_os("FOWM_TORCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let torch = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.torch");
+    let site = std::fs::canonicalize(&torch)
+        .unwrap_or_else(|e| panic!("{}: {e}; run scripts/setup", torch.display()));
+    let p = site.join("../../../../bin/python");
+    assert!(p.exists(), "{} not found: run scripts/setup", p.display());
+    p
+}
+
+fn perturb(vars: &tch::nn::VarStore, scale: f64) {
+    tch::no_grad(|| {
+        for (_, mut t) in vars.variables() {
+            let noise = t.randn_like() * scale;
+            let _ = t.g_add_(&noise);
+        }
+    });
+}
+
+fn close(name: &str, ours: &Tensor, theirs: &Tensor, tol: f64) {
+    assert_eq!(ours.size(), theirs.size(), "{name}: shapes");
+    let diff = (ours - theirs).abs().max().double_value(&[]);
+    let scale = theirs.abs().max().double_value(&[]).max(1e-3);
+    assert!(
+        diff <= tol * scale,
+        "{name}: max difference {diff} against a scale of {scale}"
+    );
+}
+
+#[test]
+fn losses_and_gradients_match_an_independent_pytorch_computation() {
+    tch::manual_seed(7);
+    let cfg = ModelConfig {
+        cameras: 1,
+        image_size: 84,
+        state_dim: Some(4),
+        action_dim: 3,
+        latent_dim: 16,
+        mlp_dim: 64,
+        enc_dim: 32,
+        num_channels: 8,
+        num_q: 5,
+    };
+    let model = Told::new(cfg.clone(), Device::Cpu);
+    let target = Target::of(&model);
+    // Off the initial point, so no term or gradient is trivially zero.
+    perturb(&model.vars, 0.05);
+    perturb(&model.pi_vars, 0.05);
+    perturb(&target.vars, 0.05);
+
+    let (h, b) = (3i64, 8i64);
+    let f = (Kind::Float, Device::Cpu);
+    let done = Tensor::zeros([h, b, 1], f);
+    let _ = done.get(0).get(2).fill_(1.0);
+    let _ = done.get(1).get(5).fill_(1.0);
+    let mask = Tensor::ones([h, b, 1], f);
+    let _ = mask.get(1).get(3).fill_(0.0);
+    let batch = Batch {
+        images: vec![(Tensor::rand([b, 3, 84, 84], f) * 255.0).round()],
+        state: Some(Tensor::randn([b, 4], f)),
+        next_images: vec![(Tensor::rand([h, b, 3, 84, 84], f) * 255.0).round()],
+        next_state: Some(Tensor::randn([h, b, 4], f)),
+        action: Tensor::rand([h, b, 3], f) * 2.0 - 1.0,
+        reward: Tensor::randn([h, b, 1], f),
+        mask,
+        done,
+        weights: Tensor::rand([b], f) + 0.5,
+    };
+    let lc = LossConfig::paper();
+    let v_pairs = [(0, 3), (4, 1), (2, 3)];
+    let pi_pairs = [(1, 2), (0, 4), (3, 0)];
+
+    let dir = tempfile::tempdir().unwrap();
+    model
+        .vars
+        .save(dir.path().join("model.safetensors"))
+        .unwrap();
+    model
+        .pi_vars
+        .save(dir.path().join("pi.safetensors"))
+        .unwrap();
+    target
+        .vars
+        .save(dir.path().join("target.safetensors"))
+        .unwrap();
+    let named = [
+        ("image0", &batch.images[0]),
+        ("state", batch.state.as_ref().unwrap()),
+        ("next_image0", &batch.next_images[0]),
+        ("next_state", batch.next_state.as_ref().unwrap()),
+        ("action", &batch.action),
+        ("reward", &batch.reward),
+        ("mask", &batch.mask),
+        ("done", &batch.done),
+        ("weights", &batch.weights),
+    ];
+    Tensor::write_safetensors(&named, dir.path().join("batch.safetensors")).unwrap();
+    let grads = [
+        "dynamics.0.weight",
+        "encoder.image0.c0.weight",
+        "encoder.state.0.weight",
+        "qs.q2.0.weight",
+        "v.1.weight",
+        "reward.0.weight",
+        "pi.1.weight",
+    ];
+    let config = serde_json::json!({
+        "horizon": h, "cameras": 1, "num_q": 5, "discount": lc.discount, "rho": lc.rho, "expectile": lc.expectile,
+        "awr_beta": lc.awr_beta, "consistency_coef": lc.consistency_coef, "reward_coef": lc.reward_coef,
+        "value_coef": lc.value_coef, "v_pairs": v_pairs, "pi_pairs": pi_pairs, "grads": grads,
+    });
+    std::fs::write(dir.path().join("config.json"), config.to_string()).unwrap();
+
+    // Ours.
+    let l = model_losses(&model, &target, &batch, &lc, &v_pairs);
+    l.objective.backward();
+    let p = policy_loss(&model, &target, &l.latents, &batch.action, &lc, &pi_pairs);
+    p.backward();
+
+    // Theirs.
+    let out = dir.path().join("out.safetensors");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/reference_losses.py");
+    let o = Command::new(torch_python())
+        .arg(script)
+        .arg(dir.path())
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "reference: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let theirs: std::collections::HashMap<String, Tensor> = Tensor::read_safetensors(&out)
+        .unwrap()
+        .into_iter()
+        .collect();
+
+    for (name, ours) in [
+        ("consistency", &l.consistency),
+        ("reward", &l.reward),
+        ("q_value", &l.q_value),
+        ("v_value", &l.v_value),
+        ("total", &l.total),
+        ("priorities", &l.priorities),
+    ] {
+        close(name, ours, &theirs[name], 1e-4);
+    }
+    close(
+        "objective",
+        &l.objective.reshape([1]),
+        &theirs["objective"],
+        1e-5,
+    );
+    close("policy", &p.reshape([1]), &theirs["policy"], 1e-5);
+    for name in grads {
+        let vars = if name.starts_with("pi.") {
+            model.pi_vars.variables()
+        } else {
+            model.vars.variables()
+        };
+        close(
+            &format!("gradient of {name}"),
+            &vars[name].grad(),
+            &theirs[&format!("grad:{name}")],
+            1e-3,
+        );
+    }
+    // The policy is not moved by the model's objective: its gradient comes from the AWR loss only,
+    // and the model's parameters get none from the AWR loss (its weight is detached).
+    assert!(l.objective.requires_grad() && !l.latents.requires_grad());
+}
