@@ -8,5 +8,6 @@ pub mod cli;
 pub mod device;
 pub mod losses;
 pub mod model;
+pub mod planner;
 
 pub use device::{DeviceChoice, DeviceReport};

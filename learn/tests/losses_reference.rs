@@ -9,6 +9,7 @@ use tch::{Device, Kind, Tensor};
 
 use fowm_learn::losses::{model_losses, policy_loss, Batch, LossConfig};
 use fowm_learn::model::{ModelConfig, Target, Told};
+use fowm_learn::planner::{trajectory_value, PlannerConfig};
 
 /// Python with torch 2.13.0 (the libtorch we link): FOWM_TORCH_PYTHON, else the venv behind the
 /// checkout's `.torch` link.
@@ -110,6 +111,19 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         ("done", &batch.done),
         ("weights", &batch.weights),
     ];
+    let plan_image = (Tensor::rand([1, 3, 84, 84], f) * 255.0).round();
+    let plan_state = Tensor::randn([1, 4], f);
+    let plan_actions = Tensor::rand([5, 6, 3], f) * 2.0 - 1.0;
+    let plan_eps = Tensor::randn([6, 3], f);
+    let named: Vec<(&str, &Tensor)> = named
+        .into_iter()
+        .chain([
+            ("plan_image0", &plan_image),
+            ("plan_state", &plan_state),
+            ("plan_actions", &plan_actions),
+            ("plan_eps", &plan_eps),
+        ])
+        .collect();
     Tensor::write_safetensors(&named, dir.path().join("batch.safetensors")).unwrap();
     let grads = [
         "dynamics.0.weight",
@@ -124,6 +138,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         "horizon": h, "cameras": 1, "num_q": 5, "discount": lc.discount, "rho": lc.rho, "expectile": lc.expectile,
         "awr_beta": lc.awr_beta, "consistency_coef": lc.consistency_coef, "reward_coef": lc.reward_coef,
         "value_coef": lc.value_coef, "v_pairs": v_pairs, "pi_pairs": pi_pairs, "grads": grads,
+        "plan_lambdas": [0.0, 1.0, 20.0], "plan_pair": [4, 2],
     });
     std::fs::write(dir.path().join("config.json"), config.to_string()).unwrap();
 
@@ -182,6 +197,22 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
             1e-3,
         );
     }
+    // The planner's trajectory scores, with and without the uncertainty penalty.
+    let z0 = tch::no_grad(|| model.encode(&[plan_image.shallow_clone()], Some(&plan_state)));
+    for lambda in [0.0, 1.0, 20.0] {
+        let pc = PlannerConfig {
+            lambda,
+            ..PlannerConfig::paper()
+        };
+        let g = trajectory_value(&model, &z0, &plan_actions, &plan_eps, (4, 2), &pc);
+        close(
+            &format!("planner G at lambda {lambda}"),
+            &g,
+            &theirs[&format!("plan:{lambda:?}")],
+            1e-4,
+        );
+    }
+
     // The policy is not moved by the model's objective: its gradient comes from the AWR loss only,
     // and the model's parameters get none from the AWR loss (its weight is detached).
     assert!(l.objective.requires_grad() && !l.latents.requires_grad());

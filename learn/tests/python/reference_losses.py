@@ -164,8 +164,33 @@ for t in range(H):
 pl = -pl / H
 pl.backward()
 
+# Planner scores G (§3) for fixed sequences, terminal noise and pair, for each λ.
+G = {}
+with torch.no_grad():
+    z0 = encode(W, [B["plan_image0"]], B["plan_state"])
+    seqs, eps = B["plan_actions"], B["plan_eps"]
+    n = seqs.shape[1]
+    for lam in cfg["plan_lambdas"]:
+        z = z0.expand(n, -1)
+        g = torch.zeros(n, 1)
+        for t in range(seqs.shape[0]):
+            a = seqs[t]
+            step = reward(z, a)
+            if lam > 0:
+                step = step - lam * torch.stack(qs(W, z, a)).std(0)
+            g = g + gamma ** t * step
+            z = dynamics(z, a)
+        a = torch.clamp(pi(z) + torch.clamp(0.05 * eps, -0.3, 0.3), -1 + 1e-6, 1 - 1e-6)
+        q = torch.stack(qs(W, z, a))
+        i, j = cfg["plan_pair"]
+        term = torch.min(q[i], q[j])
+        if lam > 0:
+            term = term - lam * q.std(0)
+        G[f"plan:{lam}"] = g + gamma ** seqs.shape[0] * term
+
 out = {"consistency": cons, "reward": rl, "q_value": qv, "v_value": vv, "total": total,
        "objective": objective.reshape(1), "priorities": prio.squeeze(-1).clamp(max=1e4), "policy": pl.reshape(1)}
+out.update(G)
 for name in cfg["grads"]:
     src = P if name.startswith("pi.") else W
     out["grad:" + name] = src[name].grad
