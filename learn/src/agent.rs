@@ -1,0 +1,282 @@
+//! One learner: the model, its target, the two optimisers, and the update step of the reference
+//! (shared/specs/fowm-algorithm.md §2): the model's losses, one Adam step over the model's
+//! parameters with the global gradient norm clipped, then the policy's AWR step with its own Adam
+//! and clipping (on the latents computed before the model step, with V after it and the target
+//! before its EMA), then the EMA of the target's encoders and Qs every second update.
+
+use tch::nn::{self, OptimizerConfig};
+use tch::{Device, Kind};
+
+use crate::losses::{model_losses, policy_loss, Batch, LossConfig};
+use crate::model::{ModelConfig, Target, Told};
+use crate::planner::random_pair;
+
+/// The update's settings (the paper's in [`AgentConfig::paper`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentConfig {
+    /// Loss constants.
+    pub loss: LossConfig,
+    /// Adam's learning rate, both optimisers (3e-4).
+    pub lr: f64,
+    /// Global gradient-norm clip, both steps (10).
+    pub grad_clip: f64,
+    /// EMA rate of the target (0.01).
+    pub tau: f64,
+    /// The target is updated when `step % target_every == 0` (2).
+    pub target_every: u64,
+}
+
+impl AgentConfig {
+    /// The xArm values.
+    pub fn paper() -> Self {
+        AgentConfig {
+            loss: LossConfig::paper(),
+            lr: 3e-4,
+            grad_clip: 10.0,
+            tau: 0.01,
+            target_every: 2,
+        }
+    }
+}
+
+/// What one update did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UpdateStats {
+    /// Batch means of the per-sample terms.
+    pub consistency: f64,
+    /// Reward term.
+    pub reward: f64,
+    /// Q term.
+    pub q_value: f64,
+    /// V term.
+    pub v_value: f64,
+    /// The weighted total (before the 1/H and PER weighting).
+    pub total: f64,
+    /// The policy loss.
+    pub pi: f64,
+    /// The model's gradient norm before clipping.
+    pub grad_norm: f64,
+    /// New priorities for the batch's transitions (|TD| sums + 1e-6), in batch order.
+    pub priorities: Vec<f64>,
+}
+
+/// A model with its target and optimisers.
+pub struct Agent {
+    /// The online model.
+    pub model: Told,
+    /// The EMA target.
+    pub target: Target,
+    /// Settings.
+    pub cfg: AgentConfig,
+    opt: nn::Optimizer,
+    pi_opt: nn::Optimizer,
+    /// Updates done.
+    pub step: u64,
+}
+
+impl std::fmt::Debug for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent")
+            .field("model", &self.model)
+            .field("step", &self.step)
+            .finish_non_exhaustive()
+    }
+}
+
+fn grad_norm(vs: &nn::VarStore) -> f64 {
+    tch::no_grad(|| {
+        let norms: Vec<tch::Tensor> = vs
+            .trainable_variables()
+            .iter()
+            .map(|v| v.grad())
+            .filter(|g| g.defined())
+            .map(|g| g.norm())
+            .collect();
+        if norms.is_empty() {
+            0.0
+        } else {
+            tch::Tensor::stack(&norms, 0).norm().double_value(&[])
+        }
+    })
+}
+
+impl Agent {
+    /// A fresh model and target on `device`.
+    pub fn new(
+        model: ModelConfig,
+        cfg: AgentConfig,
+        device: Device,
+    ) -> Result<Self, tch::TchError> {
+        let model = Told::new(model, device);
+        let target = Target::of(&model);
+        let opt = nn::Adam::default().build(&model.vars, cfg.lr)?;
+        let pi_opt = nn::Adam::default().build(&model.pi_vars, cfg.lr)?;
+        Ok(Agent {
+            model,
+            target,
+            cfg,
+            opt,
+            pi_opt,
+            step: 0,
+        })
+    }
+
+    /// One update on `batch`.
+    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let h = batch.horizon() as usize;
+        let k = self.model.cfg.num_q;
+        let v_pairs: Vec<(usize, usize)> = (0..h).map(|_| random_pair(k)).collect();
+        let pi_pairs: Vec<(usize, usize)> = (0..h).map(|_| random_pair(k)).collect();
+
+        let l = model_losses(&self.model, &self.target, batch, &self.cfg.loss, &v_pairs);
+        self.opt.zero_grad();
+        l.objective.backward();
+        let norm = grad_norm(&self.model.vars);
+        self.opt.clip_grad_norm(self.cfg.grad_clip);
+        self.opt.step();
+
+        let p = policy_loss(
+            &self.model,
+            &self.target,
+            &l.latents,
+            &batch.action,
+            &self.cfg.loss,
+            &pi_pairs,
+        );
+        self.pi_opt.zero_grad();
+        p.backward();
+        self.pi_opt.clip_grad_norm(self.cfg.grad_clip);
+        self.pi_opt.step();
+
+        if self.step % self.cfg.target_every == 0 {
+            self.target.copy_from(&self.model, self.cfg.tau);
+        }
+        self.step += 1;
+        let mean = |t: &tch::Tensor| t.mean(Kind::Float).double_value(&[]);
+        UpdateStats {
+            consistency: mean(&l.consistency),
+            reward: mean(&l.reward),
+            q_value: mean(&l.q_value),
+            v_value: mean(&l.v_value),
+            total: mean(&l.total),
+            pi: p.double_value(&[]),
+            grad_norm: norm,
+            priorities: Vec::<f64>::try_from(l.priorities.to_kind(Kind::Double))
+                .expect("priorities")
+                .into_iter()
+                .map(|p| p + 1e-6)
+                .collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Tensor;
+
+    fn small() -> ModelConfig {
+        ModelConfig {
+            cameras: 0,
+            image_size: 84,
+            state_dim: Some(6),
+            action_dim: 2,
+            latent_dim: 16,
+            mlp_dim: 64,
+            enc_dim: 32,
+            num_channels: 8,
+            num_q: 5,
+        }
+    }
+
+    fn batch(h: i64, b: i64) -> Batch {
+        let f = (Kind::Float, Device::Cpu);
+        Batch {
+            images: vec![],
+            state: Some(Tensor::randn([b, 6], f)),
+            next_images: vec![],
+            next_state: Some(Tensor::randn([h, b, 6], f)),
+            action: Tensor::rand([h, b, 2], f) * 2.0 - 1.0,
+            reward: Tensor::rand([h, b, 1], f),
+            mask: Tensor::ones([h, b, 1], f),
+            done: Tensor::zeros([h, b, 1], f),
+            weights: Tensor::ones([b], f),
+        }
+    }
+
+    #[test]
+    fn updates_fit_a_fixed_batch_and_keep_the_policy_out_of_the_model_step() {
+        tch::manual_seed(11);
+        let mut agent = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
+        let b = batch(5, 32);
+        let first = agent.update(&b);
+        assert_eq!(first.priorities.len(), 32);
+        assert!(first.priorities.iter().all(|p| *p >= 1e-6));
+        let mut last = first.clone();
+        for _ in 0..60 {
+            last = agent.update(&b);
+        }
+        assert!(
+            last.reward < 0.5 * first.reward,
+            "reward loss {} -> {}",
+            first.reward,
+            last.reward
+        );
+        assert!(
+            last.total < first.total,
+            "total {} -> {}",
+            first.total,
+            last.total
+        );
+
+        // The model's step leaves the policy alone: only the AWR step moves it.
+        let pi_before: Vec<Tensor> = agent
+            .model
+            .pi_vars
+            .trainable_variables()
+            .iter()
+            .map(|t| t.detach().copy())
+            .collect();
+        let l = model_losses(
+            &agent.model,
+            &agent.target,
+            &b,
+            &agent.cfg.loss,
+            &[(0, 1); 5],
+        );
+        agent.opt.zero_grad();
+        l.objective.backward();
+        agent.opt.step();
+        for (a, now) in pi_before
+            .iter()
+            .zip(agent.model.pi_vars.trainable_variables())
+        {
+            assert!(a.equal(&now));
+        }
+    }
+
+    #[test]
+    fn the_target_follows_every_second_update() {
+        tch::manual_seed(12);
+        let mut agent = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
+        let b = batch(3, 8);
+        let name = "encoder.state.0.weight";
+        let target_w = || agent_var(&agent.target.vars, name);
+        fn agent_var(vs: &nn::VarStore, n: &str) -> Tensor {
+            vs.variables()[n].detach().copy()
+        }
+        let t0 = target_w();
+        agent.update(&b); // step 0: the target moves 1 % towards the new online weights
+        let t1 = agent_var(&agent.target.vars, name);
+        let online = agent_var(&agent.model.vars, name);
+        assert!(
+            (&t1 - (&t0 * 0.99 + &online * 0.01))
+                .abs()
+                .max()
+                .double_value(&[])
+                < 1e-6
+        );
+        agent.update(&b); // step 1: no EMA
+        assert!(agent_var(&agent.target.vars, name).equal(&t1));
+    }
+}

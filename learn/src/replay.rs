@@ -1,0 +1,419 @@
+//! Prioritised replay over the converter's buffers (shared/specs/fowm-algorithm.md §4): H-step
+//! windows drawn with P(i) = p_i^α / Σ p^α (α 0.6) and importance weights (N·P(i))^−β normalised
+//! by the batch maximum (β 0.4), new transitions at the current maximum priority, balanced
+//! offline/online batches (the online half first, each half with its own distribution and
+//! weights), and the random-shift image augmentation of the reference.
+
+use rand::rngs::StdRng;
+use rand::Rng;
+use tch::{Device, Kind, Tensor};
+
+use fowm_convert::ReplayBuffer;
+
+use crate::losses::Batch;
+
+/// Priorities over a buffer's transitions.
+#[derive(Debug, Clone)]
+pub struct Prioritized {
+    /// The data.
+    pub buffer: ReplayBuffer,
+    priorities: Vec<f64>,
+    max_priority: f64,
+    /// α.
+    pub alpha: f64,
+    /// β.
+    pub beta: f64,
+}
+
+/// Drawn indices with their importance weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Draw {
+    /// Transition indices (window starts).
+    pub indices: Vec<usize>,
+    /// (N·P(i))^−β / max over the draw.
+    pub weights: Vec<f32>,
+}
+
+impl Prioritized {
+    /// Every transition at priority 1 (the reference's start for an offline buffer).
+    pub fn new(buffer: ReplayBuffer, alpha: f64, beta: f64) -> Self {
+        let n = buffer.transitions();
+        Prioritized {
+            buffer,
+            priorities: vec![1.0; n],
+            max_priority: 1.0,
+            alpha,
+            beta,
+        }
+    }
+
+    /// Transitions held.
+    pub fn len(&self) -> usize {
+        self.priorities.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.priorities.is_empty()
+    }
+
+    /// The priority of transition `i`.
+    pub fn priority(&self, i: usize) -> f64 {
+        self.priorities[i]
+    }
+
+    /// Appends an episode's transitions at the current maximum priority (1 while empty).
+    pub fn push_episode(
+        &mut self,
+        ep: &fowm_convert::EpisodeSteps,
+    ) -> Result<(), fowm_convert::ConvertError> {
+        let p = if self.priorities.is_empty() {
+            1.0
+        } else {
+            self.max_priority
+        };
+        self.buffer.push_episode(ep)?;
+        self.priorities.resize(self.buffer.transitions(), p);
+        Ok(())
+    }
+
+    /// Writes new priorities back (the caller's |TD| sums plus 1e-6).
+    pub fn update(&mut self, indices: &[usize], priorities: &[f64]) {
+        for (&i, &p) in indices.iter().zip(priorities) {
+            self.priorities[i] = p;
+            self.max_priority = self.max_priority.max(p);
+        }
+    }
+
+    /// `n` indices drawn with replacement by P(i) ∝ p_i^α, with their normalised IS weights.
+    pub fn draw(&self, n: usize, rng: &mut StdRng) -> Draw {
+        let probs: Vec<f64> = self.priorities.iter().map(|p| p.powf(self.alpha)).collect();
+        let total: f64 = probs.iter().sum();
+        let mut cum = Vec::with_capacity(probs.len());
+        let mut acc = 0.0;
+        for p in &probs {
+            acc += p / total;
+            cum.push(acc);
+        }
+        let last = cum.len() - 1;
+        let indices: Vec<usize> = (0..n)
+            .map(|_| {
+                let u: f64 = rng.random::<f64>() * acc;
+                cum.partition_point(|&c| c <= u).min(last)
+            })
+            .collect();
+        let count = self.priorities.len() as f64;
+        let raw: Vec<f64> = indices
+            .iter()
+            .map(|&i| (count * probs[i] / total).powf(-self.beta))
+            .collect();
+        let max = raw.iter().copied().fold(f64::MIN, f64::max);
+        Draw {
+            indices,
+            weights: raw.iter().map(|w| (w / max) as f32).collect(),
+        }
+    }
+}
+
+/// Pixels of random shift (the reference's 4-pixel replicate pad).
+pub const SHIFT_PAD: i64 = 4;
+
+/// Pads `images` [N, 3, S, S] by `pad` replicated pixels and crops each at its own random integer
+/// offset in 0..=2·pad: the reference's shift augmentation (its `grid_sample` at whole-pixel
+/// shifts samples pixel centres exactly, so the crop gives the same values).
+pub fn random_shift(images: &Tensor, pad: i64, rng: &mut StdRng) -> Tensor {
+    let s = images.size();
+    let (n, h, w) = (s[0], s[2], s[3]);
+    let padded = images.pad([pad, pad, pad, pad], "replicate", None);
+    let crops: Vec<Tensor> = (0..n)
+        .map(|i| {
+            let (dx, dy) = (rng.random_range(0..=2 * pad), rng.random_range(0..=2 * pad));
+            padded.get(i).narrow(1, dy, h).narrow(2, dx, w)
+        })
+        .collect();
+    Tensor::stack(&crops, 0)
+}
+
+/// The H-step windows starting at `draw`'s indices, as a batch on `device`: o_0, o_1..o_H, a, r,
+/// mask, done and the IS weights. Steps past the end of the buffer repeat its last transition;
+/// the done flag at every episode's end masks them (and any step past a boundary) out of the
+/// losses. Images are shifted when `augment` (each sample and time slice on its own).
+pub fn window_batch(
+    buf: &ReplayBuffer,
+    draw: &Draw,
+    horizon: i64,
+    augment: bool,
+    device: Device,
+    rng: &mut StdRng,
+) -> Batch {
+    let n_tr = buf.transitions();
+    let b = draw.indices.len() as i64;
+    let h = horizon as usize;
+    let step = |i: usize, t: usize| (i + t).min(n_tr - 1);
+    let size = buf.image_size as i64;
+    let img = |cam: usize, obs: &[usize]| -> Tensor {
+        let mut bytes = Vec::with_capacity(obs.len() * buf.image_bytes());
+        for &o in obs {
+            bytes.extend_from_slice(buf.image(cam, o));
+        }
+        Tensor::from_slice(&bytes)
+            .reshape([obs.len() as i64, 3, size, size])
+            .to_kind(Kind::Float)
+    };
+    let first: Vec<usize> = draw.indices.iter().map(|&i| buf.obs_of(i)).collect();
+    let next: Vec<Vec<usize>> = (0..h)
+        .map(|t| {
+            draw.indices
+                .iter()
+                .map(|&i| buf.obs_of(step(i, t)) + 1)
+                .collect()
+        })
+        .collect();
+    let mut images = Vec::new();
+    let mut next_images = Vec::new();
+    for cam in 0..buf.cameras.len() {
+        let mut o0 = img(cam, &first);
+        if augment {
+            o0 = random_shift(&o0, SHIFT_PAD, rng);
+        }
+        images.push(o0.to_device(device));
+        let slices: Vec<Tensor> = next
+            .iter()
+            .map(|obs| {
+                let x = img(cam, obs);
+                if augment {
+                    random_shift(&x, SHIFT_PAD, rng)
+                } else {
+                    x
+                }
+            })
+            .collect();
+        next_images.push(Tensor::stack(&slices, 0).to_device(device));
+    }
+    let states = |obs: &[usize]| -> Tensor {
+        let mut v = Vec::with_capacity(obs.len() * buf.state_dim);
+        for &o in obs {
+            v.extend_from_slice(buf.state(o));
+        }
+        Tensor::from_slice(&v).reshape([obs.len() as i64, buf.state_dim as i64])
+    };
+    let (state, next_state) = if buf.state_dim > 0 {
+        let ns: Vec<Tensor> = next.iter().map(|o| states(o)).collect();
+        (
+            Some(states(&first).to_device(device)),
+            Some(Tensor::stack(&ns, 0).to_device(device)),
+        )
+    } else {
+        (None, None)
+    };
+    let per_step = |f: &dyn Fn(usize) -> Vec<f32>, width: i64| -> Tensor {
+        let mut v = Vec::new();
+        for t in 0..h {
+            for &i in &draw.indices {
+                v.extend(f(step(i, t)));
+            }
+        }
+        Tensor::from_slice(&v)
+            .reshape([horizon, b, width])
+            .to_device(device)
+    };
+    let a_dim = buf.action_dim as i64;
+    Batch {
+        images,
+        state,
+        next_images,
+        next_state,
+        action: per_step(&|j| buf.action(j).to_vec(), a_dim),
+        reward: per_step(&|j| vec![buf.rewards[j]], 1),
+        mask: per_step(&|j| vec![buf.masks[j]], 1),
+        done: per_step(
+            &|j| vec![f32::from(u8::from(buf.dones[j] || j + 1 == n_tr))],
+            1,
+        ),
+        weights: Tensor::from_slice(&draw.weights).to_device(device),
+    }
+}
+
+/// Concatenates two batches along the batch dimension (online first, then offline).
+pub fn concat(a: Batch, b: Batch) -> Batch {
+    let cat = |x: &Tensor, y: &Tensor, dim: i64| Tensor::cat(&[x, y], dim);
+    Batch {
+        images: a
+            .images
+            .iter()
+            .zip(&b.images)
+            .map(|(x, y)| cat(x, y, 0))
+            .collect(),
+        state: a
+            .state
+            .as_ref()
+            .zip(b.state.as_ref())
+            .map(|(x, y)| cat(x, y, 0)),
+        next_images: a
+            .next_images
+            .iter()
+            .zip(&b.next_images)
+            .map(|(x, y)| cat(x, y, 1))
+            .collect(),
+        next_state: a
+            .next_state
+            .as_ref()
+            .zip(b.next_state.as_ref())
+            .map(|(x, y)| cat(x, y, 1)),
+        action: cat(&a.action, &b.action, 1),
+        reward: cat(&a.reward, &b.reward, 1),
+        mask: cat(&a.mask, &b.mask, 1),
+        done: cat(&a.done, &b.done, 1),
+        weights: cat(&a.weights, &b.weights, 0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fowm_convert::EpisodeSteps;
+    use rand::SeedableRng;
+
+    /// A buffer of `eps` episodes of `len` steps; pixel values and states carry the observation
+    /// number, actions and rewards the transition number.
+    fn buffer(eps: usize, len: usize) -> ReplayBuffer {
+        let mut b = ReplayBuffer::empty(vec!["front".into()], 8, 2, 1, 5.0);
+        let mut obs = 0;
+        let mut tr = 0;
+        for e in 0..eps {
+            let ep = EpisodeSteps {
+                id: format!("e{e}"),
+                path: "x".into(),
+                fps: 5.0,
+                cameras: vec!["front".into()],
+                image_size: 8,
+                state_dim: 2,
+                action_dim: 1,
+                observations: len + 1,
+                images: vec![(0..=len)
+                    .flat_map(|k| vec![(obs + k) as u8; 8 * 8 * 3])
+                    .collect()],
+                states: (0..=len).flat_map(|k| [(obs + k) as f32, 0.0]).collect(),
+                actions: (0..len).map(|k| (tr + k) as f32).collect(),
+                rewards: (0..len).map(|k| (tr + k) as f32).collect(),
+                successes: vec![false; len],
+                action_times_ns: vec![],
+                worst_alignment_ns: 0,
+            };
+            b.push_episode(&ep).unwrap();
+            obs += len + 1;
+            tr += len;
+        }
+        b
+    }
+
+    #[test]
+    fn draws_follow_the_priorities() {
+        let mut p = Prioritized::new(buffer(1, 4), 0.6, 0.4);
+        p.update(&[0, 1, 2, 3], &[1.0, 2.0, 4.0, 8.0]);
+        let mut rng = StdRng::seed_from_u64(1);
+        let n = 200_000;
+        let d = p.draw(n, &mut rng);
+        let mut counts = [0f64; 4];
+        for &i in &d.indices {
+            counts[i] += 1.0;
+        }
+        let probs: Vec<f64> = [1.0f64, 2.0, 4.0, 8.0]
+            .iter()
+            .map(|x| x.powf(0.6))
+            .collect();
+        let total: f64 = probs.iter().sum();
+        // Pearson's χ² with 3 degrees of freedom: below 16.27 with 99.9 % probability.
+        let chi2: f64 = (0..4)
+            .map(|i| {
+                let e = n as f64 * probs[i] / total;
+                (counts[i] - e).powi(2) / e
+            })
+            .sum();
+        assert!(chi2 < 16.27, "χ² = {chi2}, counts {counts:?}");
+        // Weights: (N·P)^−β over the max; the rarest index has weight 1.
+        let w0 = d.weights[d.indices.iter().position(|&i| i == 0).unwrap()];
+        let w3 = d.weights[d.indices.iter().position(|&i| i == 3).unwrap()];
+        assert!((w0 - 1.0).abs() < 1e-6);
+        assert!((w3 as f64 - (probs[3] / probs[0]).powf(-0.4)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn windows_cross_episode_ends_masked_by_done() {
+        let buf = buffer(2, 3);
+        let mut rng = StdRng::seed_from_u64(2);
+        let draw = Draw {
+            indices: vec![1, 4],
+            weights: vec![1.0, 0.5],
+        };
+        let b = window_batch(&buf, &draw, 3, false, Device::Cpu, &mut rng);
+        assert_eq!(b.action.size(), [3, 2, 1]);
+        let a: Vec<f32> = Vec::try_from(b.action.flatten(0, -1)).unwrap();
+        // Window from transition 1: transitions 1, 2, 3 (3 is in the next episode); from 4: 4, 5, 5.
+        assert_eq!(a, vec![1.0, 4.0, 2.0, 5.0, 3.0, 5.0]);
+        let done: Vec<f32> = Vec::try_from(b.done.flatten(0, -1)).unwrap();
+        assert_eq!(done, vec![0.0, 0.0, 1.0, 1.0, 0.0, 1.0]);
+        let m: Vec<f32> = Vec::try_from(crate::losses::loss_mask(&b.done).flatten(0, -1)).unwrap();
+        // Step 2 of the first window is in the next episode, of the second past the buffer's end.
+        assert_eq!(
+            m,
+            vec![1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+            "steps after an episode's end are masked"
+        );
+        // o_0 of transition 1 is observation 1; its next observations 2, 3 (episode 0's last).
+        let first: Vec<f32> =
+            Vec::try_from(b.images[0].select(1, 0).select(1, 0).select(1, 0)).unwrap();
+        assert_eq!(first, vec![1.0, 5.0]);
+        let next: Vec<f32> = Vec::try_from(
+            b.next_images[0]
+                .select(2, 0)
+                .select(2, 0)
+                .select(2, 0)
+                .flatten(0, -1),
+        )
+        .unwrap();
+        assert_eq!(next, vec![2.0, 6.0, 3.0, 7.0, 5.0, 7.0]);
+        let s: Vec<f32> = Vec::try_from(b.state.unwrap().select(1, 0)).unwrap();
+        assert_eq!(s, vec![1.0, 5.0]);
+    }
+
+    #[test]
+    fn shifts_move_whole_images_by_at_most_the_pad() {
+        let img = Tensor::arange(2 * 3 * 8 * 8, (Kind::Float, Device::Cpu)).reshape([2, 3, 8, 8]);
+        let mut rng = StdRng::seed_from_u64(3);
+        let out = random_shift(&img, 4, &mut rng);
+        assert_eq!(out.size(), [2, 3, 8, 8]);
+        // Every output pixel is some input pixel of the same image and channel (replicate pad).
+        for i in 0..2 {
+            let src: Vec<f32> = Vec::try_from(img.get(i).get(1).flatten(0, -1)).unwrap();
+            let dst: Vec<f32> = Vec::try_from(out.get(i).get(1).flatten(0, -1)).unwrap();
+            assert!(dst.iter().all(|v| src.contains(v)));
+        }
+    }
+
+    #[test]
+    fn new_episodes_start_at_the_maximum_priority() {
+        let mut p = Prioritized::new(buffer(1, 3), 0.6, 0.4);
+        p.update(&[1], &[7.5]);
+        let extra = EpisodeSteps {
+            id: "x".into(),
+            path: "x".into(),
+            fps: 5.0,
+            cameras: vec!["front".into()],
+            image_size: 8,
+            state_dim: 2,
+            action_dim: 1,
+            observations: 3,
+            images: vec![vec![0; 3 * 8 * 8 * 3]],
+            states: vec![0.0; 6],
+            actions: vec![0.0; 2],
+            rewards: vec![0.0; 2],
+            successes: vec![false; 2],
+            action_times_ns: vec![],
+            worst_alignment_ns: 0,
+        };
+        p.push_episode(&extra).unwrap();
+        assert_eq!(p.len(), 5);
+        assert_eq!((p.priority(3), p.priority(4)), (7.5, 7.5));
+    }
+}
