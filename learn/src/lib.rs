@@ -7,6 +7,7 @@
 
 pub mod agent;
 pub mod cli;
+pub mod config;
 pub mod device;
 pub mod losses;
 pub mod model;

@@ -1,0 +1,400 @@
+//! Training configurations: every hyperparameter of the paper's table (and the reference code's
+//! defaults where the table is silent) in one TOML file per setting — `learn/configs/*.toml` —
+//! with any key overridable as `section.key=value`. Unknown keys are refused by name, so a
+//! misspelt override cannot silently do nothing.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::agent::AgentConfig;
+use crate::losses::LossConfig;
+use crate::model::ModelConfig;
+use crate::planner::PlannerConfig;
+
+/// What can be wrong with a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("config {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The TOML does not describe a configuration (syntax, an unknown key, a wrong type).
+    #[error("config {origin}: {why}")]
+    Invalid {
+        /// The file or override at fault.
+        origin: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+/// Which learner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// The paper's method.
+    Fowm,
+    /// TD-MPC: 2 Qs, no V or AWR, the TD target from the target Q at π(z′).
+    Tdmpc,
+    /// IQL: the same encoders with expectile V, Q and an AWR policy, acting with the policy.
+    Iql,
+}
+
+/// Model sizes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSection {
+    /// Square image side fed to the encoders.
+    pub image_size: i64,
+    /// Latent size L.
+    pub latent_dim: i64,
+    /// MLP hidden size M.
+    pub mlp_dim: i64,
+    /// State-encoder hidden size E.
+    pub enc_dim: i64,
+    /// Convolution channels.
+    pub num_channels: i64,
+    /// Q ensemble members.
+    pub num_q: usize,
+    /// Feed images to the model (false: state only).
+    pub use_images: bool,
+}
+
+/// Loss constants.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossSection {
+    /// γ.
+    pub discount: f64,
+    /// ρ.
+    pub rho: f64,
+    /// τ of the expectile regression.
+    pub expectile: f64,
+    /// AWR β.
+    pub awr_beta: f64,
+    /// Consistency weight.
+    pub consistency_coef: f64,
+    /// Reward weight.
+    pub reward_coef: f64,
+    /// Q and V weight.
+    pub value_coef: f64,
+}
+
+/// Optimisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimSection {
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Global gradient-norm clip.
+    pub grad_clip: f64,
+    /// Target EMA rate (1 − Polyak).
+    pub tau: f64,
+    /// Target update every this many updates.
+    pub target_every: u64,
+    /// Batch size.
+    pub batch_size: usize,
+    /// Rollout horizon H of the losses.
+    pub horizon: i64,
+}
+
+/// Replay.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplaySection {
+    /// PER α.
+    pub per_alpha: f64,
+    /// PER β.
+    pub per_beta: f64,
+    /// Balanced offline/online batches when finetuning.
+    pub balanced: bool,
+    /// The online share of a balanced batch.
+    pub online_ratio: f64,
+    /// Random-shift augmentation of images.
+    pub augment: bool,
+}
+
+/// Planning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerSection {
+    /// Horizon.
+    pub horizon: i64,
+    /// CEM iterations.
+    pub iterations: usize,
+    /// Gaussian samples.
+    pub samples: i64,
+    /// Policy trajectories as a share of the samples.
+    pub policy_fraction: f64,
+    /// Elites.
+    pub elites: i64,
+    /// Temperature.
+    pub temperature: f64,
+    /// Momentum.
+    pub momentum: f64,
+    /// Std floor.
+    pub min_std: f64,
+    /// Std ceiling.
+    pub max_std: f64,
+    /// The uncertainty coefficient λ (changeable at test time).
+    pub lambda: f64,
+}
+
+/// The training schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSection {
+    /// Which learner.
+    pub algorithm: Algorithm,
+    /// Offline updates.
+    pub offline_steps: u64,
+    /// Evaluate every this many offline updates.
+    pub eval_every: u64,
+    /// Evaluation episodes (the tasks' fixed positions).
+    pub eval_episodes: usize,
+    /// Updates per environment step online (update-to-data ratio).
+    pub utd: f64,
+    /// In-sample (IQL-style) value learning; false bootstraps from the target Q at π(z′) (TD-MPC).
+    pub in_sample: bool,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// A whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// What this configuration is for.
+    pub description: String,
+    /// Model sizes.
+    pub model: ModelSection,
+    /// Loss constants.
+    pub loss: LossSection,
+    /// Optimisation.
+    pub optim: OptimSection,
+    /// Replay.
+    pub replay: ReplaySection,
+    /// Planning.
+    pub planner: PlannerSection,
+    /// Schedule.
+    pub train: TrainSection,
+}
+
+/// The configurations shipped with fowm, by name: (name, TOML).
+pub const BUILTIN: [(&str, &str); 5] = [
+    ("xarm-real", include_str!("../configs/xarm-real.toml")),
+    ("xarm-sim", include_str!("../configs/xarm-sim.toml")),
+    ("state", include_str!("../configs/state.toml")),
+    ("cpu", include_str!("../configs/cpu.toml")),
+    ("cpu-state", include_str!("../configs/cpu-state.toml")),
+];
+
+fn invalid(origin: &str, why: impl std::fmt::Display) -> ConfigError {
+    ConfigError::Invalid {
+        origin: origin.to_string(),
+        why: why.to_string(),
+    }
+}
+
+impl TrainConfig {
+    /// A built-in configuration by name, or a TOML file by path.
+    pub fn load(name_or_path: &str) -> Result<(toml::Table, String), ConfigError> {
+        let (text, origin) = match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            Some((n, t)) => (t.to_string(), format!("{n} (built in)")),
+            None => {
+                let p = Path::new(name_or_path);
+                let t = std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
+                    path: p.display().to_string(),
+                    source,
+                })?;
+                (t, p.display().to_string())
+            }
+        };
+        let table: toml::Table = text.parse().map_err(|e| invalid(&origin, e))?;
+        Ok((table, origin))
+    }
+
+    /// `name_or_path` with `overrides` (`section.key=value`, the value in TOML syntax, bare
+    /// words taken as strings) applied in order.
+    pub fn resolve(name_or_path: &str, overrides: &[String]) -> Result<TrainConfig, ConfigError> {
+        let (mut table, origin) = TrainConfig::load(name_or_path)?;
+        for o in overrides {
+            let (key, value) = o
+                .split_once('=')
+                .ok_or_else(|| invalid(&format!("--set {o}"), "expected section.key=value"))?;
+            let value: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
+                Ok(mut t) => t.remove("v").expect("parsed one key"),
+                Err(_) => toml::Value::String(value.to_string()),
+            };
+            let mut parts: Vec<&str> = key.trim().split('.').collect();
+            let leaf = parts
+                .pop()
+                .filter(|l| !l.is_empty())
+                .ok_or_else(|| invalid(&format!("--set {o}"), "no key"))?;
+            let mut t = &mut table;
+            for p in parts {
+                t = t
+                    .get_mut(p)
+                    .and_then(|v| v.as_table_mut())
+                    .ok_or_else(|| invalid(&format!("--set {o}"), format!("no section {p:?}")))?;
+            }
+            if !t.contains_key(leaf) {
+                return Err(invalid(
+                    &format!("--set {o}"),
+                    format!("no key {key:?} in {origin}"),
+                ));
+            }
+            t.insert(leaf.to_string(), value);
+        }
+        let cfg: TrainConfig = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e| invalid(&origin, e))?;
+        cfg.check().map_err(|e| invalid(&origin, e))?;
+        Ok(cfg)
+    }
+
+    /// Rules types cannot express.
+    pub fn check(&self) -> Result<(), String> {
+        if self.model.num_q < 2 {
+            return Err(format!(
+                "model.num_q is {}; the ensemble needs at least 2 members",
+                self.model.num_q
+            ));
+        }
+        if self.planner.elites > self.planner.samples {
+            return Err("planner.elites exceeds planner.samples".into());
+        }
+        if !(0.0..=1.0).contains(&self.replay.online_ratio) {
+            return Err("replay.online_ratio must be within [0, 1]".into());
+        }
+        if self.optim.batch_size == 0 || self.optim.horizon < 1 {
+            return Err("optim.batch_size and optim.horizon must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// The model for `cameras` cameras, a state of `state_dim` and actions of `action_dim`.
+    pub fn model_config(
+        &self,
+        cameras: usize,
+        state_dim: Option<i64>,
+        action_dim: i64,
+    ) -> ModelConfig {
+        let m = &self.model;
+        ModelConfig {
+            cameras: if m.use_images { cameras } else { 0 },
+            image_size: m.image_size,
+            state_dim,
+            action_dim,
+            latent_dim: m.latent_dim,
+            mlp_dim: m.mlp_dim,
+            enc_dim: m.enc_dim,
+            num_channels: m.num_channels,
+            num_q: m.num_q,
+        }
+    }
+
+    /// The update's settings.
+    pub fn agent_config(&self) -> AgentConfig {
+        let l = &self.loss;
+        AgentConfig {
+            loss: LossConfig {
+                discount: l.discount,
+                rho: l.rho,
+                expectile: l.expectile,
+                awr_beta: l.awr_beta,
+                consistency_coef: l.consistency_coef,
+                reward_coef: l.reward_coef,
+                value_coef: l.value_coef,
+            },
+            lr: self.optim.lr,
+            grad_clip: self.optim.grad_clip,
+            tau: self.optim.tau,
+            target_every: self.optim.target_every,
+        }
+    }
+
+    /// The planner's settings.
+    pub fn planner_config(&self) -> PlannerConfig {
+        let p = &self.planner;
+        PlannerConfig {
+            horizon: p.horizon,
+            iterations: p.iterations,
+            samples: p.samples,
+            pi_trajectories: (p.policy_fraction * p.samples as f64) as i64,
+            elites: p.elites,
+            temperature: p.temperature,
+            momentum: p.momentum,
+            min_std: p.min_std,
+            max_std: p.max_std,
+            discount: self.loss.discount,
+            lambda: p.lambda,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_builtin_config_loads_and_the_paper_values_are_in_them() {
+        for (name, _) in BUILTIN {
+            TrainConfig::resolve(name, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+        let real = TrainConfig::resolve("xarm-real", &[]).unwrap();
+        assert_eq!(real.agent_config(), AgentConfig::paper());
+        assert_eq!(real.planner_config(), PlannerConfig::paper());
+        assert_eq!(
+            real.model_config(1, Some(8), 4),
+            ModelConfig {
+                image_size: 224,
+                ..ModelConfig::paper(1, Some(8), 4)
+            }
+        );
+        assert_eq!(real.optim.batch_size, 256);
+        let sim = TrainConfig::resolve("xarm-sim", &[]).unwrap();
+        assert_eq!(
+            sim.model_config(1, Some(8), 4),
+            ModelConfig::paper(1, Some(8), 4)
+        );
+    }
+
+    #[test]
+    fn overrides_apply_and_mistakes_are_named() {
+        let c = TrainConfig::resolve(
+            "cpu",
+            &[
+                "planner.lambda=3".into(),
+                "model.num_q=2".into(),
+                "train.algorithm=tdmpc".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            (c.planner.lambda, c.model.num_q, c.train.algorithm),
+            (3.0, 2, Algorithm::Tdmpc)
+        );
+        let e = TrainConfig::resolve("cpu", &["planner.lamda=3".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("planner.lamda"), "{e}");
+        let e = TrainConfig::resolve("cpu", &["model.num_q=1".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at least 2"), "{e}");
+        let e = TrainConfig::resolve("cpu", &["optim.lr=fast".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lr") || e.contains("invalid type"), "{e}");
+        let e = TrainConfig::resolve("no-such-config", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no-such-config"), "{e}");
+    }
+}
