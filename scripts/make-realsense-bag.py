@@ -1,7 +1,7 @@
 """Writes a synthetic RealSense recording (.bag) for the `realsense` feature's tests.
 
 librealsense's software device stands in for a camera: one colour sensor (640x480 RGB8) and one
-depth sensor (640x480 Z16, depth units 0.001 m), 30 fps, GlobalTime timestamps. The pixels encode
+depth sensor (640x480 Z16, depth units 0.001 m), 6 fps, GlobalTime timestamps. The pixels encode
 what the tests check: red = 20 x frame number (ordering), green = floor(0.4 x column) (the crop and area
 resize), blue = row / 2; depth = 400 + column (nearest-neighbour resize, byte for byte). Frame 6 is
 left out, so playback has a frame-number gap the adapter must count as a drop.
@@ -13,7 +13,9 @@ import sys
 
 import pyrealsense2 as rs
 
-W, H, FPS = 640, 480, 30
+# 6 fps (a D435 mode): playback is real time, and at 30 fps a busy machine made librealsense drop
+# frames before the adapter saw them, so the test could not tell its own drops from the player's.
+W, H, FPS = 640, 480, 6
 FRAMES = [n for n in range(12) if n != 6]
 
 
