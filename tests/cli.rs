@@ -1,48 +1,17 @@
 //! The `fowm` command end to end, as a user runs it: the README's catalog walk-through, bad input,
 //! two writers at once, and the catalog read by independent tools (Python's sqlite3, jsonschema).
 
+mod common;
+
+use common::{fowm, json_of, ok, python};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use serde_json::Value;
 
-fn fowm(home: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
-    c.env("FOWM_HOME", home).env_remove("FOWM_CATALOG");
-    c
-}
-
-/// Runs and expects success; returns stdout.
-fn ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn json_of(cmd: &mut Command) -> Value {
-    let text = ok(cmd.arg("--json"));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{cmd:?}: not JSON ({e}): {text}"))
-}
-
 fn run(cmd: &mut Command) -> Output {
     cmd.output().unwrap()
-}
-
-/// The project's test Python (set up by scripts/setup).
-fn python() -> PathBuf {
-    let p = std::env::var_os("FOWM_TEST_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (or scripts/test)",
-        p.display()
-    );
-    p
 }
 
 fn py(script: &str, args: &[&Path]) -> String {

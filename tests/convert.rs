@@ -2,36 +2,11 @@
 //! check it (and a broken copy), read it with pyarrow, import it elsewhere, load buffers (the
 //! second from the cache), and run the converter bench.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{fowm, ok, python};
+
 use std::process::Command;
-
-fn fowm(home: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
-    c.env("FOWM_HOME", home).env_remove("FOWM_CATALOG");
-    c
-}
-
-fn ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn python() -> PathBuf {
-    let p = std::env::var_os("FOWM_TEST_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (or scripts/test)",
-        p.display()
-    );
-    p
-}
 
 #[test]
 fn export_check_import_and_buffers_from_the_command_line() {

@@ -1,41 +1,16 @@
 //! Recording through the `fowm` command as a user runs it: episodes on the sim rig, a recorder
 //! killed with SIGKILL mid-episode and recovered, the catalog rebuilt from the files.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{fowm, json_of, ok, python};
+
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fowm_catalog::{Catalog, Home, Query};
 use serde_json::Value;
-
-fn fowm(home: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
-    c.env("FOWM_HOME", home).env_remove("FOWM_CATALOG");
-    c
-}
-
-fn ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn json_of(cmd: &mut Command) -> Value {
-    let text = ok(cmd.arg("--json"));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{cmd:?}: not JSON ({e}): {text}"))
-}
-
-fn python() -> PathBuf {
-    let p = std::env::var_os("FOWM_TEST_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
-    assert!(p.exists(), "{} not found: run scripts/setup", p.display());
-    p
-}
 
 fn now_ns() -> u64 {
     std::time::SystemTime::now()

@@ -22,6 +22,12 @@ pub fn file_hash(path: &Path) -> Result<String> {
     Ok(format!("sha256:{}", hex::encode(h.finalize())))
 }
 
+/// `sha256:<hex>` of bytes already in memory: the same value [`file_hash`] gives for a file
+/// holding them, for readers that need the bytes anyway and should not read the file twice.
+pub fn bytes_hash(bytes: &[u8]) -> String {
+    format!("sha256:{}", hex::encode(Sha256::digest(bytes)))
+}
+
 /// `sha256:<hex>` over an ordered list of (episode id, episode content hash) pairs: the identity of
 /// a subset. Changing, adding, removing or reordering any episode changes it.
 pub fn members_hash<'a>(members: impl IntoIterator<Item = (&'a str, Option<&'a str>)>) -> String {
@@ -48,6 +54,7 @@ mod tests {
             file_hash(&p).unwrap(),
             "sha256:ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
+        assert_eq!(bytes_hash(b"abc"), file_hash(&p).unwrap());
         let err = file_hash(&dir.path().join("nope")).unwrap_err().to_string();
         assert!(err.contains("nope"), "{err}");
     }

@@ -141,7 +141,6 @@ pub fn run(
             .take(opts.episodes)
             .map(|m| m.path.display().to_string())
             .collect();
-        let sel = Selection::Query(format!("task={task} status=complete"));
         let scratch = tempdir_in(&opts.dir)?;
 
         // Into LeRobot.

@@ -17,7 +17,7 @@ use fowm_catalog::Catalog;
 use crate::lerobot::dataset::{Column, Dataset};
 use crate::selection::{in_order, Member, Selection};
 use crate::stats::Stats;
-use crate::steps::{read_steps, EpisodeSteps, StepOptions};
+use crate::steps::{EpisodeSteps, StepOptions};
 use crate::ConvertError;
 
 /// Layout and behaviour of a buffer load.
@@ -307,31 +307,11 @@ impl ReplayBuffer {
     ) -> Result<(ReplayBuffer, LoadInfo), ConvertError> {
         let started = Instant::now();
         let resolved = selection.resolve(catalog)?;
-        let key = cache_key(&resolved.content_hash, opts);
-        let cache_file = opts
-            .cache_dir
-            .as_ref()
-            .map(|d| d.join(format!("{}.fowmbuf", &key[..32])));
-        let mut note = None;
-        if let Some(path) = &cache_file {
-            match load_cache(path, &key) {
-                Ok(Some((b, skipped))) => {
-                    return Ok((
-                        b,
-                        LoadInfo {
-                            cache_file: cache_file.clone(),
-                            cache_hit: true,
-                            cache_note: None,
-                            skipped,
-                            truncated: Vec::new(),
-                            seconds: started.elapsed().as_secs_f64(),
-                        },
-                    ));
-                }
-                Ok(None) => {}
-                Err(e) => note = Some(format!("{e}; rebuilt it")),
-            }
-        }
+        let cache = Cache::new(&resolved.content_hash, opts);
+        let note = match cache.lookup(started) {
+            Ok(hit) => return Ok(hit),
+            Err(note) => note,
+        };
         let mut buffer: Option<ReplayBuffer> = None;
         let mut skipped = Vec::new();
         let mut truncated = Vec::new();
@@ -339,10 +319,7 @@ impl ReplayBuffer {
             image_size: Some(opts.image_size),
             cameras: opts.cameras.clone(),
         };
-        let work = |m: &Member| -> Result<EpisodeSteps, ConvertError> {
-            m.check_hash()?;
-            read_steps(&m.id, &m.path, m.meta.fps, &sopts)
-        };
+        let work = |m: &Member| m.read_steps(&sopts);
         in_order(&resolved.members, opts.threads, &work, &mut |m, r| {
             let ep = match r {
                 Ok(ep) => ep,
@@ -380,20 +357,8 @@ impl ReplayBuffer {
         })?;
         b.content_hash = Some(resolved.content_hash.clone());
         b.compute_stats();
-        if let Some(path) = &cache_file {
-            save_cache(path, &key, &b, &skipped)?;
-        }
-        Ok((
-            b,
-            LoadInfo {
-                cache_file,
-                cache_hit: false,
-                cache_note: note,
-                skipped,
-                truncated,
-                seconds: started.elapsed().as_secs_f64(),
-            },
-        ))
+        let info = cache.store(&b, skipped, truncated, note, started)?;
+        Ok((b, info))
     }
 
     /// Builds (or loads from the cache) the buffer of a LeRobot dataset: `observation.state`,
@@ -407,31 +372,11 @@ impl ReplayBuffer {
         let started = Instant::now();
         let ds = Dataset::open(dir)?;
         let hash = dataset_hash(&ds)?;
-        let key = cache_key(&hash, opts);
-        let cache_file = opts
-            .cache_dir
-            .as_ref()
-            .map(|d| d.join(format!("{}.fowmbuf", &key[..32])));
-        let mut note = None;
-        if let Some(path) = &cache_file {
-            match load_cache(path, &key) {
-                Ok(Some((b, skipped))) => {
-                    return Ok((
-                        b,
-                        LoadInfo {
-                            cache_file: cache_file.clone(),
-                            cache_hit: true,
-                            cache_note: None,
-                            skipped,
-                            truncated: Vec::new(),
-                            seconds: started.elapsed().as_secs_f64(),
-                        },
-                    ));
-                }
-                Ok(None) => {}
-                Err(e) => note = Some(format!("{e}; rebuilt it")),
-            }
-        }
+        let cache = Cache::new(&hash, opts);
+        let note = match cache.lookup(started) {
+            Ok(hit) => return Ok(hit),
+            Err(note) => note,
+        };
         let all: Vec<(String, String)> = ds
             .features
             .iter()
@@ -547,20 +492,8 @@ impl ReplayBuffer {
         let mut b = buffer.ok_or_else(|| ConvertError::dataset(dir, "it holds no episodes"))?;
         b.content_hash = Some(hash);
         b.compute_stats();
-        if let Some(path) = &cache_file {
-            save_cache(path, &key, &b, &[])?;
-        }
-        Ok((
-            b,
-            LoadInfo {
-                cache_file,
-                cache_hit: false,
-                cache_note: note,
-                skipped: Vec::new(),
-                truncated,
-                seconds: started.elapsed().as_secs_f64(),
-            },
-        ))
+        let info = cache.store(&b, Vec::new(), truncated, note, started)?;
+        Ok((b, info))
     }
 }
 
@@ -579,6 +512,67 @@ fn hwc_to_chw(src: &[u8], size: usize, out: &mut Vec<u8>) {
 /// Bumped whenever the cache file layout or what goes into a buffer changes.
 const CACHE_FORMAT: &str = "fowm-buffer-v1";
 const MAGIC: &[u8; 8] = b"FOWMBUF1";
+
+/// Where the buffer of some data, in some layout, is cached (if caching is on).
+struct Cache {
+    key: String,
+    file: Option<PathBuf>,
+}
+
+impl Cache {
+    fn new(content_hash: &str, opts: &BufferOptions) -> Self {
+        let key = cache_key(content_hash, opts);
+        let file = opts
+            .cache_dir
+            .as_ref()
+            .map(|d| d.join(format!("{}.fowmbuf", &key[..32])));
+        Cache { key, file }
+    }
+
+    /// A hit as a finished load; otherwise why a cache file there could not be used, if one was.
+    fn lookup(&self, started: Instant) -> Result<(ReplayBuffer, LoadInfo), Option<String>> {
+        let Some(path) = &self.file else {
+            return Err(None);
+        };
+        match load_cache(path, &self.key) {
+            Ok(Some((b, skipped))) => Ok((
+                b,
+                LoadInfo {
+                    cache_file: self.file.clone(),
+                    cache_hit: true,
+                    cache_note: None,
+                    skipped,
+                    truncated: Vec::new(),
+                    seconds: started.elapsed().as_secs_f64(),
+                },
+            )),
+            Ok(None) => Err(None),
+            Err(e) => Err(Some(format!("{e}; rebuilt it"))),
+        }
+    }
+
+    /// Writes a freshly built buffer (when caching is on) and describes the load.
+    fn store(
+        &self,
+        b: &ReplayBuffer,
+        skipped: Vec<(String, String)>,
+        truncated: Vec<String>,
+        note: Option<String>,
+        started: Instant,
+    ) -> Result<LoadInfo, ConvertError> {
+        if let Some(path) = &self.file {
+            save_cache(path, &self.key, b, &skipped)?;
+        }
+        Ok(LoadInfo {
+            cache_file: self.file.clone(),
+            cache_hit: false,
+            cache_note: note,
+            skipped,
+            truncated,
+            seconds: started.elapsed().as_secs_f64(),
+        })
+    }
+}
 
 fn cache_key(content_hash: &str, opts: &BufferOptions) -> String {
     let mut h = Sha256::new();

@@ -3,10 +3,11 @@
 
 use std::path::PathBuf;
 
-use fowm_catalog::hash::{file_hash, members_hash};
+use fowm_catalog::hash::{bytes_hash, members_hash};
 use fowm_catalog::{Catalog, Query};
 use fowm_schemas::EpisodeMeta;
 
+use crate::steps::{steps_from_bytes, EpisodeSteps, StepOptions};
 use crate::ConvertError;
 
 /// Which episodes to convert.
@@ -41,25 +42,26 @@ pub struct Member {
 }
 
 impl Member {
-    /// Hashes the file and refuses it if it is not the one frozen.
-    pub fn check_hash(&self) -> Result<(), ConvertError> {
-        let Some(expected) = &self.expected_hash else {
-            return Ok(());
-        };
-        let found = file_hash(&self.path).map_err(|e| ConvertError::Damaged {
+    /// Reads the file once, refuses it if its hash is not the one frozen, and reads it as
+    /// control steps.
+    pub fn read_steps(&self, opts: &StepOptions) -> Result<EpisodeSteps, ConvertError> {
+        let bytes = std::fs::read(&self.path).map_err(|e| ConvertError::Damaged {
             id: self.id.clone(),
             path: self.path.clone(),
             why: e.to_string(),
         })?;
-        if &found != expected {
-            return Err(ConvertError::Changed {
-                id: self.id.clone(),
-                path: self.path.clone(),
-                expected: expected.clone(),
-                found,
-            });
+        if let Some(expected) = &self.expected_hash {
+            let found = bytes_hash(&bytes);
+            if &found != expected {
+                return Err(ConvertError::Changed {
+                    id: self.id.clone(),
+                    path: self.path.clone(),
+                    expected: expected.clone(),
+                    found,
+                });
+            }
         }
-        Ok(())
+        steps_from_bytes(&self.id, &self.path, &bytes, self.meta.fps, opts)
     }
 }
 

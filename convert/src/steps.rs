@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use prost::Message;
 
 use fowm_record::episode::schema::CompressedImage;
-use fowm_record::episode::{read_mcap, records};
+use fowm_record::episode::{check_mcap, read_mcap, records};
 
 use crate::image;
 use crate::ConvertError;
@@ -105,16 +105,31 @@ pub fn read_steps(
     fps: f64,
     opts: &StepOptions,
 ) -> Result<EpisodeSteps, ConvertError> {
+    let bytes = read_mcap(path).map_err(|source| ConvertError::Episode {
+        id: id.to_string(),
+        source,
+    })?;
+    steps_from_bytes(id, path, &bytes, fps, opts)
+}
+
+/// [`read_steps`] on the file's bytes, already read (`path` names them in errors).
+pub fn steps_from_bytes(
+    id: &str,
+    path: &Path,
+    bytes: &[u8],
+    fps: f64,
+    opts: &StepOptions,
+) -> Result<EpisodeSteps, ConvertError> {
     let damaged = |why: String| ConvertError::Damaged {
         id: id.to_string(),
         path: path.to_path_buf(),
         why,
     };
-    let bytes = read_mcap(path).map_err(|source| ConvertError::Episode {
+    check_mcap(path, bytes).map_err(|source| ConvertError::Episode {
         id: id.to_string(),
         source,
     })?;
-    let reader = records(path, &bytes).map_err(|source| ConvertError::Episode {
+    let reader = records(path, bytes).map_err(|source| ConvertError::Episode {
         id: id.to_string(),
         source,
     })?;

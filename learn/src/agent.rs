@@ -83,20 +83,29 @@ impl std::fmt::Debug for Agent {
     }
 }
 
-fn grad_norm(vs: &nn::VarStore) -> f64 {
+/// Scales the gradients of `vs` so their global L2 norm is at most `max` (as torch's
+/// `clip_grad_norm_`: by max / (norm + 1e-6) when that is below 1) and returns the norm before
+/// clipping, computed once for both.
+fn clip_grad_norm(vs: &nn::VarStore, max: f64) -> f64 {
     tch::no_grad(|| {
-        let norms: Vec<tch::Tensor> = vs
+        let grads: Vec<tch::Tensor> = vs
             .trainable_variables()
             .iter()
             .map(|v| v.grad())
             .filter(|g| g.defined())
-            .map(|g| g.norm())
             .collect();
-        if norms.is_empty() {
-            0.0
-        } else {
-            tch::Tensor::stack(&norms, 0).norm().double_value(&[])
+        if grads.is_empty() {
+            return 0.0;
         }
+        let norms: Vec<tch::Tensor> = grads.iter().map(|g| g.norm()).collect();
+        let norm = tch::Tensor::stack(&norms, 0).norm().double_value(&[]);
+        let coef = max / (norm + 1e-6);
+        if coef < 1.0 {
+            for mut g in grads {
+                let _ = g.g_mul_scalar_(coef);
+            }
+        }
+        norm
     })
 }
 
@@ -131,8 +140,7 @@ impl Agent {
         let l = model_losses(&self.model, &self.target, batch, &self.cfg.loss, &v_pairs);
         self.opt.zero_grad();
         l.objective.backward();
-        let norm = grad_norm(&self.model.vars);
-        self.opt.clip_grad_norm(self.cfg.grad_clip);
+        let norm = clip_grad_norm(&self.model.vars, self.cfg.grad_clip);
         self.opt.step();
 
         let p = policy_loss(
@@ -145,7 +153,7 @@ impl Agent {
         );
         self.pi_opt.zero_grad();
         p.backward();
-        self.pi_opt.clip_grad_norm(self.cfg.grad_clip);
+        clip_grad_norm(&self.model.pi_vars, self.cfg.grad_clip);
         self.pi_opt.step();
 
         if self.step % self.cfg.target_every == 0 {

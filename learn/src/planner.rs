@@ -17,6 +17,8 @@ pub trait LatentModel {
     fn reward(&self, z: &Tensor, a: &Tensor) -> Tensor;
     /// Every Q member: [K, N, 1].
     fn q_all(&self, z: &Tensor, a: &Tensor) -> Tensor;
+    /// K, the members of the Q ensemble.
+    fn ensemble_size(&self) -> usize;
     /// The policy's mean action.
     fn pi(&self, z: &Tensor) -> Tensor;
 }
@@ -30,6 +32,9 @@ impl LatentModel for Told {
     }
     fn q_all(&self, z: &Tensor, a: &Tensor) -> Tensor {
         self.qs().all(z, a)
+    }
+    fn ensemble_size(&self) -> usize {
+        self.qs().len()
     }
     fn pi(&self, z: &Tensor) -> Tensor {
         Told::pi(self, z)
@@ -201,8 +206,7 @@ impl Planner {
                 };
                 let n = actions.size()[1];
                 let terminal_eps = Tensor::randn([n, a_dim], f);
-                let pair =
-                    random_pair(model.q_all(z, &mean.get(0).unsqueeze(0)).size()[0] as usize);
+                let pair = random_pair(model.ensemble_size());
                 let g = trajectory_value(model, z, &actions, &terminal_eps, pair, &c)
                     .nan_to_num(0.0, None, None);
                 let (elite_g, idx) = g.squeeze_dim(1).topk(c.elites, 0, true, true);
@@ -270,6 +274,9 @@ mod tests {
                 &[&d * -2.0, &d * -1.0, d.zeros_like(), &d * 1.0, &d * 2.0],
                 0,
             )
+        }
+        fn ensemble_size(&self) -> usize {
+            5
         }
         fn pi(&self, z: &Tensor) -> Tensor {
             Tensor::zeros([z.size()[0], 2], (Kind::Float, Device::Cpu))

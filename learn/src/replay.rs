@@ -274,35 +274,36 @@ mod tests {
     use fowm_convert::EpisodeSteps;
     use rand::SeedableRng;
 
-    /// A buffer of `eps` episodes of `len` steps; pixel values and states carry the observation
-    /// number, actions and rewards the transition number.
+    /// An episode of `len` steps whose pixel values and states carry the observation number
+    /// (from `obs`) and whose actions and rewards carry the transition number (from `tr`).
+    fn episode(len: usize, obs: usize, tr: usize) -> EpisodeSteps {
+        EpisodeSteps {
+            id: format!("e{obs}"),
+            path: "x".into(),
+            fps: 5.0,
+            cameras: vec!["front".into()],
+            image_size: 8,
+            state_dim: 2,
+            action_dim: 1,
+            observations: len + 1,
+            images: vec![(0..=len)
+                .flat_map(|k| vec![(obs + k) as u8; 8 * 8 * 3])
+                .collect()],
+            states: (0..=len).flat_map(|k| [(obs + k) as f32, 0.0]).collect(),
+            actions: (0..len).map(|k| (tr + k) as f32).collect(),
+            rewards: (0..len).map(|k| (tr + k) as f32).collect(),
+            successes: vec![false; len],
+            action_times_ns: vec![],
+            worst_alignment_ns: 0,
+        }
+    }
+
+    /// A buffer of `eps` such episodes of `len` steps each.
     fn buffer(eps: usize, len: usize) -> ReplayBuffer {
         let mut b = ReplayBuffer::empty(vec!["front".into()], 8, 2, 1, 5.0);
-        let mut obs = 0;
-        let mut tr = 0;
         for e in 0..eps {
-            let ep = EpisodeSteps {
-                id: format!("e{e}"),
-                path: "x".into(),
-                fps: 5.0,
-                cameras: vec!["front".into()],
-                image_size: 8,
-                state_dim: 2,
-                action_dim: 1,
-                observations: len + 1,
-                images: vec![(0..=len)
-                    .flat_map(|k| vec![(obs + k) as u8; 8 * 8 * 3])
-                    .collect()],
-                states: (0..=len).flat_map(|k| [(obs + k) as f32, 0.0]).collect(),
-                actions: (0..len).map(|k| (tr + k) as f32).collect(),
-                rewards: (0..len).map(|k| (tr + k) as f32).collect(),
-                successes: vec![false; len],
-                action_times_ns: vec![],
-                worst_alignment_ns: 0,
-            };
-            b.push_episode(&ep).unwrap();
-            obs += len + 1;
-            tr += len;
+            b.push_episode(&episode(len, e * (len + 1), e * len))
+                .unwrap();
         }
         b
     }
@@ -395,23 +396,7 @@ mod tests {
     fn new_episodes_start_at_the_maximum_priority() {
         let mut p = Prioritized::new(buffer(1, 3), 0.6, 0.4);
         p.update(&[1], &[7.5]);
-        let extra = EpisodeSteps {
-            id: "x".into(),
-            path: "x".into(),
-            fps: 5.0,
-            cameras: vec!["front".into()],
-            image_size: 8,
-            state_dim: 2,
-            action_dim: 1,
-            observations: 3,
-            images: vec![vec![0; 3 * 8 * 8 * 3]],
-            states: vec![0.0; 6],
-            actions: vec![0.0; 2],
-            rewards: vec![0.0; 2],
-            successes: vec![false; 2],
-            action_times_ns: vec![],
-            worst_alignment_ns: 0,
-        };
+        let extra = episode(2, 0, 0);
         p.push_episode(&extra).unwrap();
         assert_eq!(p.len(), 5);
         assert_eq!((p.priority(3), p.priority(4)), (7.5, 7.5));

@@ -748,7 +748,7 @@ fn check_episodes(
     let mut row = 0i64;
     let mut prev_to = 0i64;
     let mut video_end: BTreeMap<(String, u64, u64), f64> = BTreeMap::new();
-    for (fi, f) in files.iter().enumerate() {
+    for f in files {
         let file = match read_file(f) {
             Ok(x) => x,
             Err(e) => {
@@ -927,7 +927,6 @@ fn check_episodes(
                 }
             }
         }
-        let _ = fi;
     }
     if let Some(t) = total {
         if row as u64 != t {

@@ -9,7 +9,7 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{
     Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt8Type,
 };
-use arrow_array::{Array, RecordBatch};
+use arrow_array::{Array, GenericListArray, OffsetSizeTrait, RecordBatch};
 use arrow_schema::DataType;
 
 use crate::lerobot::layout;
@@ -93,26 +93,9 @@ pub fn column_of(a: &dyn Array) -> Result<Column, String> {
             }
         }
         DataType::List(_) | DataType::LargeList(_) => {
-            let (lens, values): (Vec<usize>, Vec<f64>) = if let DataType::List(_) = a.data_type() {
-                let l = a.as_list::<i32>();
-                let mut vals = Vec::new();
-                let mut lens = Vec::new();
-                for i in 0..l.len() {
-                    let v = scalars(l.value(i).as_ref())?;
-                    lens.push(v.len());
-                    vals.extend(v);
-                }
-                (lens, vals)
-            } else {
-                let l = a.as_list::<i64>();
-                let mut vals = Vec::new();
-                let mut lens = Vec::new();
-                for i in 0..l.len() {
-                    let v = scalars(l.value(i).as_ref())?;
-                    lens.push(v.len());
-                    vals.extend(v);
-                }
-                (lens, vals)
+            let (lens, values) = match a.data_type() {
+                DataType::List(_) => list_values(a.as_list::<i32>())?,
+                _ => list_values(a.as_list::<i64>())?,
             };
             let dim = lens.first().copied().unwrap_or(0);
             if lens.iter().any(|&n| n != dim) {
@@ -152,48 +135,42 @@ pub fn column_of(a: &dyn Array) -> Result<Column, String> {
     })
 }
 
+/// Each row's list length and all values, row after row.
+fn list_values<O: OffsetSizeTrait>(
+    l: &GenericListArray<O>,
+) -> Result<(Vec<usize>, Vec<f64>), String> {
+    let mut values = Vec::new();
+    let mut lens = Vec::with_capacity(l.len());
+    for i in 0..l.len() {
+        let v = scalars(l.value(i).as_ref())?;
+        lens.push(v.len());
+        values.extend(v);
+    }
+    Ok((lens, values))
+}
+
 fn scalars(a: &dyn Array) -> Result<Vec<f64>, String> {
     if a.null_count() > 0 {
         return Err(format!("{} of {} values are null", a.null_count(), a.len()));
     }
+    // Every numeric type widened to f64 (exact for the integers an index or count holds).
+    macro_rules! widen {
+        ($t:ty) => {
+            a.as_primitive::<$t>()
+                .values()
+                .iter()
+                .map(|&v| v as f64)
+                .collect()
+        };
+    }
     Ok(match a.data_type() {
-        DataType::Float32 => a
-            .as_primitive::<Float32Type>()
-            .values()
-            .iter()
-            .map(|&v| v as f64)
-            .collect(),
+        DataType::Float32 => widen!(Float32Type),
         DataType::Float64 => a.as_primitive::<Float64Type>().values().to_vec(),
-        DataType::Int64 => a
-            .as_primitive::<Int64Type>()
-            .values()
-            .iter()
-            .map(|&v| v as f64)
-            .collect(),
-        DataType::Int32 => a
-            .as_primitive::<Int32Type>()
-            .values()
-            .iter()
-            .map(|&v| v as f64)
-            .collect(),
-        DataType::Int16 => a
-            .as_primitive::<Int16Type>()
-            .values()
-            .iter()
-            .map(|&v| v as f64)
-            .collect(),
-        DataType::Int8 => a
-            .as_primitive::<Int8Type>()
-            .values()
-            .iter()
-            .map(|&v| v as f64)
-            .collect(),
-        DataType::UInt8 => a
-            .as_primitive::<UInt8Type>()
-            .values()
-            .iter()
-            .map(|&v| v as f64)
-            .collect(),
+        DataType::Int64 => widen!(Int64Type),
+        DataType::Int32 => widen!(Int32Type),
+        DataType::Int16 => widen!(Int16Type),
+        DataType::Int8 => widen!(Int8Type),
+        DataType::UInt8 => widen!(UInt8Type),
         DataType::Boolean => a
             .as_boolean()
             .iter()
@@ -380,43 +357,13 @@ impl Dataset {
             .collect();
         for path in &self.data_files {
             let file = read_file(path)?;
+            // The reader hands a file over in several batches; one batch keeps columns whole.
+            let whole = arrow_select::concat::concat_batches(&file.schema, &file.batches)
+                .map_err(|e| ConvertError::parquet(path, e))?;
             let mut cols: BTreeMap<String, Column> = BTreeMap::new();
             for feat in &wanted {
-                let mut acc: Option<Column> = None;
-                for b in &file.batches {
-                    let c = named(b, &feat.name).map_err(|e| ConvertError::dataset(path, e))?;
-                    acc = Some(match (acc, c) {
-                        (None, c) => c,
-                        (
-                            Some(Column::Float { mut values, dim }),
-                            Column::Float { values: v, .. },
-                        ) => {
-                            values.extend(v);
-                            Column::Float { values, dim }
-                        }
-                        (Some(Column::Bool(mut a)), Column::Bool(b)) => {
-                            a.extend(b);
-                            Column::Bool(a)
-                        }
-                        (Some(Column::Image(mut a)), Column::Image(b)) => {
-                            a.extend(b);
-                            Column::Image(a)
-                        }
-                        (Some(Column::Text(mut a)), Column::Text(b)) => {
-                            a.extend(b);
-                            Column::Text(a)
-                        }
-                        _ => {
-                            return Err(ConvertError::dataset(
-                                path,
-                                format!("column {} changes type between row groups", feat.name),
-                            ))
-                        }
-                    });
-                }
-                if let Some(c) = acc {
-                    cols.insert(feat.name.clone(), c);
-                }
+                let c = named(&whole, &feat.name).map_err(|e| ConvertError::dataset(path, e))?;
+                cols.insert(feat.name.clone(), c);
             }
             let Some(Column::Float { values: eps, .. }) = cols.get("episode_index") else {
                 return Err(ConvertError::dataset(

@@ -26,7 +26,7 @@ use crate::lerobot::layout::{self, chunk_file};
 use crate::lerobot::parquet_io::{write_file, ParquetOut};
 use crate::selection::{in_order, Member, Resolved, Selection};
 use crate::stats::Stats;
-use crate::steps::{read_steps, EpisodeSteps, StepOptions};
+use crate::steps::{EpisodeSteps, StepOptions};
 use crate::ConvertError;
 
 /// How to export.
@@ -270,16 +270,10 @@ struct Prepared {
 }
 
 fn prepare(m: &Member, opts: &ExportOptions) -> Result<Prepared, ConvertError> {
-    m.check_hash()?;
-    let mut steps = read_steps(
-        &m.id,
-        &m.path,
-        m.meta.fps,
-        &StepOptions {
-            image_size: Some(opts.image_size),
-            cameras: opts.cameras.clone(),
-        },
-    )?;
+    let mut steps = m.read_steps(&StepOptions {
+        image_size: Some(opts.image_size),
+        cameras: opts.cameras.clone(),
+    })?;
     let rows = steps.steps();
     let n = steps.image_bytes();
     let mut pngs = Vec::with_capacity(steps.cameras.len());

@@ -74,12 +74,18 @@ pub fn read_mcap(path: &std::path::Path) -> Result<Vec<u8>, EpisodeError> {
         path: path.to_path_buf(),
         source,
     })?;
+    check_mcap(path, &bytes)?;
+    Ok(bytes)
+}
+
+/// Refuses `bytes` (the file at `path`) unless they start with the MCAP magic.
+pub fn check_mcap(path: &std::path::Path, bytes: &[u8]) -> Result<(), EpisodeError> {
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(EpisodeError::NotMcap {
             path: path.to_path_buf(),
         });
     }
-    Ok(bytes)
+    Ok(())
 }
 
 /// Every record of `bytes` (the file at `path`) in file order, chunks unpacked, finished or not:
