@@ -4,11 +4,16 @@
 //! and clipping (on the latents computed before the model step, with V after it and the target
 //! before its EMA), then the EMA of the target's encoders and Qs every second update.
 
-use tch::nn::{self, OptimizerConfig};
-use tch::{Device, Kind};
+use std::collections::HashMap;
 
-use crate::losses::{model_losses, policy_loss, Batch, LossConfig};
+use tch::nn;
+use tch::{Device, Kind, Tensor};
+
+use crate::losses::{
+    model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective,
+};
 use crate::model::{ModelConfig, Target, Told};
+use crate::optim::Adam;
 use crate::planner::random_pair;
 
 /// The update's settings (the paper's in [`AgentConfig::paper`]).
@@ -68,8 +73,8 @@ pub struct Agent {
     pub target: Target,
     /// Settings.
     pub cfg: AgentConfig,
-    opt: nn::Optimizer,
-    pi_opt: nn::Optimizer,
+    opt: Adam,
+    pi_opt: Adam,
     /// Updates done.
     pub step: u64,
 }
@@ -86,14 +91,9 @@ impl std::fmt::Debug for Agent {
 /// Scales the gradients of `vs` so their global L2 norm is at most `max` (as torch's
 /// `clip_grad_norm_`: by max / (norm + 1e-6) when that is below 1) and returns the norm before
 /// clipping, computed once for both.
-fn clip_grad_norm(vs: &nn::VarStore, max: f64) -> f64 {
+fn clip_grad_norm<'a>(params: impl Iterator<Item = &'a Tensor>, max: f64) -> f64 {
     tch::no_grad(|| {
-        let grads: Vec<tch::Tensor> = vs
-            .trainable_variables()
-            .iter()
-            .map(|v| v.grad())
-            .filter(|g| g.defined())
-            .collect();
+        let grads: Vec<tch::Tensor> = params.map(|v| v.grad()).filter(|g| g.defined()).collect();
         if grads.is_empty() {
             return 0.0;
         }
@@ -109,7 +109,72 @@ fn clip_grad_norm(vs: &nn::VarStore, max: f64) -> f64 {
     })
 }
 
+/// A store's variables by name, sorted (so optimiser state lines up across processes).
+fn named(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
+    let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
 impl Agent {
+    /// Everything a resumed run needs, as named tensors: the model (`model.*`), the policy
+    /// (`pi.*`), the target (`target.*`), both optimisers' moments and the update count.
+    pub fn state(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for (prefix, vs) in [
+            ("model", &self.model.vars),
+            ("pi", &self.model.pi_vars),
+            ("target", &self.target.vars),
+        ] {
+            for (n, t) in named(vs) {
+                out.push((format!("{prefix}.{n}"), t));
+            }
+        }
+        out.extend(self.opt.state("adam.model"));
+        out.extend(self.pi_opt.state("adam.pi"));
+        out.push(("agent.step".into(), Tensor::from_slice(&[self.step as i64])));
+        out
+    }
+
+    /// Restores what [`Agent::state`] wrote. With `weights_only` the optimisers start afresh
+    /// (a policy loaded for acting, or finetuning from pretrained weights).
+    pub fn load_state(
+        &mut self,
+        tensors: &HashMap<String, Tensor>,
+        weights_only: bool,
+    ) -> Result<(), String> {
+        let get = |k: &str| tensors.get(k).map(|t| t.shallow_clone());
+        tch::no_grad(|| {
+            for (prefix, vs) in [
+                ("model", &self.model.vars),
+                ("pi", &self.model.pi_vars),
+                ("target", &self.target.vars),
+            ] {
+                for (n, mut t) in named(vs) {
+                    let key = format!("{prefix}.{n}");
+                    let src = get(&key).ok_or(format!("{key} is missing"))?;
+                    if src.size() != t.size() {
+                        return Err(format!(
+                            "{key} has shape {:?}, this model's {:?} (another config?)",
+                            src.size(),
+                            t.size()
+                        ));
+                    }
+                    t.copy_(&src);
+                }
+            }
+            Ok::<(), String>(())
+        })?;
+        if !weights_only {
+            self.opt.load_state("adam.model", &get)?;
+            self.pi_opt.load_state("adam.pi", &get)?;
+            self.step = get("agent.step")
+                .ok_or("agent.step is missing")?
+                .int64_value(&[0]) as u64;
+        }
+        Ok(())
+    }
+
     /// A fresh model and target on `device`.
     pub fn new(
         model: ModelConfig,
@@ -118,8 +183,8 @@ impl Agent {
     ) -> Result<Self, tch::TchError> {
         let model = Told::new(model, device);
         let target = Target::of(&model);
-        let opt = nn::Adam::default().build(&model.vars, cfg.lr)?;
-        let pi_opt = nn::Adam::default().build(&model.pi_vars, cfg.lr)?;
+        let opt = Adam::new(named(&model.vars), cfg.lr);
+        let pi_opt = Adam::new(named(&model.pi_vars), cfg.lr);
         Ok(Agent {
             model,
             target,
@@ -140,20 +205,25 @@ impl Agent {
         let l = model_losses(&self.model, &self.target, batch, &self.cfg.loss, &v_pairs);
         self.opt.zero_grad();
         l.objective.backward();
-        let norm = clip_grad_norm(&self.model.vars, self.cfg.grad_clip);
+        let norm = clip_grad_norm(self.opt.params(), self.cfg.grad_clip);
         self.opt.step();
 
-        let p = policy_loss(
-            &self.model,
-            &self.target,
-            &l.latents,
-            &batch.action,
-            &self.cfg.loss,
-            &pi_pairs,
-        );
+        let p = match self.cfg.loss.policy_objective {
+            PolicyObjective::Awr => policy_loss(
+                &self.model,
+                &self.target,
+                &l.latents,
+                &batch.action,
+                &self.cfg.loss,
+                &pi_pairs,
+            ),
+            PolicyObjective::MaxQ => {
+                policy_loss_max_q(&self.model, &l.latents, &self.cfg.loss, &pi_pairs)
+            }
+        };
         self.pi_opt.zero_grad();
         p.backward();
-        clip_grad_norm(&self.model.pi_vars, self.cfg.grad_clip);
+        clip_grad_norm(self.pi_opt.params(), self.cfg.grad_clip);
         self.pi_opt.step();
 
         if self.step % self.cfg.target_every == 0 {

@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::AgentConfig;
-use crate::losses::LossConfig;
+use crate::losses::{LossConfig, PolicyObjective, ValueTarget};
 use crate::model::ModelConfig;
 use crate::planner::PlannerConfig;
 
@@ -43,6 +43,70 @@ pub enum Algorithm {
     Tdmpc,
     /// IQL: the same encoders with expectile V, Q and an AWR policy, acting with the policy.
     Iql,
+}
+
+impl Algorithm {
+    /// The settings that define the baseline, applied under the user's own `--set` overrides:
+    /// TD-MPC has 2 Qs, no uncertainty penalty and TD-MPC's value target; IQL is model-free
+    /// (one-step windows, no latent consistency or reward model, no planning).
+    pub fn preset(self) -> &'static [(&'static str, &'static str, &'static str)] {
+        match self {
+            Algorithm::Fowm => &[],
+            Algorithm::Tdmpc => &[
+                ("model", "num_q", "2"),
+                ("planner", "lambda", "0.0"),
+                ("train", "in_sample", "false"),
+            ],
+            Algorithm::Iql => &[
+                ("optim", "horizon", "1"),
+                ("loss", "consistency_coef", "0.0"),
+                ("loss", "reward_coef", "0.0"),
+                ("planner", "lambda", "0.0"),
+            ],
+        }
+    }
+
+    /// Whether it acts by planning (else with the policy's mean action).
+    pub fn plans(self) -> bool {
+        self != Algorithm::Iql
+    }
+}
+
+/// Applies `section.key=value` overrides to a parsed configuration.
+fn apply_overrides(
+    table: &mut toml::Table,
+    origin: &str,
+    overrides: &[String],
+) -> Result<(), ConfigError> {
+    for o in overrides {
+        let (key, value) = o
+            .split_once('=')
+            .ok_or_else(|| invalid(&format!("--set {o}"), "expected section.key=value"))?;
+        let value: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
+            Ok(mut t) => t.remove("v").expect("parsed one key"),
+            Err(_) => toml::Value::String(value.to_string()),
+        };
+        let mut parts: Vec<&str> = key.trim().split('.').collect();
+        let leaf = parts
+            .pop()
+            .filter(|l| !l.is_empty())
+            .ok_or_else(|| invalid(&format!("--set {o}"), "no key"))?;
+        let mut t = &mut *table;
+        for p in parts {
+            t = t
+                .get_mut(p)
+                .and_then(|v| v.as_table_mut())
+                .ok_or_else(|| invalid(&format!("--set {o}"), format!("no section {p:?}")))?;
+        }
+        if !t.contains_key(leaf) {
+            return Err(invalid(
+                &format!("--set {o}"),
+                format!("no key {key:?} in {origin}"),
+            ));
+        }
+        t.insert(leaf.to_string(), value);
+    }
+    Ok(())
 }
 
 /// Model sizes.
@@ -220,36 +284,23 @@ impl TrainConfig {
     }
 
     /// `name_or_path` with `overrides` (`section.key=value`, the value in TOML syntax, bare
-    /// words taken as strings) applied in order.
+    /// words taken as strings) applied in order. A baseline's defining settings
+    /// ([`Algorithm::preset`]) go in before the overrides, so the overrides win.
     pub fn resolve(name_or_path: &str, overrides: &[String]) -> Result<TrainConfig, ConfigError> {
         let (mut table, origin) = TrainConfig::load(name_or_path)?;
-        for o in overrides {
-            let (key, value) = o
-                .split_once('=')
-                .ok_or_else(|| invalid(&format!("--set {o}"), "expected section.key=value"))?;
-            let value: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
-                Ok(mut t) => t.remove("v").expect("parsed one key"),
-                Err(_) => toml::Value::String(value.to_string()),
-            };
-            let mut parts: Vec<&str> = key.trim().split('.').collect();
-            let leaf = parts
-                .pop()
-                .filter(|l| !l.is_empty())
-                .ok_or_else(|| invalid(&format!("--set {o}"), "no key"))?;
-            let mut t = &mut table;
-            for p in parts {
-                t = t
-                    .get_mut(p)
-                    .and_then(|v| v.as_table_mut())
-                    .ok_or_else(|| invalid(&format!("--set {o}"), format!("no section {p:?}")))?;
+        apply_overrides(&mut table, &origin, overrides)?;
+        let algorithm: Option<Algorithm> = table
+            .get("train")
+            .and_then(|t| t.get("algorithm"))
+            .and_then(|v| v.clone().try_into().ok());
+        if let Some(a) = algorithm.filter(|a| !a.preset().is_empty()) {
+            for (section, key, value) in a.preset() {
+                if let Some(t) = table.get_mut(*section).and_then(|v| v.as_table_mut()) {
+                    let v: toml::Table = format!("v = {value}").parse().expect("preset value");
+                    t.insert(key.to_string(), v["v"].clone());
+                }
             }
-            if !t.contains_key(leaf) {
-                return Err(invalid(
-                    &format!("--set {o}"),
-                    format!("no key {key:?} in {origin}"),
-                ));
-            }
-            t.insert(leaf.to_string(), value);
+            apply_overrides(&mut table, &origin, overrides)?;
         }
         let cfg: TrainConfig = toml::Value::Table(table)
             .try_into()
@@ -311,6 +362,16 @@ impl TrainConfig {
                 consistency_coef: l.consistency_coef,
                 reward_coef: l.reward_coef,
                 value_coef: l.value_coef,
+                value_target: if self.train.in_sample {
+                    ValueTarget::InSample
+                } else {
+                    ValueTarget::PolicyQ
+                },
+                policy_objective: if self.train.algorithm == Algorithm::Tdmpc {
+                    PolicyObjective::MaxQ
+                } else {
+                    PolicyObjective::Awr
+                },
             },
             lr: self.optim.lr,
             grad_clip: self.optim.grad_clip,
@@ -380,6 +441,20 @@ mod tests {
             (c.planner.lambda, c.model.num_q, c.train.algorithm),
             (3.0, 2, Algorithm::Tdmpc)
         );
+        // The TD-MPC preset: 2 Qs, λ 0, TD-MPC's value target and policy loss, unless overridden.
+        let t = TrainConfig::resolve("cpu", &["train.algorithm=tdmpc".into()]).unwrap();
+        assert_eq!((t.model.num_q, t.planner.lambda), (2, 0.0));
+        let a = t.agent_config().loss;
+        assert_eq!(
+            (a.value_target, a.policy_objective, a.learns_v()),
+            (ValueTarget::PolicyQ, PolicyObjective::MaxQ, false)
+        );
+        let i = TrainConfig::resolve("cpu", &["train.algorithm=iql".into()]).unwrap();
+        assert_eq!((i.optim.horizon, i.loss.consistency_coef), (1, 0.0));
+        assert!(!i.train.algorithm.plans());
+        let f = TrainConfig::resolve("cpu", &["train.in_sample=false".into()]).unwrap();
+        let a = f.agent_config().loss;
+        assert_eq!((a.value_target, a.learns_v()), (ValueTarget::PolicyQ, true));
         let e = TrainConfig::resolve("cpu", &["planner.lamda=3".into()])
             .unwrap_err()
             .to_string();

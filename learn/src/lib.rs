@@ -11,6 +11,7 @@ pub mod config;
 pub mod device;
 pub mod losses;
 pub mod model;
+pub mod optim;
 pub mod planner;
 pub mod replay;
 

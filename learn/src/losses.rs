@@ -24,6 +24,36 @@ pub struct LossConfig {
     pub reward_coef: f64,
     /// Weight of the Q and V terms (0.1).
     pub value_coef: f64,
+    /// What Q regresses towards.
+    pub value_target: ValueTarget,
+    /// What the policy step optimises.
+    pub policy_objective: PolicyObjective,
+}
+
+/// The TD target of the Q ensemble.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ValueTarget {
+    /// FOWM's in-sample target r + γ·V(z′), with V fitted by expectile regression.
+    InSample,
+    /// TD-MPC's r + γ·min of two target Qs at (z′, π(z′)), z′ the online encoding (the paper's
+    /// "no in-sample learning" ablation, and the TD-MPC baseline).
+    PolicyQ,
+}
+
+/// The policy's loss.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PolicyObjective {
+    /// FOWM's advantage-weighted regression onto the data's actions.
+    Awr,
+    /// TD-MPC's −Σ_t ρ^t·min of two online Qs at (z_t, π(z_t)).
+    MaxQ,
+}
+
+impl LossConfig {
+    /// Whether V is learned: it is the TD target in-sample, and AWR's baseline.
+    pub fn learns_v(&self) -> bool {
+        self.value_target == ValueTarget::InSample || self.policy_objective == PolicyObjective::Awr
+    }
 }
 
 impl LossConfig {
@@ -37,6 +67,8 @@ impl LossConfig {
             consistency_coef: 20.0,
             reward_coef: 0.5,
             value_coef: 0.1,
+            value_target: ValueTarget::InSample,
+            policy_objective: PolicyObjective::Awr,
         }
     }
 }
@@ -111,7 +143,7 @@ pub fn expectile_loss(u: &Tensor, tau: f64) -> Tensor {
 }
 
 /// The model step's losses. `v_pairs[t]` names the two target Q members whose minimum is V's
-/// target at step t.
+/// target at step t (and, under [`ValueTarget::PolicyQ`], Q's TD target).
 pub fn model_losses(
     model: &Told,
     target: &Target,
@@ -127,8 +159,19 @@ pub fn model_losses(
             .encoder
             .forward(&batch.next_images, batch.next_state.as_ref());
         let zo = model.encode(&batch.next_images, batch.next_state.as_ref());
-        let v_next = model.v(&zo);
-        let y = &batch.reward + cfg.discount * &batch.mask * v_next;
+        let next_value = match cfg.value_target {
+            ValueTarget::InSample => model.v(&zo),
+            ValueTarget::PolicyQ => {
+                let per_step: Vec<Tensor> = (0..h)
+                    .map(|t| {
+                        let z = zo.get(t);
+                        target.qs.min_of(&z, &model.pi(&z), v_pairs[t as usize])
+                    })
+                    .collect();
+                Tensor::stack(&per_step, 0)
+            }
+        };
+        let y = &batch.reward + cfg.discount * &batch.mask * next_value;
         (zt, y)
     });
     let mut z = model.encode(&batch.images, batch.state.as_ref());
@@ -137,6 +180,7 @@ pub fn model_losses(
     let (mut cons, mut rew, mut qv, mut vv, mut prio) =
         (zeros(), zeros(), zeros(), zeros(), zeros());
     let mut latents = Vec::new();
+    let learns_v = cfg.learns_v();
     for t in 0..h {
         let a = batch.action.get(t);
         let w = mask.get(t) * cfg.rho.powi(t as i32);
@@ -154,7 +198,9 @@ pub fn model_losses(
         rew += &w * (r_hat - batch.reward.get(t)).square();
         let diff = &qs - &y;
         qv += &w * diff.square().sum_dim_intlist(0, false, Kind::Float);
-        vv += &w * expectile_loss(&(v_target - v), cfg.expectile);
+        if learns_v {
+            vv += &w * expectile_loss(&(v_target - v), cfg.expectile);
+        }
         prio += tch::no_grad(|| &w * diff.abs().sum_dim_intlist(0, false, Kind::Float));
     }
     let total = cfg.consistency_coef * &cons
@@ -204,6 +250,25 @@ pub fn policy_loss(
         loss += (w * log_pi).mean(Kind::Float) * cfg.rho.powi(t as i32);
     }
     -loss / h as f64
+}
+
+/// TD-MPC's policy loss −Σ_t ρ^t·mean_b min(Q_i, Q_j)(z_t, π(z_t)) on the detached latents
+/// [H, B, L], through the online Qs (`pairs[t]` its two members at step t; the caller steps only
+/// the policy's parameters).
+pub fn policy_loss_max_q(
+    model: &Told,
+    latents: &Tensor,
+    cfg: &LossConfig,
+    pairs: &[(usize, usize)],
+) -> Tensor {
+    let h = latents.size()[0];
+    let mut loss = Tensor::zeros([], (Kind::Float, latents.device()));
+    for t in 0..h {
+        let z = latents.get(t);
+        let q = model.qs().min_of(&z, &model.pi(&z), pairs[t as usize]);
+        loss -= q.mean(Kind::Float) * cfg.rho.powi(t as i32);
+    }
+    loss
 }
 
 #[cfg(test)]
