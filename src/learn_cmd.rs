@@ -1,40 +1,427 @@
 //! `fowm learn ...`
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
-use fowm_learn::cli::{LearnArgs, LearnCommand};
-use fowm_learn::DeviceReport;
+use anyhow::{bail, Context};
+
+use fowm_catalog::Catalog;
+use fowm_convert::{BufferOptions, Selection};
+use fowm_learn::actor::Actor;
+use fowm_learn::cli::{ActRigArgs, DataArgs, LearnArgs, LearnCommand};
+use fowm_learn::config::TrainConfig;
+use fowm_learn::evaluate::{evaluate, EvalOptions};
+use fowm_learn::pretrain::{pretrain, Evaluation, PretrainJob};
+use fowm_learn::{checkpoint, DeviceChoice, DeviceReport};
+use fowm_record::cli::RigArgs;
+use fowm_record::recorder::Recorder;
+use fowm_record::sim::task::TaskSpec;
 
 use crate::cli::Cli;
 
 pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
-    match args.command {
-        LearnCommand::Devices => {
-            let r = DeviceReport::probe();
-            if cli.json {
-                println!(
-                    "{}",
-                    serde_json::json!({
-                        "cuda": r.cuda, "cuda_backend": r.cuda_backend,
-                        "cuda_devices": r.cuda_devices, "cudnn": r.cudnn,
-                        "cpu_threads": r.cpu_threads, "auto_device": r.auto_device,
-                    })
+    match &args.command {
+        LearnCommand::Devices => devices(cli),
+        LearnCommand::Pretrain {
+            data,
+            task,
+            train,
+            out,
+            name,
+            eval_rig,
+            eval_episodes,
+            variant,
+            rig,
+            resume,
+        } => {
+            let cfg = TrainConfig::resolve(&train.config, &train.set)?;
+            let device = device(&train.device)?;
+            let home = cli.home();
+            let mut catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let job = PretrainJob {
+                name: run_name(name, out)?,
+                out: out.clone(),
+                task: task.clone(),
+                selection: selection(data),
+                cfg: cfg.clone(),
+                device,
+                resume: *resume,
+                buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
+                quiet: cli.json,
+            };
+            let stop = stop_flag()?;
+            let mut eval_parts = match eval_rig {
+                Some(r) => {
+                    let spec = TaskSpec::parse(task, variant)?;
+                    let rig = crate::record_cmd::open_rig(&rig_args(r, task, variant, rig), spec)?;
+                    let (recorder, _) = Recorder::open(&home)?;
+                    Some((recorder, rig))
+                }
+                None => None,
+            };
+            let eval = eval_parts.as_mut().map(|(recorder, rig)| Evaluation {
+                recorder,
+                rig: rig.as_mut(),
+                episodes: eval_episodes.unwrap_or(cfg.train.eval_episodes),
+            });
+            if !cli.json {
+                eprintln!(
+                    "pretraining {} on {} ({} updates, {} config, {:?})",
+                    job.name, job.selection, cfg.train.offline_steps, train.config, device
                 );
-            } else {
-                println!("cuda:         {} ({} device(s))", r.cuda, r.cuda_devices);
-                println!(
-                    "cuda backend: {}",
-                    if r.cuda_backend {
-                        "loaded"
-                    } else {
-                        "not loaded (CPU-only libtorch?)"
-                    }
-                );
-                println!("cudnn:        {}", r.cudnn);
-                println!("cpu threads:  {}", r.cpu_threads);
-                println!("--device auto runs on {}", r.auto_device);
             }
+            let report = pretrain(&job, &mut catalog, eval, &stop)
+                .with_context(|| format!("pretraining run {}", job.name))?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                println!(
+                    "{} {}: {} updates ({} now, {:.1}/s) on {} transitions; checkpoint {}",
+                    if report.stopped {
+                        "stopped"
+                    } else {
+                        "pretrained"
+                    },
+                    report.run,
+                    report.steps,
+                    report.steps_now,
+                    report.updates_per_s,
+                    report.transitions,
+                    report.checkpoint.display()
+                );
+                for (step, s) in &report.evaluations {
+                    println!(
+                        "  eval at {step:>6}: {:>3.0} % ({}/{})",
+                        s.success_rate, s.successes, s.episodes
+                    );
+                }
+                println!("metrics and plots in {}", out.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        LearnCommand::Eval {
+            run,
+            checkpoint: step,
+            rig,
+            episodes,
+            variant,
+            lambda,
+            device: dev,
+            rig_args: ra,
+        } => {
+            let home = cli.home();
+            let catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let path = checkpoint_path(&catalog, run, *step)?;
+            let device = device(dev)?;
+            let mut actor = Actor::from_checkpoint(&path, device, *lambda, true)?;
+            let l = checkpoint::load(&path)?;
+            let run_name = l.meta.run.clone();
+            let task = catalog
+                .run(&run_name)
+                .ok()
+                .and_then(|r| r.task)
+                .context("the checkpoint's run is not in this catalog (or names no task)")?;
+            let spec = TaskSpec::parse(&task, variant)?;
+            let rig_name = rig;
+            let mut rig = crate::record_cmd::open_rig(&rig_args(rig, &task, variant, ra), spec)?;
+            let (mut recorder, _) = Recorder::open(&home)?;
+            let stop = stop_flag()?;
+            let mut extra = serde_json::Map::new();
+            let lam = lambda.unwrap_or(l.config.planner.lambda);
+            extra.insert("lambda".into(), lam.into());
+            let ck = format!("{run_name}@{}", l.meta.step);
+            if !cli.json {
+                eprintln!(
+                    "evaluating {ck} on {rig_name} {task} {variant}, {episodes} episodes, λ {lam}"
+                );
+            }
+            let s = evaluate(
+                &mut recorder,
+                rig.as_mut(),
+                &mut actor,
+                &EvalOptions {
+                    episodes: *episodes,
+                    run: Some(run_name.clone()),
+                    checkpoint: Some(ck.clone()),
+                    max_steps: None,
+                    seed: 0,
+                    extra,
+                },
+                &stop,
+            )?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                println!(
+                    "{ck} on {task} {variant}: {}/{} successful ({:.1} %), mean return {:.2}; \
+                     episodes tagged eval, run={run_name}",
+                    s.successes, s.episodes, s.success_rate, s.mean_return
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        LearnCommand::Bc {
+            data,
+            task,
+            train,
+            out,
+            name,
+            steps,
+        } => {
+            let cfg = TrainConfig::resolve(&train.config, &train.set)?;
+            let home = cli.home();
+            let mut catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let job = PretrainJob {
+                name: run_name(name, out)?,
+                out: out.clone(),
+                task: task.clone(),
+                selection: selection(data),
+                cfg: cfg.clone(),
+                device: device(&train.device)?,
+                resume: false,
+                buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
+                quiet: cli.json,
+            };
+            let stop = stop_flag()?;
+            let r = fowm_learn::bc::clone_policy(
+                &job,
+                steps.unwrap_or(cfg.train.offline_steps),
+                &mut catalog,
+                &stop,
+            )
+            .with_context(|| format!("behaviour cloning run {}", job.name))?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "cloned {} from {} transitions: {} updates, action mse {:.4}; use it with \
+                     `fowm record policy --policy checkpoint:{}`",
+                    r.run,
+                    r.transitions,
+                    r.steps,
+                    r.mse,
+                    out.display()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        LearnCommand::Bench {
+            configs,
+            device: dev,
+            iters,
+            python,
+        } => {
+            let device = device(dev)?;
+            let python = match python {
+                Some(p) => p.clone(),
+                None => torch_python()?,
+            };
+            let configs = if configs.is_empty() {
+                vec!["xarm-sim".to_string(), "state".to_string()]
+            } else {
+                configs.clone()
+            };
+            let mut rows = Vec::new();
+            for c in &configs {
+                if !cli.json {
+                    eprintln!("timing {c} on {device:?} ({} threads)...", tch_threads());
+                }
+                rows.push(fowm_learn::bench::bench_config(
+                    c,
+                    device,
+                    (*iters).max(1),
+                    &python,
+                )?);
+            }
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                println!(
+                    "{:<10} {:<26} {:>10} {:>10} {:>7}   {:>10} {:>10} {:>7}",
+                    "config",
+                    "inputs",
+                    "update ms",
+                    "torch ms",
+                    "ratio",
+                    "plan ms",
+                    "torch ms",
+                    "ratio"
+                );
+                for r in &rows {
+                    println!(
+                        "{:<10} {:<26} {:>10.2} {:>10.2} {:>6.2}x   {:>10.2} {:>10.2} {:>6.2}x",
+                        r.config,
+                        r.shape,
+                        r.update_ms,
+                        r.torch_update_ms,
+                        r.update_ms / r.torch_update_ms,
+                        r.plan_ms,
+                        r.torch_plan_ms,
+                        r.plan_ms / r.torch_plan_ms
+                    );
+                }
+                println!(
+                    "medians of {iters} calls after 3 warm-up calls; ratio = Rust / PyTorch eager \
+                     (targets: update <= 0.8x, plan <= 0.5x)"
+                );
+            }
+            Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
+    let r = DeviceReport::probe();
+    if cli.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "cuda": r.cuda, "cuda_backend": r.cuda_backend,
+                "cuda_devices": r.cuda_devices, "cudnn": r.cudnn,
+                "cpu_threads": r.cpu_threads, "auto_device": r.auto_device,
+            })
+        );
+    } else {
+        println!("cuda:         {} ({} device(s))", r.cuda, r.cuda_devices);
+        println!(
+            "cuda backend: {}",
+            if r.cuda_backend {
+                "loaded"
+            } else {
+                "not loaded (CPU-only libtorch?)"
+            }
+        );
+        println!("cudnn:        {}", r.cudnn);
+        println!("cpu threads:  {}", r.cpu_threads);
+        println!("--device auto runs on {}", r.auto_device);
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+pub(crate) fn device(s: &str) -> anyhow::Result<fowm_learn::Device> {
+    let c: DeviceChoice = s.parse()?;
+    Ok(c.resolve()?)
+}
+
+pub(crate) fn selection(d: &DataArgs) -> Selection {
+    match (&d.subset, &d.query) {
+        (Some(s), _) => Selection::Subset(s.clone()),
+        (None, Some(q)) => Selection::Query(q.clone()),
+        (None, None) => unreachable!("clap requires one"),
+    }
+}
+
+pub(crate) fn run_name(name: &Option<String>, out: &Path) -> anyhow::Result<String> {
+    match name {
+        Some(n) => Ok(n.clone()),
+        None => out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .filter(|n| !n.is_empty() && n != "." && n != "..")
+            .with_context(|| {
+                format!(
+                    "name the run with --name ({} has no last component)",
+                    out.display()
+                )
+            }),
+    }
+}
+
+/// A checkpoint named by a run (catalog name or directory) and an optional step.
+pub(crate) fn checkpoint_path(
+    catalog: &Catalog,
+    run: &str,
+    step: Option<u64>,
+) -> anyhow::Result<PathBuf> {
+    if Path::new(run).is_dir() || Path::new(run).is_file() {
+        let spec = match step {
+            Some(s) => format!("{run}@{s}"),
+            None => run.to_string(),
+        };
+        return Ok(checkpoint::resolve(&spec)?);
+    }
+    let cks = catalog
+        .checkpoints(run)
+        .with_context(|| format!("looking up run {run}"))?;
+    let ck = match step {
+        Some(s) => cks.iter().find(|c| c.step == s),
+        None => cks.last(),
+    };
+    match ck {
+        Some(c) => Ok(PathBuf::from(&c.path)),
+        None if cks.is_empty() => bail!(
+            "run {run} has no checkpoints in the catalog (give its directory instead, or check \
+             `fowm catalog runs`)"
+        ),
+        None => bail!(
+            "run {run} has no checkpoint at step {}; it has {}",
+            step.unwrap_or(0),
+            cks.iter()
+                .map(|c| c.step.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+pub(crate) fn rig_args(rig: &str, task: &str, variant: &str, a: &ActRigArgs) -> RigArgs {
+    RigArgs {
+        rig: rig.to_string(),
+        cameras: a.cameras.clone(),
+        calibration: a.calibration.clone(),
+        task: task.to_string(),
+        variant: variant.to_string(),
+        episodes: 1,
+        seed: 0,
+        eval: true,
+        max_steps: None,
+        no_end_on_success: false,
+        operator: None,
+        time_scale: a.time_scale,
+        size: a.size,
+    }
+}
+
+/// Ctrl-C finishes the current step (and checkpoints); a second Ctrl-C exits at once.
+pub(crate) fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || {
+        if s.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+fn tch_threads() -> i32 {
+    DeviceReport::probe().cpu_threads
+}
+
+/// The Python of the torch venv scripts/setup links as `.torch` (torch 2.13, the libtorch we
+/// link), or FOWM_TORCH_PYTHON.
+fn torch_python() -> anyhow::Result<PathBuf> {
+    if let Some(p) = std::env::var_os("FOWM_TORCH_PYTHON") {
+        return Ok(PathBuf::from(p));
+    }
+    let link = Path::new(env!("CARGO_MANIFEST_DIR")).join(".torch");
+    let site = std::fs::canonicalize(&link)
+        .with_context(|| format!("{}: run scripts/setup, or pass --python", link.display()))?;
+    let p = site.join("../../../../bin/python");
+    if !p.exists() {
+        bail!(
+            "{} not found: run scripts/setup, or pass --python",
+            p.display()
+        );
+    }
+    Ok(p)
 }

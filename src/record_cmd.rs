@@ -57,7 +57,19 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
         RecordCommand::Teleop { rig } => return teleop(cli, &mut recorder, rig),
     };
     let spec = TaskSpec::parse(&rig_args.task, &rig_args.variant)?;
-    let mut policy = policy::parse(policy_desc, spec)?;
+    let mut policy: Box<dyn policy::Policy> = match policy_desc.strip_prefix("checkpoint:") {
+        // Learned policies live in the learner's crate; the recorder drives them like any other.
+        Some(ck) => {
+            let path = fowm_learn::checkpoint::resolve(ck)?;
+            Box::new(fowm_learn::actor::Actor::from_checkpoint(
+                &path,
+                fowm_learn::DeviceChoice::Auto.resolve()?,
+                None,
+                true,
+            )?)
+        }
+        None => policy::parse(policy_desc, spec)?,
+    };
     let mut rig = open_rig(rig_args, spec)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -147,7 +159,7 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn open_rig(args: &RigArgs, spec: TaskSpec) -> anyhow::Result<Box<dyn Rig>> {
+pub(crate) fn open_rig(args: &RigArgs, spec: TaskSpec) -> anyhow::Result<Box<dyn Rig>> {
     match args.rig.as_str() {
         "sim" => {
             if !(args.time_scale > 0.0 && args.time_scale <= 100.0) {

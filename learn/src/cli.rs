@@ -1,5 +1,7 @@
 //! Command-line arguments of `fowm learn`, parsed here and executed by the `fowm` binary.
 
+use std::path::PathBuf;
+
 use clap::{Args, Subcommand};
 
 /// `fowm learn ...`
@@ -11,9 +13,152 @@ pub struct LearnArgs {
     pub command: LearnCommand,
 }
 
+/// The offline data of a run: a subset or a query.
+#[derive(Debug, Args, Clone)]
+#[group(required = true, multiple = false)]
+pub struct DataArgs {
+    /// A subset (its frozen members; the run records its content hash).
+    #[arg(long)]
+    pub subset: Option<String>,
+    /// A catalog query, e.g. "task=reach status=complete".
+    #[arg(long)]
+    pub query: Option<String>,
+}
+
+/// Configuration and device.
+#[derive(Debug, Args, Clone)]
+pub struct TrainArgs {
+    /// A built-in configuration (xarm-real, xarm-sim, state, cpu, cpu-state) or a TOML file.
+    #[arg(long, default_value = "cpu")]
+    pub config: String,
+    /// Overrides, as section.key=value (repeatable), e.g. --set planner.lambda=3.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// cpu, cuda or auto (CUDA when present).
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+}
+
+/// A rig to act on.
+#[derive(Debug, Args, Clone)]
+pub struct ActRigArgs {
+    /// Real rig: a camera, as NAME=realsense:SERIAL (repeatable).
+    #[arg(long = "camera", value_name = "NAME=realsense:SERIAL")]
+    pub cameras: Vec<String>,
+    /// Real rig: the cameras' measured poses (JSON), which the success detectors need.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
+    /// Sim only: simulated seconds per wall second (fast enough that planning on a CPU keeps up
+    /// with the 5 Hz control rate; higher values make steps overrun).
+    #[arg(long, default_value_t = 5.0)]
+    pub time_scale: f64,
+    /// Camera image side, pixels (the recorded size; the model's own size is in its config).
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+}
+
 /// The learn subcommands.
 #[derive(Debug, Subcommand)]
 pub enum LearnCommand {
     /// Show what libtorch finds here: CUDA devices, cuDNN, CPU threads, and where --device auto runs.
     Devices,
+    /// Offline pretraining from a subset or query, with periodic evaluation on a rig.
+    Pretrain {
+        /// The offline data.
+        #[command(flatten)]
+        data: DataArgs,
+        /// The task (every selected episode must be of it).
+        #[arg(long)]
+        task: String,
+        /// Configuration and device.
+        #[command(flatten)]
+        train: TrainArgs,
+        /// The run directory (metrics, plots, checkpoints, config).
+        #[arg(long)]
+        out: PathBuf,
+        /// The run's name in the catalog (default: the directory's name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Evaluate on this rig every train.eval_every updates: sim or xarm://HOST.
+        #[arg(long)]
+        eval_rig: Option<String>,
+        /// Evaluation episodes (default: the config's train.eval_episodes).
+        #[arg(long)]
+        eval_episodes: Option<usize>,
+        /// The evaluation rig's variant.
+        #[arg(long, default_value = "base")]
+        variant: String,
+        /// The evaluation rig.
+        #[command(flatten)]
+        rig: ActRigArgs,
+        /// Continue the run in --out from its latest checkpoint.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Success rate of a run's checkpoint at the task's fixed evaluation positions; the
+    /// episodes are recorded as `rl`, tagged `eval`, linked to the run and checkpoint.
+    Eval {
+        /// The run: its catalog name or its directory.
+        #[arg(long)]
+        run: String,
+        /// The checkpoint's step (default: the latest).
+        #[arg(long)]
+        checkpoint: Option<u64>,
+        /// sim or xarm://HOST.
+        #[arg(long, default_value = "sim")]
+        rig: String,
+        /// Episodes (position i mod 18).
+        #[arg(long, default_value_t = 18)]
+        episodes: usize,
+        /// The task's variant (an unseen one tests generalisation).
+        #[arg(long, default_value = "base")]
+        variant: String,
+        /// The planner's uncertainty coefficient λ (default: the run's).
+        #[arg(long)]
+        lambda: Option<f64>,
+        /// cpu, cuda or auto.
+        #[arg(long, default_value = "auto")]
+        device: String,
+        /// The rig.
+        #[command(flatten)]
+        rig_args: ActRigArgs,
+    },
+    /// A behaviour-cloning policy from a subset or query (for `fowm record policy --policy
+    /// checkpoint:DIR`).
+    Bc {
+        /// The data to imitate.
+        #[command(flatten)]
+        data: DataArgs,
+        /// The task.
+        #[arg(long)]
+        task: String,
+        /// Configuration (its model sizes and optimiser) and device.
+        #[command(flatten)]
+        train: TrainArgs,
+        /// The run directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The run's name in the catalog (default: the directory's name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Updates (default: the config's train.offline_steps).
+        #[arg(long)]
+        steps: Option<u64>,
+    },
+    /// Median ms per update and per planning call, Rust against the project's PyTorch eager
+    /// implementation on the same libtorch and thread count.
+    Bench {
+        /// Configurations to time (default: xarm-sim and state, the paper's sizes).
+        #[arg(long = "config")]
+        configs: Vec<String>,
+        /// cpu, cuda or auto.
+        #[arg(long, default_value = "auto")]
+        device: String,
+        /// Timed calls per measurement (after warm-up).
+        #[arg(long, default_value_t = 20)]
+        iters: usize,
+        /// The Python with torch 2.13 for the PyTorch side (default: the project's .torch venv).
+        #[arg(long)]
+        python: Option<PathBuf>,
+    },
 }

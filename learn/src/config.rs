@@ -127,6 +127,10 @@ pub struct ModelSection {
     pub num_q: usize,
     /// Feed images to the model (false: state only).
     pub use_images: bool,
+    /// Standardise each state value by the offline data's mean and std (a std under 1 counts as
+    /// 1). The reference feeds its sim state (metres) raw; ours is in millimetres, which would
+    /// swamp the state encoder, so our configs turn this on. Off is the reference's behaviour.
+    pub normalize_state: bool,
 }
 
 /// Loss constants.

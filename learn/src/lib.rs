@@ -1,18 +1,34 @@
 //! The learner of "Finetuning Offline World Models in the Real World": the TD-MPC world model with
 //! IQL-style value learning, the uncertainty-regularised planner, replay with balanced
-//! offline/online sampling, and the pretrain/finetune/evaluate loops, on libtorch through `tch`.
-//! This crate owns everything that touches tensors. So far: the device layer, the world model
-//! (`model`), the update's losses (`losses`) and step (`agent`), the planner (`planner`) and
-//! prioritised, balanced replay (`replay`); the training loops and commands follow.
+//! offline/online sampling, and the pretraining, evaluation and cloning loops, on libtorch through
+//! `tch`. This crate owns everything that touches tensors: the model (`model`), the update's
+//! losses (`losses`) and step (`agent`, `optim`), the planner (`planner`), replay (`replay`,
+//! `trainer`), configurations (`config`), checkpoints, a trained model acting on a rig (`inputs`,
+//! `actor`, `evaluate`), the offline loop (`pretrain`), behaviour cloning (`bc`), the run's
+//! metrics, plots and progress line, and the benchmark against PyTorch eager (`bench`).
 
+pub mod actor;
 pub mod agent;
+pub mod bc;
+pub mod bench;
+pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod device;
+pub mod error;
+pub mod evaluate;
+pub mod inputs;
 pub mod losses;
+pub mod metrics;
 pub mod model;
 pub mod optim;
 pub mod planner;
+pub mod plot;
+pub mod pretrain;
+pub mod progress;
 pub mod replay;
+pub mod trainer;
 
 pub use device::{DeviceChoice, DeviceReport};
+pub use error::LearnError;
+pub use tch::Device;

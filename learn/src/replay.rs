@@ -62,6 +62,25 @@ impl Prioritized {
         self.priorities[i]
     }
 
+    /// Every priority, by transition (for checkpoints).
+    pub fn priorities(&self) -> &[f64] {
+        &self.priorities
+    }
+
+    /// Restores priorities saved by a checkpoint; their number must match the transitions.
+    pub fn set_priorities(&mut self, p: Vec<f64>) -> Result<(), String> {
+        if p.len() != self.priorities.len() {
+            return Err(format!(
+                "{} saved priorities for {} transitions (the data changed?)",
+                p.len(),
+                self.priorities.len()
+            ));
+        }
+        self.max_priority = p.iter().copied().fold(1.0, f64::max);
+        self.priorities = p;
+        Ok(())
+    }
+
     /// Appends an episode's transitions at the current maximum priority (1 while empty).
     pub fn push_episode(
         &mut self,

@@ -144,7 +144,8 @@ pub enum RecordCommand {
         #[command(flatten)]
         rig: RigArgs,
     },
-    /// Run a policy: `scripted[:noise=N]` (a noisy expert for the sim tasks; the default noise
+    /// Run a policy: `checkpoint:RUN_DIR[@STEP]` (a trained model), `scripted[:noise=N]` (a noisy
+    /// expert for the sim tasks; the default noise
     /// gives about 50 % success) or `explore`.
     Policy {
         /// Rig and episodes.

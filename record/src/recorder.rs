@@ -136,6 +136,11 @@ impl Recorder {
         &self.catalog
     }
 
+    /// The catalog, for changes beside recording (tagging what was recorded).
+    pub fn catalog_mut(&mut self) -> &mut Catalog {
+        &mut self.catalog
+    }
+
     /// Calls `f` after every step (a live status line).
     pub fn set_progress(&mut self, f: Progress) {
         self.progress = Some(f);

@@ -18,6 +18,14 @@ pub enum PolicyError {
     /// The policy needs the sim's ground truth, and the rig has none (a real robot).
     #[error("policy {0} plans from the sim's ground truth, so it runs on the sim rig only")]
     NeedsTruth(String),
+    /// A policy could not choose an action (a learned model given inputs it cannot take).
+    #[error("policy {policy}: {why}")]
+    Failed {
+        /// The policy.
+        policy: String,
+        /// What went wrong.
+        why: String,
+    },
     /// A policy description that does not parse.
     #[error("unknown policy {given:?}: {why}")]
     Unknown {
@@ -82,8 +90,10 @@ pub fn parse(desc: &str, spec: TaskSpec) -> Result<Box<dyn Policy>, PolicyError>
         }
         "explore" if args.is_empty() => Ok(Box::new(Explore::new(spec))),
         "checkpoint" => Err(unknown(
-            "learned policies load from checkpoints once `fowm learn` writes them",
+            "learned policies (checkpoint:DIR) are loaded by the fowm binary, not this crate",
         )),
-        _ => Err(unknown("policies are scripted[:noise=N] and explore")),
+        _ => Err(unknown(
+            "policies are scripted[:noise=N], explore and checkpoint:RUN_DIR[@STEP]",
+        )),
     }
 }

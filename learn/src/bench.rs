@@ -1,0 +1,205 @@
+//! `fowm learn bench`: median milliseconds per update (batch and horizon of the configuration,
+//! 256 × 5 at the paper's sizes) and per planning call, for the Rust learner and the project's
+//! PyTorch eager implementation of the same architecture (`learn/python/bench_eager.py`) on the
+//! same weights, batch, libtorch, device and thread count, in one run, with their ratio. Both
+//! time compute only: one cached batch, as the spec's "compute only" measurement.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use tch::{Device, Kind, Tensor};
+
+use crate::agent::Agent;
+use crate::config::TrainConfig;
+use crate::error::LearnError;
+use crate::losses::Batch;
+use crate::planner::Planner;
+
+/// One configuration's timings.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchRow {
+    /// The configuration.
+    pub config: String,
+    /// Cameras, state size, action size.
+    pub shape: String,
+    /// Rust, ms per update (median).
+    pub update_ms: f64,
+    /// PyTorch eager, ms per update (median).
+    pub torch_update_ms: f64,
+    /// Rust, ms per planning call (median).
+    pub plan_ms: f64,
+    /// PyTorch eager, ms per planning call (median).
+    pub torch_plan_ms: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn time(n: usize, device: Device, mut f: impl FnMut()) -> f64 {
+    for _ in 0..3 {
+        f();
+    }
+    let sync = || {
+        if let Device::Cuda(i) = device {
+            tch::Cuda::synchronize(i as i64);
+        }
+    };
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        sync();
+        let t = Instant::now();
+        f();
+        sync();
+        out.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    median(out)
+}
+
+/// The batch shapes of the spec's §7 for `cfg`: `cameras` images, a state of `state`.
+fn batch(cfg: &TrainConfig, cameras: usize, state: i64, action: i64, device: Device) -> Batch {
+    let (b, h, s) = (
+        cfg.optim.batch_size as i64,
+        cfg.optim.horizon,
+        cfg.model.image_size,
+    );
+    let f = (Kind::Float, device);
+    let img = |lead: &[i64]| {
+        let mut shape = lead.to_vec();
+        shape.extend([3, s, s]);
+        (Tensor::rand(shape.as_slice(), f) * 255.0).round()
+    };
+    Batch {
+        images: (0..cameras).map(|_| img(&[b])).collect(),
+        state: Some(Tensor::randn([b, state], f)),
+        next_images: (0..cameras).map(|_| img(&[h, b])).collect(),
+        next_state: Some(Tensor::randn([h, b, state], f)),
+        action: Tensor::rand([h, b, action], f) * 2.0 - 1.0,
+        reward: Tensor::rand([h, b, 1], f),
+        mask: Tensor::ones([h, b, 1], f),
+        done: Tensor::zeros([h, b, 1], f),
+        weights: Tensor::ones([b], f),
+    }
+}
+
+/// Times `config` (a built-in name or file) in Rust and with `python`'s PyTorch.
+pub fn bench_config(
+    config: &str,
+    device: Device,
+    iters: usize,
+    python: &Path,
+) -> Result<BenchRow, LearnError> {
+    let cfg = TrainConfig::resolve(config, &[])?;
+    // The spec's shapes: xArm with one camera, a 4-value state and 4 actions; state-only as
+    // hopper (11 values, 3 actions).
+    let (cams, state, action) = if cfg.model.use_images {
+        (1, 4, 4)
+    } else {
+        (0, 11, 3)
+    };
+    tch::manual_seed(0);
+    let mc = cfg.model_config(cams, Some(state), action);
+    let mut agent = Agent::new(mc, cfg.agent_config(), device)?;
+    let b = batch(&cfg, cams, state, action, device);
+    let dir = tempfile::tempdir().map_err(LearnError::io(Path::new("a temporary directory")))?;
+    let d = dir.path();
+    let save = |vs: &tch::nn::VarStore, name: &str| vs.save(d.join(name));
+    save(&agent.model.vars, "model.safetensors")?;
+    save(&agent.model.pi_vars, "pi.safetensors")?;
+    save(&agent.target.vars, "target.safetensors")?;
+    let plan_image: Vec<Tensor> = b.images.iter().map(|x| x.narrow(0, 0, 1)).collect();
+    let plan_state = b.state.as_ref().map(|x| x.narrow(0, 0, 1));
+    let mut named: Vec<(String, Tensor)> = vec![
+        ("action".into(), b.action.shallow_clone()),
+        ("reward".into(), b.reward.shallow_clone()),
+        ("mask".into(), b.mask.shallow_clone()),
+        ("done".into(), b.done.shallow_clone()),
+        ("weights".into(), b.weights.shallow_clone()),
+        (
+            "state".into(),
+            b.state.as_ref().expect("state").shallow_clone(),
+        ),
+        (
+            "next_state".into(),
+            b.next_state.as_ref().expect("state").shallow_clone(),
+        ),
+    ];
+    for (i, ((x, nx), px)) in b
+        .images
+        .iter()
+        .zip(&b.next_images)
+        .zip(&plan_image)
+        .enumerate()
+    {
+        named.push((format!("image{i}"), x.shallow_clone()));
+        named.push((format!("next_image{i}"), nx.shallow_clone()));
+        named.push((format!("plan_image{i}"), px.shallow_clone()));
+    }
+    if let Some(s) = &plan_state {
+        named.push(("plan_state".into(), s.shallow_clone()));
+    }
+    let cpu: Vec<(String, Tensor)> = named
+        .into_iter()
+        .map(|(n, t)| (n, t.to_device(Device::Cpu).contiguous()))
+        .collect();
+    Tensor::write_safetensors(&cpu, d.join("batch.safetensors"))?;
+    let pc = cfg.planner_config();
+    let l = &cfg.loss;
+    let json = serde_json::json!({
+        "threads": tch::get_num_threads(),
+        "device": match device { Device::Cuda(_) => "cuda", _ => "cpu" },
+        "num_q": cfg.model.num_q, "horizon": cfg.optim.horizon, "cameras": cams,
+        "action_dim": action, "discount": l.discount, "rho": l.rho, "expectile": l.expectile,
+        "awr_beta": l.awr_beta, "consistency_coef": l.consistency_coef,
+        "reward_coef": l.reward_coef, "value_coef": l.value_coef, "iters": iters,
+        "planner": {"horizon": pc.horizon, "iterations": pc.iterations, "samples": pc.samples,
+            "pi_trajectories": pc.pi_trajectories, "elites": pc.elites,
+            "temperature": pc.temperature, "momentum": pc.momentum, "min_std": pc.min_std,
+            "max_std": pc.max_std, "lambda": pc.lambda},
+    });
+    let cj = d.join("config.json");
+    std::fs::write(&cj, json.to_string()).map_err(LearnError::io(&cj))?;
+
+    let update_ms = time(iters + iters % 2, device, || {
+        agent.update(&b);
+    });
+    let z = tch::no_grad(|| agent.model.encode(&plan_image, plan_state.as_ref()));
+    let mut planner = Planner::new(pc);
+    let plan_ms = time(iters, device, || {
+        let p = planner.plan(&agent.model, &z, true, true);
+        let _ = p.action.to_device(Device::Cpu);
+    });
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/bench_eager.py");
+    let out = Command::new(python)
+        .arg(&script)
+        .arg(d)
+        .output()
+        .map_err(LearnError::io(python))?;
+    if !out.status.success() {
+        return Err(LearnError::Options(format!(
+            "{} {} failed: {}",
+            python.display(),
+            script.display(),
+            String::from_utf8_lossy(&out.stderr)
+        )));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| {
+        LearnError::Options(format!(
+            "{}: not JSON ({e}): {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stdout)
+        ))
+    })?;
+    let get = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    Ok(BenchRow {
+        config: config.to_string(),
+        shape: format!("{cams} cam, state {state}, action {action}"),
+        update_ms,
+        torch_update_ms: get("update_ms"),
+        plan_ms,
+        torch_plan_ms: get("plan_ms"),
+    })
+}

@@ -1,0 +1,514 @@
+//! Offline pretraining from a catalog selection: the replay buffer of the subset or query, the
+//! configured number of updates with a live progress line, periodic evaluation on a rig,
+//! metrics (CSV and JSONL) and plots (PNG), and checkpoints (safetensors with the configuration
+//! beside them) recorded in the catalog under the run, which names the subset and its content
+//! hash. `resume` continues a crashed or stopped run from its latest checkpoint with the same
+//! data, weights, optimiser moments, priorities and random draws it would have had.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use tch::{Device, Kind, Tensor};
+
+use fowm_catalog::{Catalog, Run, RunKind};
+use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
+use fowm_record::recorder::Recorder;
+use fowm_record::rig::Rig;
+
+use crate::actor::{Acting, Actor};
+use crate::agent::Agent;
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::config::TrainConfig;
+use crate::error::LearnError;
+use crate::evaluate::{evaluate, EvalOptions, EvalSummary};
+use crate::inputs::Layout;
+use crate::metrics::{Metrics, Row};
+use crate::plot::{Chart, Series};
+use crate::progress::ProgressBar;
+use crate::replay::Prioritized;
+use crate::trainer::Trainer;
+
+/// What to pretrain.
+#[derive(Debug, Clone)]
+pub struct PretrainJob {
+    /// The run's name (catalog and metadata).
+    pub name: String,
+    /// The run directory.
+    pub out: PathBuf,
+    /// The task trained for; every selected episode must be of it.
+    pub task: String,
+    /// The offline data.
+    pub selection: Selection,
+    /// The configuration.
+    pub cfg: TrainConfig,
+    /// Where tensors live.
+    pub device: Device,
+    /// Continue the run in `out` from its latest checkpoint.
+    pub resume: bool,
+    /// How the buffer is loaded (its image size and cameras are set from the configuration).
+    pub buffer: BufferOptions,
+    /// No progress line.
+    pub quiet: bool,
+}
+
+/// Where evaluation runs during training.
+pub struct Evaluation<'a> {
+    /// Records the evaluation episodes.
+    pub recorder: &'a mut Recorder,
+    /// The rig, set up for the task.
+    pub rig: &'a mut dyn Rig,
+    /// Episodes per evaluation.
+    pub episodes: usize,
+}
+
+/// What a pretraining run did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PretrainReport {
+    /// The run.
+    pub run: String,
+    /// Updates done in total.
+    pub steps: u64,
+    /// Updates this invocation did.
+    pub steps_now: u64,
+    /// Updates per second this invocation.
+    pub updates_per_s: f64,
+    /// The latest checkpoint's sidecar.
+    pub checkpoint: PathBuf,
+    /// Every evaluation: (updates, summary).
+    pub evaluations: Vec<(u64, EvalSummary)>,
+    /// The data's content hash.
+    pub subset_hash: String,
+    /// Transitions in the offline buffer.
+    pub transitions: usize,
+    /// Whether a stop request ended it before `offline_steps`.
+    pub stopped: bool,
+}
+
+/// The files of a run directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    /// Its root.
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `root`.
+    pub fn new(root: &Path) -> Self {
+        RunDir {
+            root: root.to_path_buf(),
+        }
+    }
+    /// Checkpoints.
+    pub fn checkpoints(&self) -> PathBuf {
+        self.root.join("checkpoints")
+    }
+    /// Plots.
+    pub fn plots(&self) -> PathBuf {
+        self.root.join("plots")
+    }
+    /// The configuration as run.
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+    /// Metrics files.
+    pub fn metrics(&self) -> Metrics {
+        Metrics::new(&self.root)
+    }
+}
+
+/// Loads the buffer of `selection` for `cfg`'s inputs, checking every episode is of `task`.
+pub fn load_buffer(
+    catalog: &Catalog,
+    selection: &Selection,
+    task: &str,
+    cfg: &TrainConfig,
+    opts: &BufferOptions,
+) -> Result<(ReplayBuffer, fowm_convert::LoadInfo), LearnError> {
+    let resolved = selection.resolve(catalog)?;
+    let other: Vec<String> = resolved
+        .members
+        .iter()
+        .filter(|m| m.meta.task != task)
+        .map(|m| format!("{} ({})", m.id, m.meta.task))
+        .collect();
+    if !other.is_empty() {
+        return Err(LearnError::Options(format!(
+            "{selection} holds episodes of other tasks than {task}: {}",
+            other.join(", ")
+        )));
+    }
+    let opts = BufferOptions {
+        image_size: cfg.model.image_size as usize,
+        cameras: (!cfg.model.use_images).then(Vec::new),
+        ..opts.clone()
+    };
+    Ok(ReplayBuffer::from_selection(catalog, selection, &opts)?)
+}
+
+/// A fresh agent for `layout` under `cfg`, seeded by the configuration.
+pub fn new_agent(cfg: &TrainConfig, layout: &Layout, device: Device) -> Result<Agent, LearnError> {
+    tch::manual_seed(cfg.train.seed as i64);
+    let mc = cfg.model_config(
+        layout.cameras.len(),
+        (layout.state_dim > 0).then_some(layout.state_dim as i64),
+        layout.action_dim as i64,
+    );
+    Ok(Agent::new(mc, cfg.agent_config(), device)?)
+}
+
+/// How the configuration acts.
+pub fn acting_of(cfg: &TrainConfig) -> Acting {
+    if cfg.train.algorithm.plans() {
+        Acting::Plan(cfg.planner_config())
+    } else {
+        Acting::Policy
+    }
+}
+
+/// Saves a checkpoint of `trainer` and records it in the catalog; returns the sidecar path and
+/// the checkpoint's catalog id.
+pub fn save_checkpoint(
+    trainer: &Trainer,
+    run: &str,
+    dir: &RunDir,
+    layout: &Layout,
+    trials: u64,
+    catalog: &mut Catalog,
+) -> Result<(PathBuf, String), LearnError> {
+    let mut tensors = trainer.agent.state();
+    tensors.push((
+        "replay.offline.priorities".into(),
+        Tensor::from_slice(trainer.offline.priorities()),
+    ));
+    if let Some(o) = &trainer.online {
+        tensors.push((
+            "replay.online.priorities".into(),
+            Tensor::from_slice(o.priorities()),
+        ));
+    }
+    let meta = CheckpointMeta {
+        format: checkpoint::FORMAT.into(),
+        run: run.to_string(),
+        step: trainer.agent.step,
+        trials,
+        layout: layout.clone(),
+        config: toml::to_string(&trainer.cfg).expect("config serialises"),
+        tensors: String::new(),
+        content_hash: String::new(),
+        saved_at: fowm_schemas::Timestamp::now().to_string(),
+    };
+    let (path, meta) = checkpoint::save(&dir.checkpoints(), &meta, &tensors)?;
+    let id = format!("{run}@{}", meta.step);
+    let known = catalog.checkpoints(run)?.into_iter().any(|c| c.id == id);
+    if !known {
+        catalog.add_checkpoint(
+            run,
+            meta.step,
+            &path.to_string_lossy(),
+            Some(&meta.content_hash),
+            Some(&id),
+        )?;
+    }
+    Ok((path, id))
+}
+
+/// Restores a trainer from the checkpoint at `path`: weights, moments, step and priorities.
+pub fn restore(trainer: &mut Trainer, path: &Path) -> Result<u64, LearnError> {
+    let l = checkpoint::load(path)?;
+    trainer
+        .agent
+        .load_state(&l.tensors, false)
+        .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+    let prio = |t: &Tensor| Vec::<f64>::try_from(t.to_kind(Kind::Double)).expect("priorities");
+    if let Some(p) = l.tensors.get("replay.offline.priorities") {
+        trainer
+            .offline
+            .set_priorities(prio(p))
+            .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+    }
+    if let (Some(p), Some(o)) = (
+        l.tensors.get("replay.online.priorities"),
+        trainer.online.as_mut(),
+    ) {
+        o.set_priorities(prio(p))
+            .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+    }
+    Ok(l.meta.trials)
+}
+
+/// Redraws the run's plots from its metrics: `losses.png` and `eval_success.png`.
+pub fn write_plots(dir: &RunDir, x_key: &str, x_label: &str) -> Result<(), LearnError> {
+    let m = dir.metrics();
+    let train = m.rows("train")?;
+    let num = |o: &serde_json::Map<String, serde_json::Value>, k: &str| {
+        o.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN)
+    };
+    let series = |rows: &[serde_json::Map<String, serde_json::Value>], x: &str, keys: &[&str]| {
+        keys.iter()
+            .map(|k| Series {
+                name: k.to_string(),
+                points: rows.iter().map(|r| (num(r, x), num(r, k))).collect(),
+            })
+            .collect::<Vec<_>>()
+    };
+    if !train.is_empty() {
+        Chart {
+            title: "training losses".into(),
+            x_label: "updates".into(),
+            y_label: "loss (log)".into(),
+            log_y: true,
+            y_range: None,
+            series: series(
+                &train,
+                "step",
+                &["consistency", "reward", "q_value", "v_value", "pi", "total"],
+            ),
+        }
+        .write_png(&dir.plots().join("losses.png"))?;
+    }
+    let eval = m.rows("eval")?;
+    if !eval.is_empty() {
+        Chart {
+            title: "evaluation success".into(),
+            x_label: x_label.into(),
+            y_label: "success %".into(),
+            log_y: false,
+            y_range: Some((0.0, 100.0)),
+            series: series(&eval, x_key, &["success_rate"]),
+        }
+        .write_png(&dir.plots().join("eval_success.png"))?;
+    }
+    Ok(())
+}
+
+/// Runs (or resumes) a pretraining job.
+pub fn pretrain(
+    job: &PretrainJob,
+    catalog: &mut Catalog,
+    mut eval: Option<Evaluation<'_>>,
+    stop: &AtomicBool,
+) -> Result<PretrainReport, LearnError> {
+    let dir = RunDir::new(&job.out);
+    let existing = checkpoint::list(&dir.checkpoints())?;
+    if !job.resume && (!existing.is_empty() || dir.metrics().jsonl_path().exists()) {
+        return Err(LearnError::Options(format!(
+            "{} already holds a run; pass --resume to continue it, or choose another --out",
+            job.out.display()
+        )));
+    }
+    let (mut buffer, info) =
+        load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let subset_hash = buffer.content_hash.clone().unwrap_or_default();
+    let layout = Layout::of_buffer(
+        &buffer,
+        job.cfg.model.use_images,
+        job.cfg.model.normalize_state,
+    );
+    layout.normalize_states(&mut buffer.states);
+    if !job.quiet {
+        eprintln!(
+            "data: {} ({} episodes, {} transitions, {}{}), hash {}",
+            job.selection,
+            buffer.episodes.len(),
+            buffer.transitions(),
+            if layout.cameras.is_empty() {
+                "state only".to_string()
+            } else {
+                format!(
+                    "cameras {} at {} px",
+                    layout.cameras.join("+"),
+                    layout.image_size
+                )
+            },
+            if info.cache_hit {
+                ", from the cache"
+            } else {
+                ""
+            },
+            subset_hash
+        );
+    }
+    let subset = match &job.selection {
+        Selection::Subset(s) => Some(s.clone()),
+        Selection::Query(_) => None,
+    };
+    let config_text = toml::to_string(&job.cfg).expect("config serialises");
+    match catalog.run(&job.name) {
+        Ok(r) => {
+            if !job.resume {
+                return Err(LearnError::Options(format!(
+                    "the catalog already has a run named {}; choose another name or --resume",
+                    job.name
+                )));
+            }
+            if r.subset_hash.as_deref().is_some_and(|h| h != subset_hash) {
+                return Err(LearnError::Options(format!(
+                    "run {} trained on data with hash {}, but {} now hashes to {subset_hash}: \
+                     resuming would mix data; start a new run",
+                    job.name,
+                    r.subset_hash.unwrap_or_default(),
+                    job.selection
+                )));
+            }
+        }
+        Err(fowm_catalog::CatalogError::NoSuchRun(_)) => {
+            catalog.create_run(&Run {
+                name: job.name.clone(),
+                kind: RunKind::Pretrain,
+                task: Some(job.task.clone()),
+                config: Some(config_text.clone()),
+                offline_subset: subset.clone(),
+                subset_hash: Some(subset_hash.clone()),
+                parent_run: None,
+                created_at: String::new(),
+                notes: match &job.selection {
+                    Selection::Query(q) => Some(format!("offline query: {q}")),
+                    Selection::Subset(_) => None,
+                },
+            })?;
+        }
+        Err(e) => return Err(e.into()),
+    }
+    std::fs::create_dir_all(&dir.root).map_err(LearnError::io(&dir.root))?;
+    std::fs::write(dir.config(), &config_text).map_err(LearnError::io(&dir.config()))?;
+
+    let agent = new_agent(&job.cfg, &layout, job.device)?;
+    let transitions = buffer.transitions();
+    let offline = Prioritized::new(buffer, job.cfg.replay.per_alpha, job.cfg.replay.per_beta);
+    let mut trainer = Trainer::new(agent, offline, job.cfg.clone());
+    let mut last_ckpt = None;
+    if job.resume {
+        if let Some((step, path)) = existing.last() {
+            restore(&mut trainer, path)?;
+            dir.metrics().truncate_after(*step)?;
+            last_ckpt = Some(path.clone());
+            if !job.quiet {
+                eprintln!("resuming {} from {}", job.name, path.display());
+            }
+        }
+    }
+    let total = job.cfg.train.offline_steps;
+    let start = trainer.agent.step;
+    let every = job.cfg.train.eval_every.max(1);
+    let metrics = dir.metrics();
+    let mut bar = ProgressBar::new("pretrain", start, total, job.quiet);
+    let started = Instant::now();
+    let mut evaluations = Vec::new();
+    let mut window: Vec<f64> = Vec::new();
+    let mut stopped = false;
+    let eval_at = |trainer: &Trainer,
+                   ckpt_id: &str,
+                   bar: &ProgressBar,
+                   eval: &mut Option<Evaluation<'_>>|
+     -> Result<Option<EvalSummary>, LearnError> {
+        let Some(ev) = eval.as_mut() else {
+            return Ok(None);
+        };
+        let l = checkpoint::load(&checkpoint::resolve(&format!(
+            "{}@{}",
+            dir.root.display(),
+            trainer.agent.step
+        ))?)?;
+        let agent = crate::actor::agent_of(&l, job.device)?;
+        let mut actor = Actor::new(
+            agent,
+            layout.clone(),
+            acting_of(&job.cfg),
+            true,
+            format!("checkpoint:{ckpt_id}"),
+        );
+        let mut extra = serde_json::Map::new();
+        extra.insert("lambda".into(), job.cfg.planner.lambda.into());
+        let s = evaluate(
+            ev.recorder,
+            ev.rig,
+            &mut actor,
+            &EvalOptions {
+                episodes: ev.episodes,
+                run: Some(job.name.clone()),
+                checkpoint: Some(ckpt_id.to_string()),
+                max_steps: None,
+                seed: 0,
+                extra,
+            },
+            stop,
+        )?;
+        bar.note(&format!(
+            "eval at {} updates: {}/{} successful ({:.0} %), mean return {:.2}",
+            trainer.agent.step, s.successes, s.episodes, s.success_rate, s.mean_return
+        ));
+        metrics.append(&Row {
+            kind: "eval",
+            step: trainer.agent.step,
+            fields: vec![
+                ("trials", 0.into()),
+                ("episodes", s.episodes.into()),
+                ("successes", s.successes.into()),
+                ("success_rate", s.success_rate.into()),
+                ("mean_return", s.mean_return.into()),
+                ("lambda", job.cfg.planner.lambda.into()),
+                ("checkpoint", ckpt_id.into()),
+            ],
+        })?;
+        Ok(Some(s))
+    };
+    while trainer.agent.step < total {
+        if stop.load(Ordering::SeqCst) {
+            stopped = true;
+            break;
+        }
+        let s = trainer.update();
+        let step = trainer.agent.step;
+        window.push(s.total);
+        let log_every = (every / 10).clamp(1, 100);
+        if step % log_every == 0 || step == total {
+            let ups = bar.rate(step);
+            metrics.append(&Row {
+                kind: "train",
+                step,
+                fields: vec![
+                    ("wall_s", started.elapsed().as_secs_f64().into()),
+                    ("updates_per_s", ups.into()),
+                    ("consistency", s.consistency.into()),
+                    ("reward", s.reward.into()),
+                    ("q_value", s.q_value.into()),
+                    ("v_value", s.v_value.into()),
+                    ("pi", s.pi.into()),
+                    ("total", s.total.into()),
+                    ("grad_norm", s.grad_norm.into()),
+                ],
+            })?;
+            let mean = window.iter().sum::<f64>() / window.len().max(1) as f64;
+            window.clear();
+            bar.update(step, &format!("loss {mean:.4}"));
+        }
+        if step % every == 0 || step == total {
+            let (path, id) = save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?;
+            last_ckpt = Some(path);
+            if let Some(s) = eval_at(&trainer, &id, &bar, &mut eval)? {
+                evaluations.push((step, s));
+            }
+            write_plots(&dir, "step", "updates")?;
+        }
+    }
+    bar.finish();
+    let step = trainer.agent.step;
+    if last_ckpt.is_none() || stopped {
+        let (path, _) = save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?;
+        last_ckpt = Some(path);
+    }
+    write_plots(&dir, "step", "updates")?;
+    let secs = started.elapsed().as_secs_f64();
+    Ok(PretrainReport {
+        run: job.name.clone(),
+        steps: step,
+        steps_now: step - start,
+        updates_per_s: (step - start) as f64 / secs.max(1e-9),
+        checkpoint: last_ckpt.expect("a checkpoint was written"),
+        evaluations,
+        subset_hash,
+        transitions,
+        stopped,
+    })
+}

@@ -1,0 +1,129 @@
+//! One learner with its replay: draws each update's batch (all offline while there is no online
+//! data; balanced halves, online first, once there is), runs the agent's update and writes the
+//! new priorities back to the buffer each half came from. Every random choice of update k is
+//! seeded from (seed, k), so a run resumed from a checkpoint draws exactly what the uninterrupted
+//! run would have.
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use tch::Device;
+
+use crate::agent::{Agent, UpdateStats};
+use crate::config::TrainConfig;
+use crate::replay::{concat, window_batch, Prioritized};
+
+/// A learner with its offline and (when finetuning) online replay.
+pub struct Trainer {
+    /// The agent.
+    pub agent: Agent,
+    /// The offline data.
+    pub offline: Prioritized,
+    /// Online data, once finetuning runs.
+    pub online: Option<Prioritized>,
+    /// The configuration.
+    pub cfg: TrainConfig,
+    device: Device,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("step", &self.agent.step)
+            .field("offline", &self.offline.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The seed of update `step` of a run seeded `seed` (splitmix64 of both).
+pub fn step_seed(seed: u64, step: u64) -> u64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(step)
+        .wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Trainer {
+    /// A trainer of `agent` over `offline`.
+    pub fn new(agent: Agent, offline: Prioritized, cfg: TrainConfig) -> Self {
+        let device = agent.model.vars.device();
+        Trainer {
+            agent,
+            offline,
+            online: None,
+            cfg,
+            device,
+        }
+    }
+
+    /// One update.
+    pub fn update(&mut self) -> UpdateStats {
+        let seed = step_seed(self.cfg.train.seed, self.agent.step);
+        let mut rng = StdRng::seed_from_u64(seed);
+        tch::manual_seed((seed >> 1) as i64);
+        let (b, h) = (self.cfg.optim.batch_size, self.cfg.optim.horizon);
+        let augment = self.cfg.replay.augment;
+        let online = self
+            .online
+            .as_ref()
+            .filter(|o| !o.is_empty())
+            .filter(|_| self.cfg.replay.balanced || self.offline.is_empty());
+        let (n_on, n_off) = match online {
+            None => (0, b),
+            Some(_) if self.offline.is_empty() => (b, 0),
+            Some(_) => {
+                let on = ((b as f64) * self.cfg.replay.online_ratio).round() as usize;
+                (on, b - on)
+            }
+        };
+        let mut parts = Vec::new();
+        let mut draws = Vec::new();
+        if let Some(o) = online.filter(|_| n_on > 0) {
+            let d = o.draw(n_on, &mut rng);
+            parts.push(window_batch(
+                &o.buffer,
+                &d,
+                h,
+                augment,
+                self.device,
+                &mut rng,
+            ));
+            draws.push((true, d));
+        }
+        if n_off > 0 {
+            let d = self.offline.draw(n_off, &mut rng);
+            parts.push(window_batch(
+                &self.offline.buffer,
+                &d,
+                h,
+                augment,
+                self.device,
+                &mut rng,
+            ));
+            draws.push((false, d));
+        }
+        let mut it = parts.into_iter();
+        let first = it.next().expect("one part at least");
+        let batch = match it.next() {
+            Some(second) => concat(first, second),
+            None => first,
+        };
+        let stats = self.agent.update(&batch);
+        let mut at = 0;
+        for (is_online, d) in draws {
+            let n = d.indices.len();
+            let p = &stats.priorities[at..at + n];
+            if is_online {
+                if let Some(o) = self.online.as_mut() {
+                    o.update(&d.indices, p);
+                }
+            } else {
+                self.offline.update(&d.indices, p);
+            }
+            at += n;
+        }
+        stats
+    }
+}

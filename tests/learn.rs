@@ -1,0 +1,284 @@
+//! `fowm learn` as a user runs it: pretraining from a catalog query on the sim rig with
+//! evaluation, resuming a killed run to exactly the weights an uninterrupted run reaches,
+//! evaluation episodes recorded and linked in the catalog, behaviour cloning driving the
+//! recorder, and the errors a user meets.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::{fowm, json_of, ok};
+
+/// Records `n` scripted episodes of `task` at 64 px (the cpu configs' size) into `home`.
+fn record(home: &Path, task: &str, policy: &str, n: u64, seed: u64, eval: bool) {
+    let mut c = fowm(home);
+    c.args([
+        "record", "policy", "--task", task, "--policy", policy, "--size", "64",
+    ])
+    .args([
+        "--time-scale",
+        "50",
+        "--episodes",
+        &n.to_string(),
+        "--seed",
+        &seed.to_string(),
+    ]);
+    if eval {
+        c.arg("--eval");
+    }
+    ok(&mut c);
+}
+
+fn tensors(sidecar: &Path) -> Vec<(String, tch::Tensor)> {
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(sidecar).unwrap()).unwrap();
+    let file = sidecar
+        .parent()
+        .unwrap()
+        .join(meta["tensors"].as_str().unwrap());
+    let mut t = tch::Tensor::read_safetensors(file).unwrap();
+    t.sort_by(|a, b| a.0.cmp(&b.0));
+    t
+}
+
+fn pretrain(home: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut c = fowm(home);
+    c.args([
+        "learn",
+        "pretrain",
+        "--query",
+        "task=reach source=bc",
+        "--task",
+        "reach",
+    ])
+    .args(["--config", "cpu-state", "--device", "cpu", "--out"])
+    .arg(out)
+    .args(extra);
+    c
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_weights_of_an_uninterrupted_one() {
+    let home = tempfile::tempdir().unwrap();
+    record(home.path(), "reach", "scripted", 8, 0, false);
+    let steps = [
+        "--set",
+        "train.offline_steps=60",
+        "--set",
+        "optim.batch_size=16",
+    ];
+    let every = ["--set", "train.eval_every=10"];
+
+    // Uninterrupted.
+    let a = home.path().join("runs/a");
+    let r = json_of(&mut pretrain(
+        home.path(),
+        &a,
+        &[&steps[..], &every[..]].concat(),
+    ));
+    assert_eq!(r["steps"], 60);
+    assert!(r["subset_hash"].as_str().unwrap().starts_with("sha256:"));
+
+    // Killed (SIGKILL) once it has written a checkpoint, then resumed.
+    let b = home.path().join("runs/b");
+    let mut child = pretrain(home.path(), &b, &[&steps[..], &every[..]].concat())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while !b.join("checkpoints/step-00000020.json").exists() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no checkpoint"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Without --resume the directory is refused, not overwritten.
+    let out = pretrain(home.path(), &b, &steps).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+    let r = json_of(&mut pretrain(
+        home.path(),
+        &b,
+        &[&steps[..], &every[..], &["--resume"]].concat(),
+    ));
+    assert_eq!(r["steps"], 60);
+    assert!(r["steps_now"].as_u64().unwrap() < 60);
+
+    let ta = tensors(&a.join("checkpoints/step-00000060.json"));
+    let tb = tensors(&b.join("checkpoints/step-00000060.json"));
+    assert_eq!(ta.len(), tb.len());
+    for ((na, xa), (nb, xb)) in ta.iter().zip(&tb) {
+        assert_eq!(na, nb);
+        assert!(xa.equal(xb), "{na} differs after the resume");
+    }
+    // Each step logged once, in order, through to the end.
+    let csv = std::fs::read_to_string(b.join("train.csv")).unwrap();
+    let logged: Vec<u64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(logged, (1..=60).collect::<Vec<_>>());
+    for f in ["plots/losses.png", "config.toml", "metrics.jsonl"] {
+        assert!(b.join(f).exists(), "{f}");
+    }
+
+    // The run and its checkpoints are in the catalog, with the data's hash.
+    let runs = std::process::Command::new("sqlite3")
+        .arg(home.path().join("catalog.sqlite"))
+        .arg(
+            "SELECT name, kind, subset_hash IS NOT NULL FROM runs ORDER BY name; \
+              SELECT count(*) FROM checkpoints WHERE run = 'b';",
+        )
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&runs.stdout);
+    assert!(
+        text.contains("a|pretrain|1") && text.contains("b|pretrain|1"),
+        "{text}"
+    );
+    assert!(text.trim_end().ends_with("\n6"), "{text}");
+
+    // Evaluation on the sim rig: episodes recorded as rl, tagged eval, linked to the checkpoint.
+    let e = json_of(fowm(home.path()).args([
+        "learn",
+        "eval",
+        "--run",
+        "a",
+        "--episodes",
+        "3",
+        "--device",
+        "cpu",
+        "--size",
+        "64",
+        "--lambda",
+        "3",
+    ]));
+    assert_eq!(e["episodes"], 3);
+    let q = json_of(fowm(home.path()).args(["catalog", "query", "run=a tag=eval source=rl"]));
+    let eps = q.as_array().unwrap();
+    assert_eq!(eps.len(), 3, "{q}");
+    let id = eps[0]["id"].as_str().unwrap();
+    let shown = json_of(fowm(home.path()).args(["catalog", "show", id]));
+    let meta = &shown["meta"];
+    assert_eq!(meta["checkpoint"], "a@60");
+    assert_eq!(meta["extra"]["lambda"], 3.0);
+    assert_eq!(meta["extra"]["eval"], true);
+    assert!(
+        meta["policy"].as_str().unwrap().contains("lambda=3"),
+        "{meta}"
+    );
+}
+
+#[test]
+fn mistakes_are_refused_with_the_thing_at_fault_named() {
+    let home = tempfile::tempdir().unwrap();
+    record(home.path(), "reach", "scripted", 2, 0, false);
+    record(home.path(), "pick", "scripted", 1, 0, false);
+    let run = |args: &[&str]| {
+        let out = fowm(home.path()).args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let e = run(&[
+        "learn",
+        "pretrain",
+        "--query",
+        "status=complete",
+        "--task",
+        "reach",
+        "--config",
+        "cpu-state",
+        "--out",
+        "/tmp/x",
+    ]);
+    assert!(e.contains("other tasks") && e.contains("(pick)"), "{e}");
+    let e = run(&[
+        "learn",
+        "pretrain",
+        "--query",
+        "task=reach",
+        "--task",
+        "reach",
+        "--config",
+        "cpu-state",
+        "--set",
+        "planner.lamda=2",
+        "--out",
+        "/tmp/x",
+    ]);
+    assert!(e.contains("planner.lamda"), "{e}");
+    let e = run(&["learn", "eval", "--run", "nope"]);
+    assert!(e.contains("nope"), "{e}");
+    let e = run(&[
+        "learn", "pretrain", "--subset", "missing", "--task", "reach", "--out", "/tmp/x",
+    ]);
+    assert!(e.contains("missing"), "{e}");
+}
+
+#[test]
+fn the_bench_times_rust_against_the_pytorch_eager_implementation() {
+    let home = tempfile::tempdir().unwrap();
+    let rows = json_of(fowm(home.path()).args([
+        "learn",
+        "bench",
+        "--config",
+        "cpu-state",
+        "--config",
+        "cpu",
+        "--iters",
+        "2",
+        "--device",
+        "cpu",
+    ]));
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        for k in ["update_ms", "torch_update_ms", "plan_ms", "torch_plan_ms"] {
+            let v = r[k].as_f64().unwrap_or(f64::NAN);
+            assert!(v.is_finite() && v > 0.0, "{k} = {v} in {r}");
+        }
+    }
+}
+
+#[test]
+fn a_cloned_policy_drives_the_recorder() {
+    let home = tempfile::tempdir().unwrap();
+    record(home.path(), "reach", "scripted", 3, 0, false);
+    let out = home.path().join("runs/bc");
+    let r = json_of(
+        fowm(home.path())
+            .args(["learn", "bc", "--query", "task=reach", "--task", "reach"])
+            .args([
+                "--config", "cpu", "--device", "cpu", "--steps", "20", "--out",
+            ])
+            .arg(&out),
+    );
+    assert_eq!(r["steps"], 20);
+    assert!(r["mse"].as_f64().unwrap().is_finite());
+    let policy = format!("checkpoint:{}", out.display());
+    let rec = json_of(fowm(home.path()).args([
+        "record",
+        "policy",
+        "--task",
+        "reach",
+        "--policy",
+        &policy,
+        "--size",
+        "64",
+        "--time-scale",
+        "20",
+        "--episodes",
+        "1",
+        "--source",
+        "bc",
+    ]));
+    let meta = &rec[0]["meta"];
+    assert_eq!(meta["policy"], "checkpoint:bc@20:pi", "{meta}");
+    assert_eq!(meta["status"], "complete");
+    assert!(meta["length"].as_u64().unwrap() > 0);
+}
