@@ -7,7 +7,9 @@ use std::process::Command;
 
 use tch::{Device, Kind, Tensor};
 
-use fowm_learn::losses::{model_losses, policy_loss, Batch, LossConfig};
+use fowm_learn::losses::{
+    model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective, ValueTarget,
+};
 use fowm_learn::model::{ModelConfig, Target, Told};
 use fowm_learn::planner::{trajectory_value, PlannerConfig};
 
@@ -197,6 +199,29 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
             1e-3,
         );
     }
+    // TD-MPC's value target and policy loss (the baseline, and the no-in-sample ablation).
+    let td = LossConfig {
+        value_target: ValueTarget::PolicyQ,
+        policy_objective: PolicyObjective::MaxQ,
+        ..lc
+    };
+    let l2 = tch::no_grad(|| model_losses(&model, &target, &batch, &td, &v_pairs));
+    for (name, ours) in [
+        ("tdmpc:q_value", &l2.q_value),
+        ("tdmpc:total", &l2.total),
+        ("tdmpc:priorities", &l2.priorities),
+    ] {
+        close(name, ours, &theirs[name], 1e-4);
+    }
+    assert_eq!(l2.v_value.abs().sum(Kind::Float).double_value(&[]), 0.0);
+    let p2 = tch::no_grad(|| policy_loss_max_q(&model, &l.latents, &td, &pi_pairs));
+    close(
+        "tdmpc:policy",
+        &p2.reshape([1]),
+        &theirs["tdmpc:policy"],
+        1e-5,
+    );
+
     // The planner's trajectory scores, with and without the uncertainty penalty.
     let z0 = tch::no_grad(|| model.encode(&[plan_image.shallow_clone()], Some(&plan_state)));
     for lambda in [0.0, 1.0, 20.0] {

@@ -188,8 +188,38 @@ with torch.no_grad():
             term = term - lam * q.std(0)
         G[f"plan:{lam}"] = g + gamma ** seqs.shape[0] * term
 
-out = {"consistency": cons, "reward": rl, "q_value": qv, "v_value": vv, "total": total,
-       "objective": objective.reshape(1), "priorities": prio.squeeze(-1).clamp(max=1e4), "policy": pl.reshape(1)}
+# TD-MPC's variant (the baseline and the no-in-sample ablation): Q regresses towards
+# r + γ·min of two target Qs at (z′, π(z′)) with z′ the online encoding; no V term; the policy
+# loss is −Σ_t ρ^t mean min(Q_i, Q_j)(z_t, π(z_t)) through the online Qs.
+with torch.no_grad():
+    zo = encode(W, nxt, next_state)
+    z = encode(W, obs, state)
+    qv2 = prio2 = cons2 = rl2 = 0
+    for t in range(H):
+        a = action[t]
+        wt = rho ** t * m[t]
+        i, j = cfg["v_pairs"][t]
+        tq = qs(T, zo[t], pi(zo[t]))
+        y2 = rew[t] + gamma * mask[t] * torch.min(tq[i], tq[j])
+        q_all = torch.stack(qs(W, z, a))
+        r_hat = reward(z, a)
+        z = dynamics(z, a)
+        cons2 = cons2 + wt * ((z - z_target[t]) ** 2).mean(-1, keepdim=True)
+        rl2 = rl2 + wt * (r_hat - rew[t]) ** 2
+        qv2 = qv2 + wt * ((q_all - y2) ** 2).sum(0)
+        prio2 = prio2 + wt * (q_all - y2).abs().sum(0)
+    total2 = cfg["consistency_coef"] * cons2 + cfg["reward_coef"] * rl2 + cfg["value_coef"] * qv2
+    pl2 = 0
+    for t in range(H):
+        zt = lat[t]
+        i, j = cfg["pi_pairs"][t]
+        q = qs(W, zt, pi(zt))
+        pl2 = pl2 - torch.min(q[i], q[j]).mean() * rho ** t
+
+out = {"tdmpc:q_value": qv2, "tdmpc:total": total2, "tdmpc:priorities": prio2.squeeze(-1).clamp(max=1e4),
+       "tdmpc:policy": pl2.reshape(1)}
+out.update({"consistency": cons, "reward": rl, "q_value": qv, "v_value": vv, "total": total,
+       "objective": objective.reshape(1), "priorities": prio.squeeze(-1).clamp(max=1e4), "policy": pl.reshape(1)})
 out.update(G)
 for name in cfg["grads"]:
     src = P if name.startswith("pi.") else W
