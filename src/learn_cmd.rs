@@ -110,16 +110,23 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             episodes,
             variant,
             lambda,
+            act,
             device: dev,
             rig_args: ra,
         } => {
+            let plan = match act.as_deref() {
+                None => None,
+                Some("plan") => Some(true),
+                Some("policy" | "pi") => Some(false),
+                Some(other) => bail!("--act {other}: expected plan or policy"),
+            };
             let home = cli.home();
             let catalog = Catalog::open(&home).with_context(|| {
                 format!("opening the catalog at {}", home.catalog_path().display())
             })?;
             let path = checkpoint_path(&catalog, run, *step)?;
             let device = device(dev)?;
-            let mut actor = Actor::from_checkpoint(&path, device, *lambda, true)?;
+            let mut actor = Actor::from_checkpoint_acting(&path, device, *lambda, plan, true)?;
             let l = checkpoint::load(&path)?;
             let run_name = l.meta.run.clone();
             let task = catalog

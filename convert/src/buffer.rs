@@ -102,8 +102,9 @@ pub struct ReplayBuffer {
     /// True on each episode's last transition.
     #[serde(skip)]
     pub dones: Vec<bool>,
-    /// 1 unless the transition ends in a true terminal state; the xArm tasks end on a time limit
-    /// or on success, neither a terminal, so this is always 1 (as in the reference).
+    /// 0 where the transition ends in a terminal state, else 1. An episode that ended on the
+    /// detector's success ends in one (the task is done and nothing follows); one that hit its
+    /// time limit does not (it bootstraps, as the reference's xArm episodes always do).
     #[serde(skip)]
     pub masks: Vec<f32>,
     /// Episode boundaries.
@@ -272,7 +273,17 @@ impl ReplayBuffer {
             .extend_from_slice(&ep.actions[..steps * ep.action_dim]);
         self.rewards.extend_from_slice(&ep.rewards[..steps]);
         self.dones.extend((0..steps).map(|k| k + 1 == steps));
-        self.masks.extend(std::iter::repeat_n(1.0, steps));
+        // A success that ended the episode is terminal: the task is done and no observation
+        // follows it, so its value must not be bootstrapped from an unseen state. (The reference
+        // runs xArm episodes to their time limit, so it never has such a transition.)
+        let all = ep.steps();
+        self.masks.extend((0..steps).map(|k| {
+            if k + 1 == all && ep.successes[k] {
+                0.0
+            } else {
+                1.0
+            }
+        }));
         self.stats = None;
         Ok(steps < ep.steps())
     }
@@ -510,7 +521,7 @@ fn hwc_to_chw(src: &[u8], size: usize, out: &mut Vec<u8>) {
 }
 
 /// Bumped whenever the cache file layout or what goes into a buffer changes.
-const CACHE_FORMAT: &str = "fowm-buffer-v1";
+const CACHE_FORMAT: &str = "fowm-buffer-v2";
 const MAGIC: &[u8; 8] = b"FOWMBUF1";
 
 /// Where the buffer of some data, in some layout, is cached (if caching is on).

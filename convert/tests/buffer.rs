@@ -60,7 +60,10 @@ fn a_subset_buffer_holds_its_transitions_and_only_its_statistics() {
                 k + 1 == s.steps(),
                 "done on each episode's last transition only"
             );
-            assert_eq!(b.masks[i], 1.0);
+            // An episode the detector ended with a success ends in a terminal state (the
+            // task is done; no data follows it); every other transition bootstraps.
+            let terminal = k + 1 == s.steps() && s.successes[k];
+            assert_eq!(b.masks[i], if terminal { 0.0 } else { 1.0 });
         }
         for o in 0..=s.steps() {
             assert_eq!(b.state(span.obs_start + o), s.state(o));

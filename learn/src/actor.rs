@@ -69,13 +69,26 @@ impl Actor {
         lambda: Option<f64>,
         eval: bool,
     ) -> Result<Self, CheckpointError> {
+        Actor::from_checkpoint_acting(path, device, lambda, None, eval)
+    }
+
+    /// As [`Actor::from_checkpoint`], with `plan` (when given) choosing between planning and the
+    /// policy's mean action instead of the checkpoint's algorithm.
+    pub fn from_checkpoint_acting(
+        path: &std::path::Path,
+        device: Device,
+        lambda: Option<f64>,
+        plan: Option<bool>,
+        eval: bool,
+    ) -> Result<Self, CheckpointError> {
         let l = checkpoint::load(path)?;
         let agent = agent_of(&l, device)?;
         let mut planner = l.config.planner_config();
         if let Some(x) = lambda {
             planner.lambda = x;
         }
-        let acting = if l.config.train.algorithm.plans() && !is_bc(&l) {
+        let plans = plan.unwrap_or(l.config.train.algorithm.plans() && !is_bc(&l));
+        let acting = if plans {
             Acting::Plan(planner)
         } else {
             Acting::Policy

@@ -116,6 +116,10 @@ pub enum LearnCommand {
         /// The planner's uncertainty coefficient λ (default: the run's).
         #[arg(long)]
         lambda: Option<f64>,
+        /// Act by planning (`plan`) or with the policy's mean action (`policy`); default: as the
+        /// run's algorithm does (IQL and cloned policies act with π).
+        #[arg(long)]
+        act: Option<String>,
         /// cpu, cuda or auto.
         #[arg(long, default_value = "auto")]
         device: String,

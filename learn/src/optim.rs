@@ -65,12 +65,14 @@ impl Adam {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.g_mul_scalar_(self.beta1);
-                let _ = m.g_add_(&(&g * (1.0 - self.beta1)));
+                // In place, as torch's single-tensor Adam: few temporaries, few kernels.
+                let _ = m.lerp_(&g, 1.0 - self.beta1);
                 let _ = v.g_mul_scalar_(self.beta2);
-                let _ = v.g_add_(&(&g * &g * (1.0 - self.beta2)));
-                let denom = v.sqrt() / bc2.sqrt() + self.eps;
-                let _ = p.g_sub_(&(&*m / denom * (self.lr / bc1)));
+                let _ = v.addcmul_(&g, &(&g * (1.0 - self.beta2)));
+                let mut denom = v.sqrt();
+                let _ = denom.g_div_scalar_(bc2.sqrt());
+                let _ = denom.g_add_scalar_(self.eps);
+                let _ = p.addcdiv_(&(&*m * (-self.lr / bc1)), &denom);
             }
         });
     }
