@@ -10,7 +10,7 @@ use anyhow::{bail, Context};
 use fowm_catalog::Catalog;
 use fowm_convert::{BufferOptions, Selection};
 use fowm_learn::actor::Actor;
-use fowm_learn::cli::{ActRigArgs, DataArgs, LearnArgs, LearnCommand};
+use fowm_learn::cli::{ActRigArgs, DataArgs, LearnArgs, LearnCommand, RunArgs};
 use fowm_learn::config::TrainConfig;
 use fowm_learn::evaluate::{evaluate, EvalOptions};
 use fowm_learn::pretrain::{pretrain, Evaluation, PretrainJob};
@@ -25,34 +25,15 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         LearnCommand::Devices => devices(cli),
         LearnCommand::Pretrain {
-            data,
-            task,
-            train,
-            out,
-            name,
+            run: ra,
             eval_rig,
             eval_episodes,
             variant,
             rig,
             resume,
         } => {
-            let cfg = TrainConfig::resolve(&train.config, &train.set)?;
-            let device = device(&train.device)?;
-            let home = cli.home();
-            let mut catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
-            let job = PretrainJob {
-                name: run_name(name, out)?,
-                out: out.clone(),
-                task: task.clone(),
-                selection: selection(data),
-                cfg: cfg.clone(),
-                device,
-                resume: *resume,
-                buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
-                quiet: cli.json,
-            };
+            let (job, mut catalog) = job(cli, ra, *resume)?;
+            let (cfg, task, home) = (&job.cfg, &ra.task, cli.home());
             let stop = stop_flag()?;
             let mut eval_parts = match eval_rig {
                 Some(r) => {
@@ -71,7 +52,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             if !cli.json {
                 eprintln!(
                     "pretraining {} on {} ({} updates, {} config, {:?})",
-                    job.name, job.selection, cfg.train.offline_steps, train.config, device
+                    job.name, job.selection, cfg.train.offline_steps, ra.train.config, job.device
                 );
             }
             let report = pretrain(&job, &mut catalog, eval, &stop)
@@ -99,7 +80,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                         s.success_rate, s.successes, s.episodes
                     );
                 }
-                println!("metrics and plots in {}", out.display());
+                println!("metrics and plots in {}", ra.out.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -173,34 +154,12 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        LearnCommand::Bc {
-            data,
-            task,
-            train,
-            out,
-            name,
-            steps,
-        } => {
-            let cfg = TrainConfig::resolve(&train.config, &train.set)?;
-            let home = cli.home();
-            let mut catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
-            let job = PretrainJob {
-                name: run_name(name, out)?,
-                out: out.clone(),
-                task: task.clone(),
-                selection: selection(data),
-                cfg: cfg.clone(),
-                device: device(&train.device)?,
-                resume: false,
-                buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
-                quiet: cli.json,
-            };
+        LearnCommand::Bc { run: ra, steps } => {
+            let (job, mut catalog) = job(cli, ra, false)?;
             let stop = stop_flag()?;
             let r = fowm_learn::bc::clone_policy(
                 &job,
-                steps.unwrap_or(cfg.train.offline_steps),
+                steps.unwrap_or(job.cfg.train.offline_steps),
                 &mut catalog,
                 &stop,
             )
@@ -215,7 +174,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     r.transitions,
                     r.steps,
                     r.mse,
-                    out.display()
+                    ra.out.display()
                 );
             }
             Ok(ExitCode::SUCCESS)
@@ -229,7 +188,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let device = device(dev)?;
             let python = match python {
                 Some(p) => p.clone(),
-                None => torch_python()?,
+                None => fowm_learn::bench::torch_python()?,
             };
             let configs = if configs.is_empty() {
                 vec!["xarm-sim".to_string(), "state".to_string()]
@@ -283,6 +242,26 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// The training job `a` describes, and the catalog it runs against.
+fn job(cli: &Cli, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob, Catalog)> {
+    let cfg = TrainConfig::resolve(&a.train.config, &a.train.set)?;
+    let home = cli.home();
+    let catalog = Catalog::open(&home)
+        .with_context(|| format!("opening the catalog at {}", home.catalog_path().display()))?;
+    let job = PretrainJob {
+        name: run_name(&a.name, &a.out)?,
+        out: a.out.clone(),
+        task: a.task.clone(),
+        selection: selection(&a.data),
+        cfg,
+        device: device(&a.train.device)?,
+        resume,
+        buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
+        quiet: cli.json,
+    };
+    Ok((job, catalog))
 }
 
 fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
@@ -412,23 +391,4 @@ pub(crate) fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 
 fn tch_threads() -> i32 {
     DeviceReport::probe().cpu_threads
-}
-
-/// The Python of the torch venv scripts/setup links as `.torch` (torch 2.13, the libtorch we
-/// link), or FOWM_TORCH_PYTHON.
-fn torch_python() -> anyhow::Result<PathBuf> {
-    if let Some(p) = std::env::var_os("FOWM_TORCH_PYTHON") {
-        return Ok(PathBuf::from(p));
-    }
-    let link = Path::new(env!("CARGO_MANIFEST_DIR")).join(".torch");
-    let site = std::fs::canonicalize(&link)
-        .with_context(|| format!("{}: run scripts/setup, or pass --python", link.display()))?;
-    let p = site.join("../../../../bin/python");
-    if !p.exists() {
-        bail!(
-            "{} not found: run scripts/setup, or pass --python",
-            p.display()
-        );
-    }
-    Ok(p)
 }

@@ -4,7 +4,7 @@
 //! same weights, batch, libtorch, device and thread count, in one run, with their ratio. Both
 //! time compute only: one cached batch, as the spec's "compute only" measurement.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
@@ -31,6 +31,27 @@ pub struct BenchRow {
     pub plan_ms: f64,
     /// PyTorch eager, ms per planning call (median).
     pub torch_plan_ms: f64,
+}
+
+/// The Python with torch 2.13 (the libtorch we link): `FOWM_TORCH_PYTHON`, else the venv that
+/// scripts/setup links as the checkout's `.torch`.
+pub fn torch_python() -> Result<PathBuf, LearnError> {
+    if let Some(p) = std::env::var_os("FOWM_TORCH_PYTHON") {
+        return Ok(PathBuf::from(p));
+    }
+    let link = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.torch");
+    let missing = |why: String| {
+        LearnError::Options(format!(
+            "{why}: run scripts/setup, or set FOWM_TORCH_PYTHON"
+        ))
+    };
+    let site =
+        std::fs::canonicalize(&link).map_err(|e| missing(format!("{}: {e}", link.display())))?;
+    let p = site.join("../../../../bin/python");
+    if !p.exists() {
+        return Err(missing(format!("{} not found", p.display())));
+    }
+    Ok(p)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

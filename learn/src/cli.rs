@@ -39,6 +39,26 @@ pub struct TrainArgs {
     pub device: String,
 }
 
+/// What a training run learns from and where it writes.
+#[derive(Debug, Args, Clone)]
+pub struct RunArgs {
+    /// The offline data.
+    #[command(flatten)]
+    pub data: DataArgs,
+    /// The task (every selected episode must be of it).
+    #[arg(long)]
+    pub task: String,
+    /// Configuration and device.
+    #[command(flatten)]
+    pub train: TrainArgs,
+    /// The run directory (metrics, plots, checkpoints, config).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The run's name in the catalog (default: the directory's name).
+    #[arg(long)]
+    pub name: Option<String>,
+}
+
 /// A rig to act on.
 #[derive(Debug, Args, Clone)]
 pub struct ActRigArgs {
@@ -64,21 +84,9 @@ pub enum LearnCommand {
     Devices,
     /// Offline pretraining from a subset or query, with periodic evaluation on a rig.
     Pretrain {
-        /// The offline data.
+        /// Data, task, configuration, run directory.
         #[command(flatten)]
-        data: DataArgs,
-        /// The task (every selected episode must be of it).
-        #[arg(long)]
-        task: String,
-        /// Configuration and device.
-        #[command(flatten)]
-        train: TrainArgs,
-        /// The run directory (metrics, plots, checkpoints, config).
-        #[arg(long)]
-        out: PathBuf,
-        /// The run's name in the catalog (default: the directory's name).
-        #[arg(long)]
-        name: Option<String>,
+        run: RunArgs,
         /// Evaluate on this rig every train.eval_every updates: sim or xarm://HOST.
         #[arg(long)]
         eval_rig: Option<String>,
@@ -130,21 +138,10 @@ pub enum LearnCommand {
     /// A behaviour-cloning policy from a subset or query (for `fowm record policy --policy
     /// checkpoint:DIR`).
     Bc {
-        /// The data to imitate.
+        /// The data to imitate, task, configuration (its model sizes and optimiser), run
+        /// directory.
         #[command(flatten)]
-        data: DataArgs,
-        /// The task.
-        #[arg(long)]
-        task: String,
-        /// Configuration (its model sizes and optimiser) and device.
-        #[command(flatten)]
-        train: TrainArgs,
-        /// The run directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// The run's name in the catalog (default: the directory's name).
-        #[arg(long)]
-        name: Option<String>,
+        run: RunArgs,
         /// Updates (default: the config's train.offline_steps).
         #[arg(long)]
         steps: Option<u64>,

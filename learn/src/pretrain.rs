@@ -405,12 +405,17 @@ pub fn pretrain(
         let Some(ev) = eval.as_mut() else {
             return Ok(None);
         };
-        let l = checkpoint::load(&checkpoint::resolve(&format!(
-            "{}@{}",
-            dir.root.display(),
-            trainer.agent.step
-        ))?)?;
-        let agent = crate::actor::agent_of(&l, job.device)?;
+        // The acting copy comes from the weights in memory (the checkpoint just written holds
+        // the same), so training and evaluation never share a model.
+        let mut agent = Agent::new(
+            trainer.agent.model.cfg.clone(),
+            job.cfg.agent_config(),
+            job.device,
+        )?;
+        let weights = trainer.agent.state().into_iter().collect();
+        agent
+            .load_state(&weights, true)
+            .map_err(|e| LearnError::Options(format!("copying the model to evaluate: {e}")))?;
         let mut actor = Actor::new(
             agent,
             layout.clone(),

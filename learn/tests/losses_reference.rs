@@ -2,7 +2,7 @@
 //! independent PyTorch eager computation written from the spec
 //! (tests/python/reference_losses.py), on the same weights and batch.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use tch::{Device, Kind, Tensor};
@@ -12,20 +12,6 @@ use fowm_learn::losses::{
 };
 use fowm_learn::model::{ModelConfig, Target, Told};
 use fowm_learn::planner::{trajectory_value, PlannerConfig};
-
-/// Python with torch 2.13.0 (the libtorch we link): FOWM_TORCH_PYTHON, else the venv behind the
-/// checkout's `.torch` link.
-fn torch_python() -> PathBuf {
-    if let Some(p) = std::env::var_os("FOWM_TORCH_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let torch = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.torch");
-    let site = std::fs::canonicalize(&torch)
-        .unwrap_or_else(|e| panic!("{}: {e}; run scripts/setup", torch.display()));
-    let p = site.join("../../../../bin/python");
-    assert!(p.exists(), "{} not found: run scripts/setup", p.display());
-    p
-}
 
 fn perturb(vars: &tch::nn::VarStore, scale: f64) {
     tch::no_grad(|| {
@@ -153,7 +139,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
     // Theirs.
     let out = dir.path().join("out.safetensors");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/reference_losses.py");
-    let o = Command::new(torch_python())
+    let o = Command::new(fowm_learn::bench::torch_python().expect("the torch venv"))
         .arg(script)
         .arg(dir.path())
         .arg(&out)

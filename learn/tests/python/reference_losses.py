@@ -7,28 +7,16 @@ IN_DIR holds model.safetensors, pi.safetensors, target.safetensors, batch.safete
 config.json (H, cameras, state, constants, the Q pairs).
 """
 import json
+import os
 import struct
 import sys
+from functools import partial
 
 import torch
-import torch.nn.functional as F
 
-DTYPES = {"F32": torch.float32, "F64": torch.float64, "I64": torch.int64}
-
-
-def load(path):
-    raw = open(path, "rb").read()
-    n = struct.unpack("<Q", raw[:8])[0]
-    header = json.loads(raw[8:8 + n])
-    data = raw[8 + n:]
-    out = {}
-    for k, v in header.items():
-        if k == "__metadata__":
-            continue
-        a, b = v["data_offsets"]
-        t = torch.frombuffer(bytearray(data[a:b]), dtype=DTYPES[v["dtype"]]).reshape(v["shape"])
-        out[k] = t.clone()
-    return out
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "../../python"))
+import fowm_torch as M  # noqa: E402
+from fowm_torch import encode, load  # noqa: E402
 
 
 def save(path, tensors):
@@ -53,61 +41,12 @@ T = load(f"{d}/target.safetensors")
 B = load(f"{d}/batch.safetensors")
 
 
-def lin(w, x, p):
-    return x @ w[p + ".weight"].T + w[p + ".bias"]
-
-
-def ln(w, x, p):
-    return F.layer_norm(x, (x.shape[-1],), w[p + ".weight"], w[p + ".bias"])
-
-
-def mlp(w, x, p):
-    x = F.mish(ln(w, lin(w, x, p + ".0"), p + ".ln0"))
-    x = F.mish(ln(w, lin(w, x, p + ".1"), p + ".ln1"))
-    return lin(w, x, p + ".2")
-
-
-def qnet(w, x, p):
-    x = torch.tanh(ln(w, lin(w, x, p + ".0"), p + ".ln0"))
-    x = F.elu(lin(w, x, p + ".1"))
-    return lin(w, x, p + ".2")
-
-
-def encode(w, images, state):
-    parts = []
-    for i, x in enumerate(images):
-        lead = x.shape[:-3]
-        x = x.reshape(-1, *x.shape[-3:]) / 255.0
-        p = f"encoder.image{i}"
-        for c in ["c0", "c1", "c2", "c3"]:
-            x = F.relu(F.conv2d(x, w[f"{p}.{c}.weight"], w[f"{p}.{c}.bias"], stride=2))
-        x = torch.sigmoid(ln(w, lin(w, x.flatten(1), p + ".out"), p + ".ln"))
-        parts.append(x.reshape(*lead, -1))
-    if state is not None:
-        x = F.elu(lin(w, state, "encoder.state.0"))
-        parts.append(torch.sigmoid(ln(w, lin(w, x, "encoder.state.1"), "encoder.state.ln")))
-    return torch.stack(parts).mean(0)
-
-
-def dynamics(z, a):
-    x = mlp(W, torch.cat([z, a], -1), "dynamics")
-    return torch.sigmoid(ln(W, x, "dynamics.ln_out"))
-
-
-def reward(z, a):
-    return mlp(W, torch.cat([z, a], -1), "reward")
+dynamics, reward, v = partial(M.dynamics, W), partial(M.reward, W), partial(M.v, W)
+pi = partial(M.pi, P)
 
 
 def qs(w, z, a):
-    return [qnet(w, torch.cat([z, a], -1), f"qs.q{k}") for k in range(cfg["num_q"])]
-
-
-def v(z):
-    return qnet(W, z, "v")
-
-
-def pi(z):
-    return torch.tanh(mlp(P, z, "pi"))
+    return M.qs(w, z, a, cfg["num_q"])
 
 
 H, cams = cfg["horizon"], cfg["cameras"]
