@@ -200,7 +200,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 if !cli.json {
                     eprintln!("timing {c} on {device:?} ({} threads)...", tch_threads());
                 }
-                rows.push(fowm_learn::bench::bench_config(
+                rows.extend(fowm_learn::bench::bench_config(
                     c,
                     device,
                     (*iters).max(1),
@@ -211,8 +211,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
                 println!(
-                    "{:<10} {:<26} {:>10} {:>10} {:>7}   {:>10} {:>10} {:>7}",
+                    "{:<10} {:<9} {:<26} {:>10} {:>10} {:>7}   {:>10} {:>10} {:>7}",
                     "config",
+                    "variant",
                     "inputs",
                     "update ms",
                     "torch ms",
@@ -223,8 +224,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 );
                 for r in &rows {
                     println!(
-                        "{:<10} {:<26} {:>10.2} {:>10.2} {:>6.2}x   {:>10.2} {:>10.2} {:>6.2}x",
+                        "{:<10} {:<9} {:<26} {:>10.2} {:>10.2} {:>6.2}x   {:>10.2} {:>10.2} {:>6.2}x",
                         r.config,
+                        r.variant,
                         r.shape,
                         r.update_ms,
                         r.torch_update_ms,
@@ -236,6 +238,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 }
                 println!(
                     "medians of {iters} calls after 3 warm-up calls; ratio = Rust / PyTorch eager \
+                     (the reference's member-by-member order); fused = model.fused_q \
                      (targets: update <= 0.8x, plan <= 0.5x)"
                 );
             }

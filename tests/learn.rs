@@ -263,7 +263,13 @@ fn the_bench_times_rust_against_the_pytorch_eager_implementation() {
         "cpu",
     ]));
     let rows = rows.as_array().unwrap();
-    assert_eq!(rows.len(), 2);
+    // Each config twice: the faithful ensemble and the fused one.
+    assert_eq!(rows.len(), 4);
+    let variants: Vec<&str> = rows
+        .iter()
+        .map(|r| r["variant"].as_str().unwrap())
+        .collect();
+    assert_eq!(variants, ["faithful", "fused", "faithful", "fused"]);
     for r in rows {
         for k in ["update_ms", "torch_update_ms", "plan_ms", "torch_plan_ms"] {
             let v = r[k].as_f64().unwrap_or(f64::NAN);

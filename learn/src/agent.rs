@@ -12,7 +12,7 @@ use tch::{Device, Kind, Tensor};
 use crate::losses::{
     model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective,
 };
-use crate::model::{ModelConfig, Target, Told};
+use crate::model::{fuse_q_variables, ModelConfig, Target, Told};
 use crate::optim::Adam;
 use crate::planner::random_pair;
 
@@ -114,6 +114,25 @@ fn named(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
     let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
     v.sort_by(|a, b| a.0.cmp(&b.0));
     v
+}
+
+/// An [`Agent::state`] of a separate-member agent in the layout of a `model.fused_q` one (its
+/// Qs, target Qs and their Adam moments stacked), to load the same weights into either.
+pub fn fuse_state(state: &HashMap<String, Tensor>) -> HashMap<String, Tensor> {
+    [
+        "model.qs",
+        "target.qs",
+        "adam.model.m.qs",
+        "adam.model.v.qs",
+    ]
+    .iter()
+    .fold(
+        state
+            .iter()
+            .map(|(n, t)| (n.clone(), t.shallow_clone()))
+            .collect(),
+        |m, prefix| fuse_q_variables(&m, prefix),
+    )
 }
 
 impl Agent {
@@ -264,6 +283,7 @@ mod tests {
             enc_dim: 32,
             num_channels: 8,
             num_q: 5,
+            fused_q: false,
         }
     }
 
@@ -280,6 +300,64 @@ mod tests {
             done: Tensor::zeros([h, b, 1], f),
             weights: Tensor::ones([b], f),
         }
+    }
+
+    fn fused_state(agent: &Agent) -> HashMap<String, Tensor> {
+        fuse_state(&agent.state().into_iter().collect())
+    }
+
+    #[test]
+    fn a_fused_ensemble_trains_to_the_faithful_numbers() {
+        tch::manual_seed(3);
+        let mut faithful = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
+        let fused_cfg = ModelConfig {
+            fused_q: true,
+            ..small()
+        };
+        let mut fused = Agent::new(fused_cfg, AgentConfig::paper(), Device::Cpu).unwrap();
+        assert!(fused.model.qs().is_fused() && !faithful.model.qs().is_fused());
+        fused.load_state(&fused_state(&faithful), false).unwrap();
+        let b = batch(5, 32);
+        for i in 0..6 {
+            // Both draw the same random Q pairs.
+            tch::manual_seed(100 + i);
+            let x = faithful.update(&b);
+            tch::manual_seed(100 + i);
+            let y = fused.update(&b);
+            for (what, u, v) in [
+                ("total", x.total, y.total),
+                ("q", x.q_value, y.q_value),
+                ("pi", x.pi, y.pi),
+                ("grad norm", x.grad_norm, y.grad_norm),
+            ] {
+                assert!(
+                    (u - v).abs() <= 1e-4 * u.abs().max(1e-3),
+                    "{what} at {i}: {u} vs {v}"
+                );
+            }
+        }
+        // Every weight, target weight and Adam moment ends where the faithful run's does.
+        let want = fused_state(&faithful);
+        let got: HashMap<String, Tensor> = fused.state().into_iter().collect();
+        assert_eq!(want.len(), got.len());
+        let mut worst = 0.0f64;
+        for (name, w) in &want {
+            let g = &got[name];
+            assert_eq!(w.size(), g.size(), "{name}");
+            let scale = w.abs().max().double_value(&[]).max(1e-6);
+            worst = worst.max((w - g).abs().max().double_value(&[]) / scale);
+        }
+        assert!(worst < 1e-3, "largest relative difference {worst}");
+        // ... and a run that took other steps does not.
+        tch::manual_seed(999);
+        faithful.update(&batch(5, 32));
+        let moved = fused_state(&faithful);
+        let w = &moved["model.qs.fused.w1"];
+        let d = (w - &got["model.qs.fused.w1"])
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(d > 1e-6, "the comparison can fail");
     }
 
     #[test]

@@ -4,16 +4,18 @@
 //! same weights, batch, libtorch, device and thread count, in one run, with their ratio. Both
 //! time compute only: one cached batch, as the spec's "compute only" measurement.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 
-use crate::agent::Agent;
+use crate::agent::{fuse_state, Agent};
 use crate::config::TrainConfig;
 use crate::error::LearnError;
 use crate::losses::Batch;
+use crate::model::ModelConfig;
 use crate::planner::Planner;
 
 /// One configuration's timings.
@@ -21,6 +23,8 @@ use crate::planner::Planner;
 pub struct BenchRow {
     /// The configuration.
     pub config: String,
+    /// `faithful` (the reference's member-by-member Q ensemble) or `fused` (`model.fused_q`).
+    pub variant: String,
     /// Cameras, state size, action size.
     pub shape: String,
     /// Rust, ms per update (median).
@@ -105,13 +109,14 @@ fn batch(cfg: &TrainConfig, cameras: usize, state: i64, action: i64, device: Dev
     }
 }
 
-/// Times `config` (a built-in name or file) in Rust and with `python`'s PyTorch.
+/// Times `config` (a built-in name or file) in Rust, faithful and fused, and with `python`'s
+/// PyTorch (the faithful order): two rows against the same PyTorch timings.
 pub fn bench_config(
     config: &str,
     device: Device,
     iters: usize,
     python: &Path,
-) -> Result<BenchRow, LearnError> {
+) -> Result<Vec<BenchRow>, LearnError> {
     let cfg = TrainConfig::resolve(config, &[])?;
     // The spec's shapes: xArm with one camera, a 4-value state and 4 actions; state-only as
     // hopper (11 values, 3 actions).
@@ -122,7 +127,7 @@ pub fn bench_config(
     };
     tch::manual_seed(0);
     let mc = cfg.model_config(cams, Some(state), action);
-    let mut agent = Agent::new(mc, cfg.agent_config(), device)?;
+    let mut agent = Agent::new(mc.clone(), cfg.agent_config(), device)?;
     let b = batch(&cfg, cams, state, action, device);
     let dir = tempfile::tempdir().map_err(LearnError::io(Path::new("a temporary directory")))?;
     let d = dir.path();
@@ -183,15 +188,36 @@ pub fn bench_config(
     let cj = d.join("config.json");
     std::fs::write(&cj, json.to_string()).map_err(LearnError::io(&cj))?;
 
-    let update_ms = time(iters + iters % 2, device, || {
-        agent.update(&b);
-    });
-    let z = tch::no_grad(|| agent.model.encode(&plan_image, plan_state.as_ref()));
-    let mut planner = Planner::new(pc);
-    let plan_ms = time(iters, device, || {
-        let p = planner.plan(&agent.model, &z, true, true);
-        let _ = p.action.to_device(Device::Cpu);
-    });
+    // The fused agent starts from the same weights (deep copies: updates change them in place).
+    let start: HashMap<String, Tensor> = agent
+        .state()
+        .into_iter()
+        .map(|(n, t)| (n, t.copy()))
+        .collect();
+    let mut fused = Agent::new(
+        ModelConfig {
+            fused_q: true,
+            ..mc.clone()
+        },
+        cfg.agent_config(),
+        device,
+    )?;
+    fused
+        .load_state(&fuse_state(&start), false)
+        .map_err(LearnError::Options)?;
+    let mut rust = Vec::new();
+    for agent in [&mut agent, &mut fused] {
+        let update_ms = time(iters + iters % 2, device, || {
+            agent.update(&b);
+        });
+        let z = tch::no_grad(|| agent.model.encode(&plan_image, plan_state.as_ref()));
+        let mut planner = Planner::new(pc);
+        let plan_ms = time(iters, device, || {
+            let p = planner.plan(&agent.model, &z, true, true);
+            let _ = p.action.to_device(Device::Cpu);
+        });
+        rust.push((update_ms, plan_ms));
+    }
 
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/bench_eager.py");
     let out = Command::new(python)
@@ -215,12 +241,17 @@ pub fn bench_config(
         ))
     })?;
     let get = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-    Ok(BenchRow {
-        config: config.to_string(),
-        shape: format!("{cams} cam, state {state}, action {action}"),
-        update_ms,
-        torch_update_ms: get("update_ms"),
-        plan_ms,
-        torch_plan_ms: get("plan_ms"),
-    })
+    Ok(["faithful", "fused"]
+        .iter()
+        .zip(rust)
+        .map(|(variant, (update_ms, plan_ms))| BenchRow {
+            config: config.to_string(),
+            variant: variant.to_string(),
+            shape: format!("{cams} cam, state {state}, action {action}"),
+            update_ms,
+            torch_update_ms: get("update_ms"),
+            plan_ms,
+            torch_plan_ms: get("plan_ms"),
+        })
+        .collect())
 }

@@ -125,6 +125,11 @@ pub struct ModelSection {
     pub num_channels: i64,
     /// Q ensemble members.
     pub num_q: usize,
+    /// Evaluate the Q ensemble as one batched matmul per layer, and score all planning steps in
+    /// one call (a speed option, tested equal to the reference's member-by-member order; a
+    /// checkpoint keeps the layout it was trained with).
+    #[serde(default)]
+    pub fused_q: bool,
     /// Feed images to the model (false: state only).
     pub use_images: bool,
     /// Standardise each state value by the offline data's mean and std (a std under 1 counts as
@@ -351,6 +356,7 @@ impl TrainConfig {
             enc_dim: m.enc_dim,
             num_channels: m.num_channels,
             num_q: m.num_q,
+            fused_q: m.fused_q,
         }
     }
 

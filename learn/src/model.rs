@@ -8,6 +8,8 @@
 //! which one optimiser trains, and the policy's, which has its own optimiser — so the model's
 //! optimiser can never move the policy. A [`Target`] holds the EMA copies of the encoders and Qs.
 
+use std::collections::HashMap;
+
 use tch::nn::{self, Init, Module};
 use tch::{Device, Kind, Tensor};
 
@@ -32,6 +34,9 @@ pub struct ModelConfig {
     pub num_channels: i64,
     /// Members of the Q ensemble (5; TD-MPC uses 2).
     pub num_q: usize,
+    /// Evaluate the ensemble's members together, one batched matmul per layer, and let the
+    /// planner score all steps in one call (`model.fused_q`; off is the reference's order).
+    pub fused_q: bool,
 }
 
 impl ModelConfig {
@@ -47,6 +52,7 @@ impl ModelConfig {
             enc_dim: 256,
             num_channels: 32,
             num_q: 5,
+            fused_q: false,
         }
     }
 
@@ -226,35 +232,185 @@ pub struct Heads {
     pub encoder: Encoder,
     dynamics: nn::Sequential,
     reward: nn::Sequential,
-    qs: Vec<nn::Sequential>,
+    /// Built here (so initialisation draws in the reference's order), then moved to [`Told`].
+    qs: Option<QEnsemble>,
     v: nn::Sequential,
 }
 
 /// The Q ensemble alone (the target network keeps an EMA copy of it).
 #[derive(Debug)]
 pub struct QEnsemble {
-    qs: Vec<nn::Sequential>,
+    members: Members,
 }
 
-impl QEnsemble {
-    /// Builds `cfg.num_q` members under `p`.
-    pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
-        let i = cfg.latent_dim + cfg.action_dim;
-        QEnsemble {
-            qs: (0..cfg.num_q)
-                .map(|k| q_net(&(p / format!("q{k}")), i, cfg.mlp_dim, true))
-                .collect(),
+/// How the members' parameters are laid out.
+#[derive(Debug)]
+enum Members {
+    /// K separate networks evaluated one after another: the reference's layout and order.
+    Separate(Vec<nn::Sequential>),
+    /// The same K networks with every layer's parameters stacked on a leading K axis, so each
+    /// layer of all members is one batched matmul (`model.fused_q`).
+    Fused(FusedQs),
+}
+
+/// K Q networks (Linear → LN → Tanh → Linear → ELU → Linear) stacked: weights `[K, in, out]`
+/// (each member's `nn::Linear` weight transposed, so the batched matmul reads them without a
+/// copy), biases and LayerNorm affine parameters `[K, 1, n]`.
+#[derive(Debug)]
+struct FusedQs {
+    w0: Tensor,
+    b0: Tensor,
+    ln_w: Tensor,
+    ln_b: Tensor,
+    w1: Tensor,
+    b1: Tensor,
+    w2: Tensor,
+    b2: Tensor,
+}
+
+/// LayerNorm's ε (torch's default, which `nn::layer_norm` also uses).
+const LN_EPS: f64 = 1e-5;
+
+impl FusedQs {
+    /// K members under `p`, initialised as [`q_net`] initialises each: orthogonal weights (per
+    /// member), zero biases, unit LayerNorm, and a zeroed last layer.
+    fn new(p: &nn::Path, k: i64, i: i64, m: i64) -> Self {
+        let zeros = |name: &str, dims: &[i64]| p.var(name, dims, Init::Const(0.0));
+        let w0 = zeros("w0", &[k, i, m]);
+        let w1 = zeros("w1", &[k, m, m]);
+        for j in 0..k {
+            // Orthogonal as an [out, in] matrix, stored transposed.
+            Init::Orthogonal { gain: 1.0 }.set(&mut w0.get(j).transpose(0, 1));
+            Init::Orthogonal { gain: 1.0 }.set(&mut w1.get(j).transpose(0, 1));
+        }
+        FusedQs {
+            w0,
+            b0: zeros("b0", &[k, 1, m]),
+            ln_w: p.var("ln_w", &[k, 1, m], Init::Const(1.0)),
+            ln_b: zeros("ln_b", &[k, 1, m]),
+            w1,
+            b1: zeros("b1", &[k, 1, m]),
+            w2: zeros("w2", &[k, m, 1]),
+            b2: zeros("b2", &[k, 1, 1]),
         }
     }
 
-    /// Every member's Q(z, a), stacked: [K, B, 1], members evaluated one after another (the
-    /// reference's order).
+    fn len(&self) -> usize {
+        self.w0.size()[0] as usize
+    }
+
+    /// All members on `x` [B, in]: [K, B, 1].
+    fn all(&self, x: &Tensor) -> Tensor {
+        let s = x.size();
+        let k = self.w0.size()[0];
+        let x = x.unsqueeze(0).expand([k, s[0], s[1]], false);
+        let h = self.b0.baddbmm(&x, &self.w0, 1.0, 1.0);
+        let m = h.size()[2];
+        let h = (h.layer_norm([m], None::<&Tensor>, None::<&Tensor>, LN_EPS, false) * &self.ln_w
+            + &self.ln_b)
+            .tanh();
+        let h = self.b1.baddbmm(&h, &self.w1, 1.0, 1.0).elu();
+        self.b2.baddbmm(&h, &self.w2, 1.0, 1.0)
+    }
+
+    /// Member `j` alone on `x` [B, in]: [B, 1] (views of its slices, no copies).
+    fn member(&self, j: usize, x: &Tensor) -> Tensor {
+        let j = j as i64;
+        let h = x.matmul(&self.w0.get(j)) + self.b0.get(j);
+        let m = h.size()[1];
+        let h = h
+            .layer_norm(
+                [m],
+                Some(&self.ln_w.get(j).squeeze_dim(0)),
+                Some(&self.ln_b.get(j).squeeze_dim(0)),
+                LN_EPS,
+                false,
+            )
+            .tanh();
+        let h = (h.matmul(&self.w1.get(j)) + self.b1.get(j)).elu();
+        h.matmul(&self.w2.get(j)) + self.b2.get(j)
+    }
+}
+
+/// The names of a fused ensemble's stacked parameters and, for each, the per-member parameter
+/// (under `q{k}.`) that its slice k holds.
+const FUSED_NAMES: [(&str, &str); 8] = [
+    ("w0", "0.weight"),
+    ("b0", "0.bias"),
+    ("ln_w", "ln0.weight"),
+    ("ln_b", "ln0.bias"),
+    ("w1", "1.weight"),
+    ("b1", "1.bias"),
+    ("w2", "2.weight"),
+    ("b2", "2.bias"),
+];
+
+/// Converts variables of a separate ensemble (`PREFIX.q{k}.0.weight`, ...) to a fused one's
+/// (`PREFIX.fused.w0`, ...), copying everything else unchanged: a faithful model's weights (or
+/// optimiser moments, which have the same names) loaded into a `model.fused_q` model.
+pub fn fuse_q_variables(vars: &HashMap<String, Tensor>, prefix: &str) -> HashMap<String, Tensor> {
+    let member = format!("{prefix}.q");
+    let mut out: HashMap<String, Tensor> = vars
+        .iter()
+        .filter(|(n, _)| !n.starts_with(&member))
+        .map(|(n, t)| (n.clone(), t.shallow_clone()))
+        .collect();
+    let k = (0..)
+        .take_while(|k| vars.contains_key(&format!("{member}{k}.0.weight")))
+        .count();
+    if k == 0 {
+        return out;
+    }
+    for (fused, sep) in FUSED_NAMES {
+        let parts: Vec<Tensor> = (0..k)
+            .map(|j| {
+                let t = &vars[&format!("{member}{j}.{sep}")];
+                // Biases and LayerNorm parameters are [n], fused [1, n]; weights [out, in],
+                // fused [in, out].
+                if t.dim() == 1 {
+                    t.unsqueeze(0)
+                } else {
+                    t.transpose(0, 1)
+                }
+            })
+            .collect();
+        out.insert(format!("{prefix}.fused.{fused}"), Tensor::stack(&parts, 0));
+    }
+    out
+}
+
+impl QEnsemble {
+    /// Builds `cfg.num_q` members under `p`, separate or fused as `cfg.fused_q` says.
+    pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
+        let i = cfg.latent_dim + cfg.action_dim;
+        let members = if cfg.fused_q {
+            Members::Fused(FusedQs::new(
+                &(p / "fused"),
+                cfg.num_q as i64,
+                i,
+                cfg.mlp_dim,
+            ))
+        } else {
+            Members::Separate(
+                (0..cfg.num_q)
+                    .map(|k| q_net(&(p / format!("q{k}")), i, cfg.mlp_dim, true))
+                    .collect(),
+            )
+        };
+        QEnsemble { members }
+    }
+
+    /// Every member's Q(z, a), stacked: [K, B, 1]. Separate members are evaluated one after
+    /// another (the reference's order); fused ones together, to the same values up to float
+    /// rounding.
     pub fn all(&self, z: &Tensor, a: &Tensor) -> Tensor {
         let x = Tensor::cat(&[z, a], -1);
-        Tensor::stack(
-            &self.qs.iter().map(|q| q.forward(&x)).collect::<Vec<_>>(),
-            0,
-        )
+        match &self.members {
+            Members::Separate(qs) => {
+                Tensor::stack(&qs.iter().map(|q| q.forward(&x)).collect::<Vec<_>>(), 0)
+            }
+            Members::Fused(f) => f.all(&x),
+        }
     }
 
     /// The element-wise minimum of members `pair.0` and `pair.1` (the reference draws two distinct
@@ -262,19 +418,28 @@ impl QEnsemble {
     pub fn min_of(&self, z: &Tensor, a: &Tensor, pair: (usize, usize)) -> Tensor {
         assert_ne!(pair.0, pair.1, "two distinct members");
         let x = Tensor::cat(&[z, a], -1);
-        self.qs[pair.0]
-            .forward(&x)
-            .minimum(&self.qs[pair.1].forward(&x))
+        match &self.members {
+            Members::Separate(qs) => qs[pair.0].forward(&x).minimum(&qs[pair.1].forward(&x)),
+            Members::Fused(f) => f.member(pair.0, &x).minimum(&f.member(pair.1, &x)),
+        }
     }
 
     /// Members.
     pub fn len(&self) -> usize {
-        self.qs.len()
+        match &self.members {
+            Members::Separate(qs) => qs.len(),
+            Members::Fused(f) => f.len(),
+        }
     }
 
     /// Whether there are no members.
     pub fn is_empty(&self) -> bool {
-        self.qs.is_empty()
+        self.len() == 0
+    }
+
+    /// Whether the members are fused (`model.fused_q`).
+    pub fn is_fused(&self) -> bool {
+        matches!(self.members, Members::Fused(_))
     }
 }
 
@@ -289,7 +454,7 @@ impl Heads {
             encoder: Encoder::new(&(p / "encoder"), cfg),
             dynamics,
             reward: mlp(&(p / "reward"), l + a, m, 1, true),
-            qs: QEnsemble::new(&(p / "qs"), cfg).qs,
+            qs: Some(QEnsemble::new(&(p / "qs"), cfg)),
             v: q_net(&(p / "v"), l, m, false),
         }
     }
@@ -323,9 +488,7 @@ impl Told {
         let vars = nn::VarStore::new(device);
         let pi_vars = nn::VarStore::new(device);
         let mut heads = Heads::new(&vars.root(), &cfg);
-        let qs = QEnsemble {
-            qs: std::mem::take(&mut heads.qs),
-        };
+        let qs = heads.qs.take().expect("built with the heads");
         let root = pi_vars.root();
         let pi = mlp(
             &(&root / "pi"),
@@ -445,7 +608,7 @@ impl Target {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn count(m: &Told, part: &str) -> i64 {
@@ -499,6 +662,94 @@ mod tests {
         let c = vars["encoder.image0.c1.weight"].reshape([32, -1]);
         let g = c.matmul(&c.tr()) - Tensor::eye(32, (Kind::Float, Device::Cpu)) * 2.0;
         assert!(g.abs().max().double_value(&[]) < 1e-4);
+    }
+
+    /// A faithful model with every weight random (the zeroed last layers would hide mistakes)
+    /// and a fused one holding the same weights.
+    pub(crate) fn faithful_and_fused(cfg: ModelConfig) -> (Told, Told) {
+        let sep = Told::new(cfg.clone(), Device::Cpu);
+        let fus = Told::new(
+            ModelConfig {
+                fused_q: true,
+                ..cfg
+            },
+            Device::Cpu,
+        );
+        tch::no_grad(|| {
+            for (_, mut t) in sep.vars.variables() {
+                t.copy_(&(t.randn_like() * 0.2));
+            }
+            let vars = fuse_q_variables(&sep.vars.variables(), "qs");
+            for (name, mut t) in fus.vars.variables() {
+                t.copy_(&vars[&name]);
+            }
+            for (name, mut t) in fus.pi_vars.variables() {
+                t.copy_(&sep.pi_vars.variables()[&name]);
+            }
+        });
+        (sep, fus)
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+        (a - b).abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn fused_members_compute_the_separate_members_values_and_gradients() {
+        tch::manual_seed(5);
+        // A fresh fused ensemble is initialised as the separate one: orthogonal, zero last layer.
+        let fresh = QEnsemble::new(
+            &nn::VarStore::new(Device::Cpu).root(),
+            &ModelConfig {
+                fused_q: true,
+                ..ModelConfig::paper(0, Some(6), 3)
+            },
+        );
+        let Members::Fused(f) = &fresh.members else {
+            panic!("fused")
+        };
+        let w = f.w1.get(3);
+        let eye = Tensor::eye(512, (Kind::Float, Device::Cpu));
+        assert!(max_diff(&w.tr().matmul(&w), &eye) < 1e-4);
+        assert_eq!(f.w2.abs().max().double_value(&[]), 0.0);
+        assert!(max_diff(&f.w1.get(0), &f.w1.get(1)) > 0.1, "members differ");
+        let (sep, fus) = faithful_and_fused(ModelConfig::paper(0, Some(6), 3));
+        assert!(fus.vars.variables().contains_key("qs.fused.w1"));
+        assert_eq!(count(&sep, "qs"), count(&fus, "qs"));
+        let z = Tensor::rand([40, 50], (Kind::Float, Device::Cpu));
+        let a = Tensor::rand([40, 3], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let (qs, qf) = (sep.qs().all(&z, &a), fus.qs().all(&z, &a));
+        assert_eq!(qf.size(), [5, 40, 1]);
+        assert!(qs.abs().max().double_value(&[]) > 0.1, "non-trivial values");
+        assert!(max_diff(&qs, &qf) < 1e-4, "all: {}", max_diff(&qs, &qf));
+        let (ms, mf) = (
+            sep.qs().min_of(&z, &a, (3, 1)),
+            fus.qs().min_of(&z, &a, (3, 1)),
+        );
+        assert!(max_diff(&ms, &mf) < 1e-4);
+        assert!(
+            max_diff(&ms, &sep.qs().min_of(&z, &a, (0, 2))) > 1e-3,
+            "the pair matters"
+        );
+        // Gradients of every member's parameters agree too.
+        (qs.square().sum(Kind::Float) + ms.sum(Kind::Float)).backward();
+        (qf.square().sum(Kind::Float) + mf.sum(Kind::Float)).backward();
+        let grads = |m: &Told| -> HashMap<String, Tensor> {
+            m.vars
+                .variables()
+                .into_iter()
+                .filter(|(n, _)| n.starts_with("qs."))
+                .map(|(n, t)| (n, t.grad()))
+                .collect()
+        };
+        let want = fuse_q_variables(&grads(&sep), "qs");
+        let got = grads(&fus);
+        assert_eq!(want.len(), 8);
+        for (name, g) in &got {
+            let d = max_diff(g, &want[name]);
+            let scale = g.abs().max().double_value(&[]).max(1e-6);
+            assert!(d / scale < 1e-4, "{name}: {d}");
+        }
     }
 
     #[test]

@@ -21,6 +21,12 @@ pub trait LatentModel {
     fn ensemble_size(&self) -> usize;
     /// The policy's mean action.
     fn pi(&self, z: &Tensor) -> Tensor;
+    /// Whether to score every step's reward and Q spread in one batched call after the rollout
+    /// (`model.fused_q`) instead of step by step as the reference does; the values are the same
+    /// up to float rounding.
+    fn batched_scoring(&self) -> bool {
+        false
+    }
 }
 
 impl LatentModel for Told {
@@ -38,6 +44,9 @@ impl LatentModel for Told {
     }
     fn pi(&self, z: &Tensor) -> Tensor {
         Told::pi(self, z)
+    }
+    fn batched_scoring(&self) -> bool {
+        self.qs().is_fused()
     }
 }
 
@@ -92,7 +101,7 @@ pub fn pi_sample(mean: &Tensor, std: f64, eps: &Tensor) -> Tensor {
     (mean + (eps * std).clamp(-0.3, 0.3)).clamp(-1.0 + 1e-6, 1.0 - 1e-6)
 }
 
-/// The unbiased (N − 1) std over the ensemble: [K, N, 1] → [N, 1].
+/// The unbiased (N − 1) std over the ensemble, its leading axis: [K, ...] → [...].
 fn spread(q: &Tensor) -> Tensor {
     q.std_dim(0, true, false)
 }
@@ -110,6 +119,9 @@ pub fn trajectory_value(
     cfg: &PlannerConfig,
 ) -> Tensor {
     tch::no_grad(|| {
+        if model.batched_scoring() {
+            return batched_value(model, z, actions, terminal_eps, pair, cfg);
+        }
         let (h, n) = (actions.size()[0], actions.size()[1]);
         let mut z = z.expand([n, z.size()[1]], false).contiguous();
         let mut g = Tensor::zeros([n, 1], (Kind::Float, z.device()));
@@ -132,6 +144,49 @@ pub fn trajectory_value(
         }
         g + terminal * discount
     })
+}
+
+/// [`trajectory_value`]'s G computed another way: only the dynamics is sequential, so the
+/// rollout comes first, then the rewards of all H steps in one call and the Qs of all H + 1
+/// (terminal included) in another. Same terms, fewer and larger matmuls.
+fn batched_value(
+    model: &dyn LatentModel,
+    z: &Tensor,
+    actions: &Tensor,
+    terminal_eps: &Tensor,
+    pair: (usize, usize),
+    cfg: &PlannerConfig,
+) -> Tensor {
+    let (h, n, a_dim) = (actions.size()[0], actions.size()[1], actions.size()[2]);
+    let mut z = z.expand([n, z.size()[1]], false).contiguous();
+    let mut zs = Vec::with_capacity(h as usize + 1);
+    for t in 0..h {
+        let next = model.next(&z, &actions.get(t));
+        zs.push(std::mem::replace(&mut z, next));
+    }
+    let terminal_a = pi_sample(&model.pi(&z), cfg.min_std, terminal_eps);
+    zs.push(z);
+    let all_z = Tensor::cat(&zs, 0);
+    let all_a = Tensor::cat(&[actions.reshape([h * n, a_dim]), terminal_a], 0);
+    let steps = h * n;
+    let reward = model.reward(&all_z.narrow(0, 0, steps), &all_a.narrow(0, 0, steps));
+    let q = model.q_all(&all_z, &all_a).view([-1, h + 1, n, 1]);
+    let last = q.select(1, h);
+    let terminal = last
+        .get(pair.0 as i64)
+        .minimum(&last.get(pair.1 as i64))
+        .unsqueeze(0);
+    let mut value = Tensor::cat(&[reward.view([h, n, 1]), terminal], 0);
+    if cfg.lambda > 0.0 {
+        value -= spread(&q) * cfg.lambda;
+    }
+    let discounts: Vec<f32> = (0..=h)
+        .map(|t| cfg.discount.powi(t as i32) as f32)
+        .collect();
+    let discounts = Tensor::from_slice(&discounts)
+        .to_device(value.device())
+        .view([h + 1, 1, 1]);
+    (value * discounts).sum_dim_intlist(0, false, Kind::Float)
 }
 
 /// Two distinct members of a K-member ensemble, uniformly.
@@ -381,6 +436,31 @@ mod tests {
         });
         let a: Vec<f32> = Vec::try_from(p.plan(&m, &z, true, true).action).unwrap();
         assert!(a[0] > 0.6 && a[1] > 0.6, "{a:?}");
+    }
+
+    #[test]
+    fn batched_scoring_of_a_fused_model_gives_the_faithful_values() {
+        tch::manual_seed(9);
+        let cfg = crate::model::ModelConfig::paper(0, Some(6), 3);
+        let (sep, fus) = crate::model::tests::faithful_and_fused(cfg);
+        assert!(fus.batched_scoring() && !sep.batched_scoring());
+        let f = (Kind::Float, Device::Cpu);
+        let z = Tensor::rand([1, 50], f);
+        let actions = Tensor::rand([5, 64, 3], f) * 2.0 - 1.0;
+        let eps = Tensor::randn([64, 3], f);
+        for lambda in [0.0, 1.0, 20.0] {
+            let c = PlannerConfig {
+                lambda,
+                ..PlannerConfig::paper()
+            };
+            let g = trajectory_value(&sep, &z, &actions, &eps, (4, 2), &c);
+            let h = trajectory_value(&fus, &z, &actions, &eps, (4, 2), &c);
+            assert_eq!(h.size(), [64, 1]);
+            let d = (&g - &h).abs().max().double_value(&[]);
+            let spread = (g.max() - g.min()).double_value(&[]);
+            assert!(spread > 1e-2, "candidates differ ({spread})");
+            assert!(d < 1e-4 * spread.max(1.0), "λ {lambda}: {d}");
+        }
     }
 
     #[test]

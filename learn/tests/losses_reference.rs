@@ -45,6 +45,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         enc_dim: 32,
         num_channels: 8,
         num_q: 5,
+        fused_q: false,
     };
     let model = Told::new(cfg.clone(), Device::Cpu);
     let target = Target::of(&model);
