@@ -106,32 +106,60 @@ impl Prioritized {
 
     /// `n` indices drawn with replacement by P(i) ∝ p_i^α, with their normalised IS weights.
     pub fn draw(&self, n: usize, rng: &mut StdRng) -> Draw {
-        let probs: Vec<f64> = self.priorities.iter().map(|p| p.powf(self.alpha)).collect();
-        let total: f64 = probs.iter().sum();
-        let mut cum = Vec::with_capacity(probs.len());
-        let mut acc = 0.0;
-        for p in &probs {
-            acc += p / total;
-            cum.push(acc);
-        }
-        let last = cum.len() - 1;
-        let indices: Vec<usize> = (0..n)
-            .map(|_| {
-                let u: f64 = rng.random::<f64>() * acc;
-                cum.partition_point(|&c| c <= u).min(last)
-            })
-            .collect();
-        let count = self.priorities.len() as f64;
-        let raw: Vec<f64> = indices
-            .iter()
-            .map(|&i| (count * probs[i] / total).powf(-self.beta))
-            .collect();
-        let max = raw.iter().copied().fold(f64::MIN, f64::max);
-        Draw {
-            indices,
-            weights: raw.iter().map(|w| (w / max) as f32).collect(),
-        }
+        draw_union(&[self], n, rng)
+            .pop()
+            .expect("one draw per buffer")
     }
+}
+
+/// `n` draws from several buffers as if they were one (the unbalanced ablation's offline data
+/// plus online data): P(i) = p_i^α over the priorities of all of them, IS weights (N·P(i))^−β
+/// with N their total size, max-normalised over all `n` draws; α and β are the first buffer's.
+/// One [`Draw`] per buffer, in order, its indices that buffer's own (empty for a buffer not
+/// drawn from).
+pub fn draw_union(parts: &[&Prioritized], n: usize, rng: &mut StdRng) -> Vec<Draw> {
+    let (alpha, beta) = (parts[0].alpha, parts[0].beta);
+    let probs: Vec<f64> = parts
+        .iter()
+        .flat_map(|p| p.priorities.iter().map(|q| q.powf(alpha)))
+        .collect();
+    let total: f64 = probs.iter().sum();
+    let mut cum = Vec::with_capacity(probs.len());
+    let mut acc = 0.0;
+    for p in &probs {
+        acc += p / total;
+        cum.push(acc);
+    }
+    let last = cum.len() - 1;
+    let global: Vec<usize> = (0..n)
+        .map(|_| {
+            let u: f64 = rng.random::<f64>() * acc;
+            cum.partition_point(|&c| c <= u).min(last)
+        })
+        .collect();
+    let count = probs.len() as f64;
+    let raw: Vec<f64> = global
+        .iter()
+        .map(|&i| (count * probs[i] / total).powf(-beta))
+        .collect();
+    let max = raw.iter().copied().fold(f64::MIN, f64::max);
+    let mut out: Vec<Draw> = parts
+        .iter()
+        .map(|_| Draw {
+            indices: Vec::new(),
+            weights: Vec::new(),
+        })
+        .collect();
+    for (&i, w) in global.iter().zip(&raw) {
+        let (mut part, mut local) = (0, i);
+        while local >= parts[part].len() {
+            local -= parts[part].len();
+            part += 1;
+        }
+        out[part].indices.push(local);
+        out[part].weights.push((w / max) as f32);
+    }
+    out
 }
 
 /// Pixels of random shift (the reference's 4-pixel replicate pad).
@@ -356,6 +384,34 @@ mod tests {
         let w3 = d.weights[d.indices.iter().position(|&i| i == 3).unwrap()];
         assert!((w0 - 1.0).abs() < 1e-6);
         assert!((w3 as f64 - (probs[3] / probs[0]).powf(-0.4)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_union_draw_treats_two_buffers_as_one() {
+        // Offline: 4 transitions at priority 1; online: 2 at priority 8.
+        let off = Prioritized::new(buffer(1, 4), 0.6, 0.4);
+        let mut on = Prioritized::new(buffer(1, 2), 0.6, 0.4);
+        on.update(&[0, 1], &[8.0, 8.0]);
+        let mut rng = StdRng::seed_from_u64(4);
+        let n = 100_000;
+        let d = draw_union(&[&on, &off], n, &mut rng);
+        assert_eq!(d.len(), 2);
+        assert_eq!(d[0].indices.len() + d[1].indices.len(), n);
+        assert!(d[0].indices.iter().all(|&i| i < 2) && d[1].indices.iter().all(|&i| i < 4));
+        // P(online) = 2·8^0.6 / (2·8^0.6 + 4) ≈ 0.635, not the 1/3 of a size-proportional draw
+        // nor the 1/2 of a balanced one.
+        let p_on = 2.0 * 8f64.powf(0.6) / (2.0 * 8f64.powf(0.6) + 4.0);
+        let got = d[0].indices.len() as f64 / n as f64;
+        let sd = (p_on * (1.0 - p_on) / n as f64).sqrt();
+        assert!(
+            (got - p_on).abs() < 5.0 * sd,
+            "online share {got}, expected {p_on}"
+        );
+        // IS weights normalised over the whole batch: the offline (rarer) ones are 1, the online
+        // ones (N·P)^−β relative to them.
+        assert!(d[1].weights.iter().all(|w| (w - 1.0).abs() < 1e-6));
+        let want = 8f64.powf(-0.6 * 0.4) as f32;
+        assert!(d[0].weights.iter().all(|w| (w - want).abs() < 1e-5));
     }
 
     #[test]

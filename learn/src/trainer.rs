@@ -1,5 +1,6 @@
 //! One learner with its replay: draws each update's batch (all offline while there is no online
-//! data; balanced halves, online first, once there is), runs the agent's update and writes the
+//! data; balanced halves, online first, once there is; with `replay.balanced=false`, one
+//! prioritized draw over both buffers together), runs the agent's update and writes the
 //! new priorities back to the buffer each half came from. Every random choice of update k is
 //! seeded from (seed, k), so a run resumed from a checkpoint draws exactly what the uninterrupted
 //! run would have.
@@ -10,7 +11,7 @@ use tch::Device;
 
 use crate::agent::{Agent, UpdateStats};
 use crate::config::TrainConfig;
-use crate::replay::{concat, window_batch, Prioritized};
+use crate::replay::{concat, draw_union, window_batch, Draw, Prioritized};
 
 /// A learner with its offline and (when finetuning) online replay.
 pub struct Trainer {
@@ -65,44 +66,39 @@ impl Trainer {
         tch::manual_seed((seed >> 1) as i64);
         let (b, h) = (self.cfg.optim.batch_size, self.cfg.optim.horizon);
         let augment = self.cfg.replay.augment;
-        let online = self
-            .online
-            .as_ref()
-            .filter(|o| !o.is_empty())
-            .filter(|_| self.cfg.replay.balanced || self.offline.is_empty());
-        let (n_on, n_off) = match online {
-            None => (0, b),
-            Some(_) if self.offline.is_empty() => (b, 0),
-            Some(_) => {
+        let online = self.online.as_ref().filter(|o| !o.is_empty());
+        // (from the online buffer?, what was drawn), online first as the reference concatenates.
+        let draws: Vec<(bool, Draw)> = match online {
+            None => vec![(false, self.offline.draw(b, &mut rng))],
+            Some(o) if self.offline.is_empty() => vec![(true, o.draw(b, &mut rng))],
+            Some(o) if self.cfg.replay.balanced => {
                 let on = ((b as f64) * self.cfg.replay.online_ratio).round() as usize;
-                (on, b - on)
+                let mut d = Vec::new();
+                if on > 0 {
+                    d.push((true, o.draw(on, &mut rng)));
+                }
+                if b > on {
+                    d.push((false, self.offline.draw(b - on, &mut rng)));
+                }
+                d
+            }
+            // Not balanced: one prioritized draw over both, as if they were one buffer.
+            Some(o) => {
+                let mut d = draw_union(&[o, &self.offline], b, &mut rng).into_iter();
+                let (on, off) = (d.next().expect("online"), d.next().expect("offline"));
+                [(true, on), (false, off)]
+                    .into_iter()
+                    .filter(|(_, d)| !d.indices.is_empty())
+                    .collect()
             }
         };
         let mut parts = Vec::new();
-        let mut draws = Vec::new();
-        if let Some(o) = online.filter(|_| n_on > 0) {
-            let d = o.draw(n_on, &mut rng);
-            parts.push(window_batch(
-                &o.buffer,
-                &d,
-                h,
-                augment,
-                self.device,
-                &mut rng,
-            ));
-            draws.push((true, d));
-        }
-        if n_off > 0 {
-            let d = self.offline.draw(n_off, &mut rng);
-            parts.push(window_batch(
-                &self.offline.buffer,
-                &d,
-                h,
-                augment,
-                self.device,
-                &mut rng,
-            ));
-            draws.push((false, d));
+        for (is_online, d) in &draws {
+            let buffer = match (is_online, online) {
+                (true, Some(o)) => &o.buffer,
+                _ => &self.offline.buffer,
+            };
+            parts.push(window_batch(buffer, d, h, augment, self.device, &mut rng));
         }
         let mut it = parts.into_iter();
         let first = it.next().expect("one part at least");
