@@ -154,6 +154,121 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        LearnCommand::Finetune {
+            from,
+            offline_query,
+            offline_subset,
+            task,
+            rig,
+            trials,
+            variant,
+            config,
+            set,
+            device: dev,
+            out,
+            name,
+            eval_every,
+            eval_episodes,
+            rig_args: ra,
+            resume,
+        } => {
+            let home = cli.home();
+            let mut catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            // The parent run gives defaults for the data, task and configuration.
+            let parent = match from {
+                Some(run) => Some(
+                    fowm_learn::finetune::from_run(&catalog, run)
+                        .with_context(|| format!("finetuning from run {run}"))?,
+                ),
+                None => None,
+            };
+            let selection = match (offline_subset, offline_query, &parent) {
+                (Some(s), _, _) => Selection::Subset(s.clone()),
+                (None, Some(q), _) => Selection::Query(q.clone()),
+                (None, None, Some((sel, _, _))) => sel.clone(),
+                (None, None, None) => bail!("give --from RUN, --offline-query or --offline-subset"),
+            };
+            let task = match (task, &parent) {
+                (Some(t), _) => t.clone(),
+                (None, Some((_, t, _))) => t.clone(),
+                (None, None) => bail!("--task is needed without --from"),
+            };
+            let cfg = match (config, &parent) {
+                (Some(c), _) => TrainConfig::resolve(c, set)?,
+                (None, Some((_, _, path))) => checkpoint::load(path)?.config.with_overrides(set)?,
+                (None, None) => TrainConfig::resolve("cpu", set)?,
+            };
+            let job = fowm_learn::finetune::FinetuneJob {
+                name: run_name(name, out)?,
+                out: out.clone(),
+                task: task.clone(),
+                variant: variant.clone(),
+                selection,
+                eval_episodes: eval_episodes.unwrap_or(cfg.train.eval_episodes),
+                cfg,
+                device: device(dev)?,
+                resume: *resume,
+                buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
+                quiet: cli.json,
+                trials: *trials,
+                eval_every: *eval_every,
+                from: match (from, &parent) {
+                    (Some(r), Some((_, _, p))) => Some(fowm_learn::finetune::FromRun {
+                        run: r.clone(),
+                        checkpoint: p.clone(),
+                        same_data: offline_query.is_none() && offline_subset.is_none(),
+                    }),
+                    _ => None,
+                },
+            };
+            if !cli.json {
+                eprintln!(
+                    "finetuning {} on {rig} {task} {variant}: {} trials, offline {}, evaluating \
+                     every {} trials",
+                    job.name, job.trials, job.selection, job.eval_every
+                );
+            }
+            let spec = TaskSpec::parse(&task, variant)?;
+            let mut rig = crate::record_cmd::open_rig(&rig_args(rig, &task, variant, ra), spec)?;
+            let (mut recorder, _) = Recorder::open(&home)?;
+            let stop = stop_flag()?;
+            let r = fowm_learn::finetune::finetune(
+                &job,
+                &mut catalog,
+                &mut recorder,
+                rig.as_mut(),
+                &stop,
+            )
+            .with_context(|| format!("finetuning run {}", job.name))?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{} {}: {} trials ({} now, {} successful in all), {} updates; checkpoint {}",
+                    if r.stopped { "stopped" } else { "finetuned" },
+                    r.run,
+                    r.trials,
+                    r.trials_now,
+                    r.trial_successes,
+                    r.steps,
+                    r.checkpoint.display()
+                );
+                for (t, s) in &r.evaluations {
+                    println!(
+                        "  eval after {t:>3} trials: {:>3.0} % ({}/{})",
+                        s.success_rate, s.successes, s.episodes
+                    );
+                }
+                println!(
+                    "metrics and plots in {}; trials: fowm catalog query \"run={}\"",
+                    out.display(),
+                    r.run
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         LearnCommand::Bc { run: ra, steps } => {
             let (job, mut catalog) = job(cli, ra, false)?;
             let stop = stop_flag()?;

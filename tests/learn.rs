@@ -315,3 +315,217 @@ fn a_cloned_policy_drives_the_recorder() {
     assert_eq!(meta["status"], "complete");
     assert!(meta["length"].as_u64().unwrap() > 0);
 }
+
+/// One read-only SQL statement on `home`'s catalog with the sqlite3 shell: rows of `|`-joined
+/// columns.
+fn sql(home: &Path, statement: &str) -> Vec<String> {
+    let out = Command::new("sqlite3")
+        .arg(home.join("catalog.sqlite"))
+        .arg(statement)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+/// A pretrained state-only run `p` on 6 scripted reach episodes (small and quick).
+fn pretrained(home: &Path) {
+    record(home, "reach", "scripted", 6, 0, false);
+    json_of(&mut pretrain(
+        home,
+        &home.join("runs/p"),
+        &[
+            "--set",
+            "train.offline_steps=20",
+            "--set",
+            "optim.batch_size=16",
+        ],
+    ));
+}
+
+fn finetune(home: &Path, out: &str, trials: u32, extra: &[&str]) -> Command {
+    let mut c = fowm(home);
+    c.args([
+        "learn", "finetune", "--from", "p", "--device", "cpu", "--size", "64",
+    ])
+    .args(["--trials", &trials.to_string(), "--eval-episodes", "1"])
+    .args(["--set", "optim.batch_size=16", "--out"])
+    .arg(home.join(out))
+    .args(extra);
+    c
+}
+
+/// Online priorities in the run's latest checkpoint: one per transition of the online buffer.
+fn online_transitions(run_dir: &Path) -> usize {
+    let mut sidecars: Vec<_> = std::fs::read_dir(run_dir.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    sidecars.sort();
+    let t = tensors(sidecars.last().unwrap());
+    let p = t
+        .iter()
+        .find(|(n, _)| n == "replay.online.priorities")
+        .expect("online priorities");
+    p.1.numel()
+}
+
+#[test]
+fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    pretrained(h);
+    let r = json_of(&mut finetune(
+        h,
+        "runs/f",
+        3,
+        &["--eval-every", "2", "--time-scale", "50"],
+    ));
+    assert_eq!(
+        (r["trials"].as_u64(), r["trials_now"].as_u64()),
+        (Some(3), Some(3))
+    );
+    let evals: Vec<u64> = r["evaluations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e[0].as_u64().unwrap())
+        .collect();
+    assert_eq!(evals, [0, 2], "evaluated before trial 0 and after trial 2");
+
+    // The trials, as sqlite3 reads the catalog: source online, indices 0..3, each acted by a
+    // checkpoint of this run that the catalog holds.
+    let trials = sql(
+        h,
+        "SELECT e.trial, e.checkpoint, e.variant, c.run, e.length FROM episodes e \
+         LEFT JOIN checkpoints c ON c.id = e.checkpoint \
+         WHERE e.run = 'f' AND e.source = 'online' ORDER BY e.trial",
+    );
+    assert_eq!(trials.len(), 3, "{trials:?}");
+    let mut steps = 0;
+    for (i, row) in trials.iter().enumerate() {
+        let c: Vec<&str> = row.split('|').collect();
+        assert_eq!(c[0], i.to_string(), "{row}");
+        assert!(c[1].starts_with("f@") && c[3] == "f", "{row}");
+        assert_eq!(c[2], "base");
+        steps += c[4].parse::<usize>().unwrap();
+    }
+    // Every trial went into the online buffer, once.
+    assert_eq!(online_transitions(&h.join("runs/f")), steps);
+    // The evaluations are recorded and marked, apart from the trials.
+    let evals = sql(
+        h,
+        "SELECT count(*) FROM episodes e JOIN tags t ON t.seq = e.seq \
+         WHERE e.run = 'f' AND e.source = 'rl' AND t.tag = 'eval'",
+    );
+    assert_eq!(evals, ["2"]);
+    // The run names its parent and the offline data's hash.
+    let run = sql(
+        h,
+        "SELECT f.kind, f.parent_run, f.subset_hash = p.subset_hash FROM runs f, runs p \
+         WHERE f.name = 'f' AND p.name = 'p'",
+    );
+    assert_eq!(run, ["finetune|p|1"]);
+    for f in ["plots/success_vs_trials.png", "trial.csv", "eval.csv"] {
+        assert!(h.join("runs/f").join(f).exists(), "{f}");
+    }
+    // Mistakes are named: an unknown parent run, and a run directory already in use.
+    let out = fowm(h)
+        .args(["learn", "finetune", "--from", "nope", "--out"])
+        .arg(h.join("runs/g"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("nope"), "{err}");
+    let out = finetune(h, "runs/f", 3, &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--resume"), "{err}");
+}
+
+#[test]
+fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    pretrained(h);
+    let episodes = |h: &Path| std::fs::read_dir(h.join("episodes")).unwrap().count();
+    // Slow enough (time scale 5) that a trial takes a few seconds of wall time.
+    let args = ["--eval-every", "100", "--time-scale", "5"];
+    let mut child = finetune(h, "runs/f", 4, &args)
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let trial_rows = |h: &Path| {
+        std::fs::read_to_string(h.join("runs/f/trial.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    // Wait for trial 1 to be done, then for trial 2's episode file to appear, and kill.
+    while trial_rows(h) < 2 {
+        assert!(started.elapsed() < Duration::from_secs(300), "no trials");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let before = episodes(h);
+    while episodes(h) == before {
+        assert!(
+            started.elapsed() < Duration::from_secs(300),
+            "no third trial"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+
+    let r = json_of(&mut finetune(
+        h,
+        "runs/f",
+        4,
+        &[&args[..], &["--resume"]].concat(),
+    ));
+    assert_eq!(r["trials"], 4);
+    assert!(r["trials_now"].as_u64().unwrap() <= 2, "{r}");
+    // Each trial index has exactly one complete episode; the one killed mid-way (if the kill
+    // landed inside it) was recovered as such and is not a trial.
+    let complete = sql(
+        h,
+        "SELECT trial, count(*), sum(length) FROM episodes \
+         WHERE run = 'f' AND source = 'online' AND status = 'complete' GROUP BY trial",
+    );
+    let indices: Vec<&str> = complete
+        .iter()
+        .map(|r| r.split('|').next().unwrap())
+        .collect();
+    assert_eq!(indices, ["0", "1", "2", "3"], "{complete:?}");
+    assert!(
+        complete.iter().all(|r| r.split('|').nth(1) == Some("1")),
+        "{complete:?}"
+    );
+    let steps: usize = complete
+        .iter()
+        .map(|r| r.split('|').nth(2).unwrap().parse::<usize>().unwrap())
+        .sum();
+    let others = sql(
+        h,
+        "SELECT status FROM episodes WHERE run = 'f' AND source = 'online' AND status != 'complete'",
+    );
+    assert!(others.iter().all(|s| s == "recovered"), "{others:?}");
+    // The online buffer holds those four trials, once each.
+    assert_eq!(online_transitions(&h.join("runs/f")), steps);
+    // The log has each trial once.
+    let logged: Vec<String> = std::fs::read_to_string(h.join("runs/f/trial.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().to_string())
+        .collect();
+    assert_eq!(logged.len(), 4, "{logged:?}");
+}

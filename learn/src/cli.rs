@@ -103,6 +103,61 @@ pub enum LearnCommand {
         #[arg(long)]
         resume: bool,
     },
+    /// Online finetuning on a rig: trials acted by the planner with exploration noise, each
+    /// recorded into the catalog (source `online`, run, checkpoint, trial) and learned from with
+    /// balanced offline/online batches; evaluation at the fixed positions every K trials.
+    Finetune {
+        /// The pretraining run to start from: its weights (latest checkpoint), configuration and
+        /// offline data.
+        #[arg(long, required_unless_present_any = ["offline_query", "offline_subset"])]
+        from: Option<String>,
+        /// The offline data as a catalog query (instead of the --from run's), e.g.
+        /// "task=reach source=bc,teleop".
+        #[arg(long, conflicts_with = "offline_subset")]
+        offline_query: Option<String>,
+        /// The offline data as a subset (instead of the --from run's).
+        #[arg(long)]
+        offline_subset: Option<String>,
+        /// The task (default: the --from run's).
+        #[arg(long)]
+        task: Option<String>,
+        /// sim or xarm://HOST.
+        #[arg(long, default_value = "sim")]
+        rig: String,
+        /// Training trials.
+        #[arg(long, default_value_t = 20)]
+        trials: u32,
+        /// The task's variant to finetune on (an unseen one: transfer).
+        #[arg(long, default_value = "base")]
+        variant: String,
+        /// A built-in configuration or a TOML file (default: the --from run's, else cpu).
+        #[arg(long)]
+        config: Option<String>,
+        /// Overrides, as section.key=value (repeatable), e.g. --set train.utd=2.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// cpu, cuda or auto (CUDA when present).
+        #[arg(long, default_value = "auto")]
+        device: String,
+        /// The run directory (metrics, plots, checkpoints, config).
+        #[arg(long)]
+        out: PathBuf,
+        /// The run's name in the catalog (default: the directory's name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Evaluate before the first trial and after every K trials.
+        #[arg(long, value_name = "K", default_value_t = 10)]
+        eval_every: u32,
+        /// Episodes per evaluation (default: the config's train.eval_episodes).
+        #[arg(long)]
+        eval_episodes: Option<usize>,
+        /// The rig.
+        #[command(flatten)]
+        rig_args: ActRigArgs,
+        /// Continue the run in --out from its latest checkpoint.
+        #[arg(long)]
+        resume: bool,
+    },
     /// Success rate of a run's checkpoint at the task's fixed evaluation positions; the
     /// episodes are recorded as `rl`, tagged `eval`, linked to the run and checkpoint.
     Eval {

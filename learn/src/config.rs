@@ -296,7 +296,36 @@ impl TrainConfig {
     /// words taken as strings) applied in order. A baseline's defining settings
     /// ([`Algorithm::preset`]) go in before the overrides, so the overrides win.
     pub fn resolve(name_or_path: &str, overrides: &[String]) -> Result<TrainConfig, ConfigError> {
-        let (mut table, origin) = TrainConfig::load(name_or_path)?;
+        let (table, origin) = TrainConfig::load(name_or_path)?;
+        TrainConfig::resolve_table(table, &origin, overrides)
+    }
+
+    /// This configuration with `overrides` applied (a finetuning run's changes to the
+    /// configuration it starts from). Baseline presets are not applied again: they came with
+    /// this configuration, and the overrides given on top of them then must not be undone.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<TrainConfig, ConfigError> {
+        let origin = "the run's configuration".to_string();
+        let text = toml::to_string(self).expect("config serialises");
+        let mut table: toml::Table = text.parse().map_err(|e| invalid(&origin, e))?;
+        apply_overrides(&mut table, &origin, overrides)?;
+        TrainConfig::of_table(table, &origin)
+    }
+
+    /// The configuration a finished table describes, checked.
+    fn of_table(table: toml::Table, origin: &str) -> Result<TrainConfig, ConfigError> {
+        let cfg: TrainConfig = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e| invalid(origin, e))?;
+        cfg.check().map_err(|e| invalid(origin, e))?;
+        Ok(cfg)
+    }
+
+    fn resolve_table(
+        mut table: toml::Table,
+        origin: &str,
+        overrides: &[String],
+    ) -> Result<TrainConfig, ConfigError> {
+        let origin = origin.to_string();
         apply_overrides(&mut table, &origin, overrides)?;
         let algorithm: Option<Algorithm> = table
             .get("train")
@@ -311,11 +340,7 @@ impl TrainConfig {
             }
             apply_overrides(&mut table, &origin, overrides)?;
         }
-        let cfg: TrainConfig = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e| invalid(&origin, e))?;
-        cfg.check().map_err(|e| invalid(&origin, e))?;
-        Ok(cfg)
+        TrainConfig::of_table(table, &origin)
     }
 
     /// Rules types cannot express.
@@ -481,5 +506,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("no-such-config"), "{e}");
+    }
+
+    #[test]
+    fn a_runs_configuration_takes_overrides_without_its_preset_again() {
+        let base = TrainConfig::resolve(
+            "cpu",
+            &["train.algorithm=tdmpc".into(), "model.num_q=5".into()],
+        )
+        .unwrap();
+        assert_eq!(base.model.num_q, 5);
+        let next = base.with_overrides(&["train.utd=2".into()]).unwrap();
+        assert_eq!(
+            (next.model.num_q, next.train.utd),
+            (5, 2.0),
+            "the user's 5 Qs stay"
+        );
+        assert_eq!(next.planner.lambda, 0.0);
+        let e = base.with_overrides(&["train.udt=2".into()]).unwrap_err();
+        assert!(e.to_string().contains("udt"), "{e}");
     }
 }

@@ -17,6 +17,7 @@ pub mod config;
 pub mod device;
 pub mod error;
 pub mod evaluate;
+pub mod finetune;
 pub mod inputs;
 pub mod losses;
 pub mod metrics;

@@ -282,6 +282,75 @@ pub fn write_plots(dir: &RunDir, x_key: &str, x_label: &str) -> Result<(), Learn
     Ok(())
 }
 
+/// The checkpoints in a run directory; a directory that already holds a run is refused unless
+/// `resume`.
+pub fn existing_checkpoints(dir: &RunDir, resume: bool) -> Result<Vec<(u64, PathBuf)>, LearnError> {
+    let existing = checkpoint::list(&dir.checkpoints())?;
+    if !resume && (!existing.is_empty() || dir.metrics().jsonl_path().exists()) {
+        return Err(LearnError::Options(format!(
+            "{} already holds a run; pass --resume to continue it, or choose another --out",
+            dir.root.display()
+        )));
+    }
+    Ok(existing)
+}
+
+/// Records `run` in the catalog, or when resuming checks that the catalogued run of that name
+/// used offline data with the same hash; then creates the run directory with its
+/// `config.toml`. A name already taken is refused unless resuming.
+pub fn open_run(
+    catalog: &mut Catalog,
+    dir: &RunDir,
+    run: &Run,
+    resume: bool,
+    selection: &Selection,
+) -> Result<(), LearnError> {
+    match catalog.run(&run.name) {
+        Ok(_) if !resume => {
+            return Err(LearnError::Options(format!(
+                "the catalog already has a run named {}; choose another name or --resume",
+                run.name
+            )))
+        }
+        Ok(r) => {
+            if let (Some(was), Some(now)) = (&r.subset_hash, &run.subset_hash) {
+                if was != now {
+                    return Err(LearnError::Options(format!(
+                        "run {} used data with hash {was}, but {selection} now hashes to {now}: \
+                         resuming would mix data; start a new run",
+                        run.name
+                    )));
+                }
+            }
+        }
+        Err(fowm_catalog::CatalogError::NoSuchRun(_)) => {
+            catalog.create_run(run)?;
+        }
+        Err(e) => return Err(e.into()),
+    }
+    std::fs::create_dir_all(&dir.root).map_err(LearnError::io(&dir.root))?;
+    let text = run.config.clone().unwrap_or_default();
+    std::fs::write(dir.config(), text).map_err(LearnError::io(&dir.config()))?;
+    Ok(())
+}
+
+/// The metrics row of an evaluation after `trials` online trials (0 offline).
+pub fn eval_row(step: u64, trials: u32, s: &EvalSummary, lambda: f64, checkpoint: &str) -> Row {
+    Row {
+        kind: "eval",
+        step,
+        fields: vec![
+            ("trials", trials.into()),
+            ("episodes", s.episodes.into()),
+            ("successes", s.successes.into()),
+            ("success_rate", s.success_rate.into()),
+            ("mean_return", s.mean_return.into()),
+            ("lambda", lambda.into()),
+            ("checkpoint", checkpoint.into()),
+        ],
+    }
+}
+
 /// Runs (or resumes) a pretraining job.
 pub fn pretrain(
     job: &PretrainJob,
@@ -290,13 +359,7 @@ pub fn pretrain(
     stop: &AtomicBool,
 ) -> Result<PretrainReport, LearnError> {
     let dir = RunDir::new(&job.out);
-    let existing = checkpoint::list(&dir.checkpoints())?;
-    if !job.resume && (!existing.is_empty() || dir.metrics().jsonl_path().exists()) {
-        return Err(LearnError::Options(format!(
-            "{} already holds a run; pass --resume to continue it, or choose another --out",
-            job.out.display()
-        )));
-    }
+    let existing = existing_checkpoints(&dir, job.resume)?;
     let (mut buffer, info) =
         load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
     let subset_hash = buffer.content_hash.clone().unwrap_or_default();
@@ -333,45 +396,26 @@ pub fn pretrain(
         Selection::Subset(s) => Some(s.clone()),
         Selection::Query(_) => None,
     };
-    let config_text = toml::to_string(&job.cfg).expect("config serialises");
-    match catalog.run(&job.name) {
-        Ok(r) => {
-            if !job.resume {
-                return Err(LearnError::Options(format!(
-                    "the catalog already has a run named {}; choose another name or --resume",
-                    job.name
-                )));
-            }
-            if r.subset_hash.as_deref().is_some_and(|h| h != subset_hash) {
-                return Err(LearnError::Options(format!(
-                    "run {} trained on data with hash {}, but {} now hashes to {subset_hash}: \
-                     resuming would mix data; start a new run",
-                    job.name,
-                    r.subset_hash.unwrap_or_default(),
-                    job.selection
-                )));
-            }
-        }
-        Err(fowm_catalog::CatalogError::NoSuchRun(_)) => {
-            catalog.create_run(&Run {
-                name: job.name.clone(),
-                kind: RunKind::Pretrain,
-                task: Some(job.task.clone()),
-                config: Some(config_text.clone()),
-                offline_subset: subset.clone(),
-                subset_hash: Some(subset_hash.clone()),
-                parent_run: None,
-                created_at: String::new(),
-                notes: match &job.selection {
-                    Selection::Query(q) => Some(format!("offline query: {q}")),
-                    Selection::Subset(_) => None,
-                },
-            })?;
-        }
-        Err(e) => return Err(e.into()),
-    }
-    std::fs::create_dir_all(&dir.root).map_err(LearnError::io(&dir.root))?;
-    std::fs::write(dir.config(), &config_text).map_err(LearnError::io(&dir.config()))?;
+    open_run(
+        catalog,
+        &dir,
+        &Run {
+            name: job.name.clone(),
+            kind: RunKind::Pretrain,
+            task: Some(job.task.clone()),
+            config: Some(toml::to_string(&job.cfg).expect("config serialises")),
+            offline_subset: subset,
+            subset_hash: Some(subset_hash.clone()),
+            parent_run: None,
+            created_at: String::new(),
+            notes: match &job.selection {
+                Selection::Query(q) => Some(format!("offline query: {q}")),
+                Selection::Subset(_) => None,
+            },
+        },
+        job.resume,
+        &job.selection,
+    )?;
 
     let agent = new_agent(&job.cfg, &layout, job.device)?;
     let transitions = buffer.transitions();
@@ -443,19 +487,13 @@ pub fn pretrain(
             "eval at {} updates: {}/{} successful ({:.0} %), mean return {:.2}",
             trainer.agent.step, s.successes, s.episodes, s.success_rate, s.mean_return
         ));
-        metrics.append(&Row {
-            kind: "eval",
-            step: trainer.agent.step,
-            fields: vec![
-                ("trials", 0.into()),
-                ("episodes", s.episodes.into()),
-                ("successes", s.successes.into()),
-                ("success_rate", s.success_rate.into()),
-                ("mean_return", s.mean_return.into()),
-                ("lambda", job.cfg.planner.lambda.into()),
-                ("checkpoint", ckpt_id.into()),
-            ],
-        })?;
+        metrics.append(&eval_row(
+            trainer.agent.step,
+            0,
+            &s,
+            job.cfg.planner.lambda,
+            ckpt_id,
+        ))?;
         Ok(Some(s))
     };
     while trainer.agent.step < total {

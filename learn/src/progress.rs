@@ -48,8 +48,14 @@ impl ProgressBar {
         };
         let frac = done as f64 / self.total as f64;
         let filled = (frac * 24.0).round() as usize;
+        // Slow items (finetuning trials) read better as seconds each.
+        let pace = if rate > 0.0 && rate < 1.0 {
+            format!("{:.1} s each", 1.0 / rate)
+        } else {
+            format!("{rate:.1}/s")
+        };
         let line = format!(
-            "{} [{}{}] {done}/{} {detail} {rate:.1}/s ETA {}",
+            "{} [{}{}] {done}/{} {detail} {pace} ETA {}",
             self.label,
             "#".repeat(filled.min(24)),
             ".".repeat(24 - filled.min(24)),

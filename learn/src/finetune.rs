@@ -1,0 +1,589 @@
+//! Online finetuning on a rig (shared/specs/fowm-algorithm.md §5, online phase): each training
+//! trial is one episode acted by the planner with its exploration noise, recorded through the
+//! recorder into the catalog (source `online`, linked to the run, the checkpoint that acted and
+//! the trial's index), appended to the online buffer, and followed by len(episode)·utd updates
+//! on balanced offline/online batches; every K trials the model is evaluated at the task's fixed
+//! positions. A checkpoint after every trial records how many trials it has seen, so `resume`
+//! rebuilds the online buffer from the run's catalogued trials: none lost, none counted twice.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use fowm_catalog::{Catalog, Run, RunKind};
+use fowm_convert::{BufferOptions, Selection, StepOptions};
+use fowm_record::recorder::{EpisodeOptions, Recorder};
+use fowm_record::rig::{Rig, Start};
+use fowm_schemas::Source;
+
+use crate::actor::Actor;
+use crate::agent::Agent;
+use crate::checkpoint;
+use crate::config::TrainConfig;
+use crate::error::LearnError;
+use crate::evaluate::{evaluate, EvalOptions, EvalSummary};
+use crate::inputs::Layout;
+use crate::metrics::Row;
+use crate::plot::{Chart, Series};
+use crate::pretrain::{
+    acting_of, eval_row, existing_checkpoints, load_buffer, new_agent, open_run, restore,
+    save_checkpoint, RunDir,
+};
+use crate::progress::ProgressBar;
+use crate::replay::Prioritized;
+use crate::trainer::Trainer;
+
+/// What to finetune.
+#[derive(Debug, Clone)]
+pub struct FinetuneJob {
+    /// The run's name in the catalog.
+    pub name: String,
+    /// The run directory.
+    pub out: PathBuf,
+    /// The task.
+    pub task: String,
+    /// The variant trials and evaluations run on (recorded in every episode).
+    pub variant: String,
+    /// The offline data (the pretraining run's, or a query).
+    pub selection: Selection,
+    /// The configuration.
+    pub cfg: TrainConfig,
+    /// Where the tensors live.
+    pub device: tch::Device,
+    /// Continue the run in `out`.
+    pub resume: bool,
+    /// How the offline buffer is built.
+    pub buffer: BufferOptions,
+    /// No progress output.
+    pub quiet: bool,
+    /// Training trials to run in all.
+    pub trials: u32,
+    /// Evaluate before trial 0 and after every this many trials.
+    pub eval_every: u32,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// The pretraining run to start from.
+    pub from: Option<FromRun>,
+}
+
+/// A run a finetuning job starts from.
+#[derive(Debug, Clone)]
+pub struct FromRun {
+    /// Its name.
+    pub run: String,
+    /// The checkpoint (sidecar) to load: weights, optimiser moments, update count.
+    pub checkpoint: PathBuf,
+    /// Whether the job's offline data is the run's own (then it must still hash the same).
+    pub same_data: bool,
+}
+
+/// What a finetuning run did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FinetuneReport {
+    /// The run.
+    pub run: String,
+    /// Trials seen in all (this process and before a resume).
+    pub trials: u32,
+    /// Of which in this process.
+    pub trials_now: u32,
+    /// Successful training trials, all of them.
+    pub trial_successes: u32,
+    /// Updates in all (the pretraining run's included when started from one).
+    pub steps: u64,
+    /// (trials seen, summary) for every evaluation in this process.
+    pub evaluations: Vec<(u32, EvalSummary)>,
+    /// The last checkpoint.
+    pub checkpoint: PathBuf,
+    /// Whether a stop request ended it early.
+    pub stopped: bool,
+}
+
+/// The query of a run's complete training trials.
+pub fn trials_query(run: &str) -> String {
+    format!("run={run} source=online status=complete")
+}
+
+/// The trial index recorded in an episode's metadata.
+fn trial_of(meta: &fowm_schemas::EpisodeMeta) -> Option<u32> {
+    meta.trial
+}
+
+/// Runs (or resumes) a finetuning job, acting and recording on `rig`.
+pub fn finetune(
+    job: &FinetuneJob,
+    catalog: &mut Catalog,
+    recorder: &mut Recorder,
+    rig: &mut dyn Rig,
+    stop: &AtomicBool,
+) -> Result<FinetuneReport, LearnError> {
+    let dir = RunDir::new(&job.out);
+    let existing = existing_checkpoints(&dir, job.resume)?;
+    let (mut buffer, _) = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let subset_hash = buffer.content_hash.clone().unwrap_or_default();
+    // A pretrained model keeps the inputs it learned on (its state statistics above all).
+    let parent = match &job.from {
+        Some(f) => {
+            let trained_on = catalog.run(&f.run)?.subset_hash;
+            if f.same_data && trained_on.as_deref().is_some_and(|h| h != subset_hash) {
+                return Err(LearnError::Options(format!(
+                    "run {} trained on {} when it hashed to {}; it now selects other episodes \
+                     (hash {subset_hash}). Freeze the data as a subset, or pass \
+                     --offline-query or --offline-subset",
+                    f.run,
+                    job.selection,
+                    trained_on.unwrap_or_default()
+                )));
+            }
+            let same = trained_on.as_deref() == Some(subset_hash.as_str());
+            Some((
+                f.run.clone(),
+                f.checkpoint.clone(),
+                checkpoint::load(&f.checkpoint)?,
+                same,
+            ))
+        }
+        None => None,
+    };
+    let layout = match &parent {
+        Some((_, path, l, _)) => {
+            let fresh = Layout::of_buffer(&buffer, job.cfg.model.use_images, false);
+            let p = &l.meta.layout;
+            if (p.cameras.clone(), p.state_dim, p.action_dim)
+                != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
+            {
+                return Err(LearnError::Options(format!(
+                    "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
+                     cameras {:?}, state {}, actions {}",
+                    path.display(),
+                    p.cameras,
+                    p.state_dim,
+                    p.action_dim,
+                    fresh.cameras,
+                    fresh.state_dim,
+                    fresh.action_dim
+                )));
+            }
+            p.clone()
+        }
+        None => Layout::of_buffer(
+            &buffer,
+            job.cfg.model.use_images,
+            job.cfg.model.normalize_state,
+        ),
+    };
+    layout.normalize_states(&mut buffer.states);
+    let subset = match &job.selection {
+        Selection::Subset(s) => Some(s.clone()),
+        Selection::Query(_) => None,
+    };
+    open_run(
+        catalog,
+        &dir,
+        &Run {
+            name: job.name.clone(),
+            kind: RunKind::Finetune,
+            task: Some(job.task.clone()),
+            config: Some(toml::to_string(&job.cfg).expect("config serialises")),
+            offline_subset: subset,
+            subset_hash: Some(subset_hash.clone()),
+            parent_run: parent.as_ref().map(|(r, _, _, _)| r.clone()),
+            created_at: String::new(),
+            notes: Some(format!(
+                "variant {}; offline {}{}",
+                job.variant,
+                job.selection,
+                match &parent {
+                    Some((r, p, _, _)) => format!("; from {r} ({})", p.display()),
+                    None => String::new(),
+                }
+            )),
+        },
+        job.resume,
+        &job.selection,
+    )?;
+
+    let agent = new_agent(&job.cfg, &layout, job.device)?;
+    let online_buffer = buffer.empty_like();
+    let (alpha, beta) = (job.cfg.replay.per_alpha, job.cfg.replay.per_beta);
+    let mut trainer = Trainer::new(
+        agent,
+        Prioritized::new(buffer, alpha, beta),
+        job.cfg.clone(),
+    );
+    trainer.online = Some(Prioritized::new(online_buffer, alpha, beta));
+    // Trials are read as the offline episodes were: the same cameras (none for a state-only
+    // model) at the same size.
+    let step_opts = StepOptions {
+        image_size: Some(trainer.offline.buffer.image_size),
+        cameras: Some(trainer.offline.buffer.cameras.clone()),
+    };
+    // Trials the catalog holds for this run, by index (complete ones only).
+    let mut catalogued = run_trials(catalog, &job.name)?;
+    let mut trials_done = 0u32;
+    let mut successes_before = 0u32;
+    let last_ckpt = existing.last().map(|(_, p)| p.clone());
+    match (&last_ckpt, &parent) {
+        (Some(path), _) => {
+            let seen = checkpoint::load(path)?.meta.trials as u32;
+            // The online buffer as it was at the checkpoint, then the weights and priorities.
+            for (t, id) in catalogued.iter().filter(|(t, _)| *t < seen) {
+                let (_, ok) = push_trial(catalog, id, *t, &step_opts, &layout, &mut trainer)?;
+                successes_before += u32::from(ok);
+            }
+            let have = catalogued.iter().filter(|(t, _)| *t < seen).count() as u32;
+            if have != seen {
+                return Err(LearnError::Options(format!(
+                    "{} has seen {seen} trials but the catalog holds {have} complete trials of \
+                     run {} before it; was an episode removed?",
+                    path.display(),
+                    job.name
+                )));
+            }
+            restore(&mut trainer, path)?;
+            trials_done = seen;
+            if !job.quiet {
+                eprintln!(
+                    "resuming {} after trial {seen} from {}",
+                    job.name,
+                    path.display()
+                );
+            }
+        }
+        (None, Some((_, path, l, same_data))) => {
+            // The pretrained weights, moments and update count; its offline priorities only
+            // when the offline data is the one they belong to.
+            trainer
+                .agent
+                .load_state(&l.tensors, false)
+                .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+            if let (true, Some(p)) = (same_data, l.tensors.get("replay.offline.priorities")) {
+                let p = Vec::<f64>::try_from(p.to_kind(tch::Kind::Double)).expect("priorities");
+                trainer
+                    .offline
+                    .set_priorities(p)
+                    .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+            }
+            catalogued.clear();
+        }
+        (None, None) => catalogued.clear(),
+    }
+    let metrics = dir.metrics();
+    metrics.truncate_after(trainer.agent.step)?;
+    let (mut ckpt_path, mut ckpt_id) = match &last_ckpt {
+        Some(p) => {
+            let l = checkpoint::load(p)?;
+            (p.clone(), format!("{}@{}", job.name, l.meta.step))
+        }
+        None => save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?,
+    };
+    let evaluated: Vec<u32> = metrics
+        .rows("eval")?
+        .iter()
+        .filter_map(|r| r.get("trials").and_then(|v| v.as_u64()))
+        .map(|t| t as u32)
+        .collect();
+    let every = job.eval_every.max(1);
+    let start_trials = trials_done;
+    let mut report = FinetuneReport {
+        run: job.name.clone(),
+        trials: trials_done,
+        trials_now: 0,
+        trial_successes: successes_before,
+        steps: trainer.agent.step,
+        evaluations: Vec::new(),
+        checkpoint: ckpt_path.clone(),
+        stopped: false,
+    };
+    let mut bar = ProgressBar::new("finetune", trials_done as u64, job.trials as u64, job.quiet);
+    let started = Instant::now();
+    let spec = rig.spec();
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            report.stopped = true;
+            break;
+        }
+        let t = trials_done;
+        if t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0 {
+            let s = evaluate_now(job, &trainer, &layout, &ckpt_id, t, recorder, rig, stop)?;
+            bar.note(&format!(
+                "eval after {t} trials: {}/{} successful ({:.0} %)",
+                s.successes, s.episodes, s.success_rate
+            ));
+            metrics.append(&eval_row(
+                trainer.agent.step,
+                t,
+                &s,
+                job.cfg.planner.lambda,
+                &ckpt_id,
+            ))?;
+            let done = s.stopped;
+            report.evaluations.push((t, s));
+            write_finetune_plots(&dir)?;
+            if done {
+                report.stopped = true;
+                break;
+            }
+        }
+        if t >= job.trials {
+            break;
+        }
+        // A trial recorded before a crash, but not yet trained on, is adopted, not redone.
+        let id = match catalogued.iter().find(|(i, _)| *i == t) {
+            Some((_, id)) => id.clone(),
+            None => {
+                let out = {
+                    let mut actor = acting_copy(job, &trainer, &layout, &ckpt_id, false)?;
+                    recorder.record(
+                        rig,
+                        &mut actor,
+                        &EpisodeOptions {
+                            source: Source::Online,
+                            operator: None,
+                            start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
+                            seed: trial_seed(job.cfg.train.seed, t),
+                            max_steps: spec.episode_steps(),
+                            end_on_success: true,
+                            run: Some(job.name.clone()),
+                            checkpoint: Some(ckpt_id.clone()),
+                            trial: Some(t),
+                            extra: serde_json::Map::new(),
+                        },
+                        stop,
+                    )?
+                };
+                if let Some(why) = &out.aborted {
+                    if stop.load(Ordering::SeqCst) || out.quit {
+                        report.stopped = true;
+                        break;
+                    }
+                    // An aborted trial is not a trial: the same index runs again.
+                    bar.note(&format!("trial {t} aborted ({why}); running it again"));
+                    continue;
+                }
+                out.id
+            }
+        };
+        let (steps, success) = push_trial(catalog, &id, t, &step_opts, &layout, &mut trainer)?;
+        let updates = ((steps as f64) * job.cfg.train.utd).ceil() as u64;
+        let mut total = 0.0;
+        for _ in 0..updates {
+            total += trainer.update().total;
+        }
+        trials_done = t + 1;
+        if success {
+            report.trial_successes += 1;
+        }
+        (ckpt_path, ckpt_id) = save_checkpoint(
+            &trainer,
+            &job.name,
+            &dir,
+            &layout,
+            trials_done as u64,
+            catalog,
+        )?;
+        metrics.append(&Row {
+            kind: "trial",
+            step: trainer.agent.step,
+            fields: vec![
+                ("trial", t.into()),
+                ("episode", id.clone().into()),
+                ("success", success.into()),
+                ("steps", steps.into()),
+                ("updates", updates.into()),
+                ("loss", (total / updates.max(1) as f64).into()),
+                ("wall_s", started.elapsed().as_secs_f64().into()),
+            ],
+        })?;
+        bar.update(
+            trials_done as u64,
+            &format!(
+                "trial {t}: {} in {steps} steps, {updates} updates",
+                if success { "success" } else { "failure" }
+            ),
+        );
+    }
+    bar.finish();
+    write_finetune_plots(&dir)?;
+    report.trials = trials_done;
+    report.trials_now = trials_done - start_trials;
+    report.steps = trainer.agent.step;
+    report.checkpoint = ckpt_path;
+    Ok(report)
+}
+
+/// The start seed of training trial `t` (distinct from evaluation starts, the same on a rerun).
+pub fn trial_seed(seed: u64, t: u32) -> u64 {
+    1_000_000 + seed * 100_000 + t as u64
+}
+
+/// The run's complete training trials in the catalog, (index, episode id), by index; an index
+/// recorded twice keeps its first complete episode.
+fn run_trials(catalog: &Catalog, run: &str) -> Result<Vec<(u32, String)>, LearnError> {
+    let q = fowm_catalog::Query::parse(&trials_query(run))?;
+    let mut out: Vec<(u32, String)> = Vec::new();
+    for id in catalog.query_ids(&q)? {
+        if let Some(t) = trial_of(&catalog.get(&id)?.meta) {
+            if !out.iter().any(|(i, _)| *i == t) {
+                out.push((t, id));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Reads trial `t` (episode `id`) back from its file and appends it to the online buffer;
+/// returns its steps and whether it succeeded.
+fn push_trial(
+    catalog: &Catalog,
+    id: &str,
+    t: u32,
+    opts: &StepOptions,
+    layout: &Layout,
+    trainer: &mut Trainer,
+) -> Result<(u64, bool), LearnError> {
+    let resolved = Selection::Query(format!("id={id}")).resolve(catalog)?;
+    let member = resolved.members.first().ok_or_else(|| {
+        LearnError::Options(format!("trial {t}: episode {id} is not in the catalog"))
+    })?;
+    let mut steps = member.read_steps(opts)?;
+    layout.normalize_states(&mut steps.states);
+    let success = member.meta.success == Some(true);
+    let n = steps.steps() as u64;
+    let online = trainer
+        .online
+        .as_mut()
+        .expect("finetuning has an online buffer");
+    online.push_episode(&steps)?;
+    Ok((n, success))
+}
+
+/// A copy of the trainer's current model that acts (evaluation without exploration noise).
+fn acting_copy(
+    job: &FinetuneJob,
+    trainer: &Trainer,
+    layout: &Layout,
+    ckpt_id: &str,
+    eval: bool,
+) -> Result<Actor, LearnError> {
+    let mut agent = Agent::new(
+        trainer.agent.model.cfg.clone(),
+        job.cfg.agent_config(),
+        job.device,
+    )?;
+    let weights = trainer.agent.state().into_iter().collect();
+    agent
+        .load_state(&weights, true)
+        .map_err(|e| LearnError::Options(format!("copying the model to act: {e}")))?;
+    Ok(Actor::new(
+        agent,
+        layout.clone(),
+        acting_of(&job.cfg),
+        eval,
+        format!("checkpoint:{ckpt_id}"),
+    ))
+}
+
+/// Evaluates the current model after `trials` trials.
+#[allow(clippy::too_many_arguments)]
+fn evaluate_now(
+    job: &FinetuneJob,
+    trainer: &Trainer,
+    layout: &Layout,
+    ckpt_id: &str,
+    trials: u32,
+    recorder: &mut Recorder,
+    rig: &mut dyn Rig,
+    stop: &AtomicBool,
+) -> Result<EvalSummary, LearnError> {
+    let mut actor = acting_copy(job, trainer, layout, ckpt_id, true)?;
+    let mut extra = serde_json::Map::new();
+    extra.insert("lambda".into(), job.cfg.planner.lambda.into());
+    extra.insert("trials".into(), trials.into());
+    evaluate(
+        recorder,
+        rig,
+        &mut actor,
+        &EvalOptions {
+            episodes: job.eval_episodes,
+            run: Some(job.name.clone()),
+            checkpoint: Some(ckpt_id.to_string()),
+            max_steps: None,
+            seed: 0,
+            extra,
+        },
+        stop,
+    )
+}
+
+/// `plots/success_vs_trials.png` (evaluation success against trials seen) and the losses.
+fn write_finetune_plots(dir: &RunDir) -> Result<(), LearnError> {
+    let m = dir.metrics();
+    let eval = m.rows("eval")?;
+    let num = |o: &serde_json::Map<String, serde_json::Value>, k: &str| {
+        o.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN)
+    };
+    if !eval.is_empty() {
+        Chart {
+            title: "evaluation success during finetuning".into(),
+            x_label: "online trials".into(),
+            y_label: "success %".into(),
+            log_y: false,
+            y_range: Some((0.0, 100.0)),
+            series: vec![Series {
+                name: "success_rate".into(),
+                points: eval
+                    .iter()
+                    .map(|r| (num(r, "trials"), num(r, "success_rate")))
+                    .collect(),
+            }],
+        }
+        .write_png(&dir.plots().join("success_vs_trials.png"))?;
+    }
+    let trials = m.rows("trial")?;
+    if !trials.is_empty() {
+        Chart {
+            title: "finetuning loss per trial".into(),
+            x_label: "online trials".into(),
+            y_label: "loss (log)".into(),
+            log_y: true,
+            y_range: None,
+            series: vec![Series {
+                name: "loss".into(),
+                points: trials
+                    .iter()
+                    .map(|r| (num(r, "trial") + 1.0, num(r, "loss")))
+                    .collect(),
+            }],
+        }
+        .write_png(&dir.plots().join("losses.png"))?;
+    }
+    Ok(())
+}
+
+/// The pretraining run `run`'s offline selection (its subset, else the query in its notes) and
+/// its latest checkpoint.
+pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, PathBuf), LearnError> {
+    let r = catalog.run(run)?;
+    let selection = match (&r.offline_subset, &r.notes) {
+        (Some(s), _) => Selection::Subset(s.clone()),
+        (None, Some(n)) if n.starts_with("offline query: ") => {
+            Selection::Query(n["offline query: ".len()..].to_string())
+        }
+        _ => {
+            return Err(LearnError::Options(format!(
+                "run {run} names no offline subset or query; pass --offline-query"
+            )))
+        }
+    };
+    let task = r
+        .task
+        .clone()
+        .ok_or_else(|| LearnError::Options(format!("run {run} names no task; pass --task")))?;
+    let ckpts = catalog.checkpoints(run)?;
+    let last = ckpts
+        .iter()
+        .max_by_key(|c| c.step)
+        .ok_or_else(|| LearnError::Options(format!("run {run} has no checkpoint to start from")))?;
+    Ok((selection, task, Path::new(&last.path).to_path_buf()))
+}
