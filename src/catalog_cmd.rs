@@ -197,6 +197,14 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                 t.print();
             }
         }
+        CatalogCommand::Lineage { target } => {
+            let l = open()?.lineage(target)?;
+            if cli.json {
+                json(&l)?;
+            } else {
+                print_lineage(&l);
+            }
+        }
         CatalogCommand::Rebuild { replace } => rebuild(cli, &home, *replace)?,
         CatalogCommand::Verify => {
             let cat = open()?;
@@ -558,6 +566,61 @@ fn read_metadata(files: &[PathBuf]) -> anyhow::Result<Vec<IngestItem>> {
         }
     }
     Ok(items)
+}
+
+/// One line per link, from the episode up to the first run.
+fn print_lineage(l: &fowm_catalog::Lineage) {
+    if let Some(e) = &l.episode {
+        let what = match (e.trial, e.eval) {
+            (_, true) => "evaluation episode".to_string(),
+            (Some(t), false) => format!("trial {t}"),
+            (None, false) => "episode".to_string(),
+        };
+        println!(
+            "{:<11} {}  {what}  {} {}  source {}  success {}",
+            "episode",
+            e.id,
+            e.task,
+            e.variant,
+            e.source,
+            match e.success {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "-",
+            }
+        );
+        match (&l.checkpoint, &e.checkpoint) {
+            (Some(c), _) => println!(
+                "{:<11} {}  step {}  {}  {}",
+                "checkpoint",
+                c.id,
+                c.step,
+                c.content_hash.clone().map(short_hash).unwrap_or_default(),
+                c.path
+            ),
+            (None, Some(id)) => println!("{:<11} {id} (not in this catalog)", "checkpoint"),
+            (None, None) => println!("{:<11} none (not acted by a trained model)", "checkpoint"),
+        }
+    }
+    for (i, r) in l.runs.iter().enumerate() {
+        println!(
+            "{:<11} {}  {}  {}  offline {} ({})  {} checkpoints, {} trials, {} evaluation \
+             episodes",
+            if i == 0 { "run" } else { "parent run" },
+            r.run.name,
+            r.run.kind,
+            r.run.task.clone().unwrap_or_default(),
+            r.offline().unwrap_or_else(|| "-".into()),
+            r.run
+                .subset_hash
+                .clone()
+                .map(short_hash)
+                .unwrap_or_else(|| "no hash".into()),
+            r.checkpoints,
+            r.trials,
+            r.evaluations
+        );
+    }
 }
 
 fn short_hash(h: String) -> String {

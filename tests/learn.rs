@@ -437,6 +437,32 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
     for f in ["plots/success_vs_trials.png", "trial.csv", "eval.csv"] {
         assert!(h.join("runs/f").join(f).exists(), "{f}");
     }
+    // Lineage: trial → checkpoint → run → offline data and hash → parent run.
+    let id = sql(
+        h,
+        "SELECT id FROM episodes WHERE run = 'f' AND source = 'online' AND trial = 1",
+    );
+    let l = json_of(fowm(h).args(["catalog", "lineage", &id[0]]));
+    assert_eq!(l["episode"]["trial"], 1);
+    assert_eq!(l["checkpoint"]["run"], "f");
+    let chain: Vec<&str> = l["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["run"]["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(chain, ["f", "p"]);
+    assert_eq!(l["runs"][0]["trials"], 3);
+    assert_eq!(l["runs"][0]["evaluations"], 2);
+    assert_eq!(
+        l["runs"][1]["run"]["subset_hash"],
+        l["runs"][0]["run"]["subset_hash"]
+    );
+    let text = ok(fowm(h).args(["catalog", "lineage", "f"]));
+    assert!(
+        text.contains("parent run  p  pretrain  reach  offline query \"task=reach source=bc\""),
+        "{text}"
+    );
     // Mistakes are named: an unknown parent run, and a run directory already in use.
     let out = fowm(h)
         .args(["learn", "finetune", "--from", "nope", "--out"])

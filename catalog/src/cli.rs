@@ -90,6 +90,12 @@ pub enum CatalogCommand {
     },
     /// Training runs recorded in the catalog.
     Runs,
+    /// Where an episode or run came from: trial → checkpoint → run → offline data (subset or
+    /// query, with its content hash) → parent run, and so on back.
+    Lineage {
+        /// An episode id (or unique prefix), or a run's name.
+        target: String,
+    },
     /// Check that every row's file exists with its recorded hash and list orphan files; exit
     /// status 0 only when all is well.
     Verify,

@@ -105,6 +105,12 @@ pub enum CatalogError {
     /// No run of that name.
     #[error("no run named {0:?}")]
     NoSuchRun(String),
+    /// Neither a run's name nor an episode's id.
+    #[error(
+        "{0:?} is neither a run nor an episode id in this catalog (see `fowm catalog runs` and \
+         `fowm catalog ls`)"
+    )]
+    NoSuchTarget(String),
     /// A run of that name exists already.
     #[error("a run named {0:?} exists already")]
     RunExists(String),

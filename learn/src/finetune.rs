@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use fowm_catalog::lineage::OFFLINE_QUERY;
 use fowm_catalog::{Catalog, Run, RunKind};
 use fowm_convert::{BufferOptions, Selection, StepOptions};
 use fowm_record::recorder::{EpisodeOptions, Recorder};
@@ -26,8 +27,8 @@ use crate::inputs::Layout;
 use crate::metrics::Row;
 use crate::plot::{Chart, Series};
 use crate::pretrain::{
-    acting_of, eval_row, existing_checkpoints, load_buffer, new_agent, open_run, restore,
-    save_checkpoint, RunDir,
+    acting_of, eval_row, existing_checkpoints, load_buffer, new_agent, offline_notes, open_run,
+    restore, save_checkpoint, RunDir,
 };
 use crate::progress::ProgressBar;
 use crate::replay::Prioritized;
@@ -188,15 +189,7 @@ pub fn finetune(
             subset_hash: Some(subset_hash.clone()),
             parent_run: parent.as_ref().map(|(r, _, _, _)| r.clone()),
             created_at: String::new(),
-            notes: Some(format!(
-                "variant {}; offline {}{}",
-                job.variant,
-                job.selection,
-                match &parent {
-                    Some((r, p, _, _)) => format!("; from {r} ({})", p.display()),
-                    None => String::new(),
-                }
-            )),
+            notes: offline_notes(&job.selection),
         },
         job.resume,
         &job.selection,
@@ -567,8 +560,8 @@ pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, Path
     let r = catalog.run(run)?;
     let selection = match (&r.offline_subset, &r.notes) {
         (Some(s), _) => Selection::Subset(s.clone()),
-        (None, Some(n)) if n.starts_with("offline query: ") => {
-            Selection::Query(n["offline query: ".len()..].to_string())
+        (None, Some(n)) if n.starts_with(OFFLINE_QUERY) => {
+            Selection::Query(n[OFFLINE_QUERY.len()..].to_string())
         }
         _ => {
             return Err(LearnError::Options(format!(

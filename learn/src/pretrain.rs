@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 
+use fowm_catalog::lineage::OFFLINE_QUERY;
 use fowm_catalog::{Catalog, Run, RunKind};
 use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
 use fowm_record::recorder::Recorder;
@@ -334,6 +335,15 @@ pub fn open_run(
     Ok(())
 }
 
+/// A run's notes for its offline data: a query is recorded there (a subset has its own column),
+/// so that lineage and `finetune --from` can read it back.
+pub fn offline_notes(selection: &Selection) -> Option<String> {
+    match selection {
+        Selection::Query(q) => Some(format!("{OFFLINE_QUERY}{q}")),
+        Selection::Subset(_) => None,
+    }
+}
+
 /// The metrics row of an evaluation after `trials` online trials (0 offline).
 pub fn eval_row(step: u64, trials: u32, s: &EvalSummary, lambda: f64, checkpoint: &str) -> Row {
     Row {
@@ -408,10 +418,7 @@ pub fn pretrain(
             subset_hash: Some(subset_hash.clone()),
             parent_run: None,
             created_at: String::new(),
-            notes: match &job.selection {
-                Selection::Query(q) => Some(format!("offline query: {q}")),
-                Selection::Subset(_) => None,
-            },
+            notes: offline_notes(&job.selection),
         },
         job.resume,
         &job.selection,
