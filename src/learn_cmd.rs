@@ -269,6 +269,34 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        LearnCommand::Table { rows, at } => {
+            let home = cli.home();
+            let catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let mut parsed = Vec::new();
+            for r in rows {
+                let Some((label, runs)) = r.split_once('=') else {
+                    bail!("--row {r}: expected LABEL=RUN[,RUN...]");
+                };
+                let runs: Vec<String> = runs
+                    .split(',')
+                    .map(|s| s.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .collect();
+                if runs.is_empty() {
+                    bail!("--row {r}: no runs after {label}=");
+                }
+                parsed.push((label.to_string(), runs));
+            }
+            let table = fowm_learn::table::success_table(&catalog, &parsed, at)?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&table)?);
+            } else {
+                print!("{}", fowm_learn::table::render(&table, at));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         LearnCommand::Bc { run: ra, steps } => {
             let (job, mut catalog) = job(cli, ra, false)?;
             let stop = stop_flag()?;

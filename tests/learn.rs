@@ -463,6 +463,13 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
         text.contains("parent run  p  pretrain  reach  offline query \"task=reach source=bc\""),
         "{text}"
     );
+    // The Table 1 shape, from the catalog's evaluation episodes: one episode each after 0 and 2
+    // trials, none after 1.
+    let t = json_of(fowm(h).args(["learn", "table", "--row", "ours=f", "--at", "0,1,2"]));
+    let cells = &t[0]["cells"];
+    assert_eq!(cells[0]["episodes"], 1, "{t}");
+    assert!(cells[1].is_null(), "{t}");
+    assert_eq!(cells[2]["episodes"], 1, "{t}");
     // Mistakes are named: an unknown parent run, and a run directory already in use.
     let out = fowm(h)
         .args(["learn", "finetune", "--from", "nope", "--out"])

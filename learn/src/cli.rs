@@ -201,6 +201,17 @@ pub enum LearnCommand {
         #[arg(long)]
         steps: Option<u64>,
     },
+    /// A table shaped like the paper's Table 1: success (%) at the fixed evaluation positions
+    /// after 0, 10, 20 online trials, mean ± std over each method's runs (seeds), from the
+    /// catalog's evaluation episodes of finetuning runs.
+    Table {
+        /// A row: LABEL=RUN[,RUN...] (repeatable), e.g. "ours=reach-ft-s1,reach-ft-s2".
+        #[arg(long = "row", value_name = "LABEL=RUNS", required = true)]
+        rows: Vec<String>,
+        /// The columns: online trials seen.
+        #[arg(long, value_delimiter = ',', default_value = "0,10,20")]
+        at: Vec<u32>,
+    },
     /// Median ms per update and per planning call, Rust against the project's PyTorch eager
     /// implementation on the same libtorch and thread count.
     Bench {

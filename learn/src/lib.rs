@@ -28,6 +28,7 @@ pub mod plot;
 pub mod pretrain;
 pub mod progress;
 pub mod replay;
+pub mod table;
 pub mod trainer;
 
 pub use device::{DeviceChoice, DeviceReport};
