@@ -1,5 +1,6 @@
 //! `fowm learn ...`
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -171,6 +172,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             eval_episodes,
             rig_args: ra,
             resume,
+            pace,
         } => {
             let home = cli.home();
             let mut catalog = Catalog::open(&home).with_context(|| {
@@ -231,14 +233,21 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 );
             }
             let spec = TaskSpec::parse(&task, variant)?;
+            let real = rig.starts_with("xarm://");
             let mut rig = crate::record_cmd::open_rig(&rig_args(rig, &task, variant, ra), spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
             let stop = stop_flag()?;
+            let paced = *pace || (real && std::io::stdin().is_terminal());
+            let open_keys =
+                || -> std::io::Result<Box<dyn fowm_record::policy::teleop::KeySource>> {
+                    Ok(Box::new(fowm_record::policy::teleop::TerminalKeys::open()?))
+                };
             let r = fowm_learn::finetune::finetune(
                 &job,
                 &mut catalog,
                 &mut recorder,
                 rig.as_mut(),
+                paced.then_some(&open_keys as &fowm_learn::finetune::OperatorKeys),
                 &stop,
             )
             .with_context(|| format!("finetuning run {}", job.name))?;

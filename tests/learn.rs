@@ -562,3 +562,87 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
         .collect();
     assert_eq!(logged.len(), 4, "{logged:?}");
 }
+
+#[test]
+fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
+    use std::collections::VecDeque;
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Mutex;
+
+    use fowm_learn::finetune::{finetune, from_run, FinetuneJob, FromRun};
+    use fowm_record::policy::teleop::{Key, KeySource, ScriptedKeys};
+    use fowm_record::recorder::Recorder;
+    use fowm_record::rig::{SimRig, SimRigConfig};
+    use fowm_record::sim::task::TaskSpec;
+
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    pretrained(h);
+    let fhome = fowm_catalog::Home::new(h);
+    let mut catalog = fowm_catalog::Catalog::open(&fhome).unwrap();
+    let (selection, task, checkpoint) = from_run(&catalog, "p").unwrap();
+    let cfg = fowm_learn::checkpoint::load(&checkpoint)
+        .unwrap()
+        .config
+        .with_overrides(&["optim.batch_size=16".into()])
+        .unwrap();
+    let job = FinetuneJob {
+        name: "op".into(),
+        out: h.join("runs/op"),
+        task,
+        variant: "base".into(),
+        selection,
+        cfg,
+        device: tch::Device::Cpu,
+        resume: false,
+        buffer: fowm_convert::BufferOptions::new(None),
+        quiet: true,
+        trials: 5,
+        eval_every: 100,
+        eval_episodes: 0,
+        from: Some(FromRun {
+            run: "p".into(),
+            checkpoint,
+            same_data: true,
+        }),
+    };
+    let spec = TaskSpec::parse("reach", "base").unwrap();
+    let mut rig = SimRig::start(SimRigConfig {
+        image_size: 64,
+        time_scale: 50.0,
+        ..SimRigConfig::new(spec)
+    })
+    .unwrap();
+    let (mut recorder, _) = Recorder::open(&fhome).unwrap();
+    // The keyboard, each time it is opened: trial 0 (x at its first step aborts it), trial 0
+    // again (no keys), the pause before trial 1 (Enter), trial 1, the pause before trial 2 (q).
+    let script: Mutex<VecDeque<Vec<Vec<Key>>>> = Mutex::new(VecDeque::from(vec![
+        vec![vec![Key::Char('x')]],
+        vec![],
+        vec![vec![Key::Enter]],
+        vec![],
+        vec![vec![Key::Char('q')]],
+    ]));
+    let open = move || -> std::io::Result<Box<dyn KeySource>> {
+        let batches = script.lock().unwrap().pop_front().unwrap_or_default();
+        Ok(Box::new(ScriptedKeys::new(batches)))
+    };
+    let stop = AtomicBool::new(false);
+    let r = finetune(
+        &job,
+        &mut catalog,
+        &mut recorder,
+        &mut rig,
+        Some(&open),
+        &stop,
+    )
+    .unwrap();
+    assert_eq!((r.trials, r.stopped), (2, true));
+    // Trial 0 twice: the aborted one kept and marked, then the one that counts.
+    let rows = sql(
+        h,
+        "SELECT e.trial, e.status, (SELECT count(*) FROM tags t WHERE t.seq = e.seq \
+         AND t.tag = 'discarded') FROM episodes e WHERE e.run = 'op' ORDER BY e.seq",
+    );
+    assert_eq!(rows, ["0|aborted|1", "0|complete|0", "1|complete|0"]);
+}

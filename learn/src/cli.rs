@@ -157,6 +157,11 @@ pub enum LearnCommand {
         /// Continue the run in --out from its latest checkpoint.
         #[arg(long)]
         resume: bool,
+        /// The operator sets the pace from the keyboard: Enter starts each trial, and during one
+        /// x aborts it (it runs again), q stops, y/n mark it. On by default on a real rig with a
+        /// terminal.
+        #[arg(long)]
+        pace: bool,
     },
     /// Success rate of a run's checkpoint at the task's fixed evaluation positions; the
     /// episodes are recorded as `rl`, tagged `eval`, linked to the run and checkpoint.

@@ -5,6 +5,9 @@
 //! on balanced offline/online batches; every K trials the model is evaluated at the task's fixed
 //! positions. A checkpoint after every trial records how many trials it has seen, so `resume`
 //! rebuilds the online buffer from the run's catalogued trials: none lost, none counted twice.
+//! With an operator (a real robot) each trial waits for Enter, and keys during a trial abort it
+//! (it runs again), stop the run, or mark the outcome; the real rig's reset asks them to set the
+//! scene by hand.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,6 +16,9 @@ use std::time::Instant;
 use fowm_catalog::lineage::OFFLINE_QUERY;
 use fowm_catalog::{Catalog, Run, RunKind};
 use fowm_convert::{BufferOptions, Selection, StepOptions};
+use fowm_record::policy::supervised::{wait_between, Supervised, KEYS_HELP};
+use fowm_record::policy::teleop::KeySource;
+use fowm_record::policy::Policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{Rig, Start};
 use fowm_schemas::Source;
@@ -78,6 +84,10 @@ pub struct FromRun {
     pub same_data: bool,
 }
 
+/// Opens the operator's keyboard for one trial or one pause between trials (the terminal is in
+/// raw mode only while what it returns lives, so progress lines print normally in between).
+pub type OperatorKeys = dyn Fn() -> std::io::Result<Box<dyn KeySource>>;
+
 /// What a finetuning run did.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct FinetuneReport {
@@ -115,6 +125,7 @@ pub fn finetune(
     catalog: &mut Catalog,
     recorder: &mut Recorder,
     rig: &mut dyn Rig,
+    operator: Option<&OperatorKeys>,
     stop: &AtomicBool,
 ) -> Result<FinetuneReport, LearnError> {
     let dir = RunDir::new(&job.out);
@@ -320,15 +331,39 @@ pub fn finetune(
         if t >= job.trials {
             break;
         }
+        // The operator sets the pace: each trial after this process's first waits for Enter.
+        if let (Some(open), true) = (operator, t > start_trials) {
+            eprint!("\r\ntrial {t} next: Enter to start it, q to stop\r\n");
+            let mut keys = open().map_err(LearnError::io(Path::new("the terminal")))?;
+            if !wait_between(keys.as_mut()) {
+                report.stopped = true;
+                break;
+            }
+        }
         // A trial recorded before a crash, but not yet trained on, is adopted, not redone.
         let id = match catalogued.iter().find(|(i, _)| *i == t) {
             Some((_, id)) => id.clone(),
             None => {
                 let out = {
                     let mut actor = acting_copy(job, &trainer, &layout, &ckpt_id, false)?;
+                    let mut keys = match operator {
+                        Some(open) => {
+                            eprint!("\r\ntrial {t}: {KEYS_HELP}\r\n");
+                            Some(open().map_err(LearnError::io(Path::new("the terminal")))?)
+                        }
+                        None => None,
+                    };
+                    let mut watched;
+                    let policy: &mut dyn Policy = match keys.as_mut() {
+                        Some(k) => {
+                            watched = Supervised::new(&mut actor, k.as_mut());
+                            &mut watched
+                        }
+                        None => &mut actor,
+                    };
                     recorder.record(
                         rig,
-                        &mut actor,
+                        policy,
                         &EpisodeOptions {
                             source: Source::Online,
                             operator: None,

@@ -4,6 +4,7 @@
 
 pub mod explore;
 pub mod scripted;
+pub mod supervised;
 pub mod teleop;
 
 use crate::observation::Observation;
