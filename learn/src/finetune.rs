@@ -401,14 +401,8 @@ pub fn finetune(
         if success {
             report.trial_successes += 1;
         }
-        (ckpt_path, ckpt_id) = save_checkpoint(
-            &trainer,
-            &job.name,
-            &dir,
-            &layout,
-            trials_done as u64,
-            catalog,
-        )?;
+        // The log row first: a crash before the checkpoint leaves a row past the last checkpoint,
+        // which a resume truncates and writes again; the other order could lose it.
         metrics.append(&Row {
             kind: "trial",
             step: trainer.agent.step,
@@ -422,6 +416,14 @@ pub fn finetune(
                 ("wall_s", started.elapsed().as_secs_f64().into()),
             ],
         })?;
+        (ckpt_path, ckpt_id) = save_checkpoint(
+            &trainer,
+            &job.name,
+            &dir,
+            &layout,
+            trials_done as u64,
+            catalog,
+        )?;
         bar.update(
             trials_done as u64,
             &format!(
