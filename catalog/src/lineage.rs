@@ -142,16 +142,7 @@ impl Catalog {
                 "SELECT id, run, step, path, content_hash, created_at FROM checkpoints \
                  WHERE id = ?1",
                 [id],
-                |r| {
-                    Ok(Checkpoint {
-                        id: r.get(0)?,
-                        run: r.get(1)?,
-                        step: r.get::<_, i64>(2)? as u64,
-                        path: r.get(3)?,
-                        content_hash: r.get(4)?,
-                        created_at: r.get(5)?,
-                    })
-                },
+                crate::run::checkpoint_from_row,
             )
             .optional()?)
     }

@@ -213,19 +213,22 @@ impl Catalog {
              WHERE run = ?1 ORDER BY step",
         )?;
         let v = stmt
-            .query_map([run], |r| {
-                Ok(Checkpoint {
-                    id: r.get(0)?,
-                    run: r.get(1)?,
-                    step: r.get::<_, i64>(2)? as u64,
-                    path: r.get(3)?,
-                    content_hash: r.get(4)?,
-                    created_at: r.get(5)?,
-                })
-            })?
+            .query_map([run], checkpoint_from_row)?
             .collect::<rusqlite::Result<Vec<_>>>()?;
         Ok(v)
     }
+}
+
+/// A checkpoint from a row of `SELECT id, run, step, path, content_hash, created_at`.
+pub(crate) fn checkpoint_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Checkpoint> {
+    Ok(Checkpoint {
+        id: r.get(0)?,
+        run: r.get(1)?,
+        step: r.get::<_, i64>(2)? as u64,
+        path: r.get(3)?,
+        content_hash: r.get(4)?,
+        created_at: r.get(5)?,
+    })
 }
 
 fn run_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Result<Run>> {
