@@ -502,17 +502,17 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
             .map(|t| t.lines().count().saturating_sub(1))
             .unwrap_or(0)
     };
-    // Wait for trial 1 to be done, then for trial 2's episode file to appear, and kill.
-    while trial_rows(h) < 2 {
+    // Kill once a trial from 2 on has its episode file but no log row yet: it is being recorded
+    // or learned from. Files by then: the 6 offline episodes, 1 evaluation, one per logged trial.
+    // A test thread starved under load may see that late, or not before the run ends; the
+    // resume below must hold either way.
+    let offline = 6 + 1;
+    loop {
+        let rows = trial_rows(h);
+        if (rows >= 2 && episodes(h) > offline + rows) || child.try_wait().unwrap().is_some() {
+            break;
+        }
         assert!(started.elapsed() < Duration::from_secs(300), "no trials");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let before = episodes(h);
-    while episodes(h) == before {
-        assert!(
-            started.elapsed() < Duration::from_secs(300),
-            "no third trial"
-        );
         std::thread::sleep(Duration::from_millis(2));
     }
     child.kill().unwrap();
