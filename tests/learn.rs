@@ -527,7 +527,7 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
     assert_eq!(r["trials"], 4);
     assert!(r["trials_now"].as_u64().unwrap() <= 2, "{r}");
     // Each trial index has exactly one complete episode; the one killed mid-way (if the kill
-    // landed inside it) was recovered as such and is not a trial.
+    // landed inside it) was salvaged as such and is not a trial.
     let complete = sql(
         h,
         "SELECT trial, count(*), sum(length) FROM episodes \
@@ -550,7 +550,11 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
         h,
         "SELECT status FROM episodes WHERE run = 'f' AND source = 'online' AND status != 'complete'",
     );
-    assert!(others.iter().all(|s| s == "recovered"), "{others:?}");
+    // A cut trial is `recovered`, or `aborted` when the kill came before its first flush.
+    assert!(
+        others.iter().all(|s| s == "recovered" || s == "aborted"),
+        "{others:?}"
+    );
     // The online buffer holds those four trials, once each.
     assert_eq!(online_transitions(&h.join("runs/f")), steps);
     // The log has each trial once.
