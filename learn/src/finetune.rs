@@ -23,8 +23,6 @@ use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{Rig, Start};
 use fowm_schemas::Source;
 
-use crate::actor::Actor;
-use crate::agent::Agent;
 use crate::checkpoint;
 use crate::config::TrainConfig;
 use crate::error::LearnError;
@@ -33,8 +31,8 @@ use crate::inputs::Layout;
 use crate::metrics::Row;
 use crate::plot::{Chart, Series};
 use crate::pretrain::{
-    acting_of, eval_row, existing_checkpoints, load_buffer, new_agent, offline_notes, open_run,
-    restore, save_checkpoint, RunDir,
+    acting_copy, eval_row, existing_checkpoints, load_buffer, new_agent, offline_notes,
+    offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
 };
 use crate::progress::ProgressBar;
 use crate::replay::Prioritized;
@@ -114,11 +112,6 @@ pub fn trials_query(run: &str) -> String {
     format!("run={run} source=online status=complete")
 }
 
-/// The trial index recorded in an episode's metadata.
-fn trial_of(meta: &fowm_schemas::EpisodeMeta) -> Option<u32> {
-    meta.trial
-}
-
 /// Runs (or resumes) a finetuning job, acting and recording on `rig`.
 pub fn finetune(
     job: &FinetuneJob,
@@ -184,10 +177,6 @@ pub fn finetune(
         ),
     };
     layout.normalize_states(&mut buffer.states);
-    let subset = match &job.selection {
-        Selection::Subset(s) => Some(s.clone()),
-        Selection::Query(_) => None,
-    };
     open_run(
         catalog,
         &dir,
@@ -196,7 +185,7 @@ pub fn finetune(
             kind: RunKind::Finetune,
             task: Some(job.task.clone()),
             config: Some(toml::to_string(&job.cfg).expect("config serialises")),
-            offline_subset: subset,
+            offline_subset: offline_subset(&job.selection),
             subset_hash: Some(subset_hash.clone()),
             parent_run: parent.as_ref().map(|(r, _, _, _)| r.clone()),
             created_at: String::new(),
@@ -225,10 +214,13 @@ pub fn finetune(
     let mut catalogued = run_trials(catalog, &job.name)?;
     let mut trials_done = 0u32;
     let mut successes_before = 0u32;
-    let last_ckpt = existing.last().map(|(_, p)| p.clone());
+    let last_ckpt = match existing.last() {
+        Some((_, p)) => Some((p.clone(), checkpoint::load(p)?)),
+        None => None,
+    };
     match (&last_ckpt, &parent) {
-        (Some(path), _) => {
-            let seen = checkpoint::load(path)?.meta.trials as u32;
+        (Some((path, l)), _) => {
+            let seen = l.meta.trials as u32;
             // The online buffer as it was at the checkpoint, then the weights and priorities.
             for (t, id) in catalogued.iter().filter(|(t, _)| *t < seen) {
                 let (_, ok) = push_trial(catalog, id, *t, &step_opts, &layout, &mut trainer)?;
@@ -243,7 +235,7 @@ pub fn finetune(
                     job.name
                 )));
             }
-            restore(&mut trainer, path)?;
+            restore_loaded(&mut trainer, l, path, true, true)?;
             trials_done = seen;
             if !job.quiet {
                 eprintln!(
@@ -256,17 +248,7 @@ pub fn finetune(
         (None, Some((_, path, l, same_data))) => {
             // The pretrained weights, moments and update count; its offline priorities only
             // when the offline data is the one they belong to.
-            trainer
-                .agent
-                .load_state(&l.tensors, false)
-                .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
-            if let (true, Some(p)) = (same_data, l.tensors.get("replay.offline.priorities")) {
-                let p = Vec::<f64>::try_from(p.to_kind(tch::Kind::Double)).expect("priorities");
-                trainer
-                    .offline
-                    .set_priorities(p)
-                    .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
-            }
+            restore_loaded(&mut trainer, l, path, *same_data, false)?;
             catalogued.clear();
         }
         (None, None) => catalogued.clear(),
@@ -274,10 +256,7 @@ pub fn finetune(
     let metrics = dir.metrics();
     metrics.truncate_after(trainer.agent.step)?;
     let (mut ckpt_path, mut ckpt_id) = match &last_ckpt {
-        Some(p) => {
-            let l = checkpoint::load(p)?;
-            (p.clone(), format!("{}@{}", job.name, l.meta.step))
-        }
+        Some((p, l)) => (p.clone(), format!("{}@{}", job.name, l.meta.step)),
         None => save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?,
     };
     let evaluated: Vec<u32> = metrics
@@ -345,7 +324,7 @@ pub fn finetune(
             Some((_, id)) => id.clone(),
             None => {
                 let out = {
-                    let mut actor = acting_copy(job, &trainer, &layout, &ckpt_id, false)?;
+                    let mut actor = acting_copy(&trainer, &job.cfg, &layout, &ckpt_id, false)?;
                     let mut keys = match operator {
                         Some(open) => {
                             eprint!("\r\ntrial {t}: {KEYS_HELP}\r\n");
@@ -452,7 +431,7 @@ fn run_trials(catalog: &Catalog, run: &str) -> Result<Vec<(u32, String)>, LearnE
     let q = fowm_catalog::Query::parse(&trials_query(run))?;
     let mut out: Vec<(u32, String)> = Vec::new();
     for id in catalog.query_ids(&q)? {
-        if let Some(t) = trial_of(&catalog.get(&id)?.meta) {
+        if let Some(t) = catalog.get(&id)?.meta.trial {
             if !out.iter().any(|(i, _)| *i == t) {
                 out.push((t, id));
             }
@@ -488,32 +467,6 @@ fn push_trial(
     Ok((n, success))
 }
 
-/// A copy of the trainer's current model that acts (evaluation without exploration noise).
-fn acting_copy(
-    job: &FinetuneJob,
-    trainer: &Trainer,
-    layout: &Layout,
-    ckpt_id: &str,
-    eval: bool,
-) -> Result<Actor, LearnError> {
-    let mut agent = Agent::new(
-        trainer.agent.model.cfg.clone(),
-        job.cfg.agent_config(),
-        job.device,
-    )?;
-    let weights = trainer.agent.state().into_iter().collect();
-    agent
-        .load_state(&weights, true)
-        .map_err(|e| LearnError::Options(format!("copying the model to act: {e}")))?;
-    Ok(Actor::new(
-        agent,
-        layout.clone(),
-        acting_of(&job.cfg),
-        eval,
-        format!("checkpoint:{ckpt_id}"),
-    ))
-}
-
 /// Evaluates the current model after `trials` trials.
 #[allow(clippy::too_many_arguments)]
 fn evaluate_now(
@@ -526,7 +479,7 @@ fn evaluate_now(
     rig: &mut dyn Rig,
     stop: &AtomicBool,
 ) -> Result<EvalSummary, LearnError> {
-    let mut actor = acting_copy(job, trainer, layout, ckpt_id, true)?;
+    let mut actor = acting_copy(trainer, &job.cfg, layout, ckpt_id, true)?;
     let mut extra = serde_json::Map::new();
     extra.insert("lambda".into(), job.cfg.planner.lambda.into());
     extra.insert("trials".into(), trials.into());

@@ -217,25 +217,61 @@ pub fn save_checkpoint(
 /// Restores a trainer from the checkpoint at `path`: weights, moments, step and priorities.
 pub fn restore(trainer: &mut Trainer, path: &Path) -> Result<u64, LearnError> {
     let l = checkpoint::load(path)?;
-    trainer
-        .agent
-        .load_state(&l.tensors, false)
-        .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+    restore_loaded(trainer, &l, path, true, true)?;
+    Ok(l.meta.trials)
+}
+
+/// Restores a trainer from checkpoint `l` (read from `path`, which errors name): weights,
+/// moments and step always; the offline and online buffers' priorities when asked and saved.
+pub fn restore_loaded(
+    trainer: &mut Trainer,
+    l: &checkpoint::Loaded,
+    path: &Path,
+    offline_priorities: bool,
+    online_priorities: bool,
+) -> Result<(), LearnError> {
+    let at = |e: String| LearnError::Options(format!("{}: {e}", path.display()));
+    trainer.agent.load_state(&l.tensors, false).map_err(at)?;
     let prio = |t: &Tensor| Vec::<f64>::try_from(t.to_kind(Kind::Double)).expect("priorities");
-    if let Some(p) = l.tensors.get("replay.offline.priorities") {
-        trainer
-            .offline
-            .set_priorities(prio(p))
-            .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+    if let (true, Some(p)) = (
+        offline_priorities,
+        l.tensors.get("replay.offline.priorities"),
+    ) {
+        trainer.offline.set_priorities(prio(p)).map_err(at)?;
     }
-    if let (Some(p), Some(o)) = (
+    if let (true, Some(p), Some(o)) = (
+        online_priorities,
         l.tensors.get("replay.online.priorities"),
         trainer.online.as_mut(),
     ) {
-        o.set_priorities(prio(p))
-            .map_err(|e| LearnError::Options(format!("{}: {e}", path.display())))?;
+        o.set_priorities(prio(p)).map_err(at)?;
     }
-    Ok(l.meta.trials)
+    Ok(())
+}
+
+/// A copy of the trainer's current model that acts as `cfg` says (planning or the policy;
+/// `eval` drops the exploration noise), named after checkpoint `ckpt_id`. It comes from the
+/// weights in memory, so training and acting never share a model.
+pub fn acting_copy(
+    trainer: &Trainer,
+    cfg: &TrainConfig,
+    layout: &Layout,
+    ckpt_id: &str,
+    eval: bool,
+) -> Result<Actor, LearnError> {
+    let device = trainer.agent.model.vars.device();
+    let mut agent = Agent::new(trainer.agent.model.cfg.clone(), cfg.agent_config(), device)?;
+    let weights = trainer.agent.state().into_iter().collect();
+    agent
+        .load_state(&weights, true)
+        .map_err(|e| LearnError::Options(format!("copying the model to act: {e}")))?;
+    Ok(Actor::new(
+        agent,
+        layout.clone(),
+        acting_of(cfg),
+        eval,
+        format!("checkpoint:{ckpt_id}"),
+    ))
 }
 
 /// Redraws the run's plots from its metrics: `losses.png` and `eval_success.png`.
@@ -335,6 +371,14 @@ pub fn open_run(
     Ok(())
 }
 
+/// The subset a run's offline data is, if it is one.
+pub fn offline_subset(selection: &Selection) -> Option<String> {
+    match selection {
+        Selection::Subset(s) => Some(s.clone()),
+        Selection::Query(_) => None,
+    }
+}
+
 /// A run's notes for its offline data: a query is recorded there (a subset has its own column),
 /// so that lineage and `finetune --from` can read it back.
 pub fn offline_notes(selection: &Selection) -> Option<String> {
@@ -402,10 +446,6 @@ pub fn pretrain(
             subset_hash
         );
     }
-    let subset = match &job.selection {
-        Selection::Subset(s) => Some(s.clone()),
-        Selection::Query(_) => None,
-    };
     open_run(
         catalog,
         &dir,
@@ -414,7 +454,7 @@ pub fn pretrain(
             kind: RunKind::Pretrain,
             task: Some(job.task.clone()),
             config: Some(toml::to_string(&job.cfg).expect("config serialises")),
-            offline_subset: subset,
+            offline_subset: offline_subset(&job.selection),
             subset_hash: Some(subset_hash.clone()),
             parent_run: None,
             created_at: String::new(),
@@ -456,24 +496,7 @@ pub fn pretrain(
         let Some(ev) = eval.as_mut() else {
             return Ok(None);
         };
-        // The acting copy comes from the weights in memory (the checkpoint just written holds
-        // the same), so training and evaluation never share a model.
-        let mut agent = Agent::new(
-            trainer.agent.model.cfg.clone(),
-            job.cfg.agent_config(),
-            job.device,
-        )?;
-        let weights = trainer.agent.state().into_iter().collect();
-        agent
-            .load_state(&weights, true)
-            .map_err(|e| LearnError::Options(format!("copying the model to evaluate: {e}")))?;
-        let mut actor = Actor::new(
-            agent,
-            layout.clone(),
-            acting_of(&job.cfg),
-            true,
-            format!("checkpoint:{ckpt_id}"),
-        );
+        let mut actor = acting_copy(trainer, &job.cfg, &layout, ckpt_id, true)?;
         let mut extra = serde_json::Map::new();
         extra.insert("lambda".into(), job.cfg.planner.lambda.into());
         let s = evaluate(
