@@ -157,6 +157,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
         }
         LearnCommand::Finetune {
             from,
+            scratch,
             offline_query,
             offline_subset,
             task,
@@ -187,10 +188,13 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 None => None,
             };
             let selection = match (offline_subset, offline_query, &parent) {
-                (Some(s), _, _) => Selection::Subset(s.clone()),
-                (None, Some(q), _) => Selection::Query(q.clone()),
-                (None, None, Some((sel, _, _))) => sel.clone(),
-                (None, None, None) => bail!("give --from RUN, --offline-query or --offline-subset"),
+                _ if *scratch => None,
+                (Some(s), _, _) => Some(Selection::Subset(s.clone())),
+                (None, Some(q), _) => Some(Selection::Query(q.clone())),
+                (None, None, Some((sel, _, _))) => Some(sel.clone()),
+                (None, None, None) => {
+                    bail!("give --from RUN, --offline-query, --offline-subset or --scratch")
+                }
             };
             let task = match (task, &parent) {
                 (Some(t), _) => t.clone(),
@@ -229,7 +233,12 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 eprintln!(
                     "finetuning {} on {rig} {task} {variant}: {} trials, offline {}, evaluating \
                      every {} trials",
-                    job.name, job.trials, job.selection, job.eval_every
+                    job.name,
+                    job.trials,
+                    job.selection
+                        .as_ref()
+                        .map_or("none (from scratch)".to_string(), |s| s.to_string()),
+                    job.eval_every
                 );
             }
             let spec = TaskSpec::parse(&task, variant)?;
@@ -303,6 +312,97 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&table)?);
             } else {
                 print!("{}", fowm_learn::table::render(&table, at));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        LearnCommand::Reproduce {
+            parts,
+            tasks,
+            config,
+            set,
+            updates,
+            seeds,
+            trials,
+            eval_every,
+            eval_episodes,
+            time_scale,
+            data_scale,
+            runs,
+            docs,
+            device: dev,
+            report_only,
+            plan,
+        } => {
+            use fowm_learn::reproduce::{self, Part, Profile, ReproduceJob};
+            let home = cli.home();
+            for t in tasks {
+                TaskSpec::parse(t, "base")?;
+            }
+            if !(*time_scale > 0.0 && *time_scale <= 100.0) {
+                bail!("--time-scale must be above 0 and at most 100");
+            }
+            if !data_scale.is_finite() || *data_scale <= 0.0 || seeds.is_empty() {
+                bail!("--data-scale must be above 0 and --seeds name at least one seed");
+            }
+            let job = ReproduceJob {
+                runs: runs.clone().unwrap_or_else(|| home.root().join("runs")),
+                docs: docs.clone(),
+                profile: Profile {
+                    config: config.clone(),
+                    set: set.clone(),
+                    updates: *updates,
+                    seeds: seeds.clone(),
+                    trials: *trials,
+                    eval_every: *eval_every,
+                    eval_episodes: *eval_episodes,
+                    time_scale: *time_scale,
+                    data_scale: *data_scale,
+                },
+                parts: parts
+                    .iter()
+                    .map(|p| Part::parse(p))
+                    .collect::<Result<_, _>>()?,
+                tasks: tasks.clone(),
+                device: device(dev)?,
+                quiet: cli.json,
+                home: home.clone(),
+            };
+            // The configuration and overrides must parse before hours of work start.
+            TrainConfig::resolve(config, set)?;
+            if *plan || *report_only {
+                let catalog = Catalog::open(&home).with_context(|| {
+                    format!("opening the catalog at {}", home.catalog_path().display())
+                })?;
+                if *plan {
+                    for (i, step) in reproduce::plan(&job).iter().enumerate() {
+                        let done = reproduce::is_done(&job, &catalog, step)?;
+                        println!(
+                            "{:>3} {:<5} {}",
+                            i + 1,
+                            if done { "done" } else { "to do" },
+                            step.describe()
+                        );
+                    }
+                }
+                if *report_only {
+                    fowm_learn::results::write(&job, &catalog)?;
+                    println!("wrote {}", job.docs.join("results.md").display());
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
+            let stop = stop_flag()?;
+            let r = reproduce::reproduce(&job, &stop).context("reproducing the paper's tables")?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{} {} of {} steps ({} were done before); report in {}",
+                    if r.stopped { "stopped after" } else { "ran" },
+                    r.ran,
+                    r.planned,
+                    r.already_done,
+                    r.results.display()
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

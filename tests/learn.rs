@@ -96,6 +96,21 @@ fn a_killed_run_resumes_to_the_weights_of_an_uninterrupted_one_and_not_another_s
     }
     child.kill().unwrap();
     child.wait().unwrap();
+    // The kill may land between a checkpoint's sidecar and its catalog row; make sure it did
+    // for the latest one: the resume must record the checkpoint it starts from.
+    let latest = std::fs::read_dir(b.join("checkpoints"))
+        .unwrap()
+        .filter_map(|e| {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            let step = name.strip_prefix("step-")?.strip_suffix(".json")?;
+            step.parse::<u64>().ok()
+        })
+        .max()
+        .unwrap();
+    sql(
+        home.path(),
+        &format!("DELETE FROM checkpoints WHERE run = 'b' AND step = {latest}"),
+    );
     // Without --resume the directory is refused, not overwritten.
     let out = pretrain(home.path(), &b, &steps).output().unwrap();
     assert!(!out.status.success());
@@ -595,7 +610,7 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
         out: h.join("runs/op"),
         task,
         variant: "base".into(),
-        selection,
+        selection: Some(selection),
         cfg,
         device: tch::Device::Cpu,
         resume: false,
@@ -649,4 +664,199 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
          AND t.tag = 'discarded') FROM episodes e WHERE e.run = 'op' ORDER BY e.seq",
     );
     assert_eq!(rows, ["0|aborted|1", "0|complete|0", "1|complete|0"]);
+}
+
+#[test]
+fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path();
+    let docs = home.join("docs");
+    let args = |c: &mut Command, updates: &str| {
+        c.args([
+            "learn",
+            "reproduce",
+            "--tasks",
+            "reach",
+            "--parts",
+            "table1,lambda",
+        ])
+        .args(["--config", "cpu-state", "--set", "optim.batch_size=16"])
+        .args(["--updates", updates, "--seeds", "1", "--trials", "1"])
+        .args([
+            "--eval-every",
+            "1",
+            "--eval-episodes",
+            "1",
+            "--data-scale",
+            "0.04",
+        ])
+        .args(["--time-scale", "50", "--device", "cpu", "--docs"])
+        .arg(&docs);
+    };
+    let mut c = fowm(home);
+    args(&mut c, "10");
+    let r = json_of(&mut c);
+    // 3 recordings, 1 subset, 2 pretraining runs, 3 Table 1 finetunings, 3 more λ.
+    assert_eq!(
+        (r["planned"].as_u64(), r["ran"].as_u64()),
+        (Some(12), Some(12)),
+        "{r}"
+    );
+    assert_eq!(r["stopped"], false);
+
+    // An independent reader sees the data, the subset and the runs' lineage.
+    assert_eq!(
+        sql(
+            home,
+            "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY tag"
+        ),
+        // Two evaluations (before and after the trial) of one episode for each of 6 runs.
+        [
+            "eval|12",
+            "repro-reach-bc-a|2",
+            "repro-reach-bc-b|2",
+            "repro-reach-explore|1"
+        ]
+    );
+    assert_eq!(
+        sql(home, "SELECT name, episode_count FROM subsets"),
+        ["repro-reach-diverse120|5"]
+    );
+    let runs = sql(
+        home,
+        "SELECT name, kind, coalesce(parent_run, '-'), coalesce(offline_subset, '-') FROM runs \
+         ORDER BY name",
+    );
+    assert_eq!(
+        runs,
+        [
+            "repro-reach-diverse120-ours-s1|pretrain|-|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft-lambda0|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft-lambda20|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft-lambda3|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-tdmpc-s1|pretrain|-|repro-reach-diverse120",
+            "repro-reach-diverse120-tdmpc-s1-ft|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
+            "repro-reach-scratch-s1-ft|finetune|-|-",
+        ]
+    );
+    // From scratch: no offline data, no parent, TD-MPC's two Qs; its one trial is in the catalog.
+    assert_eq!(
+        sql(
+            home,
+            "SELECT notes, subset_hash IS NULL FROM runs WHERE name = 'repro-reach-scratch-s1-ft'"
+        ),
+        ["from scratch: online trials only|1"]
+    );
+    // Its first trial's state statistics standardise its inputs from then on.
+    let sidecars = |run: &str| {
+        let mut v: Vec<_> = std::fs::read_dir(home.join("runs").join(run).join("checkpoints"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "json"))
+            .collect();
+        v.sort();
+        v.iter()
+            .map(|p| {
+                serde_json::from_slice::<serde_json::Value>(&std::fs::read(p).unwrap()).unwrap()
+            })
+            .collect::<Vec<_>>()
+    };
+    let s = sidecars("repro-reach-scratch-s1-ft");
+    assert_eq!(s.len(), 2, "before and after its trial");
+    assert_eq!(
+        s[0]["layout"]["state_shift"].as_array().map(Vec::len),
+        Some(0)
+    );
+    assert_eq!(
+        s[1]["layout"]["state_shift"].as_array().map(Vec::len),
+        Some(8)
+    );
+    assert_eq!(
+        s[1]["layout"]["cameras"].as_array().map(Vec::len),
+        Some(0),
+        "cpu-state"
+    );
+    let cfg = |run: &str| -> toml::Table {
+        sql(
+            home,
+            &format!("SELECT config FROM runs WHERE name = '{run}'"),
+        )
+        .join("\n")
+        .parse()
+        .unwrap()
+    };
+    for (run, section, key, want) in [
+        ("repro-reach-scratch-s1-ft", "model", "num_q", "2"),
+        ("repro-reach-diverse120-tdmpc-s1", "model", "num_q", "2"),
+        ("repro-reach-diverse120-ours-s1", "model", "num_q", "5"),
+        (
+            "repro-reach-diverse120-ours-s1-ft-lambda20",
+            "planner",
+            "lambda",
+            "20.0",
+        ),
+    ] {
+        assert_eq!(
+            cfg(run)[section][key].to_string(),
+            want,
+            "{run} {section}.{key}"
+        );
+    }
+    assert_eq!(
+        sql(
+            home,
+            "SELECT run, count(*) FROM episodes WHERE source = 'online' GROUP BY run ORDER BY run"
+        )
+        .len(),
+        6,
+        "one trial per finetuning run"
+    );
+
+    // The report: every cell measured is a number, the plots are PNGs.
+    let md = std::fs::read_to_string(docs.join("results.md")).unwrap();
+    for row in ["| reach | 0 |", "| reach | 1 |"] {
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("{md}"));
+        assert_eq!(line.matches(" ± ").count(), 3, "{line}");
+    }
+    assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
+    assert!(md.contains("## The paper's findings, checked"), "{md}");
+    assert!(
+        md.contains("learn reproduce --tasks reach --parts table1,lambda"),
+        "{md}"
+    );
+    for png in ["table1-reach.png", "lambda.png"] {
+        let bytes = std::fs::read(docs.join("results").join(png)).unwrap();
+        assert_eq!(&bytes[..4], b"\x89PNG", "{png}");
+    }
+
+    // A rerun finds everything done and runs nothing.
+    let mut c = fowm(home);
+    args(&mut c, "10");
+    let r = json_of(&mut c);
+    assert_eq!(
+        (r["ran"].as_u64(), r["already_done"].as_u64()),
+        (Some(0), Some(12)),
+        "{r}"
+    );
+    // Other settings in the same home would mix models of another size into the tables.
+    let mut c = fowm(home);
+    args(&mut c, "20");
+    let out = c.output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("reproduce-profile.json") && err.contains("\"updates\":10"),
+        "{err}"
+    );
+    // A task the sim does not have is named.
+    let out = fowm(home)
+        .args(["learn", "reproduce", "--tasks", "reach,moon", "--plan"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("moon"));
 }

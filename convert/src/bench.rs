@@ -15,7 +15,6 @@ use fowm_catalog::{Catalog, Home, Query};
 use fowm_record::policy::scripted::{default_noise, NoisyExpert};
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::sim::{SimRig, SimRigConfig};
-use fowm_record::rig::Start;
 use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
 
@@ -99,16 +98,8 @@ pub fn ensure_episodes(
     let stop = AtomicBool::new(false);
     for i in have..n {
         let opts = EpisodeOptions {
-            source: Source::Bc,
             operator: Some("bench".into()),
-            start: Start::Seed(i as u64),
-            seed: i as u64,
-            max_steps: spec.episode_steps(),
-            end_on_success: true,
-            run: None,
-            checkpoint: None,
-            trial: None,
-            extra: serde_json::Map::new(),
+            ..EpisodeOptions::seeded(Source::Bc, i as u64, spec.episode_steps())
         };
         recorder
             .record(&mut rig, &mut policy, &opts, &stop)

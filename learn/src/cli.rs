@@ -109,8 +109,13 @@ pub enum LearnCommand {
     Finetune {
         /// The pretraining run to start from: its weights (latest checkpoint), configuration and
         /// offline data.
-        #[arg(long, required_unless_present_any = ["offline_query", "offline_subset"])]
+        #[arg(long, required_unless_present_any = ["offline_query", "offline_subset", "scratch"])]
         from: Option<String>,
+        /// Learn from scratch on the online trials alone: no pretrained weights, no offline
+        /// data (the paper's "TD-MPC from scratch" baseline with --set train.algorithm=tdmpc).
+        /// Needs --task; states are standardised by the first trial's statistics.
+        #[arg(long, conflicts_with_all = ["from", "offline_query", "offline_subset"])]
+        scratch: bool,
         /// The offline data as a catalog query (instead of the --from run's), e.g.
         /// "task=reach source=bc,teleop".
         #[arg(long, conflicts_with = "offline_subset")]
@@ -216,6 +221,65 @@ pub enum LearnCommand {
         /// The columns: online trials seen.
         #[arg(long, value_delimiter = ',', default_value = "0,10,20")]
         at: Vec<u32>,
+    },
+    /// The paper's sim experiments (Tables 1, 2, 3 and the λ ablation) as one resumable plan:
+    /// records and tags the offline data, freezes subsets, pretrains, finetunes, and writes
+    /// docs/results.md with its plots from the catalog. A rerun skips what is done and resumes
+    /// what a crash or Ctrl-C cut short.
+    Reproduce {
+        /// Which experiments: table1, lambda, table3, table2.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "table1,lambda,table3,table2"
+        )]
+        parts: Vec<String>,
+        /// Which tasks (Table 3 and λ use reach).
+        #[arg(long, value_delimiter = ',', default_value = "reach,pick,kitchen")]
+        tasks: Vec<String>,
+        /// The configuration every run starts from.
+        #[arg(long, default_value = "cpu")]
+        config: String,
+        /// Overrides for every run, as section.key=value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Offline pretraining updates.
+        #[arg(long, default_value_t = 3000)]
+        updates: u64,
+        /// Seeds (train.seed), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        seeds: Vec<u64>,
+        /// Online trials per finetuning run.
+        #[arg(long, default_value_t = 20)]
+        trials: u32,
+        /// Evaluate before the first trial and after every K trials.
+        #[arg(long, value_name = "K", default_value_t = 10)]
+        eval_every: u32,
+        /// Episodes per evaluation.
+        #[arg(long, default_value_t = 18)]
+        eval_episodes: usize,
+        /// Simulated seconds per wall second while a model acts (planning must keep up with
+        /// the 5 Hz control rate).
+        #[arg(long, default_value_t = 2.0)]
+        time_scale: f64,
+        /// Multiplies every dataset's episode count (1: the paper's sizes).
+        #[arg(long, default_value_t = 1.0)]
+        data_scale: f64,
+        /// Where run directories go (default: HOME/runs).
+        #[arg(long)]
+        runs: Option<PathBuf>,
+        /// Where results.md and its plots go.
+        #[arg(long, default_value = "docs")]
+        docs: PathBuf,
+        /// cpu, cuda or auto.
+        #[arg(long, default_value = "auto")]
+        device: String,
+        /// Only rewrite the report from the catalog; run nothing.
+        #[arg(long)]
+        report_only: bool,
+        /// Only print the plan, each step marked done or to do.
+        #[arg(long)]
+        plan: bool,
     },
     /// Median ms per update and per planning call, Rust against the project's PyTorch eager
     /// implementation on the same libtorch and thread count.

@@ -15,7 +15,8 @@ use std::time::Instant;
 
 use fowm_catalog::lineage::OFFLINE_QUERY;
 use fowm_catalog::{Catalog, Run, RunKind};
-use fowm_convert::{BufferOptions, Selection, StepOptions};
+use fowm_convert::{BufferOptions, ReplayBuffer, Selection, StepOptions};
+use fowm_record::observation::STATE_DIM;
 use fowm_record::policy::supervised::{wait_between, Supervised, KEYS_HELP};
 use fowm_record::policy::teleop::KeySource;
 use fowm_record::policy::Policy;
@@ -31,8 +32,8 @@ use crate::inputs::Layout;
 use crate::metrics::Row;
 use crate::plot::{Chart, Series};
 use crate::pretrain::{
-    acting_copy, eval_row, existing_checkpoints, load_buffer, new_agent, offline_notes,
-    offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
+    acting_copy, catalog_checkpoint, eval_row, existing_checkpoints, load_buffer, new_agent,
+    offline_notes, offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
 };
 use crate::progress::ProgressBar;
 use crate::replay::Prioritized;
@@ -49,8 +50,9 @@ pub struct FinetuneJob {
     pub task: String,
     /// The variant trials and evaluations run on (recorded in every episode).
     pub variant: String,
-    /// The offline data (the pretraining run's, or a query).
-    pub selection: Selection,
+    /// The offline data (the pretraining run's, or a query); `None` learns from scratch on
+    /// online trials alone (the paper's "TD-MPC from scratch" baseline).
+    pub selection: Option<Selection>,
     /// The configuration.
     pub cfg: TrainConfig,
     /// Where the tensors live.
@@ -107,6 +109,9 @@ pub struct FinetuneReport {
     pub stopped: bool,
 }
 
+/// The notes of a run learning from scratch (no offline data).
+pub const SCRATCH_NOTE: &str = "from scratch: online trials only";
+
 /// The query of a run's complete training trials.
 pub fn trials_query(run: &str) -> String {
     format!("run={run} source=online status=complete")
@@ -123,23 +128,30 @@ pub fn finetune(
 ) -> Result<FinetuneReport, LearnError> {
     let dir = RunDir::new(&job.out);
     let existing = existing_checkpoints(&dir, job.resume)?;
-    let (mut buffer, _) = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
-    let subset_hash = buffer.content_hash.clone().unwrap_or_default();
+    let (mut buffer, subset_hash) = match &job.selection {
+        Some(sel) => {
+            let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.buffer)?;
+            let h = b.content_hash.clone().unwrap_or_default();
+            (b, Some(h))
+        }
+        None => (scratch_buffer(rig, &job.cfg), None),
+    };
     // A pretrained model keeps the inputs it learned on (its state statistics above all).
     let parent = match &job.from {
         Some(f) => {
+            let hash = subset_hash.clone().unwrap_or_default();
             let trained_on = catalog.run(&f.run)?.subset_hash;
-            if f.same_data && trained_on.as_deref().is_some_and(|h| h != subset_hash) {
+            if f.same_data && trained_on.as_deref().is_some_and(|h| h != hash) {
                 return Err(LearnError::Options(format!(
                     "run {} trained on {} when it hashed to {}; it now selects other episodes \
-                     (hash {subset_hash}). Freeze the data as a subset, or pass \
+                     (hash {hash}). Freeze the data as a subset, or pass \
                      --offline-query or --offline-subset",
                     f.run,
-                    job.selection,
+                    data_name(job),
                     trained_on.unwrap_or_default()
                 )));
             }
-            let same = trained_on.as_deref() == Some(subset_hash.as_str());
+            let same = trained_on.as_deref() == Some(hash.as_str());
             Some((
                 f.run.clone(),
                 f.checkpoint.clone(),
@@ -149,8 +161,12 @@ pub fn finetune(
         }
         None => None,
     };
-    let layout = match &parent {
-        Some((_, path, l, _)) => {
+    let last_ckpt = match existing.last() {
+        Some((_, p)) => Some((p.clone(), checkpoint::load(p)?)),
+        None => None,
+    };
+    let mut layout = match (&parent, &last_ckpt, &job.selection) {
+        (Some((_, path, l, _)), _, _) => {
             let fresh = Layout::of_buffer(&buffer, job.cfg.model.use_images, false);
             let p = &l.meta.layout;
             if (p.cameras.clone(), p.state_dim, p.action_dim)
@@ -170,7 +186,10 @@ pub fn finetune(
             }
             p.clone()
         }
-        None => Layout::of_buffer(
+        // From scratch the state statistics come from the first trial; a resumed run keeps
+        // the ones its checkpoint was trained with.
+        (None, Some((_, l)), None) => l.meta.layout.clone(),
+        _ => Layout::of_buffer(
             &buffer,
             job.cfg.model.use_images,
             job.cfg.model.normalize_state,
@@ -185,14 +204,17 @@ pub fn finetune(
             kind: RunKind::Finetune,
             task: Some(job.task.clone()),
             config: Some(toml::to_string(&job.cfg).expect("config serialises")),
-            offline_subset: offline_subset(&job.selection),
-            subset_hash: Some(subset_hash.clone()),
+            offline_subset: job.selection.as_ref().and_then(offline_subset),
+            subset_hash: subset_hash.clone(),
             parent_run: parent.as_ref().map(|(r, _, _, _)| r.clone()),
             created_at: String::new(),
-            notes: offline_notes(&job.selection),
+            notes: match &job.selection {
+                Some(sel) => offline_notes(sel),
+                None => Some(SCRATCH_NOTE.to_string()),
+            },
         },
         job.resume,
-        &job.selection,
+        &data_name(job),
     )?;
 
     let agent = new_agent(&job.cfg, &layout, job.device)?;
@@ -214,10 +236,6 @@ pub fn finetune(
     let mut catalogued = run_trials(catalog, &job.name)?;
     let mut trials_done = 0u32;
     let mut successes_before = 0u32;
-    let last_ckpt = match existing.last() {
-        Some((_, p)) => Some((p.clone(), checkpoint::load(p)?)),
-        None => None,
-    };
     match (&last_ckpt, &parent) {
         (Some((path, l)), _) => {
             let seen = l.meta.trials as u32;
@@ -236,6 +254,7 @@ pub fn finetune(
                 )));
             }
             restore_loaded(&mut trainer, l, path, true, true)?;
+            catalog_checkpoint(catalog, path, &l.meta)?;
             trials_done = seen;
             if !job.quiet {
                 eprintln!(
@@ -370,6 +389,15 @@ pub fn finetune(
                 out.id
             }
         };
+        if job.selection.is_none()
+            && job.cfg.model.normalize_state
+            && layout.state_dim > 0
+            && layout.state_shift.is_empty()
+        {
+            // From scratch, the first trial's states fix the standardisation, once.
+            let steps = trial_steps(catalog, &id, t, &step_opts)?.0;
+            layout = layout.with_state_statistics(&steps.states);
+        }
         let (steps, success) = push_trial(catalog, &id, t, &step_opts, &layout, &mut trainer)?;
         let updates = ((steps as f64) * job.cfg.train.utd).ceil() as u64;
         let mut total = 0.0;
@@ -451,13 +479,8 @@ fn push_trial(
     layout: &Layout,
     trainer: &mut Trainer,
 ) -> Result<(u64, bool), LearnError> {
-    let resolved = Selection::Query(format!("id={id}")).resolve(catalog)?;
-    let member = resolved.members.first().ok_or_else(|| {
-        LearnError::Options(format!("trial {t}: episode {id} is not in the catalog"))
-    })?;
-    let mut steps = member.read_steps(opts)?;
+    let (mut steps, success) = trial_steps(catalog, id, t, opts)?;
     layout.normalize_states(&mut steps.states);
-    let success = member.meta.success == Some(true);
     let n = steps.steps() as u64;
     let online = trainer
         .online
@@ -465,6 +488,45 @@ fn push_trial(
         .expect("finetuning has an online buffer");
     online.push_episode(&steps)?;
     Ok((n, success))
+}
+
+/// Trial `t` (episode `id`) as recorded, raw, and whether it succeeded.
+fn trial_steps(
+    catalog: &Catalog,
+    id: &str,
+    t: u32,
+    opts: &StepOptions,
+) -> Result<(fowm_convert::EpisodeSteps, bool), LearnError> {
+    let resolved = Selection::Query(format!("id={id}")).resolve(catalog)?;
+    let member = resolved.members.first().ok_or_else(|| {
+        LearnError::Options(format!("trial {t}: episode {id} is not in the catalog"))
+    })?;
+    Ok((member.read_steps(opts)?, member.meta.success == Some(true)))
+}
+
+/// The empty buffer a run from scratch learns into: the rig's cameras (none for a state-only
+/// model) at the model's image size, its state and action sizes.
+fn scratch_buffer(rig: &dyn Rig, cfg: &TrainConfig) -> ReplayBuffer {
+    let cameras = if cfg.model.use_images {
+        rig.cameras().into_iter().map(|c| c.name).collect()
+    } else {
+        Vec::new()
+    };
+    ReplayBuffer::empty(
+        cameras,
+        cfg.model.image_size as usize,
+        STATE_DIM,
+        rig.spec().action_dim(),
+        rig.fps(),
+    )
+}
+
+/// How the job's offline data reads in messages.
+fn data_name(job: &FinetuneJob) -> String {
+    match &job.selection {
+        Some(sel) => sel.to_string(),
+        None => "no offline data (from scratch)".to_string(),
+    }
 }
 
 /// Evaluates the current model after `trials` trials.

@@ -57,6 +57,34 @@ impl Layout {
 }
 
 impl Layout {
+    /// This layout standardising states by the mean and standard deviation of `states` (rows
+    /// of `state_dim`, raw), each deviation floored at 1 as [`Layout::of_buffer`] floors it, so
+    /// that a constant value (the stuck flag, a fixed orientation) is shifted, not blown up.
+    pub fn with_state_statistics(&self, states: &[f32]) -> Layout {
+        let d = self.state_dim;
+        let rows = states.len().checked_div(d).unwrap_or(0);
+        if rows == 0 {
+            return self.clone();
+        }
+        let mut mean = vec![0f64; d];
+        for row in states.chunks_exact(d) {
+            for (m, &x) in mean.iter_mut().zip(row) {
+                *m += x as f64 / rows as f64;
+            }
+        }
+        let mut var = vec![0f64; d];
+        for row in states.chunks_exact(d) {
+            for ((v, &x), m) in var.iter_mut().zip(row).zip(&mean) {
+                *v += (x as f64 - m).powi(2) / rows as f64;
+            }
+        }
+        Layout {
+            state_shift: mean.iter().map(|&m| m as f32).collect(),
+            state_scale: var.iter().map(|&v| (v.sqrt() as f32).max(1.0)).collect(),
+            ..self.clone()
+        }
+    }
+
     /// Applies the state standardisation to `states` (rows of `state_dim`) in place.
     pub fn normalize_states(&self, states: &mut [f32]) {
         if self.state_shift.is_empty() || self.state_dim == 0 {

@@ -200,25 +200,34 @@ pub fn save_checkpoint(
         saved_at: fowm_schemas::Timestamp::now().to_string(),
     };
     let (path, meta) = checkpoint::save(&dir.checkpoints(), &meta, &tensors)?;
-    let id = format!("{run}@{}", meta.step);
-    let known = catalog.checkpoints(run)?.into_iter().any(|c| c.id == id);
+    let id = catalog_checkpoint(catalog, &path, &meta)?;
+    Ok((path, id))
+}
+
+/// Records the checkpoint `meta` (sidecar at `path`) in the catalog unless it is there already;
+/// returns its id. A resume calls it for the checkpoint it starts from: a crash between writing
+/// the sidecar and its catalog row would otherwise leave a checkpoint that trials and later
+/// checkpoints follow but the catalog does not know.
+pub fn catalog_checkpoint(
+    catalog: &mut Catalog,
+    path: &Path,
+    meta: &CheckpointMeta,
+) -> Result<String, LearnError> {
+    let id = format!("{}@{}", meta.run, meta.step);
+    let known = catalog
+        .checkpoints(&meta.run)?
+        .into_iter()
+        .any(|c| c.id == id);
     if !known {
         catalog.add_checkpoint(
-            run,
+            &meta.run,
             meta.step,
             &path.to_string_lossy(),
             Some(&meta.content_hash),
             Some(&id),
         )?;
     }
-    Ok((path, id))
-}
-
-/// Restores a trainer from the checkpoint at `path`: weights, moments, step and priorities.
-pub fn restore(trainer: &mut Trainer, path: &Path) -> Result<u64, LearnError> {
-    let l = checkpoint::load(path)?;
-    restore_loaded(trainer, &l, path, true, true)?;
-    Ok(l.meta.trials)
+    Ok(id)
 }
 
 /// Restores a trainer from checkpoint `l` (read from `path`, which errors name): weights,
@@ -340,7 +349,7 @@ pub fn open_run(
     dir: &RunDir,
     run: &Run,
     resume: bool,
-    selection: &Selection,
+    data: &dyn std::fmt::Display,
 ) -> Result<(), LearnError> {
     match catalog.run(&run.name) {
         Ok(_) if !resume => {
@@ -353,7 +362,7 @@ pub fn open_run(
             if let (Some(was), Some(now)) = (&r.subset_hash, &run.subset_hash) {
                 if was != now {
                     return Err(LearnError::Options(format!(
-                        "run {} used data with hash {was}, but {selection} now hashes to {now}: \
+                        "run {} used data with hash {was}, but {data} now hashes to {now}: \
                          resuming would mix data; start a new run",
                         run.name
                     )));
@@ -471,7 +480,9 @@ pub fn pretrain(
     let mut last_ckpt = None;
     if job.resume {
         if let Some((step, path)) = existing.last() {
-            restore(&mut trainer, path)?;
+            let l = checkpoint::load(path)?;
+            restore_loaded(&mut trainer, &l, path, true, true)?;
+            catalog_checkpoint(catalog, path, &l.meta)?;
             dir.metrics().truncate_after(*step)?;
             last_ckpt = Some(path.clone());
             if !job.quiet {

@@ -22,6 +22,9 @@ pub struct Proprio {
     pub gripper_command: Millimetres,
 }
 
+/// Length of the proprioceptive state vector ([`Proprio::vector`]).
+pub const STATE_DIM: usize = 8;
+
 impl Proprio {
     /// The end-effector position as plain millimetres.
     pub fn ee_mm(&self) -> [f32; 3] {
@@ -36,7 +39,7 @@ impl Proprio {
 
     /// The paper's 8-dimensional proprioceptive state: position (mm), orientation (rad), opening
     /// (mm), and 1 when the gripper is stuck on something, else 0.
-    pub fn vector(&self) -> [f32; 8] {
+    pub fn vector(&self) -> [f32; STATE_DIM] {
         let [x, y, z] = self.ee_mm();
         let [r, p, w] = self.rpy.map(|a| a.get());
         [

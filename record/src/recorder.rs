@@ -71,6 +71,25 @@ pub struct EpisodeOptions {
     pub extra: serde_json::Map<String, serde_json::Value>,
 }
 
+impl EpisodeOptions {
+    /// An episode of `source` from the seeded start `seed` (the policy seeded the same), ending
+    /// at success or after `max_steps`; no operator, run or extra metadata.
+    pub fn seeded(source: Source, seed: u64, max_steps: u64) -> Self {
+        EpisodeOptions {
+            source,
+            operator: None,
+            start: Start::Seed(seed),
+            seed,
+            max_steps,
+            end_on_success: true,
+            run: None,
+            checkpoint: None,
+            trial: None,
+            extra: serde_json::Map::new(),
+        }
+    }
+}
+
 /// How an episode ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeOutcome {

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use fowm_catalog::{Home, Query};
 use fowm_record::policy;
 use fowm_record::recorder::{EpisodeOptions, EpisodeOutcome, Recorder};
-use fowm_record::rig::{Rig, SimRig, SimRigConfig, Start};
+use fowm_record::rig::{Rig, SimRig, SimRigConfig};
 use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::{EpisodeStatus, Source};
 
@@ -56,16 +56,8 @@ fn rig(task: &str) -> SimRig {
 
 fn opts(source: Source, seed: u64, max_steps: u64) -> EpisodeOptions {
     EpisodeOptions {
-        source,
         operator: Some("test".into()),
-        start: Start::Seed(seed),
-        seed,
-        max_steps,
-        end_on_success: true,
-        run: None,
-        checkpoint: None,
-        trial: None,
-        extra: serde_json::Map::new(),
+        ..EpisodeOptions::seeded(source, seed, max_steps)
     }
 }
 

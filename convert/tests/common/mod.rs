@@ -15,7 +15,6 @@ use fowm_record::policy::scripted::{default_noise, NoisyExpert};
 use fowm_record::policy::Policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::sim::{SimRig, SimRigConfig};
-use fowm_record::rig::Start;
 use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
 
@@ -45,21 +44,14 @@ pub fn record(
     let stop = AtomicBool::new(false);
     (0..n)
         .map(|i| {
+            let source = if explore {
+                Source::Scripted
+            } else {
+                Source::Bc
+            };
             let opts = EpisodeOptions {
-                source: if explore {
-                    Source::Scripted
-                } else {
-                    Source::Bc
-                },
                 operator: Some("test".into()),
-                start: Start::Seed(seed + i),
-                seed: seed + i,
-                max_steps,
-                end_on_success: true,
-                run: None,
-                checkpoint: None,
-                trial: None,
-                extra: serde_json::Map::new(),
+                ..EpisodeOptions::seeded(source, seed + i, max_steps)
             };
             recorder
                 .record(&mut rig, policy.as_mut(), &opts, &stop)

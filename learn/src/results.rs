@@ -1,0 +1,591 @@
+//! The reproduction's report: `results.md` beside plots in `results/`, written from the catalog
+//! alone (the evaluation episodes of the plan's finetuning runs, the subsets' members), so it can
+//! be regenerated at any time and shows exactly what has been measured: a cell not yet run reads
+//! "—", one with fewer seeds than planned says how many it has. The paper's figures stand beside
+//! ours, and each of its findings is checked against what was measured. A hand-written
+//! discussion, `results-discussion.md` beside the report, is included as it is.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use fowm_catalog::Catalog;
+
+use crate::error::LearnError;
+use crate::plot::{Chart, Series};
+use crate::reproduce::{
+    datasets, finetune_name, main_dataset, pretrain_name, scratch_stem, variants, Method, Part,
+    ReproduceJob, LAMBDAS,
+};
+use crate::table::run_success;
+
+/// The columns of every table: online trials seen (0, 10, 20 for the paper's 20 trials
+/// evaluated every 10).
+fn columns(job: &ReproduceJob) -> Vec<u32> {
+    let every = job.profile.eval_every.max(1) as usize;
+    (0..=job.profile.trials).step_by(every).collect()
+}
+
+/// A measured cell: mean and std (population) of the seeds' success rates, and how many seeds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measured {
+    /// Mean success, %.
+    pub mean: f64,
+    /// Std over seeds, %.
+    pub std: f64,
+    /// Seeds behind it.
+    pub seeds: usize,
+}
+
+/// The success of `runs` after `trials` trials, over those that have been evaluated there.
+pub fn measure(
+    catalog: &Catalog,
+    runs: &[String],
+    trials: u32,
+) -> Result<Option<Measured>, LearnError> {
+    let mut rates = Vec::new();
+    for r in runs {
+        if catalog.run(r).is_err() {
+            continue;
+        }
+        if let Some((rate, _)) = run_success(catalog, r, trials)? {
+            rates.push(rate);
+        }
+    }
+    if rates.is_empty() {
+        return Ok(None);
+    }
+    let k = rates.len() as f64;
+    let mean = rates.iter().sum::<f64>() / k;
+    let std = (rates.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / k).sqrt();
+    Ok(Some(Measured {
+        mean,
+        std,
+        seeds: rates.len(),
+    }))
+}
+
+/// A published cell: (mean, std) in percent.
+type Published = (f64, f64);
+/// A published row: the cells at 0, 10 and 20 trials.
+type PublishedRow = [Published; 3];
+
+/// The paper's Table 1 (real robot): task, then per method (scratch, +offline, ours) the
+/// (mean, std) at 0, 10, 20 trials.
+const PAPER_TABLE1: [(&str, [PublishedRow; 3]); 3] = [
+    (
+        "reach",
+        [
+            [(0., 0.), (0., 0.), (0., 0.)],
+            [(50., 18.), (67., 12.), (78., 12.)],
+            [(72., 6.), (94., 6.), (89., 0.)],
+        ],
+    ),
+    (
+        "pick",
+        [
+            [(0., 0.), (0., 0.), (0., 0.)],
+            [(0., 0.), (28., 6.), (28., 6.)],
+            [(0., 0.), (33., 0.), (50., 6.)],
+        ],
+    ),
+    (
+        "kitchen",
+        [
+            [(0., 0.), (0., 0.), (0., 0.)],
+            [(0., 0.), (33., 11.), (61., 17.)],
+            [(11., 11.), (56., 11.), (78., 0.)],
+        ],
+    ),
+];
+
+/// The paper's Table 3 (reach): (method, dataset, [(mean, std) at 0, 10, 20]).
+const PAPER_TABLE3: [(Method, &str, PublishedRow); 6] = [
+    (Method::Tdmpc, "base100", [(0., 0.), (44., 12.), (83., 6.)]),
+    (
+        Method::Tdmpc,
+        "diverse120",
+        [(50., 18.), (67., 12.), (78., 12.)],
+    ),
+    (Method::Ours, "base50", [(0., 0.), (50., 0.), (61., 6.)]),
+    (Method::Ours, "base100", [(0., 0.), (61., 6.), (89., 0.)]),
+    (Method::Ours, "diverse70", [(33., 0.), (61., 6.), (89., 0.)]),
+    (
+        Method::Ours,
+        "diverse120",
+        [(72., 6.), (94., 6.), (89., 0.)],
+    ),
+];
+
+/// The paper's Table 2: (task, variant as our sim names it, [(mean, std) at 0, 10, 20]).
+const PAPER_TABLE2: [(&str, &str, PublishedRow); 5] = [
+    ("reach", "distractor", [(22., 0.), (22., 11.), (62., 6.)]),
+    ("reach", "shape", [(44., 11.), (44., 0.), (78., 11.)]),
+    ("pick", "distractor", [(22., 11.), (56., 0.), (67., 11.)]),
+    ("pick", "colour", [(0., 0.), (0., 0.), (0., 0.)]),
+    ("kitchen", "distractor", [(0., 0.), (50., 28.), (67., 11.)]),
+];
+
+fn cell(m: Option<Measured>, planned: usize) -> String {
+    match m {
+        None => "—".into(),
+        Some(m) if m.seeds < planned => format!("{:.0} ± {:.0} ({} seed)", m.mean, m.std, m.seeds),
+        Some(m) => format!("{:.0} ± {:.0}", m.mean, m.std),
+    }
+}
+
+fn paper(p: Published) -> String {
+    format!("{:.0} ± {:.0}", p.0, p.1)
+}
+
+/// The runs of one method over the job's seeds.
+fn runs_of(
+    job: &ReproduceJob,
+    task: &str,
+    dataset: &str,
+    m: Method,
+    variant: &str,
+    lambda: Option<f64>,
+) -> Vec<String> {
+    job.profile
+        .seeds
+        .iter()
+        .map(|&s| {
+            let stem = match m {
+                Method::Scratch => scratch_stem(task, s),
+                _ => pretrain_name(task, dataset, m, s),
+            };
+            finetune_name(&stem, variant, lambda)
+        })
+        .collect()
+}
+
+/// A finding of the paper and whether our numbers show it.
+struct Finding {
+    claim: String,
+    verdict: Option<bool>,
+    evidence: String,
+}
+
+fn verdict(f: &Finding) -> &'static str {
+    match f.verdict {
+        Some(true) => "holds",
+        Some(false) => "does not hold",
+        None => "not measured yet",
+    }
+}
+
+/// Writes `results.md` and its plots for `job` from what `catalog` holds.
+pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
+    let plots = job.docs.join("results");
+    std::fs::create_dir_all(&plots).map_err(LearnError::io(&plots))?;
+    let n = job.profile.seeds.len();
+    let p = &job.profile;
+    let at = columns(job);
+    let last = *at.last().expect("trial 0 is a column");
+    // The paper's figures stand beside ours only where the columns are its own.
+    let paper_shaped = at == [0, 10, 20];
+    let mut md = String::new();
+    let seeds: Vec<String> = p.seeds.iter().map(|s| s.to_string()).collect();
+    let _ = writeln!(
+        md,
+        "# Reproducing the paper's findings on the simulated rig\n\n\
+         Generated from the catalog by\n\n```\n{command}\n```\n\n\
+         Rerun it to continue the plan where it stopped and to regenerate this page \
+         (`--report-only` rewrites the page without running anything, `--plan` lists the steps, \
+         each done or to do). Every number is the success rate (%) at the task's first {eval} \
+         fixed evaluation positions, mean ± std over seeds; \"—\" is a cell not run yet, and \
+         \"(1 seed)\" one with fewer seeds than planned. The paper's real-robot figures stand \
+         beside ours for shape; our rig is the simulated one, our models the `{config}` \
+         configuration.\n",
+        command = command_line(job),
+        eval = p.eval_episodes,
+        config = p.config,
+    );
+    let _ = writeln!(md, "## Setup\n");
+    let _ = writeln!(md, "| setting | value |\n|---|---|");
+    let _ = writeln!(
+        md,
+        "| configuration | `{}`{} |",
+        p.config,
+        if p.set.is_empty() {
+            String::new()
+        } else {
+            format!(" with `{}`", p.set.join(" "))
+        }
+    );
+    let _ = writeln!(md, "| offline pretraining | {} updates |", p.updates);
+    let _ = writeln!(md, "| seeds (`train.seed`) | {} |", seeds.join(", "));
+    let _ = writeln!(
+        md,
+        "| online trials | {}, evaluated every {} |",
+        p.trials, p.eval_every
+    );
+    let _ = writeln!(
+        md,
+        "| evaluation | {} episodes at the fixed positions |",
+        p.eval_episodes
+    );
+    let _ = writeln!(md, "| sim time scale while acting | {} |", p.time_scale);
+    let _ = writeln!(md, "| data scale | {} |", p.data_scale);
+    let _ = writeln!(md, "| machine | {} |", machine(job.device));
+    let _ = writeln!(md);
+    let _ = writeln!(
+        md,
+        "Runs: TD-MPC is `train.algorithm=tdmpc` (2 Qs, λ 0, TD-MPC's value target and policy \
+         loss), ours `train.algorithm=fowm`. TD-MPC (scratch) is `fowm learn finetune --scratch`: \
+         random weights, online trials only, states standardised by its first trial. Each \
+         finetuning run acts its trials with the planner's exploration noise, records them into \
+         the catalog (source `online`) and learns from balanced offline/online batches, \
+         len(trial) updates per trial.\n"
+    );
+
+    // Data.
+    let _ = writeln!(md, "## Offline data\n");
+    let _ = writeln!(md, "Recorded on the sim rig with `fowm record policy --policy scripted` (the noisy expert, about half successful, standing in for the paper's behaviour-cloning data) and `--policy explore` (random exploration, the paper's \"diverse\" trajectories), tagged, and frozen as subsets with `fowm catalog subset create NAME --query \"task=T status=complete tag=...\"`.\n");
+    let _ = writeln!(
+        md,
+        "| subset | episodes | successful | transitions | content hash |\n|---|---|---|---|---|"
+    );
+    for task in &job.tasks {
+        for (name, _) in datasets(task) {
+            match catalog.subset(&name) {
+                Ok(d) => {
+                    let (mut ok, mut steps) = (0, 0u64);
+                    for id in &d.members {
+                        let m = catalog.get(id)?.meta;
+                        ok += usize::from(m.success == Some(true));
+                        steps += m.length;
+                    }
+                    let _ = writeln!(
+                        md,
+                        "| `{name}` | {} | {ok} | {steps} | `{}` |",
+                        d.members.len(),
+                        d.subset.content_hash.chars().take(19).collect::<String>()
+                    );
+                }
+                Err(_) => {
+                    let _ = writeln!(md, "| `{name}` | — | | | |");
+                }
+            }
+        }
+    }
+    let _ = writeln!(md);
+
+    let mut findings: Vec<Finding> = Vec::new();
+    let methods = [Method::Scratch, Method::Tdmpc, Method::Ours];
+
+    // Table 1.
+    if job.parts.contains(&Part::Table1) {
+        let _ = writeln!(md, "## Table 1: offline-to-online\n");
+        let mut h = "| task | trials | TD-MPC (scratch) | TD-MPC (+offline) | ours |".to_string();
+        if paper_shaped {
+            h.push_str(" paper: scratch | paper: +offline | paper: ours |");
+        }
+        let cols = h.matches('|').count() - 1;
+        let _ = writeln!(md, "{h}\n|{}", "---|".repeat(cols));
+        for task in &job.tasks {
+            let main = main_dataset(task);
+            let paper_rows = PAPER_TABLE1.iter().find(|(t, _)| t == task).map(|(_, r)| r);
+            let mut series = Vec::new();
+            let mut at20 = Vec::new();
+            for m in methods {
+                let runs = runs_of(job, task, &main, m, "base", None);
+                let mut pts = Vec::new();
+                for &t in &at {
+                    if let Some(x) = measure(catalog, &runs, t)? {
+                        pts.push((t as f64, x.mean));
+                    }
+                }
+                at20.push(measure(catalog, &runs, last)?);
+                series.push(Series {
+                    name: m.label().into(),
+                    points: pts,
+                });
+            }
+            for (k, &t) in at.iter().enumerate() {
+                let mut row = format!("| {task} | {t} |");
+                for m in methods {
+                    let runs = runs_of(job, task, &main, m, "base", None);
+                    let _ = write!(row, " {} |", cell(measure(catalog, &runs, t)?, n));
+                }
+                if let Some(pr) = paper_rows.filter(|_| paper_shaped) {
+                    for pm in pr {
+                        let _ = write!(row, " {} |", paper(pm[k]));
+                    }
+                }
+                let _ = writeln!(md, "{row}");
+            }
+            chart(
+                &format!("table 1, {task}: success vs online trials"),
+                series,
+            )
+            .write_png(&plots.join(format!("table1-{task}.png")))?;
+            let (s, t, o) = (at20[0], at20[1], at20[2]);
+            findings.push(Finding {
+                claim: format!(
+                    "{task}, after {last} trials: ours ≥ TD-MPC (+offline) > TD-MPC (scratch)"
+                ),
+                verdict: match (s, t, o) {
+                    (Some(s), Some(t), Some(o)) => Some(o.mean >= t.mean && t.mean > s.mean),
+                    _ => None,
+                },
+                evidence: format!("{} / {} / {}", cell(o, n), cell(t, n), cell(s, n)),
+            });
+        }
+        let _ = writeln!(md);
+        for task in &job.tasks {
+            let _ = writeln!(md, "![table 1 {task}](results/table1-{task}.png)");
+        }
+        let _ = writeln!(md);
+    }
+
+    let reach = job.tasks.iter().any(|t| t == "reach");
+    // Table 3.
+    if job.parts.contains(&Part::Table3) && reach {
+        let _ = writeln!(
+            md,
+            "## Table 3: base against diverse offline data (reach)\n"
+        );
+        let _ = writeln!(md, "{}", header(&["method", "data"], &at, paper_shaped));
+        let mut at0 = std::collections::HashMap::new();
+        for (m, data, pr) in PAPER_TABLE3 {
+            let subset = format!("repro-reach-{data}");
+            let runs = runs_of(job, "reach", &subset, m, "base", None);
+            let mut row = format!("| {} | {data} |", m.label());
+            for &t in &at {
+                let x = measure(catalog, &runs, t)?;
+                if t == 0 {
+                    at0.insert((m.slug(), data), x);
+                }
+                let _ = write!(row, " {} |", cell(x, n));
+            }
+            for v in pr.iter().filter(|_| paper_shaped) {
+                let _ = write!(row, " {} |", paper(*v));
+            }
+            let _ = writeln!(md, "{row}");
+        }
+        let _ = writeln!(md);
+        for (m, base, diverse) in [
+            (Method::Ours, "base50", "diverse70"),
+            (Method::Ours, "base100", "diverse120"),
+            (Method::Tdmpc, "base100", "diverse120"),
+        ] {
+            let (b, d) = (at0[&(m.slug(), base)], at0[&(m.slug(), diverse)]);
+            findings.push(Finding {
+                claim: format!("{}: {diverse} beats {base} at 0 trials", m.label()),
+                verdict: match (b, d) {
+                    (Some(b), Some(d)) => Some(d.mean > b.mean),
+                    _ => None,
+                },
+                evidence: format!("{} against {}", cell(d, n), cell(b, n)),
+            });
+        }
+    }
+
+    // Table 2.
+    if job.parts.contains(&Part::Table2) {
+        let _ = writeln!(md, "## Table 2: finetuning to unseen variants (ours)\n");
+        let _ = writeln!(md, "{}", header(&["task", "variant"], &at, paper_shaped));
+        for task in &job.tasks {
+            let main = main_dataset(task);
+            for v in variants(task) {
+                let runs = runs_of(job, task, &main, Method::Ours, v, None);
+                let mut row = format!("| {task} | {v} |");
+                for &t in &at {
+                    let _ = write!(row, " {} |", cell(measure(catalog, &runs, t)?, n));
+                }
+                let paper_row = PAPER_TABLE2.iter().find(|(t, vv, _)| t == task && vv == v);
+                if let Some((_, _, pr)) = paper_row.filter(|_| paper_shaped) {
+                    for x in pr {
+                        let _ = write!(row, " {} |", paper(*x));
+                    }
+                }
+                let _ = writeln!(md, "{row}");
+            }
+        }
+        let _ = writeln!(md);
+    }
+
+    // λ.
+    if job.parts.contains(&Part::Lambda) && reach {
+        let _ = writeln!(md, "## The uncertainty coefficient λ (reach, ours)\n");
+        let _ = writeln!(md, "λ is a test-time setting: every row finetunes the same pretrained models (`ours` on `repro-reach-diverse120`), acting and evaluating with its λ. The paper shows this ablation on D4RL only (its Figure 5), without a table.\n");
+        let _ = writeln!(md, "{}", header(&["λ"], &at, false));
+        let main = main_dataset("reach");
+        let mut by = Vec::new();
+        let mut series = Vec::new();
+        for l in LAMBDAS {
+            let runs = runs_of(
+                job,
+                "reach",
+                &main,
+                Method::Ours,
+                "base",
+                (l != 1.0).then_some(l),
+            );
+            let mut row = format!("| {l} |");
+            let mut pts = Vec::new();
+            let mut got = Vec::new();
+            for &t in &at {
+                let x = measure(catalog, &runs, t)?;
+                if let Some(x) = x {
+                    pts.push((t as f64, x.mean));
+                }
+                got.push(x);
+                let _ = write!(row, " {} |", cell(x, n));
+            }
+            let _ = writeln!(md, "{row}");
+            series.push(Series {
+                name: format!("λ {l}"),
+                points: pts,
+            });
+            by.push((l, got[0], got[got.len() - 1]));
+        }
+        chart("λ ablation, reach: success vs online trials", series)
+            .write_png(&plots.join("lambda.png"))?;
+        let _ = writeln!(md, "\n![lambda](results/lambda.png)\n");
+        let zero = by[0];
+        let best_pos = |k: usize| {
+            by[1..]
+                .iter()
+                .filter_map(|b| if k == 0 { b.1 } else { b.2 })
+                .map(|m| m.mean)
+                .fold(None, |a: Option<f64>, x| Some(a.map_or(x, |a| a.max(x))))
+        };
+        for (k, when) in [(0usize, "offline"), (1, "after the trials")] {
+            let z = if k == 0 { zero.1 } else { zero.2 };
+            let b = best_pos(k);
+            findings.push(Finding {
+                claim: format!("λ > 0 beats λ = 0 {when}"),
+                verdict: match (z, b) {
+                    (Some(z), Some(b)) => Some(b > z.mean),
+                    _ => None,
+                },
+                evidence: format!(
+                    "best λ > 0: {}, λ 0: {}",
+                    b.map_or("—".into(), |b| format!("{b:.0}")),
+                    cell(z, n)
+                ),
+            });
+        }
+        let (one, twenty) = (by[1].2, by[3].2);
+        findings.push(Finding {
+            claim: format!("very large λ (20) hurts online: below λ 1 after {last} trials"),
+            verdict: match (one, twenty) {
+                (Some(o), Some(t)) => Some(t.mean < o.mean),
+                _ => None,
+            },
+            evidence: format!("λ 20: {}, λ 1: {}", cell(twenty, n), cell(one, n)),
+        });
+    }
+
+    let _ = writeln!(md, "## The paper's findings, checked\n");
+    let _ = writeln!(md, "| finding | here | measured |\n|---|---|---|");
+    for f in &findings {
+        let _ = writeln!(md, "| {} | {} | {} |", f.claim, verdict(f), f.evidence);
+    }
+    let _ = writeln!(md);
+    let discussion = job.docs.join("results-discussion.md");
+    match std::fs::read_to_string(&discussion) {
+        Ok(text) => {
+            let _ = writeln!(md, "{}", text.trim_end());
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(LearnError::io(&discussion)(e)),
+    }
+    let path = job.docs.join("results.md");
+    write_atomically(&path, md.as_bytes())
+}
+
+/// A table header: `first` columns, then one per trial count (and the paper's when shaped
+/// like it), and the separator line.
+fn header(first: &[&str], at: &[u32], paper_shaped: bool) -> String {
+    let mut h = String::from("|");
+    for f in first {
+        h.push_str(&format!(" {f} |"));
+    }
+    for (i, t) in at.iter().enumerate() {
+        h.push_str(&if i == 0 {
+            format!(" {t} trials |")
+        } else {
+            format!(" {t} |")
+        });
+    }
+    if paper_shaped {
+        for (i, t) in at.iter().enumerate() {
+            h.push_str(&if i == 0 {
+                format!(" paper: {t} |")
+            } else {
+                format!(" {t} |")
+            });
+        }
+    }
+    let cols = h.matches('|').count() - 1;
+    format!("{h}\n|{}", "---|".repeat(cols))
+}
+
+/// The command that regenerates this report (and continues the plan).
+fn command_line(job: &ReproduceJob) -> String {
+    let p = &job.profile;
+    let list = |v: Vec<String>| v.join(",");
+    let mut c = format!(
+        "fowm --home {} learn reproduce --tasks {} --parts {} --config {}",
+        job.home.root().display(),
+        job.tasks.join(","),
+        list(job.parts.iter().map(|p| p.name().to_string()).collect()),
+        p.config
+    );
+    for s in &p.set {
+        c.push_str(&format!(" --set {s}"));
+    }
+    c.push_str(&format!(
+        " --updates {} --seeds {} --trials {} --eval-every {} --eval-episodes {} \
+         --time-scale {} --data-scale {} --runs {} --docs {}",
+        p.updates,
+        list(p.seeds.iter().map(|s| s.to_string()).collect()),
+        p.trials,
+        p.eval_every,
+        p.eval_episodes,
+        p.time_scale,
+        p.data_scale,
+        job.runs.display(),
+        job.docs.display()
+    ));
+    c
+}
+
+fn chart(title: &str, series: Vec<Series>) -> Chart {
+    Chart {
+        title: title.into(),
+        x_label: "online trials".into(),
+        y_label: "success %".into(),
+        log_y: false,
+        y_range: Some((0.0, 100.0)),
+        series,
+    }
+}
+
+/// The machine, for the report: CPU model, cores, libtorch's threads, the device.
+fn machine(device: tch::Device) -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!(
+        "{cpu}, {cores} cores, libtorch {} threads, device {device:?}",
+        tch::get_num_threads()
+    )
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it, so a reader never sees half.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
+    let tmp = path.with_extension("md.tmp");
+    std::fs::write(&tmp, bytes).map_err(LearnError::io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(LearnError::io(path))
+}
