@@ -164,6 +164,39 @@ struct Finding {
     claim: String,
     verdict: Option<bool>,
     evidence: String,
+    /// The comparisons it rests on, (claimed higher, claimed lower), for the noise column.
+    gaps: Vec<(Measured, Measured)>,
+}
+
+/// How a difference of success rates compares with its binomial noise: Δ = a − b in points,
+/// and twice the standard error of that difference with `episodes` evaluation episodes behind
+/// each seed of each side.
+fn noise(a: Measured, b: Measured, episodes: usize) -> (f64, f64) {
+    let se = |m: Measured| {
+        let p = (m.mean / 100.0).clamp(0.0, 1.0);
+        let n = (m.seeds * episodes).max(1) as f64;
+        p * (1.0 - p) / n
+    };
+    let two_sigma = 2.0 * 100.0 * (se(a) + se(b)).sqrt();
+    (a.mean - b.mean, two_sigma)
+}
+
+fn noise_text(f: &Finding, episodes: usize) -> String {
+    if f.gaps.is_empty() {
+        return "—".into();
+    }
+    let parts: Vec<String> = f
+        .gaps
+        .iter()
+        .map(|&(a, b)| {
+            let (d, two) = noise(a, b, episodes);
+            format!(
+                "Δ {d:+.0} against 2σ {two:.0}{}",
+                if d.abs() < two { " (within noise)" } else { "" }
+            )
+        })
+        .collect();
+    parts.join("; ")
 }
 
 fn verdict(f: &Finding) -> &'static str {
@@ -330,6 +363,10 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
                     _ => None,
                 },
                 evidence: format!("{} / {} / {}", cell(o, n), cell(t, n), cell(s, n)),
+                gaps: match (s, t, o) {
+                    (Some(s), Some(t), Some(o)) => vec![(o, t), (t, s)],
+                    _ => Vec::new(),
+                },
             });
         }
         let _ = writeln!(md);
@@ -378,6 +415,7 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
                     _ => None,
                 },
                 evidence: format!("{} against {}", cell(d, n), cell(b, n)),
+                gaps: b.zip(d).map(|(b, d)| vec![(d, b)]).unwrap_or_default(),
             });
         }
     }
@@ -449,8 +487,10 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
             by[1..]
                 .iter()
                 .filter_map(|b| if k == 0 { b.1 } else { b.2 })
-                .map(|m| m.mean)
-                .fold(None, |a: Option<f64>, x| Some(a.map_or(x, |a| a.max(x))))
+                .fold(None, |a: Option<Measured>, x| match a {
+                    Some(a) if a.mean >= x.mean => Some(a),
+                    _ => Some(x),
+                })
         };
         for (k, when) in [(0usize, "offline"), (1, "after the trials")] {
             let z = if k == 0 { zero.1 } else { zero.2 };
@@ -458,14 +498,11 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
             findings.push(Finding {
                 claim: format!("λ > 0 beats λ = 0 {when}"),
                 verdict: match (z, b) {
-                    (Some(z), Some(b)) => Some(b > z.mean),
+                    (Some(z), Some(b)) => Some(b.mean > z.mean),
                     _ => None,
                 },
-                evidence: format!(
-                    "best λ > 0: {}, λ 0: {}",
-                    b.map_or("—".into(), |b| format!("{b:.0}")),
-                    cell(z, n)
-                ),
+                evidence: format!("best λ > 0: {}, λ 0: {}", cell(b, n), cell(z, n)),
+                gaps: b.zip(z).map(|(b, z)| vec![(b, z)]).unwrap_or_default(),
             });
         }
         let (one, twenty) = (by[1].2, by[3].2);
@@ -476,13 +513,34 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
                 _ => None,
             },
             evidence: format!("λ 20: {}, λ 1: {}", cell(twenty, n), cell(one, n)),
+            gaps: one
+                .zip(twenty)
+                .map(|(o, t)| vec![(o, t)])
+                .unwrap_or_default(),
         });
     }
 
     let _ = writeln!(md, "## The paper's findings, checked\n");
-    let _ = writeln!(md, "| finding | here | measured |\n|---|---|---|");
+    let _ = writeln!(
+        md,
+        "Δ is the measured difference behind a finding in points; 2σ twice its binomial \
+         standard error over all the evaluation episodes behind each side ({} per seed). A \
+         finding that holds within noise is not evidence either way.\n",
+        p.eval_episodes
+    );
+    let _ = writeln!(
+        md,
+        "| finding | here | measured | Δ against noise |\n|---|---|---|---|"
+    );
     for f in &findings {
-        let _ = writeln!(md, "| {} | {} | {} |", f.claim, verdict(f), f.evidence);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} |",
+            f.claim,
+            verdict(f),
+            f.evidence,
+            noise_text(f, p.eval_episodes)
+        );
     }
     let _ = writeln!(md);
     let discussion = job.docs.join("results-discussion.md");
@@ -588,4 +646,37 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
     let tmp = path.with_extension("md.tmp");
     std::fs::write(&tmp, bytes).map_err(LearnError::io(&tmp))?;
     std::fs::rename(&tmp, path).map_err(LearnError::io(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(mean: f64, seeds: usize) -> Measured {
+        Measured {
+            mean,
+            std: 0.0,
+            seeds,
+        }
+    }
+
+    #[test]
+    fn noise_is_the_binomial_error_of_the_difference() {
+        // 50 % against 50 % on 18 episodes each: 2·100·sqrt(2·0.25/18) = 33.3 points.
+        let (d, two) = noise(m(50.0, 1), m(50.0, 1), 18);
+        assert_eq!(d, 0.0);
+        assert!((two - 33.333).abs() < 0.01, "{two}");
+        // Twice the seeds, twice the episodes: the error shrinks by √2.
+        let (_, two2) = noise(m(50.0, 2), m(50.0, 2), 18);
+        assert!((two / two2 - 2f64.sqrt()).abs() < 1e-9);
+        // Certain outcomes have no binomial noise.
+        assert_eq!(noise(m(100.0, 1), m(0.0, 1), 18), (100.0, 0.0));
+    }
+
+    #[test]
+    fn cells_say_what_is_missing_and_how_many_seeds_are_behind_them() {
+        assert_eq!(cell(None, 2), "—");
+        assert_eq!(cell(Some(m(22.2, 2)), 2), "22 ± 0");
+        assert_eq!(cell(Some(m(22.2, 1)), 2), "22 ± 0 (1 seed)");
+    }
 }
