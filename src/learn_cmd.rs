@@ -370,6 +370,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             // The configuration and overrides must parse before hours of work start.
             TrainConfig::resolve(config, set)?;
             if *plan || *report_only {
+                reproduce::check_profile(&job, false)?;
                 let catalog = Catalog::open(&home).with_context(|| {
                     format!("opening the catalog at {}", home.catalog_path().display())
                 })?;

@@ -852,6 +852,14 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         err.contains("reproduce-profile.json") && err.contains("\"updates\":10"),
         "{err}"
     );
+    // Nor may a report state other settings than its numbers came from.
+    let mut c = fowm(home);
+    args(&mut c, "20");
+    let out = c.arg("--report-only").output().unwrap();
+    assert!(
+        !out.status.success(),
+        "a report with other settings was written"
+    );
     // A task the sim does not have is named.
     let out = fowm(home)
         .args(["learn", "reproduce", "--tasks", "reach,moon", "--plan"])

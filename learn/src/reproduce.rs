@@ -492,7 +492,7 @@ pub struct ReproduceReport {
 
 /// Runs every step of the plan not yet done, rewriting the report after each finetuning run.
 pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceReport, LearnError> {
-    check_profile(job)?;
+    check_profile(job, true)?;
     let steps = plan(job);
     let (mut recorder, _) = Recorder::open(&job.home)?;
     let mut catalog = Catalog::open(&job.home)?;
@@ -542,8 +542,10 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
 
 /// The settings that shape the numbers must stay those of the first call in this home: a rerun
 /// with other ones would mix, say, 3,000-update and 12,000-update models in one table. Seeds may
-/// be added. The first call records them in `HOME/reproduce-profile.json`.
-pub fn check_profile(job: &ReproduceJob) -> Result<(), LearnError> {
+/// be added. The first call that runs the plan (`record`) records them in
+/// `HOME/reproduce-profile.json`; `--plan` and `--report-only` only check them, so a report
+/// never states other settings than those its numbers came from.
+pub fn check_profile(job: &ReproduceJob, record: bool) -> Result<(), LearnError> {
     let path = job.home.root().join("reproduce-profile.json");
     let shape = |p: &Profile| {
         let mut v = serde_json::to_value(p).expect("profile serialises");
@@ -565,6 +567,7 @@ pub fn check_profile(job: &ReproduceJob) -> Result<(), LearnError> {
             }
             Ok(())
         }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !record => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             std::fs::create_dir_all(job.home.root()).map_err(LearnError::io(job.home.root()))?;
             let text = serde_json::to_string_pretty(&shape(&job.profile)).expect("json");
