@@ -241,7 +241,15 @@ pub fn finetune(
             let seen = l.meta.trials as u32;
             // The online buffer as it was at the checkpoint, then the weights and priorities.
             for (t, id) in catalogued.iter().filter(|(t, _)| *t < seen) {
-                let (_, ok) = push_trial(catalog, id, *t, &step_opts, &layout, &mut trainer)?;
+                let (_, ok) = push_trial(
+                    catalog,
+                    id,
+                    *t,
+                    &step_opts,
+                    &mut layout,
+                    false,
+                    &mut trainer,
+                )?;
                 successes_before += u32::from(ok);
             }
             let have = catalogued.iter().filter(|(t, _)| *t < seen).count() as u32;
@@ -389,16 +397,19 @@ pub fn finetune(
                 out.id
             }
         };
-        if job.selection.is_none()
+        // From scratch, the first trial's states fix the standardisation, once.
+        let learn_stats = job.selection.is_none()
             && job.cfg.model.normalize_state
-            && layout.state_dim > 0
-            && layout.state_shift.is_empty()
-        {
-            // From scratch, the first trial's states fix the standardisation, once.
-            let steps = trial_steps(catalog, &id, t, &step_opts)?.0;
-            layout = layout.with_state_statistics(&steps.states);
-        }
-        let (steps, success) = push_trial(catalog, &id, t, &step_opts, &layout, &mut trainer)?;
+            && layout.state_shift.is_empty();
+        let (steps, success) = push_trial(
+            catalog,
+            &id,
+            t,
+            &step_opts,
+            &mut layout,
+            learn_stats,
+            &mut trainer,
+        )?;
         let updates = ((steps as f64) * job.cfg.train.utd).ceil() as u64;
         let mut total = 0.0;
         for _ in 0..updates {
@@ -469,18 +480,29 @@ fn run_trials(catalog: &Catalog, run: &str) -> Result<Vec<(u32, String)>, LearnE
     Ok(out)
 }
 
-/// Reads trial `t` (episode `id`) back from its file and appends it to the online buffer;
-/// returns its steps and whether it succeeded.
+/// Reads trial `t` (episode `id`) back from its file and appends it to the online buffer,
+/// standardised by `layout` (which first takes the trial's own statistics when
+/// `learn_stats`); returns its steps and whether it succeeded.
+#[allow(clippy::too_many_arguments)]
 fn push_trial(
     catalog: &Catalog,
     id: &str,
     t: u32,
     opts: &StepOptions,
-    layout: &Layout,
+    layout: &mut Layout,
+    learn_stats: bool,
     trainer: &mut Trainer,
 ) -> Result<(u64, bool), LearnError> {
-    let (mut steps, success) = trial_steps(catalog, id, t, opts)?;
+    let resolved = Selection::Query(format!("id={id}")).resolve(catalog)?;
+    let member = resolved.members.first().ok_or_else(|| {
+        LearnError::Options(format!("trial {t}: episode {id} is not in the catalog"))
+    })?;
+    let mut steps = member.read_steps(opts)?;
+    if learn_stats {
+        *layout = layout.with_state_statistics(&steps.states);
+    }
     layout.normalize_states(&mut steps.states);
+    let success = member.meta.success == Some(true);
     let n = steps.steps() as u64;
     let online = trainer
         .online
@@ -488,20 +510,6 @@ fn push_trial(
         .expect("finetuning has an online buffer");
     online.push_episode(&steps)?;
     Ok((n, success))
-}
-
-/// Trial `t` (episode `id`) as recorded, raw, and whether it succeeded.
-fn trial_steps(
-    catalog: &Catalog,
-    id: &str,
-    t: u32,
-    opts: &StepOptions,
-) -> Result<(fowm_convert::EpisodeSteps, bool), LearnError> {
-    let resolved = Selection::Query(format!("id={id}")).resolve(catalog)?;
-    let member = resolved.members.first().ok_or_else(|| {
-        LearnError::Options(format!("trial {t}: episode {id} is not in the catalog"))
-    })?;
-    Ok((member.read_steps(opts)?, member.meta.success == Some(true)))
 }
 
 /// The empty buffer a run from scratch learns into: the rig's cameras (none for a state-only

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use fowm_convert::image::{to_square, Rgb};
-use fowm_convert::ReplayBuffer;
+use fowm_convert::{ReplayBuffer, Stats};
 use fowm_record::camera::frame::PixelFormat;
 use fowm_record::observation::Observation;
 
@@ -35,10 +35,7 @@ impl Layout {
     /// by the buffer's statistics when `normalize_state`.
     pub fn of_buffer(buffer: &ReplayBuffer, use_images: bool, normalize_state: bool) -> Self {
         let (state_shift, state_scale) = match (&buffer.stats, normalize_state) {
-            (Some(st), true) if buffer.state_dim > 0 => (
-                st.state.mean.iter().map(|&m| m as f32).collect(),
-                st.state.std.iter().map(|&s| (s as f32).max(1.0)).collect(),
-            ),
+            (Some(st), true) if buffer.state_dim > 0 => standardisation(&st.state),
             _ => (Vec::new(), Vec::new()),
         };
         Layout {
@@ -57,30 +54,17 @@ impl Layout {
 }
 
 impl Layout {
-    /// This layout standardising states by the mean and standard deviation of `states` (rows
-    /// of `state_dim`, raw), each deviation floored at 1 as [`Layout::of_buffer`] floors it, so
-    /// that a constant value (the stuck flag, a fixed orientation) is shifted, not blown up.
+    /// This layout standardising states by the statistics of `states` (rows of `state_dim`,
+    /// raw), as [`Layout::of_buffer`] standardises by a buffer's.
     pub fn with_state_statistics(&self, states: &[f32]) -> Layout {
-        let d = self.state_dim;
-        let rows = states.len().checked_div(d).unwrap_or(0);
-        if rows == 0 {
+        if self.state_dim == 0 || states.len() < self.state_dim {
             return self.clone();
         }
-        let mut mean = vec![0f64; d];
-        for row in states.chunks_exact(d) {
-            for (m, &x) in mean.iter_mut().zip(row) {
-                *m += x as f64 / rows as f64;
-            }
-        }
-        let mut var = vec![0f64; d];
-        for row in states.chunks_exact(d) {
-            for ((v, &x), m) in var.iter_mut().zip(row).zip(&mean) {
-                *v += (x as f64 - m).powi(2) / rows as f64;
-            }
-        }
+        let values: Vec<f64> = states.iter().map(|&x| x as f64).collect();
+        let (state_shift, state_scale) = standardisation(&Stats::of_rows(&values, self.state_dim));
         Layout {
-            state_shift: mean.iter().map(|&m| m as f32).collect(),
-            state_scale: var.iter().map(|&v| (v.sqrt() as f32).max(1.0)).collect(),
+            state_shift,
+            state_scale,
             ..self.clone()
         }
     }
@@ -96,6 +80,15 @@ impl Layout {
             }
         }
     }
+}
+
+/// Shift and scale from state statistics: the mean, and the deviation floored at 1 so that a
+/// constant value (the stuck flag, a fixed orientation) is shifted, not blown up.
+fn standardisation(st: &Stats) -> (Vec<f32>, Vec<f32>) {
+    (
+        st.mean.iter().map(|&m| m as f32).collect(),
+        st.std.iter().map(|&s| (s as f32).max(1.0)).collect(),
+    )
 }
 
 /// An observation as model inputs: per camera [1, 3, S, S], and the state [1, D].
