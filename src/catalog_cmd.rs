@@ -26,7 +26,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             if cli.json {
                 json(&serde_json::json!({"catalog": cat.path(), "schema_version": v}))?;
             } else {
-                println!(
+                outln!(
                     "catalog {} ready (schema version {v}); episodes under {}",
                     cat.path().display(),
                     cat.episodes_dir().display()
@@ -53,9 +53,10 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             if cli.json {
                 json(&report)?;
             } else {
-                println!(
+                outln!(
                     "added {} new and updated {} existing episode(s)",
-                    report.inserted, report.updated
+                    report.inserted,
+                    report.updated
                 );
             }
         }
@@ -80,12 +81,12 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                         serde_json::Value::String(s) => s.clone(),
                         other => other.to_string(),
                     };
-                    println!("{k:<17} {text}");
+                    outln!("{k:<17} {text}");
                 }
-                println!("{:<17} {}", "tags", rec.tags.join(", "));
-                println!("{:<17} {}", "subsets", rec.subsets.join(", "));
-                println!("{:<17} {}", "catalogued", rec.added_at);
-                println!(
+                outln!("{:<17} {}", "tags", rec.tags.join(", "));
+                outln!("{:<17} {}", "subsets", rec.subsets.join(", "));
+                outln!("{:<17} {}", "catalogued", rec.added_at);
+                outln!(
                     "{:<17} {}",
                     "file (resolved)",
                     cat.resolve_path(&rec.meta.file).display()
@@ -146,7 +147,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             if cli.json {
                 json(&r)?;
             } else {
-                println!(
+                outln!(
                     "{} episode(s): {} tag(s) added, {} removed",
                     r.episodes.len(),
                     r.added,
@@ -217,10 +218,10 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                 json(&report)?;
             } else {
                 for p in &report.missing {
-                    println!("missing   {}  {}", p.id, p.file.display());
+                    outln!("missing   {}  {}", p.id, p.file.display());
                 }
                 for p in &report.changed {
-                    println!(
+                    outln!(
                         "changed   {}  {}  (catalogued {}, now {})",
                         p.id,
                         p.file.display(),
@@ -229,16 +230,16 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                     );
                 }
                 for p in &report.unhashed {
-                    println!(
+                    outln!(
                         "unhashed  {}  {}  (no hash recorded; not checked)",
                         p.id,
                         p.file.display()
                     );
                 }
                 for o in &report.orphans {
-                    println!("orphan    {}", o.display());
+                    outln!("orphan    {}", o.display());
                 }
-                println!(
+                outln!(
                     "{} episode(s) checked: {} ok, {} missing, {} changed, {} unhashed; {} orphan file(s)",
                     report.checked,
                     report.ok,
@@ -273,7 +274,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             if cli.json {
                 json(&report)?;
             } else {
-                println!(
+                outln!(
                     "ingest: {} episodes in {:.2} s = {:.0} episodes/s (target >= 50000); database {:.1} MB",
                     report.episodes,
                     report.ingest_s,
@@ -310,7 +311,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             if cli.json {
                 json(&files)?;
             } else {
-                println!(
+                outln!(
                     "wrote {} metadata file(s) to {} and their episode files under {}",
                     files.len(),
                     out.display(),
@@ -330,9 +331,11 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
             if cli.json {
                 json(&d)?;
             } else {
-                println!(
+                outln!(
                     "subset {} frozen: {} episode(s), {}",
-                    d.subset.name, d.subset.episode_count, d.subset.content_hash
+                    d.subset.name,
+                    d.subset.episode_count,
+                    d.subset.content_hash
                 );
             }
         }
@@ -367,27 +370,27 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
             if cli.json {
                 json(&d)?;
             } else {
-                println!("subset     {}", d.subset.name);
-                println!("query      {}", d.subset.query);
-                println!("episodes   {}", d.subset.episode_count);
-                println!("hash       {}", d.subset.content_hash);
-                println!("created    {}", d.subset.created_at);
-                println!(
+                outln!("subset     {}", d.subset.name);
+                outln!("query      {}", d.subset.query);
+                outln!("episodes   {}", d.subset.episode_count);
+                outln!("hash       {}", d.subset.content_hash);
+                outln!("created    {}", d.subset.created_at);
+                outln!(
                     "refreshed  {}",
                     d.subset.refreshed_at.as_deref().unwrap_or("-")
                 );
                 if !d.missing.is_empty() {
-                    println!("missing from the catalog: {}", d.missing.join(" "));
+                    outln!("missing from the catalog: {}", d.missing.join(" "));
                 }
                 if !d.changed.is_empty() {
-                    println!(
+                    outln!(
                         "episode files changed since frozen: {}",
                         d.changed.join(" ")
                     );
                 }
-                println!("members:");
+                outln!("members:");
                 for id in &d.members {
-                    println!("  {id}");
+                    outln!("  {id}");
                 }
             }
         }
@@ -397,12 +400,12 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
                 json(&d)?;
             } else {
                 for id in &d.only_a {
-                    println!("- {id}  (only in {a})");
+                    outln!("- {id}  (only in {a})");
                 }
                 for id in &d.only_b {
-                    println!("+ {id}  (only in {b})");
+                    outln!("+ {id}  (only in {b})");
                 }
-                println!(
+                outln!(
                     "{} only in {a}, {} only in {b}, {} in both",
                     d.only_a.len(),
                     d.only_b.len(),
@@ -416,13 +419,13 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
                 json(&r)?;
             } else {
                 for id in &r.added {
-                    println!("+ {id}");
+                    outln!("+ {id}");
                 }
                 for id in &r.removed {
-                    println!("- {id}");
+                    outln!("- {id}");
                 }
                 for id in &r.changed {
-                    println!("~ {id}  (episode file changed)");
+                    outln!("~ {id}  (episode file changed)");
                 }
                 let verb = if r.applied {
                     "refreshed"
@@ -431,7 +434,7 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
                 } else {
                     "would change (dry run)"
                 };
-                println!(
+                outln!(
                     "subset {name} {verb}: {} added, {} removed, {} changed; hash {} -> {}",
                     r.added.len(),
                     r.removed.len(),
@@ -444,7 +447,7 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
         SubsetCommand::Delete { name } => {
             cat.delete_subset(name)?;
             if !cli.json {
-                println!("subset {name} deleted (its episodes stay in the catalog)");
+                outln!("subset {name} deleted (its episodes stay in the catalog)");
             }
         }
     }
@@ -456,7 +459,7 @@ fn list(cli: &Cli, cat: &Catalog, q: &Query, limit: usize, ids_only: bool) -> an
     if ids_only {
         let ids = cat.query_ids(q)?;
         for id in ids.iter().take(limit.unwrap_or(usize::MAX)) {
-            println!("{id}");
+            outln!("{id}");
         }
         return Ok(());
     }
@@ -576,7 +579,7 @@ fn print_lineage(l: &fowm_catalog::Lineage) {
             (Some(t), false) => format!("trial {t}"),
             (None, false) => "episode".to_string(),
         };
-        println!(
+        outln!(
             "{:<11} {}  {what}  {} {}  source {}  success {}",
             "episode",
             e.id,
@@ -590,7 +593,7 @@ fn print_lineage(l: &fowm_catalog::Lineage) {
             }
         );
         match (&l.checkpoint, &e.checkpoint) {
-            (Some(c), _) => println!(
+            (Some(c), _) => outln!(
                 "{:<11} {}  step {}  {}  {}",
                 "checkpoint",
                 c.id,
@@ -598,12 +601,12 @@ fn print_lineage(l: &fowm_catalog::Lineage) {
                 c.content_hash.clone().map(short_hash).unwrap_or_default(),
                 c.path
             ),
-            (None, Some(id)) => println!("{:<11} {id} (not in this catalog)", "checkpoint"),
-            (None, None) => println!("{:<11} none (not acted by a trained model)", "checkpoint"),
+            (None, Some(id)) => outln!("{:<11} {id} (not in this catalog)", "checkpoint"),
+            (None, None) => outln!("{:<11} none (not acted by a trained model)", "checkpoint"),
         }
     }
     for (i, r) in l.runs.iter().enumerate() {
-        println!(
+        outln!(
             "{:<11} {}  {}  {}  offline {} ({})  {} checkpoints, {} trials, {} evaluation \
              episodes",
             if i == 0 { "run" } else { "parent run" },
@@ -697,9 +700,9 @@ fn rebuild(cli: &Cli, home: &Home, replace: bool) -> anyhow::Result<()> {
         }))?;
     } else {
         for (f, why) in &skipped {
-            println!("skipped   {}  ({why})", f.display());
+            outln!("skipped   {}  ({why})", f.display());
         }
-        println!(
+        outln!(
             "rebuilt {} from {} episode file(s): {} catalogued, {} skipped",
             db.display(),
             files.len(),

@@ -51,15 +51,15 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                 return Ok(ExitCode::SUCCESS);
             }
             match &rep.mode {
-                ExportMode::New => println!("new dataset {}", out.display()),
-                ExportMode::Appended { kept } => println!(
+                ExportMode::New => outln!("new dataset {}", out.display()),
+                ExportMode::Appended { kept } => outln!(
                     "appended to {} ({kept} episodes were already there)",
                     out.display()
                 ),
                 ExportMode::Rewritten { reason } => {
-                    println!("rewrote {} from scratch: {reason}", out.display())
+                    outln!("rewrote {} from scratch: {reason}", out.display())
                 }
-                ExportMode::UpToDate => println!(
+                ExportMode::UpToDate => outln!(
                     "{} already holds exactly {selection}; nothing to do",
                     out.display()
                 ),
@@ -81,12 +81,12 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                     .iter()
                     .map(|e| e.worst_alignment_ms)
                     .fold(0.0, f64::max);
-                println!("worst alignment over these episodes: {worst:.2} ms");
+                outln!("worst alignment over these episodes: {worst:.2} ms");
             }
             for s in &rep.skipped {
-                println!("skipped {}: {}", s.id, s.error);
+                outln!("skipped {}: {}", s.id, s.error);
             }
-            println!(
+            outln!(
                 "{} episodes, {} frames in the dataset; {} frames written in {:.2} s ({:.0} frames/s)",
                 rep.total_episodes,
                 rep.total_frames,
@@ -102,15 +102,15 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                 json(&rep)?;
             } else {
                 for v in &rep.violations {
-                    println!("{v}");
+                    outln!("{v}");
                 }
                 for n in &rep.notes {
-                    println!("note: {n}");
+                    outln!("note: {n}");
                 }
                 if rep.ok() {
-                    println!("{}: a valid LeRobot v3.0 dataset ({} episodes, {} frames, {} images decoded)", dir.display(), rep.episodes, rep.frames, rep.images_decoded);
+                    outln!("{}: a valid LeRobot v3.0 dataset ({} episodes, {} frames, {} images decoded)", dir.display(), rep.episodes, rep.frames, rep.images_decoded);
                 } else {
-                    println!("{}: {} violation(s)", dir.display(), rep.violations.len());
+                    outln!("{}: {} violation(s)", dir.display(), rep.violations.len());
                 }
             }
             Ok(if rep.ok() {
@@ -157,12 +157,12 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             }
             t.print();
             if !rep.ignored_features.is_empty() {
-                println!(
+                outln!(
                     "not imported (no place in an episode file): {}",
                     rep.ignored_features.join(", ")
                 );
             }
-            println!(
+            outln!(
                 "imported {} episodes in {:.2} s",
                 rep.episodes.len(),
                 rep.seconds
@@ -206,12 +206,12 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                 )?;
                 return Ok(ExitCode::SUCCESS);
             }
-            println!(
+            outln!(
                 "{} episodes, {} transitions, {} observations; cameras {:?} at {}x{}; state {}, action {}",
                 b.episodes.len(), b.transitions(), b.observations(), b.cameras, b.image_size, b.image_size, b.state_dim, b.action_dim
             );
             if let Some(s) = &b.stats {
-                println!(
+                outln!(
                     "state mean {:?}",
                     s.state
                         .mean
@@ -219,7 +219,7 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                         .map(|v| format!("{v:.3}"))
                         .collect::<Vec<_>>()
                 );
-                println!(
+                outln!(
                     "action mean {:?} std {:?}",
                     s.action
                         .mean
@@ -232,16 +232,16 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                         .map(|v| format!("{v:.3}"))
                         .collect::<Vec<_>>()
                 );
-                println!("reward mean {:.3}", s.reward.mean[0]);
+                outln!("reward mean {:.3}", s.reward.mean[0]);
             }
             for (id, why) in &info.skipped {
-                println!("skipped {id}: {why}");
+                outln!("skipped {id}: {why}");
             }
             if let Some(n) = &info.cache_note {
-                println!("cache: {n}");
+                outln!("cache: {n}");
             }
             match &info.cache_file {
-                Some(f) => println!(
+                Some(f) => outln!(
                     "{} {} in {:.3} s",
                     if info.cache_hit {
                         "loaded from cache"
@@ -251,7 +251,7 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                     f.display(),
                     info.seconds
                 ),
-                None => println!("built in {:.3} s (no cache)", info.seconds),
+                None => outln!("built in {:.3} s (no cache)", info.seconds),
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -282,7 +282,7 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                 json(&rows)?;
                 return Ok(ExitCode::SUCCESS);
             }
-            println!("\n{episodes} sim episodes per input, 224x224 JPEG recorded, {image_size}x{image_size} out; median of {repeats} runs");
+            outln!("\n{episodes} sim episodes per input, 224x224 JPEG recorded, {image_size}x{image_size} out; median of {repeats} runs");
             let mut t = Table::new(&[
                 "input",
                 "into",
@@ -304,10 +304,10 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             t.print();
             for r in rows.iter().filter(|r| r.output == "LeRobot") {
                 if let Some(n) = &r.note {
-                    println!("{}: {n}", r.input);
+                    outln!("{}: {n}", r.input);
                 }
             }
-            println!("targets: >= 2000 frames/s into LeRobot, >= 3x the pyarrow writer");
+            outln!("targets: >= 2000 frames/s into LeRobot, >= 3x the pyarrow writer");
             Ok(ExitCode::SUCCESS)
         }
     }

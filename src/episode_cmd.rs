@@ -48,7 +48,7 @@ pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         EpisodeCommand::Schema => {
             let schema = fowm_schemas::episode_metadata_schema();
-            println!("{}", serde_json::to_string_pretty(&schema)?);
+            outln!("{}", serde_json::to_string_pretty(&schema)?);
         }
         EpisodeCommand::Show { episode } => show(cli, episode)?,
         EpisodeCommand::Sheet {
@@ -61,7 +61,7 @@ pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
             }
             let path = episode_file(cli, episode)?;
             let n = fowm_record::episode::sheet::write_sheet(&path, out, *frames)?;
-            println!(
+            outln!(
                 "wrote {} ({n} moments of {})",
                 out.display(),
                 path.display()
@@ -89,13 +89,13 @@ fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
     let path = episode_file(cli, arg)?;
     let s = fowm_record::episode::reader::read(&path)?;
     if cli.json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        outln!("{}", serde_json::to_string_pretty(&s)?);
         return Ok(());
     }
-    println!("file      {}", path.display());
+    outln!("file      {}", path.display());
     match &s.meta {
         Some(m) => {
-            println!(
+            outln!(
                 "episode   {}  {} {}  source {}  status {}",
                 m.id.as_ref().map(|i| i.to_string()).unwrap_or_default(),
                 m.task,
@@ -103,7 +103,7 @@ fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
                 m.source,
                 m.status
             );
-            println!(
+            outln!(
                 "result    success {}  return {}  {} steps at {} Hz  policy {}",
                 m.success.map_or("-".into(), |b| b.to_string()),
                 m.return_.map_or("-".into(), |r| format!("{r:.2}")),
@@ -112,22 +112,22 @@ fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
                 m.policy.clone().unwrap_or_default()
             );
             let extra = |k: &str| m.extra.get(k).map(|v| v.to_string()).unwrap_or("-".into());
-            println!(
+            outln!(
                 "counters  camera drops {}  control overruns {}  envelope clamps {}",
                 extra("camera_drops"),
                 extra("control_overruns"),
                 extra("envelope_clamps")
             );
             if let Some(why) = m.extra.get("abort_reason") {
-                println!("aborted   {why}");
+                outln!("aborted   {why}");
             }
             if let Some(r) = m.extra.get("recovery") {
-                println!("recovered {r}");
+                outln!("recovered {r}");
             }
         }
-        None => println!("episode   (no metadata record)"),
+        None => outln!("episode   (no metadata record)"),
     }
-    println!(
+    outln!(
         "file      {} messages over {:.2} s; {}",
         s.messages,
         s.duration_s(),
@@ -164,6 +164,6 @@ fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
             }
         })
         .collect();
-    println!("reward    {line}  (. 0, - partial, # success; one per step)");
+    outln!("reward    {line}  (. 0, - partial, # success; one per step)");
     Ok(())
 }

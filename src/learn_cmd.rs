@@ -59,9 +59,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let report = pretrain(&job, &mut catalog, eval, &stop)
                 .with_context(|| format!("pretraining run {}", job.name))?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                outln!("{}", serde_json::to_string_pretty(&report)?);
             } else {
-                println!(
+                outln!(
                     "{} {}: {} updates ({} now, {:.1}/s) on {} transitions; checkpoint {}",
                     if report.stopped {
                         "stopped"
@@ -76,12 +76,14 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     report.checkpoint.display()
                 );
                 for (step, s) in &report.evaluations {
-                    println!(
+                    outln!(
                         "  eval at {step:>6}: {:>3.0} % ({}/{})",
-                        s.success_rate, s.successes, s.episodes
+                        s.success_rate,
+                        s.successes,
+                        s.episodes
                     );
                 }
-                println!("metrics and plots in {}", ra.out.display());
+                outln!("metrics and plots in {}", ra.out.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -145,12 +147,15 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 &stop,
             )?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&s)?);
+                outln!("{}", serde_json::to_string_pretty(&s)?);
             } else {
-                println!(
+                outln!(
                     "{ck} on {task} {variant}: {}/{} successful ({:.1} %), mean return {:.2}; \
                      episodes tagged eval, run={run_name}",
-                    s.successes, s.episodes, s.success_rate, s.mean_return
+                    s.successes,
+                    s.episodes,
+                    s.success_rate,
+                    s.mean_return
                 );
             }
             Ok(ExitCode::SUCCESS)
@@ -261,9 +266,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             )
             .with_context(|| format!("finetuning run {}", job.name))?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!(
+                outln!(
                     "{} {}: {} trials ({} now, {} successful in all), {} updates; checkpoint {}",
                     if r.stopped { "stopped" } else { "finetuned" },
                     r.run,
@@ -274,12 +279,14 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     r.checkpoint.display()
                 );
                 for (t, s) in &r.evaluations {
-                    println!(
+                    outln!(
                         "  eval after {t:>3} trials: {:>3.0} % ({}/{})",
-                        s.success_rate, s.successes, s.episodes
+                        s.success_rate,
+                        s.successes,
+                        s.episodes
                     );
                 }
-                println!(
+                outln!(
                     "metrics and plots in {}; trials: fowm catalog query \"run={}\"",
                     out.display(),
                     r.run
@@ -309,9 +316,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             let table = fowm_learn::table::success_table(&catalog, &parsed, at)?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&table)?);
+                outln!("{}", serde_json::to_string_pretty(&table)?);
             } else {
-                print!("{}", fowm_learn::table::render(&table, at));
+                out!("{}", fowm_learn::table::render(&table, at));
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -377,7 +384,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 if *plan {
                     for (i, step) in reproduce::plan(&job).iter().enumerate() {
                         let done = reproduce::is_done(&job, &catalog, step)?;
-                        println!(
+                        outln!(
                             "{:>3} {:<5} {}",
                             i + 1,
                             if done { "done" } else { "to do" },
@@ -387,16 +394,16 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 }
                 if *report_only {
                     fowm_learn::results::write(&job, &catalog)?;
-                    println!("wrote {}", job.docs.join("results.md").display());
+                    outln!("wrote {}", job.docs.join("results.md").display());
                 }
                 return Ok(ExitCode::SUCCESS);
             }
             let stop = stop_flag()?;
             let r = reproduce::reproduce(&job, &stop).context("reproducing the paper's tables")?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!(
+                outln!(
                     "{} {} of {} steps ({} were done before); report in {}",
                     if r.stopped { "stopped after" } else { "ran" },
                     r.ran,
@@ -418,9 +425,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             )
             .with_context(|| format!("behaviour cloning run {}", job.name))?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!(
+                outln!(
                     "cloned {} from {} transitions: {} updates, action mse {:.4}; use it with \
                      `fowm record policy --policy checkpoint:{}`",
                     r.run,
@@ -461,9 +468,9 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 )?);
             }
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&rows)?);
+                outln!("{}", serde_json::to_string_pretty(&rows)?);
             } else {
-                println!(
+                outln!(
                     "{:<10} {:<9} {:<26} {:>10} {:>10} {:>7}   {:>10} {:>10} {:>7}",
                     "config",
                     "variant",
@@ -476,7 +483,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     "ratio"
                 );
                 for r in &rows {
-                    println!(
+                    outln!(
                         "{:<10} {:<9} {:<26} {:>10.2} {:>10.2} {:>6.2}x   {:>10.2} {:>10.2} {:>6.2}x",
                         r.config,
                         r.variant,
@@ -489,7 +496,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                         r.plan_ms / r.torch_plan_ms
                     );
                 }
-                println!(
+                outln!(
                     "medians of {iters} calls after 3 warm-up calls; ratio = Rust / PyTorch eager \
                      (the reference's member-by-member order); fused = model.fused_q \
                      (targets: update <= 0.8x, plan <= 0.5x)"
@@ -523,7 +530,7 @@ fn job(cli: &Cli, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob, Cat
 fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
     let r = DeviceReport::probe();
     if cli.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({
                 "cuda": r.cuda, "cuda_backend": r.cuda_backend,
@@ -532,8 +539,8 @@ fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
             })
         );
     } else {
-        println!("cuda:         {} ({} device(s))", r.cuda, r.cuda_devices);
-        println!(
+        outln!("cuda:         {} ({} device(s))", r.cuda, r.cuda_devices);
+        outln!(
             "cuda backend: {}",
             if r.cuda_backend {
                 "loaded"
@@ -541,9 +548,9 @@ fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
                 "not loaded (CPU-only libtorch?)"
             }
         );
-        println!("cudnn:        {}", r.cudnn);
-        println!("cpu threads:  {}", r.cpu_threads);
-        println!("--device auto runs on {}", r.auto_device);
+        outln!("cudnn:        {}", r.cudnn);
+        outln!("cpu threads:  {}", r.cpu_threads);
+        outln!("--device auto runs on {}", r.auto_device);
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,12 +1,15 @@
 //! `fowm`: the one command. A thin shell: it parses arguments (each crate owns its own clap
 //! types), calls the library crates, and prints. All behaviour lives in the crates.
 
+// First, so that its printing macros are in scope in the other modules.
+#[macro_use]
+mod output;
+
 mod catalog_cmd;
 mod cli;
 mod convert_cmd;
 mod episode_cmd;
 mod learn_cmd;
-mod output;
 mod record_cmd;
 mod sim_cmd;
 

@@ -1,6 +1,35 @@
 //! Printing tables for people and JSON for scripts.
 
+use std::io::{ErrorKind, Write};
+
 use serde::Serialize;
+
+/// `println!` that ends the process quietly (status 0) when stdout is a closed pipe, as in
+/// `fowm catalog ls | head`: Rust ignores SIGPIPE, so a plain `println!` would panic there.
+macro_rules! outln {
+    () => { $crate::output::write_stdout(format_args!("\n")) };
+    ($($arg:tt)*) => { $crate::output::write_stdout(format_args!("{}\n", format_args!($($arg)*))) };
+}
+
+/// `print!` with [`outln!`]'s handling of a closed pipe.
+macro_rules! out {
+    ($($arg:tt)*) => { $crate::output::write_stdout(format_args!($($arg)*)) };
+}
+
+/// Writes to stdout. A reader that went away (broken pipe) ends the process with status 0, the
+/// way ripgrep does; SIGPIPE stays ignored so that a dropped robot or camera connection is still
+/// an error the code handles, not a signal that kills it. Any other write error is reported and
+/// ends the process with status 1.
+pub fn write_stdout(args: std::fmt::Arguments) {
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_fmt(args).and_then(|()| out.flush()) {
+        if e.kind() == ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing to stdout: {e}");
+        std::process::exit(1);
+    }
+}
 
 /// A plain text table with aligned columns.
 pub struct Table {
@@ -33,7 +62,7 @@ impl Table {
                 .zip(&width)
                 .map(|(c, w)| format!("{c:<w$}"))
                 .collect();
-            println!("{}", parts.join("  ").trim_end());
+            outln!("{}", parts.join("  ").trim_end());
         };
         line(&self.headers);
         for r in &self.rows {
@@ -44,7 +73,7 @@ impl Table {
 
 /// Prints `value` as pretty JSON.
 pub fn json<T: Serialize + ?Sized>(value: &T) -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string_pretty(value)?);
+    outln!("{}", serde_json::to_string_pretty(value)?);
     Ok(())
 }
 

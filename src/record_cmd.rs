@@ -36,9 +36,9 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
         RecordCommand::Bench { .. } => unreachable!("handled above"),
         RecordCommand::Recover => {
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&recovered)?);
+                outln!("{}", serde_json::to_string_pretty(&recovered)?);
             } else if recovered.is_empty() {
-                println!("nothing to recover");
+                outln!("nothing to recover");
             }
             return Ok(ExitCode::SUCCESS);
         }
@@ -140,14 +140,14 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
             .iter()
             .map(|o| serde_json::json!({"id": o.id, "meta": o.meta, "aborted": o.aborted, "save_s": o.save_s}))
             .collect();
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         // Each episode's row went to stderr as it finished; here the summary.
         let ok = outcomes
             .iter()
             .filter(|o| o.meta.success == Some(true))
             .count();
-        println!(
+        outln!(
             "recorded {} episode(s) of {} {} with {}: {ok} successful; files under {}",
             outcomes.len(),
             spec.kind,
@@ -330,7 +330,7 @@ fn teleop(cli: &Cli, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<
     }
     drop(policy);
     if !cli.json {
-        println!("recorded {recorded} teleoperated episode(s)");
+        outln!("recorded {recorded} teleoperated episode(s)");
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -357,7 +357,7 @@ fn bench(cli: &Cli, seconds: f64) -> anyhow::Result<ExitCode> {
         )?);
     }
     if cli.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(ExitCode::SUCCESS);
     }
     let mut t = Table::new(&[
@@ -387,6 +387,6 @@ fn bench(cli: &Cli, seconds: f64) -> anyhow::Result<ExitCode> {
         ]);
     }
     t.print();
-    println!("targets: 0 dropped, CPU <= 50% of one core, save <= 1 s (ratios below 1x meet them)");
+    outln!("targets: 0 dropped, CPU <= 50% of one core, save <= 1 s (ratios below 1x meet them)");
     Ok(ExitCode::SUCCESS)
 }

@@ -49,9 +49,9 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
                 "task": task.map(|(t, seed)| format!("{} {} seed {seed}", t.kind, t.variant.as_str())),
             });
             if cli.json {
-                println!("{addrs}");
+                outln!("{addrs}");
             } else {
-                println!(
+                outln!(
                     "simulated xArm 7 ({}) serving commands on {}, reports on {} (rich) and {} (real-time); Ctrl-C stops it",
                     fowm_record::sim::controller::XARM7_VERSION,
                     sim.command_addr(),
@@ -78,7 +78,7 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
                 .collect();
             write_png(out, &images).with_context(|| format!("writing {}", out.display()))?;
             if !cli.json {
-                println!(
+                outln!(
                     "wrote {} ({} camera(s): {}) for {} {} seed {seed}",
                     out.display(),
                     images.len(),
@@ -105,7 +105,7 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
             };
             if cli.json {
                 let s = &b.streaming;
-                println!(
+                outln!(
                     "{}",
                     serde_json::json!({
                         "render": b.render.iter().map(|r| serde_json::json!({
@@ -134,7 +134,7 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
             }
             for r in &b.render {
                 let target = if r.size >= 224 { 200 } else { 1000 };
-                println!(
+                outln!(
                     "render {0}x{0}: {1:.0} frames/s on one core over {2} frames (target >= {target})",
                     r.size, r.fps, r.frames
                 );
@@ -150,12 +150,12 @@ pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
             }
             t.print();
             let s = &b.streaming;
-            println!(
+            outln!(
                 "servo streaming: {:.1} Hz achieved of {:.0} Hz (target 100); lateness p50 {:.3} ms, p99 {:.3} ms (target p99 <= 2 ms); {} overrun(s)",
                 s.achieved_hz, s.target_hz, s.jitter_p50_ms, s.jitter_p99_ms, s.overruns
             );
             if !detectors.is_empty() {
-                println!(
+                outln!(
                     "success detectors against the sim's ground truth, {states} random states per task and variant at 224x224 (target: precision and recall >= 0.95):"
                 );
                 let mut t = Table::new(&[

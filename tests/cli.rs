@@ -66,6 +66,41 @@ fn help_lists_every_subcommand() {
 }
 
 #[test]
+fn a_closed_pipe_ends_a_listing_quietly_and_a_full_disk_is_an_error() {
+    // `fowm catalog ls | head`: the reader goes away before the listing is written.
+    let (_dir, home, _) = demo_home();
+    let mut child = fowm(&home)
+        .args(["catalog", "ls"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The child is still loading libtorch when its reader closes.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+    assert!(!err.contains("panicked"), "{err}");
+
+    // Output that cannot be written is not silently dropped.
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let out = fowm(&home)
+        .args(["catalog", "ls"])
+        .stdout(full)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("writing to stdout") && err.contains("No space left"),
+        "{err}"
+    );
+}
+
+#[test]
 fn the_command_carries_libtorchs_cuda_backend() {
     // So that the same build uses a GPU where one exists.
     let r = json_of(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["learn", "devices"]));
