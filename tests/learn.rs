@@ -823,6 +823,26 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         assert_eq!(line.matches(" ± ").count(), 3, "{line}");
     }
     assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
+    // The timing row counts every step that acted: evaluation (source rl) and trials (online).
+    let steps = |source: &str| {
+        sql(
+            home,
+            &format!("SELECT sum(length) FROM episodes WHERE source = '{source}'"),
+        )[0]
+        .clone()
+    };
+    let timing = md
+        .lines()
+        .find(|l| l.starts_with("| control steps that overran their slot"))
+        .unwrap_or_else(|| panic!("{md}"));
+    for (what, source) in [("evaluation", "rl"), ("online trials", "online")] {
+        let of = format!(" of {} (", steps(source));
+        let part = timing.split(what).nth(1).unwrap();
+        assert!(
+            part.split(',').next().unwrap().contains(&of),
+            "{of}: {timing}"
+        );
+    }
     assert!(md.contains("## The paper's findings, checked"), "{md}");
     assert!(
         md.contains("learn reproduce --tasks reach --parts table1,lambda"),

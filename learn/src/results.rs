@@ -8,13 +8,13 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use fowm_catalog::Catalog;
+use fowm_catalog::{Catalog, Query};
 
 use crate::error::LearnError;
 use crate::plot::{Chart, Series};
 use crate::reproduce::{
-    datasets, finetune_name, main_dataset, pretrain_name, scratch_stem, variants, Method, Part,
-    ReproduceJob, LAMBDAS,
+    datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
+    Part, ReproduceJob, Step, LAMBDAS,
 };
 use crate::table::run_success;
 
@@ -259,6 +259,13 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
         p.eval_episodes
     );
     let _ = writeln!(md, "| sim time scale while acting | {} |", p.time_scale);
+    let t = acting_timing(job, catalog)?;
+    let _ = writeln!(
+        md,
+        "| control steps that overran their slot while acting | evaluation {}, online trials {} |",
+        share(t.eval),
+        share(t.trials)
+    );
     let _ = writeln!(md, "| data scale | {} |", p.data_scale);
     let _ = writeln!(md, "| machine | {} |", machine(job.device));
     let _ = writeln!(md);
@@ -623,6 +630,52 @@ fn chart(title: &str, series: Vec<Series>) -> Chart {
     }
 }
 
+/// How often the model thought longer than one control period while it acted, over the plan's
+/// finetuning runs so far: (steps that overran their slot, steps), for the evaluation episodes
+/// and for the online trials. An overrun lets the arm travel longer on the previous command, so
+/// this says how far the timing of the sim at this time scale stood from the rig's.
+#[derive(Debug, Default, PartialEq)]
+struct ActingTiming {
+    eval: (u64, u64),
+    trials: (u64, u64),
+}
+
+fn acting_timing(job: &ReproduceJob, catalog: &Catalog) -> Result<ActingTiming, LearnError> {
+    let mut t = ActingTiming::default();
+    for step in plan(job) {
+        let Step::Finetune { name, .. } = step else {
+            continue;
+        };
+        if catalog.run(&name).is_err() {
+            continue;
+        }
+        for id in catalog.query_ids(&Query::parse(&format!("run={name}"))?)? {
+            let meta = catalog.get(&id)?.meta;
+            let overran = meta
+                .extra
+                .get("control_overruns")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(0);
+            let eval = meta.extra.get("eval").and_then(|v| v.as_bool()) == Some(true);
+            let slot = if eval { &mut t.eval } else { &mut t.trials };
+            slot.0 += overran;
+            slot.1 += meta.length;
+        }
+    }
+    Ok(t)
+}
+
+/// "130 of 2917 (4.5 %)", or "—" before anything acted.
+fn share((part, whole): (u64, u64)) -> String {
+    if whole == 0 {
+        return "—".into();
+    }
+    format!(
+        "{part} of {whole} ({:.1} %)",
+        100.0 * part as f64 / whole as f64
+    )
+}
+
 /// The machine, for the report: CPU model, cores, libtorch's threads, the device.
 fn machine(device: tch::Device) -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
@@ -671,6 +724,12 @@ mod tests {
         assert!((two / two2 - 2f64.sqrt()).abs() < 1e-9);
         // Certain outcomes have no binomial noise.
         assert_eq!(noise(m(100.0, 1), m(0.0, 1), 18), (100.0, 0.0));
+    }
+
+    #[test]
+    fn shares_say_how_many_of_how_many() {
+        assert_eq!(share((0, 0)), "—");
+        assert_eq!(share((130, 2917)), "130 of 2917 (4.5 %)");
     }
 
     #[test]
