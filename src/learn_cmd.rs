@@ -138,6 +138,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 &mut actor,
                 &EvalOptions {
                     episodes: *episodes,
+                    first: 0,
                     run: Some(run_name.clone()),
                     checkpoint: Some(ck.clone()),
                     max_steps: None,

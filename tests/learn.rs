@@ -370,10 +370,14 @@ fn finetune(home: &Path, out: &str, trials: u32, extra: &[&str]) -> Command {
     c.args([
         "learn", "finetune", "--from", "p", "--device", "cpu", "--size", "64",
     ])
-    .args(["--trials", &trials.to_string(), "--eval-episodes", "1"])
+    .args(["--trials", &trials.to_string()])
     .args(["--set", "optim.batch_size=16", "--out"])
     .arg(home.join(out))
     .args(extra);
+    // One evaluation episode unless the test asks for more.
+    if !extra.contains(&"--eval-episodes") {
+        c.args(["--eval-episodes", "1"]);
+    }
     c
 }
 
@@ -580,6 +584,93 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
         .map(|l| l.split(',').nth(1).unwrap().to_string())
         .collect();
     assert_eq!(logged.len(), 4, "{logged:?}");
+}
+
+#[test]
+fn an_evaluation_cut_short_is_completed_on_resume_not_restarted_or_counted_short() {
+    // Ctrl-C (the run stops itself) and a crash (nothing written after the last episode).
+    for signal in ["INT", "KILL"] {
+        evaluation_cut_short_then_resumed(signal);
+    }
+}
+
+fn evaluation_cut_short_then_resumed(signal: &str) {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    pretrained(h);
+    let evals = |h: &Path| {
+        sql(
+            h,
+            "SELECT json_extract(m.meta_json, '$.extra.eval_start'), e.success FROM episodes e \
+             JOIN episode_meta m USING (seq) \
+             WHERE e.run = 'f' AND e.source = 'rl' AND e.status = 'complete' ORDER BY e.seq",
+        )
+    };
+    // One trial; the only evaluation is the one before it, of 4 episodes of a few seconds each.
+    let args = [
+        "--eval-episodes",
+        "4",
+        "--eval-every",
+        "100",
+        "--time-scale",
+        "5",
+    ];
+    let mut child = finetune(h, "runs/f", 1, &args)
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while evals(h).is_empty() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "finished before the kill"
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(300),
+            "no evaluation"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let sent = Command::new("kill")
+        .args([format!("-{signal}"), child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    child.wait().unwrap();
+    let before = evals(h).len();
+    assert!(
+        (1..4).contains(&before),
+        "SIG{signal}: {before} episodes before"
+    );
+
+    let r = json_of(&mut finetune(
+        h,
+        "runs/f",
+        1,
+        &[&args[..], &["--resume"]].concat(),
+    ));
+    assert_eq!(r["trials"], 1, "{r}");
+    // Each start once: the episodes before the kill count, and only the rest ran.
+    let after = evals(h);
+    let starts: Vec<&str> = after.iter().map(|r| r.split('|').next().unwrap()).collect();
+    assert_eq!(starts, ["0", "1", "2", "3"], "SIG{signal}: {after:?}");
+    // The one evaluation logged covers all four, as the report's tables count them.
+    let rows: Vec<String> = std::fs::read_to_string(h.join("runs/f/eval.csv"))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    assert_eq!(rows.len(), 2, "SIG{signal}, one evaluation: {rows:?}");
+    let col = |name: &str| {
+        let i = rows[0].split(',').position(|c| c == name).unwrap();
+        rows[1].split(',').nth(i).unwrap().to_string()
+    };
+    let successes = after.iter().filter(|r| r.ends_with("|1")).count();
+    assert_eq!(
+        (col("episodes"), col("successes")),
+        ("4".to_string(), successes.to_string())
+    );
 }
 
 #[test]

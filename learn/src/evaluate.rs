@@ -20,6 +20,9 @@ pub const EVAL_TAG: &str = "eval";
 pub struct EvalOptions {
     /// Episodes; episode i starts at fixed position i mod 18.
     pub episodes: usize,
+    /// The first episode to run: 0, or how many a cut-short evaluation of the same checkpoint
+    /// already recorded, so that resuming it runs only the rest, each as it would have run.
+    pub first: usize,
     /// The run the episodes belong to.
     pub run: Option<String>,
     /// The checkpoint that acted (`RUN@STEP`).
@@ -52,7 +55,8 @@ pub struct EvalSummary {
 /// Number of fixed evaluation starts per task.
 pub const EVAL_STARTS: usize = 18;
 
-/// Runs `actor` on `rig` for `opts.episodes` episodes at the fixed starts, recording each.
+/// Runs `actor` on `rig` for episodes `opts.first..opts.episodes` at the fixed starts, recording
+/// each; the summary covers the episodes this call ran.
 pub fn evaluate(
     recorder: &mut Recorder,
     rig: &mut dyn Rig,
@@ -72,7 +76,7 @@ pub fn evaluate(
         stopped: false,
     };
     let mut total_return = 0.0;
-    for i in 0..opts.episodes {
+    for i in opts.first..opts.episodes {
         if stop.load(Ordering::SeqCst) {
             s.stopped = true;
             break;

@@ -27,7 +27,7 @@ use fowm_schemas::Source;
 use crate::checkpoint;
 use crate::config::TrainConfig;
 use crate::error::LearnError;
-use crate::evaluate::{evaluate, EvalOptions, EvalSummary};
+use crate::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
 use crate::inputs::Layout;
 use crate::metrics::Row;
 use crate::plot::{Chart, Series};
@@ -286,9 +286,12 @@ pub fn finetune(
         Some((p, l)) => (p.clone(), format!("{}@{}", job.name, l.meta.step)),
         None => save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?,
     };
+    // Evaluations logged in full. An older release logged a cut-short one with fewer episodes:
+    // that one is not done, and its resume runs the rest.
     let evaluated: Vec<u32> = metrics
         .rows("eval")?
         .iter()
+        .filter(|r| r.get("episodes").and_then(|v| v.as_u64()) >= Some(job.eval_episodes as u64))
         .filter_map(|r| r.get("trials").and_then(|v| v.as_u64()))
         .map(|t| t as u32)
         .collect();
@@ -314,7 +317,18 @@ pub fn finetune(
         }
         let t = trials_done;
         if t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0 {
-            let s = evaluate_now(job, &trainer, &layout, &ckpt_id, t, recorder, rig, stop)?;
+            let s = evaluate_now(
+                job, &trainer, &layout, &ckpt_id, t, catalog, recorder, rig, stop,
+            )?;
+            if s.stopped {
+                // Cut short: no row, so that a resume runs the rest of it (and only the rest).
+                bar.note(&format!(
+                    "eval after {t} trials stopped after {} of {} episodes",
+                    s.episodes, job.eval_episodes
+                ));
+                report.stopped = true;
+                break;
+            }
             bar.note(&format!(
                 "eval after {t} trials: {}/{} successful ({:.0} %)",
                 s.successes, s.episodes, s.success_rate
@@ -326,13 +340,8 @@ pub fn finetune(
                 job.cfg.planner.lambda,
                 &ckpt_id,
             ))?;
-            let done = s.stopped;
             report.evaluations.push((t, s));
             write_finetune_plots(&dir)?;
-            if done {
-                report.stopped = true;
-                break;
-            }
         }
         if t >= job.trials {
             break;
@@ -537,7 +546,9 @@ fn data_name(job: &FinetuneJob) -> String {
     }
 }
 
-/// Evaluates the current model after `trials` trials.
+/// Evaluates the current model after `trials` trials. An evaluation of the same checkpoint that
+/// was cut short (a stop, a crash) is continued: its complete episodes count, and only the rest
+/// run, each from its own start and seed, so the result is the one an uninterrupted run gives.
 #[allow(clippy::too_many_arguments)]
 fn evaluate_now(
     job: &FinetuneJob,
@@ -545,20 +556,24 @@ fn evaluate_now(
     layout: &Layout,
     ckpt_id: &str,
     trials: u32,
+    catalog: &Catalog,
     recorder: &mut Recorder,
     rig: &mut dyn Rig,
     stop: &AtomicBool,
 ) -> Result<EvalSummary, LearnError> {
+    let earlier = earlier_evaluation(catalog, &job.name, ckpt_id, trials)?;
+    let first = earlier.len().min(job.eval_episodes);
     let mut actor = acting_copy(trainer, &job.cfg, layout, ckpt_id, true)?;
     let mut extra = serde_json::Map::new();
     extra.insert("lambda".into(), job.cfg.planner.lambda.into());
     extra.insert("trials".into(), trials.into());
-    evaluate(
+    let mut s = evaluate(
         recorder,
         rig,
         &mut actor,
         &EvalOptions {
             episodes: job.eval_episodes,
+            first,
             run: Some(job.name.clone()),
             checkpoint: Some(ckpt_id.to_string()),
             max_steps: None,
@@ -566,16 +581,57 @@ fn evaluate_now(
             extra,
         },
         stop,
-    )
+    )?;
+    if first > 0 {
+        let before = &earlier[..first];
+        let returns = s.mean_return * s.episodes as f64 + before.iter().map(|e| e.2).sum::<f64>();
+        s.episodes += first;
+        s.successes += before.iter().filter(|e| e.1).count();
+        s.success_rate = 100.0 * s.successes as f64 / s.episodes as f64;
+        s.mean_return = returns / s.episodes as f64;
+        s.ids = before.iter().map(|e| e.0.clone()).chain(s.ids).collect();
+    }
+    Ok(s)
+}
+
+/// The complete evaluation episodes of `run` by `checkpoint` after `trials` trials, in the order
+/// they ran: (id, success, return).
+fn earlier_evaluation(
+    catalog: &Catalog,
+    run: &str,
+    checkpoint: &str,
+    trials: u32,
+) -> Result<Vec<(String, bool, f64)>, LearnError> {
+    let q = fowm_catalog::Query::parse(&format!("run={run} tag={EVAL_TAG} status=complete"))?;
+    let mut out = Vec::new();
+    for id in catalog.query_ids(&q)? {
+        let meta = catalog.get(&id)?.meta;
+        let seen = meta.extra.get("trials").and_then(|v| v.as_u64());
+        if meta.checkpoint.as_deref() == Some(checkpoint) && seen == Some(u64::from(trials)) {
+            out.push((id, meta.success == Some(true), meta.return_.unwrap_or(0.0)));
+        }
+    }
+    Ok(out)
 }
 
 /// `plots/success_vs_trials.png` (evaluation success against trials seen) and the losses.
 fn write_finetune_plots(dir: &RunDir) -> Result<(), LearnError> {
     let m = dir.metrics();
-    let eval = m.rows("eval")?;
     let num = |o: &serde_json::Map<String, serde_json::Value>, k: &str| {
         o.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN)
     };
+    // One point per evaluation: the last row for a trial count (an older release also logged
+    // an evaluation that was cut short, which its resume then completed).
+    let mut eval = m.rows("eval")?;
+    let mut seen = Vec::new();
+    eval.reverse();
+    eval.retain(|r| {
+        let t = num(r, "trials").to_bits();
+        let first = !seen.contains(&t);
+        seen.push(t);
+        first
+    });
+    eval.reverse();
     if !eval.is_empty() {
         Chart {
             title: "evaluation success during finetuning".into(),

@@ -516,6 +516,7 @@ pub fn pretrain(
             &mut actor,
             &EvalOptions {
                 episodes: ev.episodes,
+                first: 0,
                 run: Some(job.name.clone()),
                 checkpoint: Some(ckpt_id.to_string()),
                 max_steps: None,
@@ -524,6 +525,14 @@ pub fn pretrain(
             },
             stop,
         )?;
+        if s.stopped {
+            // A partial evaluation is not logged as if it were a success rate at the full count.
+            bar.note(&format!(
+                "eval at {} updates stopped after {} of {} episodes; not logged",
+                trainer.agent.step, s.episodes, ev.episodes
+            ));
+            return Ok(None);
+        }
         bar.note(&format!(
             "eval at {} updates: {}/{} successful ({:.0} %), mean return {:.2}",
             trainer.agent.step, s.successes, s.episodes, s.success_rate, s.mean_return

@@ -40,7 +40,8 @@ pub fn run_success(
     trials: u32,
 ) -> Result<Option<(f64, usize)>, LearnError> {
     catalog.run(run)?;
-    let q = Query::parse(&format!("run={run} tag={EVAL_TAG}"))?;
+    // Only episodes that ran to their end: one cut short by a stop is no trial of the model.
+    let q = Query::parse(&format!("run={run} tag={EVAL_TAG} status=complete"))?;
     let (mut n, mut ok) = (0usize, 0usize);
     for id in catalog.query_ids(&q)? {
         let meta = catalog.get(&id)?.meta;
