@@ -436,10 +436,40 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
             for v in variants(task) {
                 let runs = runs_of(job, task, &main, Method::Ours, v, None);
                 let mut row = format!("| {task} | {v} |");
+                let mut got = Vec::new();
                 for &t in &at {
-                    let _ = write!(row, " {} |", cell(measure(catalog, &runs, t)?, n));
+                    let x = measure(catalog, &runs, t)?;
+                    got.push(x);
+                    let _ = write!(row, " {} |", cell(x, n));
                 }
                 let paper_row = PAPER_TABLE2.iter().find(|(t, vv, _)| t == task && vv == v);
+                let (before, after) = (got[0], got[got.len() - 1]);
+                // The paper's trials raised every variant but pick colour, which stayed at 0.
+                let gained = paper_row.is_none_or(|(_, _, pr)| pr[2].0 > pr[0].0);
+                findings.push(if gained {
+                    Finding {
+                        claim: format!(
+                            "{task} {v}: ours after {last} trials above 0 trials (unseen variant)"
+                        ),
+                        verdict: before.zip(after).map(|(b, a)| a.mean > b.mean),
+                        evidence: format!("{} against {}", cell(after, n), cell(before, n)),
+                        gaps: before
+                            .zip(after)
+                            .map(|(b, a)| vec![(a, b)])
+                            .unwrap_or_default(),
+                    }
+                } else {
+                    Finding {
+                        claim: format!(
+                            "{task} {v}: ours never succeeds, before or after {last} trials"
+                        ),
+                        verdict: before
+                            .zip(after)
+                            .map(|(b, a)| b.mean == 0.0 && a.mean == 0.0),
+                        evidence: format!("{} and {}", cell(before, n), cell(after, n)),
+                        gaps: Vec::new(),
+                    }
+                });
                 if let Some((_, _, pr)) = paper_row.filter(|_| paper_shaped) {
                     for x in pr {
                         let _ = write!(row, " {} |", paper(*x));
