@@ -170,11 +170,13 @@ struct Finding {
 
 /// How a difference of success rates compares with its binomial noise: Δ = a − b in points,
 /// and twice the standard error of that difference with `episodes` evaluation episodes behind
-/// each seed of each side.
+/// each seed of each side. Each rate's variance uses (successes + 1) / (episodes + 2), so that
+/// 0 of 36 is not read as a rate known to be exactly 0 (the plain estimate has no error there).
 fn noise(a: Measured, b: Measured, episodes: usize) -> (f64, f64) {
     let se = |m: Measured| {
-        let p = (m.mean / 100.0).clamp(0.0, 1.0);
         let n = (m.seeds * episodes).max(1) as f64;
+        let successes = (m.mean / 100.0).clamp(0.0, 1.0) * n;
+        let p = (successes + 1.0) / (n + 2.0);
         p * (1.0 - p) / n
     };
     let two_sigma = 2.0 * 100.0 * (se(a) + se(b)).sqrt();
@@ -190,8 +192,10 @@ fn noise_text(f: &Finding, episodes: usize) -> String {
         .iter()
         .map(|&(a, b)| {
             let (d, two) = noise(a, b, episodes);
+            // A difference that rounds to 0 reads +0, not -0.
+            let shown = if d.abs() < 0.5 { 0.0 } else { d };
             format!(
-                "Δ {d:+.0} against 2σ {two:.0}{}",
+                "Δ {shown:+.0} against 2σ {two:.0}{}",
                 if d.abs() < two { " (within noise)" } else { "" }
             )
         })
@@ -561,8 +565,9 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
     let _ = writeln!(
         md,
         "Δ is the measured difference behind a finding in points; 2σ twice its binomial \
-         standard error over all the evaluation episodes behind each side ({} per seed). A \
-         finding that holds within noise is not evidence either way.\n",
+         standard error over all the evaluation episodes behind each side ({} per seed), each \
+         rate taken as (successes + 1) / (episodes + 2) so that no success at all still has \
+         an error. A finding that holds within noise is not evidence either way.\n",
         p.eval_episodes
     );
     let _ = writeln!(
@@ -752,8 +757,11 @@ mod tests {
         // Twice the seeds, twice the episodes: the error shrinks by √2.
         let (_, two2) = noise(m(50.0, 2), m(50.0, 2), 18);
         assert!((two / two2 - 2f64.sqrt()).abs() < 1e-9);
-        // Certain outcomes have no binomial noise.
-        assert_eq!(noise(m(100.0, 1), m(0.0, 1), 18), (100.0, 0.0));
+        // No success in 2 × 18 episodes on either side is no proof of equal rates: about
+        // 2·100·sqrt(2·(1/38)(37/38)/36) = 7.5 points.
+        let (d, two) = noise(m(0.0, 2), m(0.0, 2), 18);
+        assert_eq!(d, 0.0);
+        assert!((two - 7.546).abs() < 0.01, "{two}");
     }
 
     #[test]
