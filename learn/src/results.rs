@@ -36,10 +36,12 @@ pub struct Measured {
     pub seeds: usize,
 }
 
-/// The success of `runs` after `trials` trials, over those that have been evaluated there.
+/// The success of `runs` after `trials` trials, over those evaluated there in full (at least
+/// `episodes` complete evaluation episodes): an evaluation still under way is not a result.
 pub fn measure(
     catalog: &Catalog,
     runs: &[String],
+    episodes: usize,
     trials: u32,
 ) -> Result<Option<Measured>, LearnError> {
     let mut rates = Vec::new();
@@ -47,8 +49,10 @@ pub fn measure(
         if catalog.run(r).is_err() {
             continue;
         }
-        if let Some((rate, _)) = run_success(catalog, r, trials)? {
-            rates.push(rate);
+        if let Some((rate, n)) = run_success(catalog, r, trials)? {
+            if n >= episodes {
+                rates.push(rate);
+            }
         }
     }
     if rates.is_empty() {
@@ -336,11 +340,11 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
                 let runs = runs_of(job, task, &main, m, "base", None);
                 let mut pts = Vec::new();
                 for &t in &at {
-                    if let Some(x) = measure(catalog, &runs, t)? {
+                    if let Some(x) = measure(catalog, &runs, p.eval_episodes, t)? {
                         pts.push((t as f64, x.mean));
                     }
                 }
-                at20.push(measure(catalog, &runs, last)?);
+                at20.push(measure(catalog, &runs, p.eval_episodes, last)?);
                 series.push(Series {
                     name: m.label().into(),
                     points: pts,
@@ -350,7 +354,11 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
                 let mut row = format!("| {task} | {t} |");
                 for m in methods {
                     let runs = runs_of(job, task, &main, m, "base", None);
-                    let _ = write!(row, " {} |", cell(measure(catalog, &runs, t)?, n));
+                    let _ = write!(
+                        row,
+                        " {} |",
+                        cell(measure(catalog, &runs, p.eval_episodes, t)?, n)
+                    );
                 }
                 if let Some(pr) = paper_rows.filter(|_| paper_shaped) {
                     for pm in pr {
@@ -401,7 +409,7 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
             let runs = runs_of(job, "reach", &subset, m, "base", None);
             let mut row = format!("| {} | {data} |", m.label());
             for &t in &at {
-                let x = measure(catalog, &runs, t)?;
+                let x = measure(catalog, &runs, p.eval_episodes, t)?;
                 if t == 0 {
                     at0.insert((m.slug(), data), x);
                 }
@@ -442,7 +450,7 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
                 let mut row = format!("| {task} | {v} |");
                 let mut got = Vec::new();
                 for &t in &at {
-                    let x = measure(catalog, &runs, t)?;
+                    let x = measure(catalog, &runs, p.eval_episodes, t)?;
                     got.push(x);
                     let _ = write!(row, " {} |", cell(x, n));
                 }
@@ -506,7 +514,7 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
             let mut pts = Vec::new();
             let mut got = Vec::new();
             for &t in &at {
-                let x = measure(catalog, &runs, t)?;
+                let x = measure(catalog, &runs, p.eval_episodes, t)?;
                 if let Some(x) = x {
                     pts.push((t as f64, x.mean));
                 }
