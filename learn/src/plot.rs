@@ -1,6 +1,7 @@
 //! Line charts as PNG files (losses against updates, evaluation success against updates or
 //! trials), drawn here so a run's plots need no plotting stack or system fonts: axes with tick
-//! labels, one coloured line per series and a legend, text in a built-in 5×7 pixel font.
+//! labels, one line per series (its own colour, dash pattern and marker, so coinciding series all
+//! show) and a legend, text in a built-in 5×7 pixel font.
 
 use std::path::Path;
 
@@ -50,6 +51,28 @@ const COLOURS: [[u8; 3]; 8] = [
     [23, 190, 207],
 ];
 
+/// A dash pattern in pixels along the line.
+#[derive(Debug, Clone, Copy)]
+struct Dash {
+    on: f64,
+    off: f64,
+    phase: f64,
+}
+
+/// Series 0 is solid; later ones are dashed, each with its own pattern and phase, so where
+/// two series take the same values (every method at 0 %) the colours alternate along the
+/// line instead of the last one drawn hiding the others.
+fn dash_for(i: usize) -> Option<Dash> {
+    (i > 0).then(|| {
+        let k = (i - 1) % 3;
+        Dash {
+            on: 7.0,
+            off: 7.0 + 7.0 * k as f64,
+            phase: 7.0 * k as f64,
+        }
+    })
+}
+
 struct Canvas {
     px: Vec<u8>,
 }
@@ -74,6 +97,67 @@ impl Canvas {
             if thick {
                 self.set(x + 1, y, c);
                 self.set(x, y + 1, c);
+            }
+        }
+    }
+
+    /// Draws a thick polyline through `pts`, solid or with `dash`'s (on, off, phase) pixel
+    /// pattern running on along the whole line, so lines that coincide still each show.
+    fn stroke(&mut self, pts: &[(f64, f64)], c: [u8; 3], dash: Option<Dash>) {
+        let mut run = 0.0;
+        for w in pts.windows(2) {
+            let ((x0, y0), (x1, y1)) = (w[0], w[1]);
+            let len = (x1 - x0).hypot(y1 - y0);
+            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
+            for i in 0..=n {
+                let t = i as f64 / n as f64;
+                if let Some(d) = dash {
+                    if (run + t * len + d.phase).rem_euclid(d.on + d.off) >= d.on {
+                        continue;
+                    }
+                }
+                let (x, y) = (
+                    (x0 + t * (x1 - x0)).round() as i64,
+                    (y0 + t * (y1 - y0)).round() as i64,
+                );
+                self.set(x, y, c);
+                self.set(x + 1, y, c);
+                self.set(x, y + 1, c);
+            }
+            run += len;
+        }
+    }
+
+    /// Draws marker `kind` (plus, cross, square, diamond, cycling) centred on (x, y).
+    fn marker(&mut self, x: i64, y: i64, kind: usize, c: [u8; 3]) {
+        match kind % 4 {
+            0 => {
+                for d in -3..=3 {
+                    self.set(x + d, y, c);
+                    self.set(x, y + d, c);
+                }
+            }
+            1 => {
+                for d in -3..=3 {
+                    self.set(x + d, y + d, c);
+                    self.set(x + d, y - d, c);
+                }
+            }
+            2 => {
+                for d in -3..=3 {
+                    self.set(x + d, y - 3, c);
+                    self.set(x + d, y + 3, c);
+                    self.set(x - 3, y + d, c);
+                    self.set(x + 3, y + d, c);
+                }
+            }
+            _ => {
+                for d in 0..=4 {
+                    self.set(x - 4 + d, y - d, c);
+                    self.set(x + 4 - d, y - d, c);
+                    self.set(x - 4 + d, y + d, c);
+                    self.set(x + 4 - d, y + d, c);
+                }
             }
         }
     }
@@ -234,25 +318,22 @@ impl Chart {
         c.text(4, (TOP - 14) as i64, &self.y_label, black);
         for (i, (s, p)) in self.series.iter().zip(&pts).enumerate() {
             let col = COLOURS[i % COLOURS.len()];
-            for w in p.windows(2) {
-                c.line(
-                    (sx(w[0].0), sy(w[0].1)),
-                    (sx(w[1].0), sy(w[1].1)),
-                    col,
-                    true,
-                );
-            }
-            for &(x, y) in p {
-                let (x, y) = (sx(x) as i64, sy(y) as i64);
-                for d in -2..=2 {
-                    c.set(x + d, y, col);
-                    c.set(x, y + d, col);
-                }
-            }
+            let screen: Vec<(f64, f64)> = p.iter().map(|&(x, y)| (sx(x), sy(y))).collect();
+            c.stroke(&screen, col, dash_for(i));
             let ly = (TOP + 10 + i * 14) as f64;
             let lx = (W - RIGHT + 12) as f64;
-            c.line((lx, ly), (lx + 18.0, ly), col, true);
-            c.text(lx as i64 + 24, ly as i64 - 3, &s.name, black);
+            // The legend's sample starts its dash "on" so even the sparsest pattern shows.
+            let sample = dash_for(i).map(|d| Dash { phase: 0.0, ..d });
+            c.stroke(&[(lx, ly), (lx + 36.0, ly)], col, sample);
+            c.marker(lx as i64 + 18, ly as i64, i, col);
+            c.text(lx as i64 + 42, ly as i64 - 3, &s.name, black);
+        }
+        // Markers last, each series its own shape, so coinciding points show every series.
+        for (i, p) in pts.iter().enumerate() {
+            let col = COLOURS[i % COLOURS.len()];
+            for &(x, y) in p {
+                c.marker(sx(x) as i64, sy(y) as i64, i, col);
+            }
         }
         c.px
     }
@@ -348,6 +429,37 @@ mod tests {
         );
         assert_eq!(tick_label(0.25), "0.25");
         assert_eq!(tick_label(2000.0), "2000");
+    }
+
+    #[test]
+    fn series_with_the_same_values_each_stay_visible() {
+        // Every method at 0 % is a real outcome (pick on cpu configs): the plot must still show
+        // all of them, not only the last one drawn.
+        let flat = |name: &str| Series {
+            name: name.into(),
+            points: vec![(0.0, 0.0), (10.0, 0.0), (20.0, 0.0)],
+        };
+        let chart = Chart {
+            title: "success".into(),
+            x_label: "trials".into(),
+            y_label: "%".into(),
+            log_y: false,
+            y_range: Some((0.0, 100.0)),
+            series: vec![flat("scratch"), flat("+offline"), flat("ours")],
+        };
+        let px = chart.render();
+        let plot_row = |y: usize| &px[(y * W + LEFT + 20) * 3..(y * W + W - RIGHT - 20) * 3];
+        let y0 = H - BOTTOM;
+        for (i, col) in COLOURS.iter().take(3).enumerate() {
+            let on_line = (y0 - 1..=y0 + 1)
+                .flat_map(|y| plot_row(y).chunks_exact(3))
+                .filter(|p| p == col)
+                .count();
+            assert!(
+                on_line > 40,
+                "series {i}: {on_line} pixels on the shared line"
+            );
+        }
     }
 
     #[test]
