@@ -85,25 +85,14 @@ impl Canvas {
         }
     }
 
-    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3], thick: bool) {
-        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-        for i in 0..=n {
-            let t = i as f64 / n as f64;
-            let (x, y) = (
-                (x0 + t * (x1 - x0)).round() as i64,
-                (y0 + t * (y1 - y0)).round() as i64,
-            );
-            self.set(x, y, c);
-            if thick {
-                self.set(x + 1, y, c);
-                self.set(x, y + 1, c);
-            }
-        }
+    /// A thin solid line (axes, ticks, grid).
+    fn line(&mut self, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
+        self.stroke(&[a, b], c, false, None);
     }
 
-    /// Draws a thick polyline through `pts`, solid or with `dash`'s (on, off, phase) pixel
-    /// pattern running on along the whole line, so lines that coincide still each show.
-    fn stroke(&mut self, pts: &[(f64, f64)], c: [u8; 3], dash: Option<Dash>) {
+    /// Draws a polyline through `pts`, solid or with `dash`'s (on, off, phase) pixel pattern
+    /// running on along the whole line, so lines that coincide still each show.
+    fn stroke(&mut self, pts: &[(f64, f64)], c: [u8; 3], thick: bool, dash: Option<Dash>) {
         let mut run = 0.0;
         for w in pts.windows(2) {
             let ((x0, y0), (x1, y1)) = (w[0], w[1]);
@@ -121,8 +110,10 @@ impl Canvas {
                     (y0 + t * (y1 - y0)).round() as i64,
                 );
                 self.set(x, y, c);
-                self.set(x + 1, y, c);
-                self.set(x, y + 1, c);
+                if thick {
+                    self.set(x + 1, y, c);
+                    self.set(x, y + 1, c);
+                }
             }
             run += len;
         }
@@ -270,7 +261,7 @@ impl Chart {
         };
         for &t in &yt {
             let y = sy(t);
-            c.line((LEFT as f64, y), ((W - RIGHT) as f64, y), grey, false);
+            c.line((LEFT as f64, y), ((W - RIGHT) as f64, y), grey);
             let label = tick_label(if self.log_y { 10f64.powf(t) } else { t });
             c.text(
                 LEFT as i64 - 6 - text_width(&label),
@@ -285,7 +276,6 @@ impl Chart {
                 (x, (H - BOTTOM) as f64),
                 (x, (H - BOTTOM + 4) as f64),
                 black,
-                false,
             );
             let label = tick_label(t);
             c.text(
@@ -301,8 +291,8 @@ impl Chart {
             TOP as f64,
             (H - BOTTOM) as f64,
         );
-        c.line((l, t), (l, b), black, false);
-        c.line((l, b), (r, b), black, false);
+        c.line((l, t), (l, b), black);
+        c.line((l, b), (r, b), black);
         c.text(
             (W / 2) as i64 - text_width(&self.title) / 2,
             12,
@@ -319,12 +309,12 @@ impl Chart {
         for (i, (s, p)) in self.series.iter().zip(&pts).enumerate() {
             let col = COLOURS[i % COLOURS.len()];
             let screen: Vec<(f64, f64)> = p.iter().map(|&(x, y)| (sx(x), sy(y))).collect();
-            c.stroke(&screen, col, dash_for(i));
+            c.stroke(&screen, col, true, dash_for(i));
             let ly = (TOP + 10 + i * 14) as f64;
             let lx = (W - RIGHT + 12) as f64;
             // The legend's sample starts its dash "on" so even the sparsest pattern shows.
             let sample = dash_for(i).map(|d| Dash { phase: 0.0, ..d });
-            c.stroke(&[(lx, ly), (lx + 36.0, ly)], col, sample);
+            c.stroke(&[(lx, ly), (lx + 36.0, ly)], col, true, sample);
             c.marker(lx as i64 + 18, ly as i64, i, col);
             c.text(lx as i64 + 42, ly as i64 - 3, &s.name, black);
         }
@@ -419,6 +409,18 @@ fn glyph(c: char) -> [u8; 7] {
 mod tests {
     use super::*;
 
+    /// A success-rate chart (0..100 %) of `series`.
+    fn success_chart(series: Vec<Series>) -> Chart {
+        Chart {
+            title: "success".into(),
+            x_label: "trials".into(),
+            y_label: "%".into(),
+            log_y: false,
+            y_range: Some((0.0, 100.0)),
+            series,
+        }
+    }
+
     #[test]
     fn ticks_are_round_and_cover_the_range() {
         assert_eq!(ticks(0.0, 100.0), vec![0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
@@ -439,14 +441,7 @@ mod tests {
             name: name.into(),
             points: vec![(0.0, 0.0), (10.0, 0.0), (20.0, 0.0)],
         };
-        let chart = Chart {
-            title: "success".into(),
-            x_label: "trials".into(),
-            y_label: "%".into(),
-            log_y: false,
-            y_range: Some((0.0, 100.0)),
-            series: vec![flat("scratch"), flat("+offline"), flat("ours")],
-        };
+        let chart = success_chart(vec![flat("scratch"), flat("+offline"), flat("ours")]);
         let px = chart.render();
         let plot_row = |y: usize| &px[(y * W + LEFT + 20) * 3..(y * W + W - RIGHT - 20) * 3];
         let y0 = H - BOTTOM;
@@ -464,17 +459,10 @@ mod tests {
 
     #[test]
     fn a_chart_draws_its_lines_in_their_colours() {
-        let chart = Chart {
-            title: "success".into(),
-            x_label: "updates".into(),
-            y_label: "%".into(),
-            log_y: false,
-            y_range: Some((0.0, 100.0)),
-            series: vec![Series {
-                name: "ours".into(),
-                points: vec![(0.0, 0.0), (10.0, 50.0), (20.0, 100.0)],
-            }],
-        };
+        let chart = success_chart(vec![Series {
+            name: "ours".into(),
+            points: vec![(0.0, 0.0), (10.0, 50.0), (20.0, 100.0)],
+        }]);
         let px = chart.render();
         let blue = px.chunks_exact(3).filter(|p| p == &COLOURS[0]).count();
         assert!(blue > 200, "{blue} line pixels");
