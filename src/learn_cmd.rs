@@ -451,6 +451,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 Some(p) => p.clone(),
                 None => fowm_learn::bench::torch_python()?,
             };
+            fowm_learn::bench::check_same_torch(&python)?;
             let configs = if configs.is_empty() {
                 vec!["xarm-sim".to_string(), "state".to_string()]
             } else {
@@ -502,6 +503,14 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                      (the reference's member-by-member order); fused = model.fused_q \
                      (targets: update <= 0.8x, plan <= 0.5x)"
                 );
+                if let Some(r) = rows.first() {
+                    outln!(
+                        "PyTorch side: torch {} ({}), {} threads, device {device:?}",
+                        r.torch_version,
+                        python.display(),
+                        tch_threads()
+                    );
+                }
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -537,9 +546,15 @@ fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
                 "cuda": r.cuda, "cuda_backend": r.cuda_backend,
                 "cuda_devices": r.cuda_devices, "cudnn": r.cudnn,
                 "cpu_threads": r.cpu_threads, "auto_device": r.auto_device,
+                "libtorch": r.libtorch.as_ref().map(|l| &l.version),
+                "libtorch_lib": r.libtorch.as_ref().map(|l| l.lib.display().to_string()),
             })
         );
     } else {
+        match &r.libtorch {
+            Some(l) => outln!("libtorch:     {} ({})", l.version, l.lib.display()),
+            None => outln!("libtorch:     version unknown"),
+        }
         outln!("cuda:         {} ({} device(s))", r.cuda, r.cuda_devices);
         outln!(
             "cuda backend: {}",

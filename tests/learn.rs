@@ -290,7 +290,33 @@ fn the_bench_times_rust_against_the_pytorch_eager_implementation() {
             let v = r[k].as_f64().unwrap_or(f64::NAN);
             assert!(v.is_finite() && v > 0.0, "{k} = {v} in {r}");
         }
+        // The PyTorch side ran on the libtorch the Rust side links.
+        let v = r["torch_version"].as_str().unwrap();
+        assert!(v.starts_with("2.13.0"), "{v}");
     }
+}
+
+#[test]
+fn the_bench_refuses_a_python_with_another_torch() {
+    // Ratios between two libtorch versions would not measure the Rust side; this one says 2.11.
+    let home = tempfile::tempdir().unwrap();
+    let python = home.path().join("python");
+    std::fs::write(&python, "#!/bin/sh\necho 2.11.0+cu130\n").unwrap();
+    let mut perms = std::fs::metadata(&python).unwrap().permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut perms, 0o755);
+    std::fs::set_permissions(&python, perms).unwrap();
+    let out = fowm(home.path())
+        .args(["learn", "bench", "--config", "cpu-state", "--device", "cpu"])
+        .arg("--python")
+        .arg(&python)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("torch 2.11.0+cu130") && e.contains("libtorch 2.13.0"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -2,7 +2,8 @@
 //! 256 × 5 at the paper's sizes) and per planning call, for the Rust learner and the project's
 //! PyTorch eager implementation of the same architecture (`learn/python/bench_eager.py`) on the
 //! same weights, batch, libtorch, device and thread count, in one run, with their ratio. Both
-//! time compute only: one cached batch, as the spec's "compute only" measurement.
+//! time compute only: one cached batch, as the spec's "compute only" measurement. The Python side
+//! is compiled into the binary, so a copied or installed `fowm` benches without a checkout.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -17,6 +18,10 @@ use crate::error::LearnError;
 use crate::losses::Batch;
 use crate::model::ModelConfig;
 use crate::planner::Planner;
+
+/// The PyTorch eager side and the model it imports, written beside the saved weights at run time.
+const BENCH_EAGER: &str = include_str!("../python/bench_eager.py");
+const FOWM_TORCH: &str = include_str!("../python/fowm_torch.py");
 
 /// One configuration's timings.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -35,6 +40,8 @@ pub struct BenchRow {
     pub plan_ms: f64,
     /// PyTorch eager, ms per planning call (median).
     pub torch_plan_ms: f64,
+    /// The PyTorch side's `torch.__version__`, which should name the libtorch Rust runs on.
+    pub torch_version: String,
 }
 
 /// The Python with torch 2.13 (the libtorch we link): `FOWM_TORCH_PYTHON`, else the venv that
@@ -56,6 +63,51 @@ pub fn torch_python() -> Result<PathBuf, LearnError> {
         return Err(missing(format!("{} not found", p.display())));
     }
     Ok(p)
+}
+
+/// The torch version `python` imports, checked against the libtorch this process runs on (the
+/// comparison is only fair on the same one). Returns that version.
+pub fn check_same_torch(python: &Path) -> Result<String, LearnError> {
+    let out = python_output(
+        python,
+        &[
+            "-c".as_ref(),
+            "import torch; print(torch.__version__)".as_ref(),
+        ],
+        "importing torch",
+    )?;
+    let theirs = String::from_utf8_lossy(&out).trim().to_string();
+    match crate::device::loaded_libtorch() {
+        Some(ours) if ours.version != theirs => Err(LearnError::Options(format!(
+            "{} has torch {theirs}, but fowm runs on libtorch {} ({}): the benchmark compares \
+             the two on the same libtorch; pass --python with torch {}",
+            python.display(),
+            ours.version,
+            ours.lib.display(),
+            ours.version
+        ))),
+        _ => Ok(theirs),
+    }
+}
+
+/// `python args`'s stdout, or an error naming `what` with its stderr.
+fn python_output(
+    python: &Path,
+    args: &[&std::ffi::OsStr],
+    what: &str,
+) -> Result<Vec<u8>, LearnError> {
+    let out = Command::new(python)
+        .args(args)
+        .output()
+        .map_err(LearnError::io(python))?;
+    if !out.status.success() {
+        return Err(LearnError::Options(format!(
+            "{what} under {} failed: {}",
+            python.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    Ok(out.stdout)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -219,28 +271,28 @@ pub fn bench_config(
         rust.push((update_ms, plan_ms));
     }
 
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/bench_eager.py");
-    let out = Command::new(python)
-        .arg(&script)
-        .arg(d)
-        .output()
-        .map_err(LearnError::io(python))?;
-    if !out.status.success() {
-        return Err(LearnError::Options(format!(
-            "{} {} failed: {}",
-            python.display(),
-            script.display(),
-            String::from_utf8_lossy(&out.stderr)
-        )));
+    let script = d.join("bench_eager.py");
+    for (name, text) in [
+        ("bench_eager.py", BENCH_EAGER),
+        ("fowm_torch.py", FOWM_TORCH),
+    ] {
+        let p = d.join(name);
+        std::fs::write(&p, text).map_err(LearnError::io(&p))?;
     }
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| {
+    let out = python_output(
+        python,
+        &[script.as_os_str(), d.as_os_str()],
+        "the PyTorch eager bench (learn/python/bench_eager.py)",
+    )?;
+    let v: serde_json::Value = serde_json::from_slice(&out).map_err(|e| {
         LearnError::Options(format!(
-            "{}: not JSON ({e}): {}",
-            script.display(),
-            String::from_utf8_lossy(&out.stdout)
+            "the PyTorch eager bench under {} printed no JSON ({e}): {}",
+            python.display(),
+            String::from_utf8_lossy(&out)
         ))
     })?;
     let get = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let torch_version = v["torch"].as_str().unwrap_or("unknown").to_string();
     Ok(["faithful", "fused"]
         .iter()
         .zip(rust)
@@ -252,6 +304,7 @@ pub fn bench_config(
             torch_update_ms: get("update_ms"),
             plan_ms,
             torch_plan_ms: get("plan_ms"),
+            torch_version: torch_version.clone(),
         })
         .collect())
 }

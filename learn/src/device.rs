@@ -78,6 +78,47 @@ pub struct DeviceReport {
     pub cpu_threads: i32,
     /// Where `auto` would run.
     pub auto_device: String,
+    /// The version of the libtorch this process has loaded (see [`loaded_libtorch`]), when it can
+    /// be read.
+    pub libtorch: Option<LoadedLibtorch>,
+}
+
+/// The libtorch a process runs on: found at run time, since `LD_LIBRARY_PATH` can put another one
+/// in place of the build's.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LoadedLibtorch {
+    /// Its library folder (holding libtorch_cpu.so).
+    pub lib: std::path::PathBuf,
+    /// Its version as it records it (`2.13.0+cu130`): a wheel's `torch/version.py`, or a
+    /// standalone libtorch's `build-version`.
+    pub version: String,
+}
+
+/// The libtorch mapped into this process (Linux: libtorch_cpu.so in /proc/self/maps), and its
+/// version; `None` when either cannot be read.
+pub fn loaded_libtorch() -> Option<LoadedLibtorch> {
+    let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
+    let so = maps
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(5))
+        .find(|p| p.ends_with("/libtorch_cpu.so"))?;
+    let lib = std::path::Path::new(so).parent()?.to_path_buf();
+    let root = lib.parent()?;
+    let version = std::fs::read_to_string(root.join("version.py"))
+        .ok()
+        .and_then(|v| {
+            v.lines()
+                .find_map(|l| l.strip_prefix("__version__"))
+                .and_then(|rest| rest.split_once('='))
+                .map(|(_, v)| v.trim().trim_matches(['\'', '"']).to_string())
+        })
+        .or_else(|| {
+            std::fs::read_to_string(root.join("build-version"))
+                .ok()
+                .map(|v| v.trim().to_string())
+        })
+        .filter(|v| !v.is_empty())?;
+    Some(LoadedLibtorch { lib, version })
 }
 
 impl DeviceReport {
@@ -90,6 +131,7 @@ impl DeviceReport {
             cudnn: tch::Cuda::cudnn_is_available(),
             cpu_threads: tch::get_num_threads(),
             auto_device: format!("{:?}", tch::Device::cuda_if_available()),
+            libtorch: loaded_libtorch(),
         }
     }
 }

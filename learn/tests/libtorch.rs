@@ -76,3 +76,16 @@ fn cuda_backend_is_linked_when_libtorch_has_one() {
         "{report:?}"
     );
 }
+
+#[test]
+fn the_loaded_libtorch_is_the_one_linked_and_its_version_is_read() {
+    // `fowm learn devices` and the benchmark's same-torch check rely on this.
+    let loaded = fowm_learn::device::loaded_libtorch().expect("libtorch_cpu.so mapped");
+    let linked = std::fs::canonicalize(env!("FOWM_LIBTORCH_LIB")).unwrap();
+    assert_eq!(std::fs::canonicalize(&loaded.lib).unwrap(), linked);
+    assert!(
+        loaded.version.starts_with("2.13.0"),
+        "tch 0.26 builds against libtorch 2.13.0, read {:?}",
+        loaded.version
+    );
+}
