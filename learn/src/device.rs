@@ -97,12 +97,7 @@ pub struct LoadedLibtorch {
 /// The libtorch mapped into this process (Linux: libtorch_cpu.so in /proc/self/maps), and its
 /// version; `None` when either cannot be read.
 pub fn loaded_libtorch() -> Option<LoadedLibtorch> {
-    let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
-    let so = maps
-        .lines()
-        .filter_map(|l| l.split_whitespace().nth(5))
-        .find(|p| p.ends_with("/libtorch_cpu.so"))?;
-    let lib = std::path::Path::new(so).parent()?.to_path_buf();
+    let lib = mapped_library("libtorch_cpu.so")?.parent()?.to_path_buf();
     let root = lib.parent()?;
     let version = std::fs::read_to_string(root.join("version.py"))
         .ok()
@@ -136,9 +131,20 @@ impl DeviceReport {
     }
 }
 
-/// Whether libtorch_cuda is mapped into this process (Linux: read from /proc/self/maps).
+/// The path of the shared library named `file` mapped into this process (Linux: read from
+/// /proc/self/maps), if it is.
+fn mapped_library(file: &str) -> Option<std::path::PathBuf> {
+    let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
+    let suffix = format!("/{file}");
+    maps.lines()
+        .filter_map(|l| l.split_whitespace().nth(5))
+        .find(|p| p.ends_with(&suffix))
+        .map(std::path::PathBuf::from)
+}
+
+/// Whether libtorch_cuda is mapped into this process.
 fn cuda_backend_loaded() -> bool {
-    std::fs::read_to_string("/proc/self/maps").is_ok_and(|m| m.contains("libtorch_cuda.so"))
+    mapped_library("libtorch_cuda.so").is_some()
 }
 
 /// Whether the libtorch this build linked against ships a CUDA backend (the PyPI wheel does).
