@@ -58,6 +58,15 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                     report.inserted,
                     report.updated
                 );
+                if !report.external.is_empty() {
+                    outln!(
+                        "{} file(s) lie outside {} and are catalogued as external (never moved \
+                         or rewritten by fowm): {}",
+                        report.external.len(),
+                        cat.episodes_dir().display(),
+                        report.external.join(", ")
+                    );
+                }
             }
         }
         CatalogCommand::Ls { limit } => {
@@ -236,16 +245,33 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                         p.file.display()
                     );
                 }
+                for p in &report.recording {
+                    outln!(
+                        "recording {}  {}  (being recorded now; not checked)",
+                        p.id,
+                        p.file.display()
+                    );
+                }
+                for p in &report.stale {
+                    outln!(
+                        "stale     {}  {}  (left recording by a crash; run `fowm record recover`)",
+                        p.id,
+                        p.file.display()
+                    );
+                }
                 for o in &report.orphans {
                     outln!("orphan    {}", o.display());
                 }
                 outln!(
-                    "{} episode(s) checked: {} ok, {} missing, {} changed, {} unhashed; {} orphan file(s)",
+                    "{} episode(s) checked: {} ok, {} missing, {} changed, {} unhashed, {} \
+                     recording, {} stale; {} orphan file(s)",
                     report.checked,
                     report.ok,
                     report.missing.len(),
                     report.changed.len(),
                     report.unhashed.len(),
+                    report.recording.len(),
+                    report.stale.len(),
                     report.orphans.len()
                 );
             }
@@ -253,7 +279,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                 return Ok(ExitCode::from(1));
             }
         }
-        CatalogCommand::Sql { statement } => sql(cli, &home, statement)?,
+        CatalogCommand::Sql { statement, timeout } => sql(cli, &home, statement, *timeout)?,
         CatalogCommand::Bench {
             episodes,
             repeats,
@@ -496,8 +522,14 @@ fn list(cli: &Cli, cat: &Catalog, q: &Query, limit: usize, ids_only: bool) -> an
     Ok(())
 }
 
-fn sql(cli: &Cli, home: &Home, statement: &str) -> anyhow::Result<()> {
-    let res = fowm_catalog::sql::run_read_only(home, statement)?;
+fn sql(cli: &Cli, home: &Home, statement: &str, timeout: f64) -> anyhow::Result<()> {
+    let limit = std::time::Duration::try_from_secs_f64(timeout)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .with_context(|| {
+            format!("--timeout must be a positive number of seconds, not {timeout}")
+        })?;
+    let res = fowm_catalog::sql::run_read_only(home, statement, limit)?;
     if cli.json {
         let objs: Vec<serde_json::Map<String, serde_json::Value>> = res
             .rows
@@ -643,91 +675,25 @@ fn duration(s: f64) -> String {
     }
 }
 
-/// `fowm catalog rebuild`: every non-hidden `.mcap` file under the episodes folder, read through,
-/// its last episode metadata record catalogued with the file's real path and hash.
+/// `fowm catalog rebuild`: the catalog rebuilt from the episode files (fowm_record::rebuild).
 fn rebuild(cli: &Cli, home: &Home, replace: bool) -> anyhow::Result<()> {
-    let db = home.catalog_path().to_path_buf();
-    if db.exists() {
-        if !replace {
-            anyhow::bail!(
-                "{} exists; pass --replace to rebuild it (the old one is kept as a .bak file)",
-                db.display()
-            );
-        }
-        let stamp = fowm_schemas::Timestamp::now()
-            .to_string()
-            .replace([':', '.'], "");
-        let bak = db.with_extension(format!("sqlite.bak-{stamp}"));
-        for suffix in ["", "-wal", "-shm"] {
-            let from = PathBuf::from(format!("{}{suffix}", db.display()));
-            if from.exists() {
-                let to = PathBuf::from(format!("{}{suffix}", bak.display()));
-                std::fs::rename(&from, &to)
-                    .with_context(|| format!("moving {} aside", from.display()))?;
-            }
-        }
-        eprintln!("kept the old catalog as {}", bak.display());
-    }
-    let mut cat = Catalog::create(home)?;
-    let mut files = Vec::new();
-    collect_mcap(&home.episodes_dir(), &mut files)?;
-    files.sort();
-    let mut items = Vec::new();
-    let mut skipped = Vec::new();
-    for f in &files {
-        match fowm_record::episode::reader::read(f) {
-            Ok(s) => match s.meta {
-                Some(mut meta) => {
-                    meta.file = f.to_string_lossy().into_owned();
-                    // The hash is recomputed from the bytes on disk.
-                    meta.content_hash = None;
-                    items.push(IngestItem {
-                        origin: f.display().to_string(),
-                        meta,
-                    });
-                }
-                None => skipped.push((f.clone(), "no episode metadata record".to_string())),
-            },
-            Err(e) => skipped.push((f.clone(), e.to_string())),
-        }
-    }
-    let report = cat.add(items, &IngestOptions::default())?;
+    let r = fowm_record::rebuild::rebuild(home, replace)?;
     if cli.json {
-        json(&serde_json::json!({
-            "files": files.len(),
-            "catalogued": report.ids.len(),
-            "skipped": skipped.iter().map(|(f, why)| serde_json::json!({"file": f, "why": why})).collect::<Vec<_>>(),
-        }))?;
+        json(&r)?;
     } else {
-        for (f, why) in &skipped {
-            outln!("skipped   {}  ({why})", f.display());
+        if let Some(bak) = &r.backup {
+            eprintln!("kept a copy of the old catalog as {}", bak.display());
+        }
+        for s in &r.skipped {
+            outln!("skipped   {}  ({})", s.file.display(), s.why);
         }
         outln!(
             "rebuilt {} from {} episode file(s): {} catalogued, {} skipped",
-            db.display(),
-            files.len(),
-            report.ids.len(),
-            skipped.len()
+            r.catalog.display(),
+            r.files,
+            r.catalogued,
+            r.skipped.len()
         );
-    }
-    Ok(())
-}
-
-fn collect_mcap(dir: &Path, out: &mut Vec<PathBuf>) -> anyhow::Result<()> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(());
-    };
-    for e in entries {
-        let e = e.with_context(|| format!("reading {}", dir.display()))?;
-        let p = e.path();
-        if e.file_name().to_string_lossy().starts_with('.') {
-            continue;
-        }
-        if p.is_dir() {
-            collect_mcap(&p, out)?;
-        } else if p.extension().is_some_and(|x| x == "mcap") {
-            out.push(p);
-        }
     }
     Ok(())
 }

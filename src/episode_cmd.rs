@@ -50,7 +50,16 @@ pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
             let schema = fowm_schemas::episode_metadata_schema();
             outln!("{}", serde_json::to_string_pretty(&schema)?);
         }
-        EpisodeCommand::Show { episode } => show(cli, episode)?,
+        EpisodeCommand::Show { episode } => {
+            // Everything readable is shown; a damaged or cut-off file still fails the command.
+            if let Some((path, why)) = show(cli, episode)? {
+                eprintln!(
+                    "error: episode file {} is damaged or cut off {why}",
+                    path.display()
+                );
+                return Ok(ExitCode::FAILURE);
+            }
+        }
         EpisodeCommand::Sheet {
             episode,
             out,
@@ -85,12 +94,14 @@ pub fn episode_file(cli: &Cli, arg: &str) -> anyhow::Result<PathBuf> {
     Ok(cat.resolve_path(&rec.meta.file))
 }
 
-fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
+/// Prints what the file holds; returns the file and why reading stopped early, if it did.
+fn show(cli: &Cli, arg: &str) -> anyhow::Result<Option<(PathBuf, String)>> {
     let path = episode_file(cli, arg)?;
     let s = fowm_record::episode::reader::read(&path)?;
+    let damaged = s.stopped.clone().map(|why| (path.clone(), why));
     if cli.json {
         outln!("{}", serde_json::to_string_pretty(&s)?);
-        return Ok(());
+        return Ok(damaged);
     }
     outln!("file      {}", path.display());
     match &s.meta {
@@ -165,5 +176,5 @@ fn show(cli: &Cli, arg: &str) -> anyhow::Result<()> {
         })
         .collect();
     outln!("reward    {line}  (. 0, - partial, # success; one per step)");
-    Ok(())
+    Ok(damaged)
 }

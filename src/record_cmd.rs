@@ -23,14 +23,11 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
     let home = cli.home();
     let (mut recorder, recovered) = Recorder::open(&home)
         .with_context(|| format!("opening the catalog at {}", home.catalog_path().display()))?;
-    for r in &recovered {
-        eprintln!(
-            "recovered {}: {} messages kept, {} bytes of an unfinished chunk lost; original kept as {}",
-            r.path.display(),
-            r.messages,
-            r.bytes_lost,
-            r.original.display()
-        );
+    // `record recover` prints its outcomes itself; recorders report them on stderr and go on.
+    if !matches!(args.command, RecordCommand::Recover) {
+        for r in &recovered {
+            eprintln!("{}", r.describe());
+        }
     }
     let (rig_args, policy_desc, source) = match &args.command {
         RecordCommand::Bench { .. } => unreachable!("handled above"),
@@ -39,8 +36,19 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
                 outln!("{}", serde_json::to_string_pretty(&recovered)?);
             } else if recovered.is_empty() {
                 outln!("nothing to recover");
+            } else {
+                for r in &recovered {
+                    outln!("{}", r.describe());
+                }
             }
-            return Ok(ExitCode::SUCCESS);
+            // A file outside the home or a failed recovery needs a person: say so in the status.
+            let problems = recovered.iter().filter(|r| r.is_problem()).count();
+            return Ok(if problems == 0 {
+                ExitCode::SUCCESS
+            } else {
+                eprintln!("error: {problems} recording(s) could not be recovered (see above)");
+                ExitCode::FAILURE
+            });
         }
         RecordCommand::Policy {
             rig,

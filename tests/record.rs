@@ -72,7 +72,8 @@ fn a_recorder_killed_mid_episode_is_recovered_and_the_rest_is_intact() {
     let reports = json_of(fowm(&home).args(["record", "recover"]));
     let reports = reports.as_array().unwrap();
     assert_eq!(reports.len(), 1, "{reports:?}");
-    let r = &reports[0];
+    assert_eq!(reports[0]["outcome"], "recovered", "{reports:?}");
+    let r = &reports[0]["report"];
     assert!(r["messages"].as_u64().unwrap() > 0);
     let last = r["last_log_time"].as_u64().unwrap();
     let lost_s = killed_at.saturating_sub(last) as f64 / 1e9;
@@ -287,7 +288,11 @@ fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
         rows.as_array().unwrap(),
         aborted.as_array().unwrap(),
     );
-    assert_eq!(recovered.len(), rows.len());
+    let salvaged = recovered
+        .iter()
+        .filter(|r| r["outcome"] == "recovered")
+        .count();
+    assert_eq!(salvaged, rows.len(), "{recovered:?}");
     assert_eq!(rows.len() + aborted.len(), 1, "{rows:?} {aborted:?}");
     let left: Value =
         serde_json::from_str(&std::fs::read_to_string(home.join("recording.json")).unwrap())

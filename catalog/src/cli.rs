@@ -111,6 +111,9 @@ pub enum CatalogCommand {
     Sql {
         /// The statement, e.g. "SELECT task, count(*) FROM episodes GROUP BY task".
         statement: String,
+        /// Seconds the statement may run before it is stopped.
+        #[arg(long, default_value_t = 30.0)]
+        timeout: f64,
     },
     /// Measure ingest rate and query latency on a throw-away catalog of generated episodes.
     Bench {

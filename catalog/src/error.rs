@@ -127,6 +127,38 @@ pub enum CatalogError {
     /// A statement given to the read-only SQL entry point tried to change something.
     #[error("read-only catalog connection refused the statement: {0}")]
     ReadOnly(String),
+    /// Two entries of one batch carry the same episode id.
+    #[error(
+        "episode id {id} appears twice in one batch: in {first} and in {second}; nothing was added"
+    )]
+    DuplicateId {
+        /// The id.
+        id: String,
+        /// Where it came first.
+        first: String,
+        /// Where it came again.
+        second: String,
+    },
+    /// Two entries of one batch name the same file.
+    #[error(
+        "file {file} appears twice in one batch: in {first} and in {second}; nothing was added"
+    )]
+    DuplicateFile {
+        /// The file as it would be stored.
+        file: String,
+        /// Where it came first.
+        first: String,
+        /// Where it came again.
+        second: String,
+    },
+    /// An ad-hoc statement ran past its time limit and was interrupted.
+    #[error("the statement ran longer than {} s and was stopped (raise --timeout if it is meant to): {statement}", timeout.as_secs_f64())]
+    Timeout {
+        /// The statement.
+        statement: String,
+        /// The limit.
+        timeout: std::time::Duration,
+    },
 }
 
 impl CatalogError {

@@ -60,6 +60,37 @@ pub fn normalize(path: &Path) -> PathBuf {
     out
 }
 
+/// Whether `path` lies inside the folder `dir` on disk, with both resolved through symlinks: a
+/// link that points out of the folder is outside, and so is `..` that climbs out of it. A path
+/// that does not exist yet is judged by its folder. A missing `dir` holds nothing.
+pub fn is_within(dir: &Path, path: &Path) -> bool {
+    let Ok(dir) = dir.canonicalize() else {
+        return false;
+    };
+    let resolved = match path.canonicalize() {
+        Ok(p) => p,
+        Err(_) => {
+            // Not there (or a dangling link, which canonicalize cannot follow: outside).
+            if std::fs::symlink_metadata(path).is_ok() {
+                return false;
+            }
+            let (Some(parent), Some(name)) = (path.parent(), path.file_name()) else {
+                return false;
+            };
+            let parent = if parent.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                parent
+            };
+            match parent.canonicalize() {
+                Ok(p) => p.join(name),
+                Err(_) => return false,
+            }
+        }
+    };
+    resolved != dir && resolved.starts_with(&dir)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -71,5 +102,23 @@ mod tests {
             PathBuf::from("/a/c/d.mcap")
         );
         assert!(normalize(Path::new("rel/x")).is_absolute());
+    }
+
+    #[test]
+    fn within_follows_links_and_dots_out_of_the_folder() {
+        let d = tempfile::tempdir().unwrap();
+        let eps = d.path().join("episodes");
+        std::fs::create_dir_all(eps.join("sub")).unwrap();
+        std::fs::write(eps.join("a.mcap"), b"x").unwrap();
+        std::fs::write(d.path().join("outside.mcap"), b"x").unwrap();
+        std::os::unix::fs::symlink(d.path().join("outside.mcap"), eps.join("link.mcap")).unwrap();
+        std::os::unix::fs::symlink(d.path(), eps.join("up")).unwrap();
+        assert!(is_within(&eps, &eps.join("a.mcap")));
+        assert!(is_within(&eps, &eps.join("sub/new.mcap")));
+        assert!(!is_within(&eps, &eps.join("link.mcap")));
+        assert!(!is_within(&eps, &eps.join("up/outside.mcap")));
+        assert!(!is_within(&eps, &eps.join("../outside.mcap")));
+        assert!(!is_within(&eps, Path::new("/etc/shadow")));
+        assert!(!is_within(&eps, &eps));
     }
 }

@@ -69,6 +69,9 @@ pub struct AddReport {
     pub updated: usize,
     /// Every id written, in input order.
     pub ids: Vec<String>,
+    /// Files outside the home's episodes folder, catalogued by absolute path as external:
+    /// recovery and rebuild never move or rewrite them, and `verify` only hashes them.
+    pub external: Vec<String>,
 }
 
 struct Prepared {
@@ -82,11 +85,41 @@ impl Catalog {
     /// hashed and checked against any hash the metadata claims) before anything is written, so a
     /// bad item rejects the whole call and leaves the catalog unchanged.
     pub fn add(&mut self, items: Vec<IngestItem>, opts: &IngestOptions) -> Result<AddReport> {
+        // One id twice in one call would leave only the last row, silently.
+        let mut seen: std::collections::HashMap<&str, &str> = std::collections::HashMap::new();
+        for item in &items {
+            if let Some(id) = &item.meta.id {
+                if let Some(first) = seen.insert(id.as_str(), &item.origin) {
+                    return Err(CatalogError::DuplicateId {
+                        id: id.to_string(),
+                        first: first.to_string(),
+                        second: item.origin.clone(),
+                    });
+                }
+            }
+        }
         let prepared = items
             .into_iter()
             .map(|item| self.prepare(item, opts))
             .collect::<Result<Vec<_>>>()?;
-        let mut report = AddReport::default();
+        let mut files: std::collections::HashMap<&str, &str> = std::collections::HashMap::new();
+        for p in &prepared {
+            if let Some(first) = files.insert(p.stored_file.as_str(), &p.origin) {
+                return Err(CatalogError::DuplicateFile {
+                    file: p.stored_file.clone(),
+                    first: first.to_string(),
+                    second: p.origin.clone(),
+                });
+            }
+        }
+        let mut report = AddReport {
+            external: prepared
+                .iter()
+                .filter(|p| Path::new(&p.stored_file).is_absolute())
+                .map(|p| p.stored_file.clone())
+                .collect(),
+            ..AddReport::default()
+        };
         let now = Timestamp::now().to_string();
         for batch in prepared.chunks(opts.batch_size.max(1)) {
             let (ins, upd, ids) = self.write(|tx| write_batch(tx, batch, &now))?;

@@ -164,6 +164,12 @@ impl Catalog {
         }
     }
 
+    /// Whether `file` lies inside the episodes folder on disk (symlinks and `..` resolved). Only
+    /// such files are ever moved or rewritten (recovery, rebuild); others are external.
+    pub fn within_episodes(&self, file: &Path) -> bool {
+        crate::home::is_within(&self.episodes_dir, file)
+    }
+
     /// The file a stored path names.
     pub fn resolve_path(&self, stored: &str) -> PathBuf {
         let p = Path::new(stored);

@@ -7,7 +7,10 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::hash::file_hash;
+use fowm_schemas::EpisodeStatus;
+
 use crate::home::normalize;
+use crate::ownership;
 use crate::{Catalog, CatalogError, Result};
 
 /// One row whose file is not as catalogued.
@@ -34,16 +37,24 @@ pub struct VerifyReport {
     pub missing: Vec<FileProblem>,
     /// Rows whose file has different bytes than when catalogued.
     pub changed: Vec<FileProblem>,
-    /// Rows without a recorded hash whose file exists (e.g. still `recording`): not checkable.
+    /// Rows without a recorded hash whose file exists (not `recording`): not checkable.
     pub unhashed: Vec<FileProblem>,
+    /// Rows still `recording` whose recorder is alive (holds the file's lock): fine for now.
+    pub recording: Vec<FileProblem>,
+    /// Rows still `recording` whose recorder is gone: a crash nobody has recovered yet
+    /// (`fowm record recover`).
+    pub stale: Vec<FileProblem>,
     /// Files under the episodes folder that no row names.
     pub orphans: Vec<PathBuf>,
 }
 
 impl VerifyReport {
-    /// True when nothing is missing, changed or orphaned.
+    /// True when nothing is missing, changed, orphaned or left recording by a crash.
     pub fn is_clean(&self) -> bool {
-        self.missing.is_empty() && self.changed.is_empty() && self.orphans.is_empty()
+        self.missing.is_empty()
+            && self.changed.is_empty()
+            && self.orphans.is_empty()
+            && self.stale.is_empty()
     }
 }
 
@@ -51,19 +62,19 @@ impl Catalog {
     /// Hashes every catalogued file and walks the episodes folder. `progress(done, total)` is
     /// called after each row so a caller can show how far it got.
     pub fn verify(&self, progress: &mut dyn FnMut(u64, u64)) -> Result<VerifyReport> {
-        let rows: Vec<(String, String, Option<String>)> = {
-            let mut stmt = self
-                .conn()
-                .prepare("SELECT id, file, content_hash FROM episodes ORDER BY started_at, id")?;
+        let rows: Vec<(String, String, Option<String>, String)> = {
+            let mut stmt = self.conn().prepare(
+                "SELECT id, file, content_hash, status FROM episodes ORDER BY started_at, id",
+            )?;
             let v = stmt
-                .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?
+                .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?
                 .collect::<rusqlite::Result<Vec<_>>>()?;
             v
         };
         let total = rows.len() as u64;
         let mut report = VerifyReport::default();
         let mut referenced = HashSet::new();
-        for (i, (id, stored, expected)) in rows.into_iter().enumerate() {
+        for (i, (id, stored, expected, status)) in rows.into_iter().enumerate() {
             let file = self.resolve_path(&stored);
             referenced.insert(normalize(&file));
             report.checked += 1;
@@ -73,7 +84,14 @@ impl Catalog {
                 expected: expected.clone(),
                 actual,
             };
-            if !file.is_file() {
+            if status == EpisodeStatus::Recording.as_str() {
+                // Being written (no hash yet), or left by a crash: the file's lock tells which.
+                if ownership::is_live(&file).unwrap_or(false) {
+                    report.recording.push(problem(None));
+                } else {
+                    report.stale.push(problem(None));
+                }
+            } else if !file.is_file() {
                 report.missing.push(problem(None));
             } else {
                 let actual = file_hash(&file)?;

@@ -26,6 +26,22 @@ pub enum ConvertError {
         /// What is wrong.
         why: String,
     },
+    /// The episode is still `recording`: live (its recorder holds the file's lock) or cut off by a
+    /// crash and not recovered yet. Its file is not read, so a partial recording never passes
+    /// for a whole one.
+    #[error("episode {id} ({path}) {}", if *live {
+        "is being recorded now by another process; convert it once the recording has ended"
+    } else {
+        "was cut off while recording and is not recovered yet; run `fowm record recover`"
+    })]
+    Recording {
+        /// The episode.
+        id: String,
+        /// Its file.
+        path: PathBuf,
+        /// Whether its recorder is alive.
+        live: bool,
+    },
     /// The file on disk is not the one the catalog (or the subset) froze.
     #[error(
         "episode {id} ({path}) changed on disk: its hash is {found}, the catalog froze {expected}; \

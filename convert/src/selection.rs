@@ -4,8 +4,9 @@
 use std::path::PathBuf;
 
 use fowm_catalog::hash::{bytes_hash, members_hash};
+use fowm_catalog::ownership;
 use fowm_catalog::{Catalog, Query};
-use fowm_schemas::EpisodeMeta;
+use fowm_schemas::{EpisodeMeta, EpisodeStatus};
 
 use crate::steps::{steps_from_bytes, EpisodeSteps, StepOptions};
 use crate::ConvertError;
@@ -43,8 +44,15 @@ pub struct Member {
 
 impl Member {
     /// Reads the file once, refuses it if its hash is not the one frozen, and reads it as
-    /// control steps.
+    /// control steps. An episode still `recording` is refused without reading its file.
     pub fn read_steps(&self, opts: &StepOptions) -> Result<EpisodeSteps, ConvertError> {
+        if self.meta.status == EpisodeStatus::Recording {
+            return Err(ConvertError::Recording {
+                id: self.id.clone(),
+                path: self.path.clone(),
+                live: ownership::is_live(&self.path).unwrap_or(false),
+            });
+        }
         let bytes = std::fs::read(&self.path).map_err(|e| ConvertError::Damaged {
             id: self.id.clone(),
             path: self.path.clone(),

@@ -7,8 +7,8 @@
 //! Modules: [`xarm`] (wire protocol, safety envelope, client), [`sim`] (the simulated controller,
 //! scenes, tasks, renderer), [`camera`] (frames, sources, calibration, crop; RealSense behind the
 //! feature), [`observation`], [`detect`] (the success detectors), [`rig`] (sim and real rigs),
-//! [`policy`] (scripted, exploration, teleoperation), [`episode`] (MCAP files, recovery) and
-//! [`recorder`].
+//! [`policy`] (scripted, exploration, teleoperation), [`episode`] (MCAP files, salvage),
+//! [`recorder`] and [`recovery`] (the sweep over crashed recordings).
 
 pub mod camera;
 pub mod cli;
@@ -16,7 +16,9 @@ pub mod detect;
 pub mod episode;
 pub mod observation;
 pub mod policy;
+pub mod rebuild;
 pub mod recorder;
+pub mod recovery;
 pub mod rig;
 pub mod sim;
 pub mod xarm;

@@ -1,16 +1,18 @@
 //! The episode recorder: runs a policy on a rig for one episode and writes it to an MCAP file and
 //! the catalog. The catalog row goes in as `recording` before the first step; a clean end finishes
 //! the file, syncs it, hashes it and marks the row `complete` (or `aborted`, with the reason) in
-//! one transaction. Opening a recorder first recovers every episode a crashed recorder left
-//! `recording`.
+//! one transaction. The file is locked from its creation until that row is written, so other
+//! processes see the episode as live. Opening a recorder first recovers every episode a crashed
+//! recorder left `recording` (and only those: see [`recovery`](crate::recovery)).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions, Query};
+use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions};
 use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, LabelProvenance, Source, Timestamp};
 
-use crate::episode::{now_ns, recover_file, EpisodeError, EpisodeWriter, RecoveryReport};
+use crate::episode::{now_ns, EpisodeError, EpisodeWriter};
 use crate::policy::{OperatorVerdict, Policy, PolicyError};
+use crate::recovery::{self, Recovery};
 use crate::rig::{Rig, RigError, Start, Transition};
 
 /// What can stop a recording.
@@ -134,8 +136,8 @@ pub struct Recorder {
 
 impl Recorder {
     /// Opens (creating if needed) the catalog at `home` and recovers what a crash left behind;
-    /// returns the recorder and what was recovered.
-    pub fn open(home: &Home) -> Result<(Self, Vec<RecoveryReport>), RecordError> {
+    /// returns the recorder and what the recovery sweep did with each `recording` row.
+    pub fn open(home: &Home) -> Result<(Self, Vec<Recovery>), RecordError> {
         let catalog = if home.catalog_path().exists() {
             Catalog::open(home)?
         } else {
@@ -165,88 +167,10 @@ impl Recorder {
         self.progress = Some(f);
     }
 
-    /// Recovers every episode still marked `recording` (its recorder is gone: a live recorder
-    /// holds no catalog rows open across processes, so any such row is a crash). Files that are
-    /// missing altogether are marked aborted with the reason.
-    pub fn recover(&mut self) -> Result<Vec<RecoveryReport>, RecordError> {
-        let q = Query::parse("status=recording").expect("a valid query");
-        let ids = self.catalog.query_ids(&q)?;
-        let mut out = Vec::new();
-        for id in ids {
-            let rec = self.catalog.get(&id)?;
-            let path = self.catalog.resolve_path(&rec.meta.file);
-            if !path.exists() {
-                let mut meta = rec.meta.clone();
-                meta.status = EpisodeStatus::Aborted;
-                meta.extra.insert(
-                    "abort_reason".into(),
-                    "the recorder stopped before creating the file".into(),
-                );
-                self.catalog.add(
-                    vec![IngestItem {
-                        origin: format!("recovery of {id}"),
-                        meta,
-                    }],
-                    &IngestOptions {
-                        missing: fowm_catalog::MissingFiles::Allow,
-                        ..IngestOptions::default()
-                    },
-                )?;
-                continue;
-            }
-            // Originals go in a hidden folder, which `catalog verify` does not count as orphans.
-            let keep = self.home.episodes_dir().join(".crashed");
-            let report = match recover_file(&path, Some(rec.meta.clone()), &keep) {
-                Ok(r) => r,
-                Err(EpisodeError::NotMcap { .. }) | Err(EpisodeError::NoMetadata { .. }) => {
-                    // Nothing readable was written (the disk filled, or the process died,
-                    // before the first flush). Keep the bytes, point the row at them, say so.
-                    std::fs::create_dir_all(&keep).map_err(|source| EpisodeError::Io {
-                        path: keep.clone(),
-                        source,
-                    })?;
-                    let name = path.file_name().map_or_else(
-                        || format!("{id}.mcap"),
-                        |n| n.to_string_lossy().into_owned(),
-                    );
-                    let kept = keep.join(format!("{name}.crashed"));
-                    std::fs::rename(&path, &kept).map_err(|source| EpisodeError::Io {
-                        path: path.clone(),
-                        source,
-                    })?;
-                    let mut meta = rec.meta.clone();
-                    meta.status = EpisodeStatus::Aborted;
-                    meta.file = kept.to_string_lossy().into_owned();
-                    meta.extra.insert(
-                        "abort_reason".into(),
-                        "the recorder stopped before anything readable was written; the bytes \
-                         it left are kept as this file"
-                            .into(),
-                    );
-                    self.catalog.add(
-                        vec![IngestItem {
-                            origin: format!("recovery of {}", path.display()),
-                            meta,
-                        }],
-                        &IngestOptions::default(),
-                    )?;
-                    continue;
-                }
-                Err(e) => return Err(e.into()),
-            };
-            let mut meta = report.meta.clone();
-            meta.file = rec.meta.file.clone();
-            meta.content_hash = None;
-            self.catalog.add(
-                vec![IngestItem {
-                    origin: format!("recovery of {}", path.display()),
-                    meta,
-                }],
-                &IngestOptions::default(),
-            )?;
-            out.push(report);
-        }
-        Ok(out)
+    /// Recovers every episode still marked `recording` whose recorder is gone (see
+    /// [`recovery`](crate::recovery)); live recordings and files outside the home are left alone.
+    pub fn recover(&mut self) -> Result<Vec<Recovery>, RecordError> {
+        recovery::sweep(&mut self.catalog, &self.home)
     }
 
     /// Records one episode of `policy` on `rig`. `stop` ends it early and cleanly (Ctrl-C).
@@ -298,6 +222,15 @@ impl Recorder {
             label: None,
             extra,
         };
+        let config = serde_json::json!({
+            "task": spec.kind.to_string(), "variant": spec.variant.as_str(),
+            "action_dim": spec.action_dim(), "cameras": spec.cameras(),
+            "fps": rig.fps(), "max_steps": opts.max_steps, "end_on_success": opts.end_on_success,
+            "policy": policy.name(),
+        });
+        // The file exists, locked, before its row says `recording`: a recovery sweep in another
+        // process that finds the row always finds the lock, and leaves the episode alone.
+        let mut w = EpisodeWriter::create(&path, &meta, &meta.cameras, &config)?;
         self.catalog.add(
             vec![IngestItem {
                 origin: format!("recorder ({file})"),
@@ -305,13 +238,6 @@ impl Recorder {
             }],
             &IngestOptions::default(),
         )?;
-        let config = serde_json::json!({
-            "task": spec.kind.to_string(), "variant": spec.variant.as_str(),
-            "action_dim": spec.action_dim(), "cameras": spec.cameras(),
-            "fps": rig.fps(), "max_steps": opts.max_steps, "end_on_success": opts.end_on_success,
-            "policy": policy.name(),
-        });
-        let mut w = EpisodeWriter::create(&path, &meta, &meta.cameras, &config)?;
         let mut run = Run {
             id: id.to_string(),
             started: Some(std::time::Instant::now()),
@@ -378,7 +304,8 @@ impl Recorder {
             .map(|(c, n)| (c, n.into()))
             .collect();
         meta.extra.insert("camera_drops".into(), drops.into());
-        w.finish(&meta)?;
+        // The lock is held until the row says how the episode ended.
+        let (_, lock) = w.finish_locked(&meta)?;
         let report = self.catalog.add(
             vec![IngestItem {
                 origin: format!("recorder ({file})"),
@@ -386,6 +313,7 @@ impl Recorder {
             }],
             &IngestOptions::default(),
         )?;
+        drop(lock);
         if run.discarded {
             self.catalog
                 .tag(&report.ids, &["discarded".to_string()], &[])?;

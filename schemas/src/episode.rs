@@ -175,7 +175,8 @@ pub struct EpisodeMeta {
     /// Cameras recorded.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub cameras: Vec<CameraSpec>,
-    /// Control rate in steps per second (Hz).
+    /// Control rate in steps per second (Hz), above 0 and at most 1000.
+    #[schemars(range(max = 1000.0))]
     pub fps: f64,
     /// Who operated the rig.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -212,7 +213,8 @@ pub struct EpisodeMeta {
     /// Sum of rewards over the episode.
     #[serde(default, rename = "return", skip_serializing_if = "Option::is_none")]
     pub return_: Option<f64>,
-    /// Number of control steps.
+    /// Number of control steps, at most 2⁶³−1 (the catalog stores integers as i64).
+    #[schemars(range(max = 9223372036854775807u64))]
     pub length: u64,
     /// The episode file. Relative paths in a metadata file are read relative to that file's folder.
     pub file: String,
@@ -230,6 +232,13 @@ pub struct EpisodeMeta {
     pub extra: serde_json::Map<String, serde_json::Value>,
 }
 
+/// The highest control rate an episode may claim, Hz: well above any arm's control loop or
+/// camera, low enough that a misplaced value (a timestamp, a period in ns) is caught.
+pub const MAX_FPS: f64 = 1000.0;
+
+/// The most control steps an episode may claim: the largest integer SQLite stores (i64).
+pub const MAX_LENGTH: u64 = i64::MAX as u64;
+
 fn default_status() -> EpisodeStatus {
     EpisodeStatus::Complete
 }
@@ -245,10 +254,16 @@ impl EpisodeMeta {
                 )));
             }
         }
-        if !(self.fps.is_finite() && self.fps > 0.0) {
+        if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= MAX_FPS) {
             return Err(SchemaError::Invalid(format!(
-                "fps must be a positive number, got {}",
+                "fps must be a positive number up to {MAX_FPS}, got {}",
                 self.fps
+            )));
+        }
+        if self.length > MAX_LENGTH {
+            return Err(SchemaError::Invalid(format!(
+                "length {} is beyond the largest a catalog stores ({MAX_LENGTH})",
+                self.length
             )));
         }
         if let Some(r) = self.return_ {
@@ -346,6 +361,34 @@ mod tests {
         v["success"] = serde_json::Value::Null;
         let m: EpisodeMeta = serde_json::from_value(v).unwrap();
         assert!(m.validate().unwrap_err().to_string().contains("success"));
+    }
+
+    /// A length of 2⁶⁴−1 was stored as −1 and a rate of 10⁹ Hz was taken: both are refused now.
+    #[test]
+    fn lengths_and_rates_beyond_range_are_refused() {
+        let mut v = minimal();
+        v["length"] = u64::MAX.into();
+        let m: EpisodeMeta = serde_json::from_value(v).unwrap();
+        let e = m.validate().unwrap_err().to_string();
+        assert!(e.contains("18446744073709551615"), "{e}");
+        let mut v = minimal();
+        v["length"] = (i64::MAX as u64).into();
+        serde_json::from_value::<EpisodeMeta>(v)
+            .unwrap()
+            .validate()
+            .unwrap();
+        for fps in [1e9, f64::MAX, -1.0] {
+            let mut v = minimal();
+            v["fps"] = fps.into();
+            let m: EpisodeMeta = serde_json::from_value(v).unwrap();
+            assert!(m.validate().unwrap_err().to_string().contains("fps"));
+        }
+        let mut v = minimal();
+        v["fps"] = 1000.0.into();
+        serde_json::from_value::<EpisodeMeta>(v)
+            .unwrap()
+            .validate()
+            .unwrap();
     }
 
     #[test]

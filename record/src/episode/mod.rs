@@ -9,7 +9,9 @@
 
 pub mod bench;
 pub mod reader;
+pub mod records;
 pub mod recover;
+pub mod robustness;
 pub mod schema;
 pub mod sheet;
 pub mod writer;
@@ -89,16 +91,15 @@ pub fn check_mcap(path: &std::path::Path, bytes: &[u8]) -> Result<(), EpisodeErr
 }
 
 /// Every record of `bytes` (the file at `path`) in file order, chunks unpacked, finished or not:
-/// a cut-off file ends with an error item where reading stopped.
+/// a cut-off or damaged file ends with an error item where reading stopped. Every length is
+/// checked before it is used (see [`records`](mod@records)), so no file can make the reader
+/// allocate more than it holds or panic.
 pub fn records<'a>(
     path: &std::path::Path,
     bytes: &'a [u8],
-) -> Result<mcap::read::ChunkFlattener<'a>, EpisodeError> {
-    mcap::read::ChunkFlattener::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|source| EpisodeError::Mcap {
-            path: path.to_path_buf(),
-            source,
-        })
+) -> Result<records::Records<'a>, EpisodeError> {
+    check_mcap(path, bytes)?;
+    Ok(records::Records::new(bytes))
 }
 
 /// Syncs the folder holding `path`, so a new or renamed entry there survives a power loss.

@@ -52,8 +52,11 @@ pub struct EpisodeSummary {
     pub detections: Vec<DetectionPoint>,
     /// Whether the file ends properly (footer and end magic).
     pub complete: bool,
-    /// Why reading stopped early, for a cut-off file.
+    /// Why reading stopped early, for a cut-off or damaged file.
     pub stopped: Option<String>,
+    /// Reading stopped on damage (a bad CRC, a chunk that does not decompress, a record that does
+    /// not parse), not merely where a crash cut the file off.
+    pub damaged: bool,
 }
 
 impl EpisodeSummary {
@@ -89,6 +92,12 @@ pub fn meta_of(
 /// Reads `path` through.
 pub fn read(path: &Path) -> Result<EpisodeSummary, EpisodeError> {
     let bytes = read_mcap(path)?;
+    summarize(path, &bytes)
+}
+
+/// [`read`] on the bytes of the file at `path`, already read. Any bytes are safe to give it: a
+/// damaged file reads up to the damage, and where it stopped is in [`EpisodeSummary::stopped`].
+pub fn summarize(path: &Path, bytes: &[u8]) -> Result<EpisodeSummary, EpisodeError> {
     let mut s = EpisodeSummary {
         path: path.to_path_buf(),
         meta: None,
@@ -98,8 +107,9 @@ pub fn read(path: &Path) -> Result<EpisodeSummary, EpisodeError> {
         detections: Vec::new(),
         complete: false,
         stopped: None,
+        damaged: false,
     };
-    let reader = records(path, &bytes)?;
+    let reader = records(path, bytes)?;
     let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
     let mut index: BTreeMap<u16, usize> = BTreeMap::new();
     let mut detection_channel = None;
@@ -108,6 +118,7 @@ pub fn read(path: &Path) -> Result<EpisodeSummary, EpisodeError> {
             Ok(r) => r,
             Err(e) => {
                 s.stopped = Some(e.to_string());
+                s.damaged = !e.truncated;
                 break;
             }
         };

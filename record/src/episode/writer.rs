@@ -1,6 +1,8 @@
-//! Writing one episode file. The file is created new (never over an existing one), chunks are
-//! zstd-compressed and closed at least every [`FLUSH_EVERY`], and [`EpisodeWriter::finish`] writes
-//! the final metadata, the summary, and syncs the file and its folder to disk before returning.
+//! Writing one episode file. The file is created new (never over an existing one) and locked
+//! before it appears under its name (`fowm_catalog::ownership`), so other processes can tell it is
+//! live; chunks are zstd-compressed and closed at least every [`FLUSH_EVERY`], and
+//! [`EpisodeWriter::finish`] writes the final metadata, the summary, and syncs the file and its
+//! folder to disk before returning.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -8,6 +10,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use fowm_catalog::ownership::{self, EpisodeLock};
 use fowm_schemas::{CameraSpec, EpisodeMeta};
 use prost::Message;
 
@@ -32,12 +35,13 @@ pub struct EpisodeWriter {
     sequence: HashMap<u16, u32>,
     last_flush: Instant,
     messages: u64,
+    lock: EpisodeLock,
 }
 
 impl EpisodeWriter {
-    /// Creates `path` (which must not exist) with every channel of an episode recorded with
-    /// `cameras`, the metadata record (`meta` as it stands at the start), and `config` (JSON)
-    /// attached.
+    /// Creates `path` (which must not exist), locked for as long as the writer lives, with every
+    /// channel of an episode recorded with `cameras`, the metadata record (`meta` as it stands at
+    /// the start), and `config` (JSON) attached.
     pub fn create(
         path: &Path,
         meta: &EpisodeMeta,
@@ -51,11 +55,22 @@ impl EpisodeWriter {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        let file = File::options()
-            .write(true)
-            .create_new(true)
-            .open(path)
-            .map_err(io)?;
+        let (file, lock) = ownership::create_locked(path).map_err(io)?;
+        // A file that could not even take its header (a full disk) holds nothing of the episode:
+        // remove it rather than leave a file no row names.
+        Self::start(path, file, lock, meta, cameras, config).inspect_err(|_| {
+            let _ = std::fs::remove_file(path);
+        })
+    }
+
+    fn start(
+        path: &Path,
+        file: File,
+        lock: EpisodeLock,
+        meta: &EpisodeMeta,
+        cameras: &[CameraSpec],
+        config: &serde_json::Value,
+    ) -> Result<Self, EpisodeError> {
         let w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(4 << 20))
@@ -73,6 +88,7 @@ impl EpisodeWriter {
             sequence: HashMap::new(),
             last_flush: Instant::now(),
             messages: 0,
+            lock,
         };
         me.add_channels(cameras)?;
         me.metadata(meta)?;
@@ -394,7 +410,17 @@ impl EpisodeWriter {
     }
 
     /// Writes the final metadata and the summary, and syncs the file and its folder.
-    pub fn finish(mut self, meta: &EpisodeMeta) -> Result<PathBuf, EpisodeError> {
+    pub fn finish(self, meta: &EpisodeMeta) -> Result<PathBuf, EpisodeError> {
+        self.finish_locked(meta).map(|(path, _)| path)
+    }
+
+    /// [`finish`](Self::finish), keeping the file's lock: a recorder holds it until the catalog
+    /// row says the episode is complete, so no other process mistakes the finished file for a
+    /// crashed one in between.
+    pub fn finish_locked(
+        mut self,
+        meta: &EpisodeMeta,
+    ) -> Result<(PathBuf, EpisodeLock), EpisodeError> {
         self.metadata(meta)?;
         self.mcap(|w| w.finish().map(drop))?;
         let w = self.w.take().expect("not finished");
@@ -409,6 +435,6 @@ impl EpisodeWriter {
         file.sync_all().map_err(io)?;
         // The new file's directory entry must reach the disk too.
         sync_parent(&self.path);
-        Ok(self.path.clone())
+        Ok((self.path, self.lock))
     }
 }
