@@ -423,3 +423,63 @@ fn recovery_never_touches_a_file_outside_the_home() {
     assert_eq!(r["catalogued"], 0, "{r}");
     assert_eq!(std::fs::read(&outside).unwrap(), before);
 }
+
+/// Runs `script` in a private mount namespace (root only), as the full-disk test does.
+fn in_private_mounts(script: &str) -> Option<Output> {
+    let probe = Command::new("unshare").args(["--mount", "true"]).output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: a read-only bind mount needs root (unshare --mount)");
+        return None;
+    }
+    Some(
+        Command::new("unshare")
+            .args(["--mount", "sh", "-c", script])
+            .output()
+            .unwrap(),
+    )
+}
+
+/// A home on a read-only mount says so (before: "unable to open database file").
+#[test]
+fn a_read_only_home_says_it_is_read_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    ok(fowm(&home).args([
+        "record",
+        "policy",
+        "--task",
+        "reach",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "3",
+        "--size",
+        "84",
+        "--time-scale",
+        "20",
+    ]));
+    let bin = env!("CARGO_BIN_EXE_fowm");
+    let script = format!(
+        "set -e; mount --bind {home} {home}; mount -o remount,ro,bind {home}; \
+         FOWM_HOME={home} {bin} catalog ls > /dev/null 2> {out}/ls.txt || echo ls-failed; \
+         FOWM_HOME={home} {bin} record policy --task reach --episodes 1 --max-steps 3 \
+           --size 84 2> {out}/record.txt || echo record-failed",
+        home = home.display(),
+        out = dir.path().display(),
+    );
+    let Some(out) = in_private_mounts(&script) else {
+        return;
+    };
+    let said = text(&out.stdout);
+    assert!(
+        said.contains("ls-failed") && said.contains("record-failed"),
+        "{said}"
+    );
+    for f in ["ls.txt", "record.txt"] {
+        let err = std::fs::read_to_string(dir.path().join(f)).unwrap();
+        assert!(
+            err.contains("read-only") && err.contains("catalog.sqlite"),
+            "{f}: {err}"
+        );
+    }
+}

@@ -121,6 +121,19 @@ fn a_recorder_killed_mid_episode_is_recovered_and_the_rest_is_intact() {
     let last_meta = found["metadata"].as_array().unwrap().last().unwrap();
     assert_eq!(last_meta["meta"]["status"], "recovered");
 
+    // The row counts the steps the salvage holds (it used to keep length 0), and an export of
+    // the recovered episode has exactly that many frames.
+    let row = &json_of(fowm(&home).args(["catalog", "query", "status=recovered"]))[0];
+    let length = row["length"].as_u64().unwrap();
+    assert!(length > 0, "{row}");
+    let ds = dir.path().join("recovered-ds");
+    ok(fowm(&home)
+        .args(["convert", "lerobot", "--query", "status=recovered", "--out"])
+        .arg(&ds));
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(ds.join("meta/info.json")).unwrap()).unwrap();
+    assert_eq!(info["total_frames"].as_u64().unwrap(), length, "{info}");
+
     // `episode show` reads it; the catalog rebuilt from the files has every episode.
     let show = ok(fowm(&home).args(["episode", "show", recovered]));
     assert!(show.contains("status recovered"), "{show}");

@@ -16,6 +16,15 @@ pub enum CatalogError {
         /// What the OS said.
         source: std::io::Error,
     },
+    /// The catalog's folder (or the catalog file) cannot be written: SQLite needs to write beside
+    /// the catalog even to read it (its WAL and shared-memory files).
+    #[error("the catalog {path} is on a read-only file system or folder ({why}); fowm needs to write there, even to read the catalog (SQLite keeps its WAL beside it): remount it read-write, or copy the home somewhere writable")]
+    ReadOnlyHome {
+        /// The catalog file.
+        path: PathBuf,
+        /// What the OS said when we tried to write there.
+        why: String,
+    },
     /// No catalog exists where one was expected.
     #[error("no catalog at {0} (create one with `fowm catalog init`, or point --home/--catalog at an existing one)")]
     NotFound(PathBuf),

@@ -30,8 +30,9 @@ impl Catalog {
             std::fs::create_dir_all(parent).map_err(|e| CatalogError::io(parent, e))?;
         }
         let episodes = home.episodes_dir();
-        std::fs::create_dir_all(&episodes).map_err(|e| CatalogError::io(&episodes, e))?;
-        Self::open_inner(home, true)
+        std::fs::create_dir_all(&episodes)
+            .map_err(|e| explain_read_only(home, CatalogError::io(&episodes, e)))?;
+        Self::open_inner(home, true).map_err(|e| explain_read_only(home, e))
     }
 
     /// Opens an existing catalog, upgrading an older schema in one transaction. A missing file,
@@ -40,7 +41,7 @@ impl Catalog {
         if !home.catalog_path().exists() {
             return Err(CatalogError::NotFound(home.catalog_path().to_path_buf()));
         }
-        Self::open_inner(home, false)
+        Self::open_inner(home, false).map_err(|e| explain_read_only(home, e))
     }
 
     /// A connection that cannot change anything (SQLite read-only mode plus `query_only`), for
@@ -179,6 +180,48 @@ impl Catalog {
             self.episodes_dir.join(p)
         }
     }
+}
+
+/// `e`, or, when it came from a catalog folder that cannot be written (SQLite says only "unable to
+/// open database file" or "attempt to write a readonly database"), an error that says so.
+fn explain_read_only(home: &Home, e: CatalogError) -> CatalogError {
+    let suspicious = match &e {
+        CatalogError::Sqlite(rusqlite::Error::SqliteFailure(f, _)) => matches!(
+            f.code,
+            rusqlite::ErrorCode::CannotOpen | rusqlite::ErrorCode::ReadOnly
+        ),
+        CatalogError::Io { source, .. } => matches!(
+            source.kind(),
+            std::io::ErrorKind::ReadOnlyFilesystem | std::io::ErrorKind::PermissionDenied
+        ),
+        _ => false,
+    };
+    if !suspicious {
+        return e;
+    }
+    let path = home.catalog_path().to_path_buf();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    // Try what SQLite has to do: create a file beside the catalog (and open the catalog itself
+    // for writing). Permission bits alone would not tell root about a read-only mount.
+    let probe = dir.join(format!(".fowm-write-probe-{}", std::process::id()));
+    let beside = std::fs::File::options()
+        .write(true)
+        .create_new(true)
+        .open(&probe);
+    let why = match beside {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            match std::fs::File::options().write(true).open(&path) {
+                Err(w) if w.kind() != std::io::ErrorKind::NotFound => w.to_string(),
+                _ => return e,
+            }
+        }
+        Err(w) => w.to_string(),
+    };
+    CatalogError::ReadOnlyHome { path, why }
 }
 
 /// Checks that `conn` is a fowm catalog (or, when `allow_empty`, an empty database) and returns

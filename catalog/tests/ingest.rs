@@ -167,3 +167,52 @@ fn stats_group_and_rate() {
         .unwrap();
     assert_eq!(total[0].episodes, 2);
 }
+
+/// Two entries with one id (or one file) in a batch used to leave only the last row, silently.
+#[test]
+fn the_same_id_or_file_twice_in_one_batch_is_refused_naming_both() {
+    let mut f = Fixture::new();
+    let mut a = f.episode("a", json!({"id": "01ARZ3NDEKTSV4RRFFQ69G5FAV"}));
+    a.origin = "meta.jsonl:1".into();
+    let mut b = f.episode("b", json!({"id": "01ARZ3NDEKTSV4RRFFQ69G5FAV"}));
+    b.origin = "meta.jsonl:2".into();
+    let e = f
+        .cat
+        .add(vec![a, b], &IngestOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("01ARZ3NDEKTSV4RRFFQ69G5FAV")
+            && e.contains("meta.jsonl:1")
+            && e.contains("meta.jsonl:2"),
+        "{e}"
+    );
+    let mut c = f.episode("c", json!({}));
+    c.origin = "x.json".into();
+    let mut d = c.clone();
+    d.origin = "y.json".into();
+    let e = f
+        .cat
+        .add(vec![c, d], &IngestOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("c.ep") && e.contains("x.json") && e.contains("y.json"),
+        "{e}"
+    );
+    assert_eq!(f.cat.count(&fowm_catalog::Query::all()).unwrap(), 0);
+}
+
+/// A file outside the home's episodes folder is catalogued as external and reported so.
+#[test]
+fn a_file_outside_the_home_is_reported_external() {
+    let mut f = Fixture::new();
+    let outside = f.dir.path().join("elsewhere.ep");
+    std::fs::write(&outside, "x").unwrap();
+    let mut item = f.episode("inside", json!({}));
+    let inside = item.clone();
+    item.meta.file = outside.to_string_lossy().into_owned();
+    item.meta.id = None;
+    let r = f.add(vec![inside, item]);
+    assert_eq!(r.external, vec![outside.to_string_lossy().into_owned()]);
+}

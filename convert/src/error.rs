@@ -148,6 +148,7 @@ impl ConvertError {
                 | ConvertError::Damaged { .. }
                 | ConvertError::Changed { .. }
                 | ConvertError::NonFinite { .. }
+                | ConvertError::Recording { .. }
         )
     }
 }

@@ -252,7 +252,11 @@ fn video_datasets_and_missing_actions_are_refused_by_name() {
     v["features"].as_object_mut().unwrap().remove("action");
     std::fs::write(&info, serde_json::to_vec(&v).unwrap()).unwrap();
     let e = import(&mut cat, &ds, &opts).unwrap_err().to_string();
-    assert!(e.contains("no action feature"), "{e}");
+    // The validator names the column that no feature declares.
+    assert!(
+        e.contains("column action is not a feature") && e.contains("nothing was imported"),
+        "{e}"
+    );
     assert_eq!(
         cat.count(&Query::all()).unwrap(),
         0,

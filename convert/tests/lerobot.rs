@@ -454,3 +454,130 @@ fn arrow_select_concat(batches: &[RecordBatch]) -> Vec<String> {
     }
     out
 }
+
+/// Rewrites the first cell of the image column `name` through `f`.
+fn edit_first_image(d: &Path, name: &str, f: impl FnOnce(&mut Vec<u8>)) {
+    use arrow_array::{Array, BinaryArray, StructArray};
+    let data = d.join("data/chunk-000/file-000.parquet");
+    edit_parquet(
+        &data,
+        |fields, cols| {
+            let i = fields.iter().position(|x| x.name() == name).unwrap();
+            let s = cols[i].as_any().downcast_ref::<StructArray>().unwrap();
+            let bytes = s
+                .column_by_name("bytes")
+                .unwrap()
+                .as_any()
+                .downcast_ref::<BinaryArray>()
+                .unwrap();
+            let mut cells: Vec<Vec<u8>> =
+                (0..bytes.len()).map(|k| bytes.value(k).to_vec()).collect();
+            f(&mut cells[0]);
+            let new_bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(cells));
+            let DataType::Struct(sub) = s.data_type().clone() else {
+                unreachable!()
+            };
+            let mut parts: Vec<ArrayRef> = s.columns().to_vec();
+            let b = sub.iter().position(|x| x.name() == "bytes").unwrap();
+            parts[b] = new_bytes;
+            cols[i] = Arc::new(StructArray::new(sub, parts, s.nulls().cloned()));
+        },
+        true,
+    );
+}
+
+/// `convert check` decodes every image (so a PNG whose pixel data fails its CRC is caught, not
+/// only its header) and refuses NaN in numeric features; `import-lerobot` runs the same checks
+/// and catalogues nothing from a dataset they reject (before, these imported and failed only at
+/// export).
+#[test]
+fn check_decodes_every_image_refuses_nan_and_import_runs_it() {
+    use fowm_convert::lerobot::import::{import, ImportOptions};
+    let tmp = tempfile::tempdir().unwrap();
+    let home = Home::new(tmp.path().join("home"));
+    common::record(&home, "reach", "base", 2, 6, 0, false);
+    let catalog = Catalog::open(&home).unwrap();
+    let base = tmp.path().join("sets/base");
+    export(
+        &catalog,
+        &Selection::Query("task=reach".into()),
+        &ExportOptions::new(&base),
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert!(check(&base).unwrap().ok());
+    let image = "observation.images.front";
+
+    let bad_crc = broken(&base, "png-crc", |d| {
+        edit_first_image(d, image, |png| {
+            // Inside the first IDAT chunk's data: the header still reads.
+            let at = png.windows(4).position(|w| w == b"IDAT").unwrap() + 8;
+            png[at] ^= 0x55;
+        })
+    });
+    assert!(bad_crc.has(9, "do not decode"), "{:#?}", bad_crc.violations);
+    let not_png = broken(&base, "not-png", |d| {
+        edit_first_image(d, image, |png| *png = b"GIF89a not a png".to_vec())
+    });
+    assert!(not_png.has(9, "not a PNG"), "{:#?}", not_png.violations);
+    let nan = broken(&base, "nan-state", |d| {
+        edit_parquet(
+            &d.join("data/chunk-000/file-000.parquet"),
+            |f, c| {
+                use arrow_array::Array;
+                let i = f
+                    .iter()
+                    .position(|x| x.name() == "observation.state")
+                    .unwrap();
+                let l = c[i].as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+                let vals = l.values().as_any().downcast_ref::<Float32Array>().unwrap();
+                let mut v: Vec<f32> = vals.values().to_vec();
+                v[3] = f32::NAN;
+                let DataType::FixedSizeList(inner, n) = l.data_type().clone() else {
+                    unreachable!()
+                };
+                c[i] = Arc::new(FixedSizeListArray::new(
+                    inner,
+                    n,
+                    Arc::new(Float32Array::from(v)),
+                    None,
+                ));
+            },
+            true,
+        )
+    });
+    assert!(nan.has(4, "holds NaN"), "{:#?}", nan.violations);
+    let shape = broken(&base, "state-shape", |d| {
+        edit_json(&d.join("meta/info.json"), |v| {
+            v["features"]["observation.state"]["shape"] = serde_json::json!([99]);
+            v["features"]["observation.state"]["names"] = serde_json::Value::Null;
+        })
+    });
+    let totals = broken(&base, "totals", |d| {
+        edit_json(&d.join("meta/info.json"), |v| {
+            v["total_frames"] = (v["total_frames"].as_u64().unwrap() + 1).into();
+        })
+    });
+    drop((bad_crc, not_png, nan, shape, totals));
+
+    let opts = ImportOptions {
+        source: fowm_schemas::Source::Bc,
+        task: "reach".into(),
+        variant: "base".into(),
+        operator: None,
+    };
+    for name in ["png-crc", "not-png", "nan-state", "state-shape", "totals"] {
+        let other = Home::new(tmp.path().join(format!("import-{name}")));
+        let mut cat = Catalog::create(&other).unwrap();
+        let e = import(&mut cat, &tmp.path().join("sets").join(name), &opts)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("nothing was imported"), "{name}: {e}");
+        assert_eq!(cat.count(&fowm_catalog::Query::all()).unwrap(), 0, "{name}");
+        let files = std::fs::read_dir(other.episodes_dir()).unwrap().count();
+        assert_eq!(files, 0, "{name}: no episode file written");
+    }
+    // The intact dataset still imports.
+    let mut cat = Catalog::create(&Home::new(tmp.path().join("import-ok"))).unwrap();
+    assert_eq!(import(&mut cat, &base, &opts).unwrap().episodes.len(), 2);
+}

@@ -282,3 +282,60 @@ fn a_pick_driven_through_the_client_scores_in_the_scene() {
         "lifted"
     );
 }
+
+/// Whether the controller closed `s` within `within` (a read gives end of file or a reset).
+fn closed_by_peer(s: &mut std::net::TcpStream, within: Duration) -> bool {
+    use std::io::Read;
+    s.set_read_timeout(Some(within)).unwrap();
+    let mut b = [0u8; 64];
+    let deadline = Instant::now() + within;
+    loop {
+        match s.read(&mut b) {
+            Ok(0) => return true,
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => return true,
+            Err(_) => return false,
+        }
+        if Instant::now() > deadline {
+            return false;
+        }
+    }
+}
+
+/// A peer opening connections without limit, or holding them silent, cannot pin the controller's
+/// threads: past the cap a connection is closed at once, and silent ones are closed after the idle
+/// timeout; then a real client still connects.
+#[test]
+fn the_controller_caps_connections_and_closes_silent_ones() {
+    let s = SimController::start(ControllerConfig {
+        max_connections: 2,
+        idle_timeout: Duration::from_millis(600),
+        ..ControllerConfig::loopback_any_port()
+    })
+    .unwrap();
+    let addr = s.command_addr();
+    let mut a = std::net::TcpStream::connect(addr).unwrap();
+    let mut b = std::net::TcpStream::connect(addr).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let mut extra = std::net::TcpStream::connect(addr).unwrap();
+    assert!(
+        closed_by_peer(&mut extra, Duration::from_millis(400)),
+        "a third connection is closed at once"
+    );
+    assert!(
+        !closed_by_peer(&mut a, Duration::from_millis(50)),
+        "the first two are served"
+    );
+    assert!(
+        closed_by_peer(&mut a, Duration::from_secs(3)),
+        "silent: closed"
+    );
+    assert!(
+        closed_by_peer(&mut b, Duration::from_secs(3)),
+        "silent: closed"
+    );
+    std::thread::sleep(Duration::from_millis(100));
+    let mut c = client(&s, 1000);
+    assert_eq!(c.version().axes, 7);
+    c.position().unwrap();
+}

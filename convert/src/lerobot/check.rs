@@ -657,6 +657,20 @@ fn check_data_file(
                     }
                 }
                 Ok(Column::Float { values, dim }) => {
+                    // NaN and infinity load silently and poison every statistic and loss.
+                    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+                        c.fail(
+                            4,
+                            path,
+                            format!(
+                                "column {} holds {} in row {} of this file; numeric features must \
+                                 be finite",
+                                f.name,
+                                values[k],
+                                k / dim.max(1)
+                            ),
+                        );
+                    }
                     if dim != 1 && f.shape.len() == 1 && dim != f.shape[0] {
                         c.fail(
                             4,
@@ -701,6 +715,9 @@ fn check_data_file(
     decoded
 }
 
+/// The most one decoded image may take (a 4096×4096 RGB frame is 50 MB).
+const MAX_IMAGE_BYTES: usize = 256 << 20;
+
 fn check_png(bytes: &[u8], shape: &[usize]) -> Result<(), String> {
     if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
         return Err("the cell is not a PNG file".into());
@@ -728,6 +745,22 @@ fn check_png(bytes: &[u8], shape: &[usize]) -> Result<(), String> {
             i.width, i.height, shape[1], shape[0]
         ));
     }
+    // Decode the pixels too (every chunk's CRC is checked on the way): a header that reads is
+    // not an image that loads. The size was checked above, so the buffer is the feature's.
+    let (width, height) = (i.width, i.height);
+    let mut r = r;
+    let size = r.output_buffer_size();
+    if size > MAX_IMAGE_BYTES {
+        return Err(format!(
+            "PNG is {width}x{height}: {size} bytes decoded, more than the {MAX_IMAGE_BYTES} an \
+             image may hold"
+        ));
+    }
+    let mut buf = vec![0; size];
+    r.next_frame(&mut buf)
+        .map_err(|e| format!("PNG pixels do not decode: {e}"))?;
+    r.finish()
+        .map_err(|e| format!("PNG does not decode to its end: {e}"))?;
     Ok(())
 }
 

@@ -58,7 +58,8 @@ pub struct ImportReport {
 const DETECTOR: &str = "lerobot-import";
 
 /// Imports every episode of the dataset at `dir` into `catalog` (files under its episodes
-/// folder). All episodes are checked before the first file is written; the catalog rows are
+/// folder). The dataset must pass [`check`](crate::lerobot::check::check) first. All episodes are
+/// checked before the first file is written; the catalog rows are
 /// added in one transaction at the end, so a failure leaves the catalog as it was (files
 /// already written are removed).
 pub fn import(
@@ -67,6 +68,28 @@ pub fn import(
     opts: &ImportOptions,
 ) -> Result<ImportReport, ConvertError> {
     let started = Instant::now();
+    // The same validator as `fowm convert check`: a dataset it rejects is not imported, so a
+    // broken one fails here, naming what is wrong, and not later at export or training.
+    let checked = crate::lerobot::check::check(dir)?;
+    if !checked.ok() {
+        let n = checked.violations.len();
+        let first: Vec<String> = checked
+            .violations
+            .iter()
+            .take(5)
+            .map(|v| v.to_string())
+            .collect();
+        return Err(ConvertError::dataset(
+            dir,
+            format!(
+                "it breaks {n} rule(s) of the LeRobot v3.0 format, so nothing was imported \
+                 (`fowm convert check {}` lists them): {}{}",
+                dir.display(),
+                first.join("; "),
+                if n > first.len() { "; …" } else { "" }
+            ),
+        ));
+    }
     let ds = Dataset::open(dir)?;
     let videos: Vec<&str> = ds
         .features

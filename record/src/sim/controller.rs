@@ -42,7 +42,17 @@ pub struct ControllerConfig {
     /// Simulated seconds per wall-clock second (1 = real time). Faster-than-real-time runs let
     /// tests and demos record many episodes quickly; report streams keep their wall-clock rates.
     pub time_scale: f32,
+    /// Connections served at once on each port; one more is accepted and closed at once, so a
+    /// misbehaving peer cannot exhaust the process's threads.
+    pub max_connections: usize,
+    /// A command connection that sends nothing for this long is closed (the vendor SDK's
+    /// keep-alive comes every 30 s). A report connection whose peer stops reading is closed once
+    /// a frame cannot be written for [`REPORT_WRITE_TIMEOUT`].
+    pub idle_timeout: Duration,
 }
+
+/// How long a report frame may wait for a peer that does not read before the stream is closed.
+pub const REPORT_WRITE_TIMEOUT: Duration = Duration::from_secs(5);
 
 impl ControllerConfig {
     /// An xArm 7 on loopback with free ports chosen by the OS (for tests).
@@ -57,6 +67,8 @@ impl ControllerConfig {
             version: FirmwareVersion::parse(XARM7_VERSION.as_bytes()).expect("valid"),
             task: None,
             time_scale: 1.0,
+            max_connections: 16,
+            idle_timeout: Duration::from_secs(300),
         }
     }
 
@@ -125,6 +137,8 @@ struct Shared {
     world: Mutex<World>,
     faults: Arc<Faults>,
     stop: AtomicBool,
+    max_connections: usize,
+    idle_timeout: Duration,
 }
 
 impl Shared {
@@ -158,6 +172,8 @@ impl SimController {
             world: Mutex::new(World::new(&cfg)),
             faults: Arc::new(Faults::default()),
             stop: AtomicBool::new(false),
+            max_connections: cfg.max_connections.max(1),
+            idle_timeout: cfg.idle_timeout,
         });
         let mut threads = Vec::new();
         let command = TcpListener::bind((cfg.host, cfg.command_port))?;
@@ -264,7 +280,8 @@ impl Drop for SimController {
     }
 }
 
-/// Accepts connections until stopped, one thread each; polls so that shutdown is prompt.
+/// Accepts connections until stopped, one thread each, at most `max_connections` at once (one
+/// beyond that is closed at once); polls so that shutdown is prompt.
 fn accept_loop(
     listener: TcpListener,
     shared: Arc<Shared>,
@@ -276,7 +293,16 @@ fn accept_loop(
     let mut handlers: Vec<JoinHandle<()>> = Vec::new();
     while !shared.stop.load(Ordering::SeqCst) {
         match listener.accept() {
-            Ok((stream, _)) => {
+            Ok((stream, peer)) => {
+                handlers.retain(|h| !h.is_finished());
+                if handlers.len() >= shared.max_connections {
+                    log::warn!(
+                        "simulated controller: refusing {peer}: {} connections already served",
+                        handlers.len()
+                    );
+                    let _ = stream.shutdown(std::net::Shutdown::Both);
+                    continue;
+                }
                 let _ = stream.set_nonblocking(false);
                 let _ = stream.set_nodelay(true);
                 let s = shared.clone();
@@ -300,16 +326,21 @@ fn serve_commands(mut stream: TcpStream, shared: &Shared) {
     let _ = stream.set_read_timeout(Some(Duration::from_millis(20)));
     let mut buf: Vec<u8> = Vec::with_capacity(4096);
     let mut chunk = [0u8; 2048];
+    let mut heard = Instant::now();
     loop {
         if shared.stop.load(Ordering::SeqCst)
             || shared.faults.command_epoch.load(Ordering::SeqCst) != epoch
+            || heard.elapsed() >= shared.idle_timeout
         {
             let _ = stream.shutdown(std::net::Shutdown::Both);
             return;
         }
         match stream.read(&mut chunk) {
             Ok(0) => return,
-            Ok(n) => buf.extend_from_slice(&chunk[..n]),
+            Ok(n) => {
+                heard = Instant::now();
+                buf.extend_from_slice(&chunk[..n]);
+            }
             Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => continue,
             Err(_) => return,
         }
@@ -357,6 +388,8 @@ fn serve_commands(mut stream: TcpStream, shared: &Shared) {
 
 fn push_reports(mut stream: TcpStream, shared: &Shared, period: Duration, rich: bool) {
     let epoch = shared.faults.report_epoch.load(Ordering::SeqCst);
+    // A peer that stops reading would block the write forever once its buffers fill.
+    let _ = stream.set_write_timeout(Some(REPORT_WRITE_TIMEOUT));
     let mut next = Instant::now();
     loop {
         if shared.stop.load(Ordering::SeqCst)
