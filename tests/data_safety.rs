@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{fowm, json_of, ok};
+use common::{fowm, in_private_mounts, json_of, ok};
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -41,6 +41,20 @@ fn recorder(home: &Path, episodes: u32, steps: u32, seed: u32) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
+}
+
+/// A recorder of `episodes` quick reach episodes of `steps` steps at most.
+fn reach(home: &Path, episodes: u32, steps: u32) -> Command {
+    let mut c = fowm(home);
+    c.args(["record", "policy", "--task", "reach", "--size", "84"])
+        .args(["--episodes", &episodes.to_string()])
+        .args(["--max-steps", &steps.to_string()])
+        .args(["--time-scale", "20"]);
+    c
+}
+
+fn record_reach(home: &Path, episodes: u32, steps: u32) {
+    ok(&mut reach(home, episodes, steps));
 }
 
 fn wait_for_recording(home: &Path) {
@@ -256,20 +270,7 @@ fn corrupt_chunks_are_named_errors_in_every_command() {
     }
 
     // A home with two good episodes and the corrupt files beside them.
-    ok(fowm(&home).args([
-        "record",
-        "policy",
-        "--task",
-        "reach",
-        "--episodes",
-        "2",
-        "--max-steps",
-        "5",
-        "--size",
-        "84",
-        "--time-scale",
-        "20",
-    ]));
+    record_reach(&home, 2, 5);
     let eps = home.join("episodes");
     for f in corrupt_fixtures() {
         std::fs::copy(&f, eps.join(f.file_name().unwrap())).unwrap();
@@ -295,20 +296,7 @@ fn corrupt_chunks_are_named_errors_in_every_command() {
     ok(fowm(&home)
         .args(["catalog", "add", "--meta"])
         .arg(&meta_file));
-    let out = run(fowm(&home).args([
-        "record",
-        "policy",
-        "--task",
-        "reach",
-        "--episodes",
-        "1",
-        "--max-steps",
-        "5",
-        "--size",
-        "84",
-        "--time-scale",
-        "20",
-    ]));
+    let out = run(reach(&home, 1, 5).stderr(Stdio::piped()));
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(count(&home, "status=recording"), 0, "{}", text(&out.stderr));
 
@@ -335,20 +323,7 @@ fn corrupt_chunks_are_named_errors_in_every_command() {
 fn rebuild_swaps_in_a_complete_catalog_and_keeps_the_old_one() {
     let dir = tempfile::tempdir().unwrap();
     let home = dir.path().join("home");
-    ok(fowm(&home).args([
-        "record",
-        "policy",
-        "--task",
-        "reach",
-        "--episodes",
-        "3",
-        "--max-steps",
-        "4",
-        "--size",
-        "84",
-        "--time-scale",
-        "20",
-    ]));
+    record_reach(&home, 3, 4);
     ok(fowm(&home).args([
         "catalog",
         "tag",
@@ -424,40 +399,12 @@ fn recovery_never_touches_a_file_outside_the_home() {
     assert_eq!(std::fs::read(&outside).unwrap(), before);
 }
 
-/// Runs `script` in a private mount namespace (root only), as the full-disk test does.
-fn in_private_mounts(script: &str) -> Option<Output> {
-    let probe = Command::new("unshare").args(["--mount", "true"]).output();
-    if !probe.is_ok_and(|o| o.status.success()) {
-        eprintln!("skipped: a read-only bind mount needs root (unshare --mount)");
-        return None;
-    }
-    Some(
-        Command::new("unshare")
-            .args(["--mount", "sh", "-c", script])
-            .output()
-            .unwrap(),
-    )
-}
-
 /// A home on a read-only mount says so (before: "unable to open database file").
 #[test]
 fn a_read_only_home_says_it_is_read_only() {
     let dir = tempfile::tempdir().unwrap();
     let home = dir.path().join("home");
-    ok(fowm(&home).args([
-        "record",
-        "policy",
-        "--task",
-        "reach",
-        "--episodes",
-        "1",
-        "--max-steps",
-        "3",
-        "--size",
-        "84",
-        "--time-scale",
-        "20",
-    ]));
+    record_reach(&home, 1, 3);
     let bin = env!("CARGO_BIN_EXE_fowm");
     let script = format!(
         "set -e; mount --bind {home} {home}; mount -o remount,ro,bind {home}; \

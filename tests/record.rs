@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{fowm, json_of, ok, python};
+use common::{fowm, in_private_mounts, json_of, ok, python};
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -232,21 +232,6 @@ fn record_show_sheet_and_bench_from_the_command_line() {
     for r in b {
         assert!(r["frames"].as_u64().unwrap() > 0 && r["save_s"].as_f64().unwrap() >= 0.0);
     }
-}
-
-/// Runs `script` in a private mount namespace (root only: it mounts a small tmpfs).
-fn in_private_mounts(script: &str) -> Option<std::process::Output> {
-    let probe = Command::new("unshare").args(["--mount", "true"]).output();
-    if !probe.is_ok_and(|o| o.status.success()) {
-        eprintln!("skipped: a private tmpfs needs root (unshare --mount)");
-        return None;
-    }
-    Some(
-        Command::new("unshare")
-            .args(["--mount", "sh", "-c", script])
-            .output()
-            .unwrap(),
-    )
 }
 
 #[test]

@@ -59,6 +59,24 @@ fn edit_parquet(
     write_file(path, &RecordBatch::try_new(Arc::new(schema), cols).unwrap()).unwrap();
 }
 
+/// Two reach episodes recorded under `tmp/home` and exported to `tmp/sets/base`, which the
+/// validator passes.
+fn reach_export(tmp: &Path) -> std::path::PathBuf {
+    let home = Home::new(tmp.join("home"));
+    common::record(&home, "reach", "base", 2, 6, 0, false);
+    let catalog = Catalog::open(&home).unwrap();
+    let base = tmp.join("sets/base");
+    export(
+        &catalog,
+        &Selection::Query("task=reach".into()),
+        &ExportOptions::new(&base),
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert!(check(&base).unwrap().ok());
+    base
+}
+
 fn broken(base: &Path, name: &str, f: impl FnOnce(&Path)) -> CheckReport {
     let dir = base.parent().unwrap().join(name);
     copy_dir(base, &dir);
@@ -163,18 +181,7 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
 #[test]
 fn the_validator_names_every_trap() {
     let tmp = tempfile::tempdir().unwrap();
-    let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "reach", "base", 2, 6, 0, false);
-    let catalog = Catalog::open(&home).unwrap();
-    let base = tmp.path().join("sets/base");
-    export(
-        &catalog,
-        &Selection::Query("task=reach".into()),
-        &ExportOptions::new(&base),
-        &mut |_, _| {},
-    )
-    .unwrap();
-    assert!(check(&base).unwrap().ok());
+    let base = reach_export(tmp.path());
     let data = "data/chunk-000/file-000.parquet";
 
     // 1. tasks.parquet without the pandas index metadata.
@@ -494,18 +501,7 @@ fn edit_first_image(d: &Path, name: &str, f: impl FnOnce(&mut Vec<u8>)) {
 fn check_decodes_every_image_refuses_nan_and_import_runs_it() {
     use fowm_convert::lerobot::import::{import, ImportOptions};
     let tmp = tempfile::tempdir().unwrap();
-    let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "reach", "base", 2, 6, 0, false);
-    let catalog = Catalog::open(&home).unwrap();
-    let base = tmp.path().join("sets/base");
-    export(
-        &catalog,
-        &Selection::Query("task=reach".into()),
-        &ExportOptions::new(&base),
-        &mut |_, _| {},
-    )
-    .unwrap();
-    assert!(check(&base).unwrap().ok());
+    let base = reach_export(tmp.path());
     let image = "observation.images.front";
 
     let bad_crc = broken(&base, "png-crc", |d| {

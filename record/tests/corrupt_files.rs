@@ -2,7 +2,9 @@
 //! `tests/fixtures/corrupt/` are a real 6-step reach episode with 16 bytes flipped inside a chunk;
 //! each of them made the `mcap` crate's reader (what fowm read files with before) allocate a
 //! length taken from the garbage (`memory allocation of 8104636694551929452 bytes failed`, exit
-//! 134) or panic (`capacity overflow`). They also seed the `episode_reader` fuzz target.
+//! 134) or panic (`capacity overflow`). `fuzz-string-length.mcap` is the fuzzer's first find: a
+//! chunk header whose compression string claims 4 GiB, which the `mcap` parser reserved before
+//! reading. They also seed the `episode_reader` fuzz target.
 
 use std::path::{Path, PathBuf};
 

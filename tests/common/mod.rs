@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 use serde_json::Value;
 
@@ -42,4 +42,20 @@ pub fn python() -> PathBuf {
         p.display()
     );
     p
+}
+
+/// Runs `script` in a private mount namespace, where a test may mount a small tmpfs or a
+/// read-only bind (root only: `None`, after saying so, where `unshare --mount` is refused).
+pub fn in_private_mounts(script: &str) -> Option<Output> {
+    let probe = Command::new("unshare").args(["--mount", "true"]).output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: a private mount namespace needs root (unshare --mount)");
+        return None;
+    }
+    Some(
+        Command::new("unshare")
+            .args(["--mount", "sh", "-c", script])
+            .output()
+            .unwrap(),
+    )
 }

@@ -7,9 +7,9 @@
 //! lengths from inside a decompressed chunk without a limit. A top-level record may not be longer
 //! than the bytes left in the file; a chunk may not claim more than [`MAX_CHUNK_BYTES`]
 //! uncompressed, its decompressed length and CRC must match its header, and a record inside it may
-//! not be longer than the bytes left in the chunk. Record bodies are then parsed by
-//! `mcap::parse_record`, which reads them through bounds-checked cursors (attachments get one
-//! extra check first: see [`attachment_fits`]). The layout is described in docs/episode-files.md.
+//! not be longer than the bytes left in the chunk; inside a record, every string, map and data
+//! length must fit what is left of it ([`Fields`]). Only then are record bodies parsed, by
+//! `mcap::parse_record`. The layout is described in docs/episode-files.md.
 
 use std::borrow::Cow;
 use std::io::Read;
@@ -86,23 +86,138 @@ fn frame(bytes: &[u8], at: usize) -> Result<Option<(Framed<'_>, usize)>, String>
     )))
 }
 
-/// Whether an attachment body is long enough for the fields `mcap::parse_record` slices out of it
-/// (it takes the last 4 bytes as the CRC without checking that they follow the header).
-fn attachment_fits(body: &[u8]) -> bool {
-    let mut at = 16usize; // log_time, create_time
-    for _ in 0..2 {
-        // name, media_type
-        let Some(len) = body.get(at..at + 4) else {
-            return false;
-        };
-        let len = u32::from_le_bytes(len.try_into().expect("4 bytes")) as usize;
-        at = match at.checked_add(4 + len) {
-            Some(a) => a,
-            None => return false,
-        };
+/// Walks a record body field by field, checking every length prefix against the bytes that
+/// remain, before `mcap::parse_record` sees it: its parser reserves a string's declared length
+/// (up to 4 GiB) before reading it, and slices an attachment's CRC without checking that it
+/// follows the header.
+struct Fields<'a> {
+    body: &'a [u8],
+    at: usize,
+}
+
+impl Fields<'_> {
+    fn left(&self) -> usize {
+        self.body.len() - self.at
     }
-    // data_len, then the data, then the CRC.
-    at.checked_add(8 + 4).is_some_and(|end| end <= body.len())
+
+    fn skip(&mut self, n: usize, what: &str) -> Result<(), String> {
+        if n > self.left() {
+            return Err(format!(
+                "its {what} needs {n} bytes but only {} remain",
+                self.left()
+            ));
+        }
+        self.at += n;
+        Ok(())
+    }
+
+    fn len_prefix(&mut self, width: usize, what: &str) -> Result<usize, String> {
+        let start = self.at;
+        self.skip(width, what)?;
+        let mut b = [0u8; 8];
+        b[..width].copy_from_slice(&self.body[start..start + width]);
+        let n = u64::from_le_bytes(b);
+        if n > self.left() as u64 {
+            return Err(format!(
+                "its {what} claims {n} bytes but only {} remain",
+                self.left()
+            ));
+        }
+        Ok(n as usize)
+    }
+
+    /// A u32 length and that many bytes.
+    fn string(&mut self, what: &str) -> Result<(), String> {
+        let n = self.len_prefix(4, what)?;
+        self.skip(n, what)
+    }
+
+    /// A u32 byte length and string pairs filling it.
+    fn string_map(&mut self, what: &str) -> Result<(), String> {
+        let n = self.len_prefix(4, what)?;
+        let mut inner = Fields {
+            body: &self.body[self.at..self.at + n],
+            at: 0,
+        };
+        while inner.left() > 0 {
+            inner.string(what)?;
+            inner.string(what)?;
+        }
+        self.at += n;
+        Ok(())
+    }
+
+    /// A u32 byte length and fixed-size entries filling it.
+    fn sized(&mut self, width: usize, what: &str) -> Result<(), String> {
+        let n = self.len_prefix(width, what)?;
+        self.skip(n, what)
+    }
+}
+
+/// Checks the length prefixes of a record body of `opcode` (layouts: docs/episode-files.md).
+fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+    use mcap::records::op;
+    let mut f = Fields { body, at: 0 };
+    match opcode {
+        op::HEADER => {
+            f.string("profile")?;
+            f.string("library")?;
+        }
+        op::SCHEMA => {
+            f.skip(2, "id")?;
+            f.string("name")?;
+            f.string("encoding")?;
+            f.sized(4, "data")?;
+        }
+        op::CHANNEL => {
+            f.skip(4, "ids")?;
+            f.string("topic")?;
+            f.string("message encoding")?;
+            f.string_map("metadata")?;
+        }
+        op::CHUNK => {
+            f.skip(8 + 8 + 8 + 4, "times, size and CRC")?;
+            f.string("compression")?;
+            f.sized(8, "records")?;
+        }
+        op::MESSAGE_INDEX => {
+            f.skip(2, "channel id")?;
+            f.sized(4, "entries")?;
+        }
+        op::CHUNK_INDEX => {
+            f.skip(8 * 4, "times and offsets")?;
+            f.sized(4, "message index offsets")?;
+            f.skip(8, "message index length")?;
+            f.string("compression")?;
+            f.skip(16, "sizes")?;
+        }
+        op::ATTACHMENT => {
+            f.skip(16, "times")?;
+            f.string("name")?;
+            f.string("media type")?;
+            f.sized(8, "data")?;
+            f.skip(4, "CRC")?;
+        }
+        op::ATTACHMENT_INDEX => {
+            f.skip(8 * 5, "offsets, times and size")?;
+            f.string("name")?;
+            f.string("media type")?;
+        }
+        op::STATISTICS => {
+            f.skip(8 + 2 + 4 * 4 + 8 + 8, "counts and times")?;
+            f.sized(4, "channel message counts")?;
+        }
+        op::METADATA => {
+            f.string("name")?;
+            f.string_map("metadata")?;
+        }
+        op::METADATA_INDEX => {
+            f.skip(16, "offset and length")?;
+            f.string("name")?;
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 fn parse(offset: u64, f: &Framed<'_>) -> Result<Record<'static>, Corrupt> {
@@ -110,13 +225,10 @@ fn parse(offset: u64, f: &Framed<'_>) -> Result<Record<'static>, Corrupt> {
 }
 
 fn parse_borrowed<'a>(offset: u64, f: &Framed<'a>) -> Result<Record<'a>, Corrupt> {
-    if f.opcode == mcap::records::op::ATTACHMENT && !attachment_fits(f.body) {
+    if let Err(why) = fields_fit(f.opcode, f.body) {
         return Err(corrupt(
             offset,
-            format!(
-                "an attachment record of {} bytes is too short for its fields",
-                f.body.len()
-            ),
+            format!("record (opcode 0x{:02x}) is damaged: {why}", f.opcode),
         ));
     }
     mcap::parse_record(f.opcode, f.body).map_err(|e| {
@@ -382,7 +494,32 @@ mod tests {
         body.extend_from_slice(&0u64.to_le_bytes());
         let b = file_with(&[(mcap::records::op::ATTACHMENT, body)]);
         let e = Records::new(&b).next().unwrap().unwrap_err();
-        assert!(e.what.contains("too short"), "{e}");
+        assert!(e.what.contains("CRC needs 4 bytes"), "{e}");
+    }
+
+    /// The fuzzer's first find: a string length of 2³²−1 in a chunk header, which the `mcap`
+    /// parser reserves before reading.
+    #[test]
+    fn a_string_longer_than_its_record_is_named_before_parsing() {
+        let mut body = vec![0u8; 28];
+        body.extend_from_slice(&u32::MAX.to_le_bytes());
+        body.extend_from_slice(b"zstd");
+        let b = file_with(&[(mcap::records::op::CHUNK, body)]);
+        let e = Records::new(&b).next().unwrap().unwrap_err();
+        assert!(
+            e.what
+                .contains("compression claims 4294967295 bytes but only 4 remain"),
+            "{e}"
+        );
+        let mut body = Vec::new();
+        body.extend_from_slice(&4u32.to_le_bytes());
+        body.extend_from_slice(b"meta");
+        body.extend_from_slice(&12u32.to_le_bytes()); // map of 12 bytes
+        body.extend_from_slice(&1000u32.to_le_bytes()); // a key longer than the map
+        body.extend_from_slice(&[0; 8]);
+        let b = file_with(&[(mcap::records::op::METADATA, body)]);
+        let e = Records::new(&b).next().unwrap().unwrap_err();
+        assert!(e.what.contains("metadata claims 1000 bytes"), "{e}");
     }
 
     #[test]

@@ -337,3 +337,30 @@ impl StepsKept {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A second recovery of a file with the same name keeps both originals (each retry used to
+    /// overwrite the one saved copy).
+    #[test]
+    fn a_kept_original_is_never_overwritten() {
+        let d = tempfile::tempdir().unwrap();
+        let keep = d.path().join(".crashed");
+        let f = d.path().join("ep.mcap");
+        std::fs::write(&f, b"first").unwrap();
+        let a = keep_original(&f, &keep).unwrap();
+        std::fs::write(&f, b"second").unwrap();
+        let b = link_kept(&f, &keep).unwrap();
+        assert_eq!(a, keep.join("ep.mcap.crashed"));
+        assert_eq!(b, keep.join("ep.mcap.crashed.2"));
+        assert_eq!(std::fs::read(&a).unwrap(), b"first");
+        assert_eq!(std::fs::read(&b).unwrap(), b"second");
+        assert_eq!(
+            std::fs::read(&f).unwrap(),
+            b"second",
+            "linking leaves the file"
+        );
+    }
+}
