@@ -27,11 +27,18 @@ pub fn decode(bytes: &[u8]) -> Result<Rgb, String> {
     }
 }
 
+/// The largest frame side decoded (a camera frame is at most 1920 wide; the cap only stops a
+/// damaged header from making the decoder allocate gigabytes).
+pub const MAX_SIDE: usize = 8192;
+
 fn decode_jpeg(bytes: &[u8]) -> Result<Rgb, String> {
     use zune_jpeg::zune_core::bytestream::ZCursor;
     use zune_jpeg::zune_core::colorspace::ColorSpace;
     use zune_jpeg::zune_core::options::DecoderOptions;
-    let opts = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
+    let opts = DecoderOptions::default()
+        .jpeg_set_out_colorspace(ColorSpace::RGB)
+        .set_max_width(MAX_SIDE)
+        .set_max_height(MAX_SIDE);
     let mut d = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(bytes), opts);
     let data = d.decode().map_err(|e| format!("JPEG: {e:?}"))?;
     let info = d.info().ok_or("JPEG without a header")?;
@@ -53,6 +60,10 @@ fn decode_png(bytes: &[u8]) -> Result<Rgb, String> {
     let mut d = png::Decoder::new(std::io::Cursor::new(bytes));
     d.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut r = d.read_info().map_err(|e| format!("PNG: {e}"))?;
+    let (w, h) = (r.info().width as usize, r.info().height as usize);
+    if w > MAX_SIDE || h > MAX_SIDE {
+        return Err(format!("PNG is {w}x{h}, larger than {MAX_SIDE} a side"));
+    }
     let mut buf = vec![0; r.output_buffer_size()];
     let info = r.next_frame(&mut buf).map_err(|e| format!("PNG: {e}"))?;
     buf.truncate(info.buffer_size());

@@ -120,6 +120,8 @@ pub fn write_sheet(path: &Path, out: &Path, n: usize) -> Result<usize, EpisodeEr
         let mut views = Vec::new();
         for jpeg in frames[t].values() {
             let mut d = jpeg_decoder::Decoder::new(&jpeg[..]);
+            // A damaged header must not make the decoder allocate what it claims.
+            d.set_max_decoding_buffer_size(8192 * 8192 * 3);
             let px = d.decode().map_err(|e| EpisodeError::Encode {
                 path: path.to_path_buf(),
                 camera: "sheet".into(),
