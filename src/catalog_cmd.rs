@@ -59,12 +59,19 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                     report.updated
                 );
                 if !report.external.is_empty() {
+                    let shown: Vec<&str> =
+                        report.external.iter().take(3).map(String::as_str).collect();
                     outln!(
                         "{} file(s) lie outside {} and are catalogued as external (never moved \
-                         or rewritten by fowm): {}",
+                         or rewritten by fowm): {}{}",
                         report.external.len(),
                         cat.episodes_dir().display(),
-                        report.external.join(", ")
+                        shown.join(", "),
+                        if report.external.len() > shown.len() {
+                            ", …"
+                        } else {
+                            ""
+                        }
                     );
                 }
             }
