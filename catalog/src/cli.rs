@@ -112,7 +112,7 @@ pub enum CatalogCommand {
         /// The statement, e.g. "SELECT task, count(*) FROM episodes GROUP BY task".
         statement: String,
         /// Seconds the statement may run before it is stopped.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = crate::sql::DEFAULT_TIMEOUT.as_secs_f64())]
         timeout: f64,
     },
     /// Measure ingest rate and query latency on a throw-away catalog of generated episodes.

@@ -11,7 +11,7 @@
 
 use std::fs::File;
 use std::os::fd::AsRawFd;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// An exclusive lock on an episode file, held while it lives. Clones of the writer's file handle
 /// share it, so the writer can close its handle and keep the lock until the catalog is updated.
@@ -19,14 +19,6 @@ use std::path::{Path, PathBuf};
 pub struct EpisodeLock {
     /// Held only for its lock: the kernel releases it when the last handle closes.
     _file: File,
-    path: PathBuf,
-}
-
-impl EpisodeLock {
-    /// The locked file.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
 }
 
 /// What a probe of an episode file found.
@@ -60,13 +52,7 @@ pub fn create_locked(path: &Path) -> std::io::Result<(File, EpisodeLock)> {
         let _ = std::fs::remove_file(&hidden);
         return Err(e);
     }
-    Ok((
-        file,
-        EpisodeLock {
-            path: path.to_path_buf(),
-            ..lock
-        },
-    ))
+    Ok((file, lock))
 }
 
 /// Creates `path` (which must not exist) and locks it at once: for files made under a temporary
@@ -84,7 +70,6 @@ pub fn lock_new(path: &Path) -> std::io::Result<(File, EpisodeLock)> {
     }
     let lock = EpisodeLock {
         _file: file.try_clone()?,
-        path: path.to_path_buf(),
     };
     Ok((file, lock))
 }
@@ -93,10 +78,7 @@ pub fn lock_new(path: &Path) -> std::io::Result<(File, EpisodeLock)> {
 pub fn probe(path: &Path) -> std::io::Result<Owner> {
     let file = File::open(path)?;
     if try_lock(&file)? {
-        Ok(Owner::Gone(EpisodeLock {
-            _file: file,
-            path: path.to_path_buf(),
-        }))
+        Ok(Owner::Gone(EpisodeLock { _file: file }))
     } else {
         Ok(Owner::Live)
     }

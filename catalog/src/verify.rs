@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::hash::file_hash;
 use fowm_schemas::EpisodeStatus;
 
+use crate::hash::file_hash;
 use crate::home::normalize;
 use crate::ownership;
 use crate::{Catalog, CatalogError, Result};

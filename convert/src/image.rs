@@ -3,6 +3,7 @@
 //! PNG files LeRobot's `image` features hold.
 
 use fowm_record::camera::crop::SquareCrop;
+use fowm_record::camera::frame::MAX_SIDE;
 
 /// A decoded image: packed RGB, 3 bytes per pixel.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -26,10 +27,6 @@ pub fn decode(bytes: &[u8]) -> Result<Rgb, String> {
         Err("neither JPEG nor PNG data".into())
     }
 }
-
-/// The largest frame side decoded (a camera frame is at most 1920 wide; the cap only stops a
-/// damaged header from making the decoder allocate gigabytes).
-pub const MAX_SIDE: usize = 8192;
 
 fn decode_jpeg(bytes: &[u8]) -> Result<Rgb, String> {
     use zune_jpeg::zune_core::bytestream::ZCursor;

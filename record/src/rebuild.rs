@@ -3,15 +3,14 @@
 //! resolves outside the folder skipped) is read through with the bounded reader; its last
 //! episode metadata record becomes a row with the file's real path and hash (a file cut off by a
 //! crash keeps its `recording` status, for `fowm record recover`; a finished one that is damaged
-//! is skipped). The new catalog is
-//! built beside the old one; only when it is complete does it replace the old one's contents, in
-//! one transaction, after a consistent backup. A file that cannot be read is skipped and listed.
+//! is skipped). The new catalog is built beside the old one; only when it is complete does it
+//! replace the old one's contents, in one transaction, after a consistent backup. A file that cannot be read is skipped and listed.
 //! Nothing runs while any episode of the home is being recorded.
 
 use std::path::{Path, PathBuf};
 
 use fowm_catalog::ownership;
-use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions, Query};
+use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions};
 use fowm_schemas::{EpisodeStatus, Timestamp};
 
 /// What can stop a rebuild. In every case the catalog is as it was.
@@ -86,23 +85,14 @@ pub fn rebuild(home: &Home, replace: bool) -> Result<RebuildReport, RebuildError
             why: "it resolves outside the episodes folder (a symlink?)".into(),
         });
     }
-    // Refuse before touching anything if a recorder holds any of them, or holds a file the old
-    // catalog says is recording.
+    // Refuse before touching anything if a recorder holds any of them (recorders write only
+    // `episodes/<id>.mcap`, so the scan sees every live recording).
     for f in &inside {
         if ownership::is_live(f).map_err(|source| RebuildError::Io {
             path: f.clone(),
             source,
         })? {
             return Err(RebuildError::Live(f.clone()));
-        }
-    }
-    if exists {
-        let old = Catalog::open(home)?;
-        for id in old.query_ids(&Query::parse("status=recording").expect("a valid query"))? {
-            let f = old.resolve_path(&old.get(&id)?.meta.file);
-            if old.within_episodes(&f) && ownership::is_live(&f).unwrap_or(false) {
-                return Err(RebuildError::Live(f));
-            }
         }
     }
 

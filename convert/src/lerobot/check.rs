@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::Array;
 use arrow_schema::DataType;
+use fowm_record::camera::frame::MAX_SIDE;
 use serde::Serialize;
 
 use crate::lerobot::dataset::{column_of, features_of, parquet_files, Column, FeatureDef};
@@ -715,9 +716,6 @@ fn check_data_file(
     decoded
 }
 
-/// The most one decoded image may take (a 4096×4096 RGB frame is 50 MB).
-const MAX_IMAGE_BYTES: usize = 256 << 20;
-
 fn check_png(bytes: &[u8], shape: &[usize]) -> Result<(), String> {
     if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
         return Err("the cell is not a PNG file".into());
@@ -747,16 +745,14 @@ fn check_png(bytes: &[u8], shape: &[usize]) -> Result<(), String> {
     }
     // Decode the pixels too (every chunk's CRC is checked on the way): a header that reads is
     // not an image that loads. The size was checked above, so the buffer is the feature's.
-    let (width, height) = (i.width, i.height);
-    let mut r = r;
-    let size = r.output_buffer_size();
-    if size > MAX_IMAGE_BYTES {
+    let (width, height) = (i.width as usize, i.height as usize);
+    if width > MAX_SIDE || height > MAX_SIDE {
         return Err(format!(
-            "PNG is {width}x{height}: {size} bytes decoded, more than the {MAX_IMAGE_BYTES} an \
-             image may hold"
+            "PNG is {width}x{height}, larger than {MAX_SIDE} a side"
         ));
     }
-    let mut buf = vec![0; size];
+    let mut r = r;
+    let mut buf = vec![0; r.output_buffer_size()];
     r.next_frame(&mut buf)
         .map_err(|e| format!("PNG pixels do not decode: {e}"))?;
     r.finish()

@@ -2,6 +2,10 @@
 //! their format and size, and the timing a recorder needs (frame number, device time and its
 //! domain, host arrival time).
 
+/// The largest frame side any reader decodes, pixels. Cameras deliver at most 1920 a side; the cap
+/// only stops a damaged image header from making a decoder allocate gigabytes.
+pub const MAX_SIDE: usize = 8192;
+
 use crate::camera::calibration::Intrinsics;
 
 /// Which stream a frame belongs to.

@@ -154,7 +154,8 @@ impl Fields<'_> {
     }
 }
 
-/// Checks the length prefixes of a record body of `opcode` (layouts: docs/episode-files.md).
+/// Checks the length prefixes of a record body of `opcode`, field by field as the MCAP format lays
+/// the record out.
 fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
     use mcap::records::op;
     let mut f = Fields { body, at: 0 };

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use prost::Message;
 
+use crate::camera::frame::MAX_SIDE;
 use crate::episode::schema::CompressedImage;
 use crate::episode::{read_mcap, records, EpisodeError};
 use crate::sim::render::{write_png, Image};
@@ -121,7 +122,7 @@ pub fn write_sheet(path: &Path, out: &Path, n: usize) -> Result<usize, EpisodeEr
         for jpeg in frames[t].values() {
             let mut d = jpeg_decoder::Decoder::new(&jpeg[..]);
             // A damaged header must not make the decoder allocate what it claims.
-            d.set_max_decoding_buffer_size(8192 * 8192 * 3);
+            d.set_max_decoding_buffer_size(MAX_SIDE * MAX_SIDE * 3);
             let px = d.decode().map_err(|e| EpisodeError::Encode {
                 path: path.to_path_buf(),
                 camera: "sheet".into(),
