@@ -1,4 +1,4 @@
-//! Episode files: one MCAP file per episode (shared/DESIGN.md). Cameras as
+//! Episode files: one MCAP file per episode (docs/episode-files.md). Cameras as
 //! `foxglove.CompressedImage` (JPEG, protobuf) with a latched `foxglove.CameraCalibration`; robot
 //! state at the report rate, actions, proprioception and detections at the control rate, and
 //! episode events, each a JSON channel with a JSON Schema; the episode metadata in an MCAP
