@@ -440,11 +440,59 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        LearnCommand::Profile {
+            config,
+            what,
+            device: dev,
+            iters,
+            load,
+        } => {
+            let device = device(dev)?;
+            let p = fowm_learn::profile::profile(config, *what, device, *iters, *load)?;
+            if cli.json {
+                outln!("{}", serde_json::to_string_pretty(&p)?);
+                return Ok(ExitCode::SUCCESS);
+            }
+            let what = match p.what {
+                fowm_learn::profile::What::Update => "update (one cached batch)",
+                fowm_learn::profile::What::Plan => "planning call",
+                fowm_learn::profile::What::PretrainLoop => "pretraining-loop update",
+            };
+            outln!(
+                "{} {what} on {device:?}, {} threads for the encoders and {} for the rest, {} busy \
+                 threads beside it: median {:.2} ms over {} calls ({:.1} per second)",
+                p.config,
+                p.threads,
+                p.head_threads,
+                p.load,
+                p.median_ms,
+                p.calls,
+                1e3 / p.median_ms
+            );
+            if !p.parts.is_empty() {
+                let total: f64 = p.parts.iter().map(|(_, t)| t).sum();
+                outln!("{:<36} {:>9} {:>7}", "part", "ms/call", "share");
+                for (name, ms) in &p.parts {
+                    outln!("{name:<36} {ms:>9.2} {:>6.1}%", 100.0 * ms / total);
+                }
+                outln!("{:<36} {total:>9.2}", "sum of parts (mean)");
+            }
+            outln!(
+                "work {:.2} GFLOP per call (architecture count), achieved {:.1} GFLOP/s; this \
+                 machine's float32 matmul peak measured in this run: {:.1} GFLOP/s ({:.0} %)",
+                p.flop / 1e9,
+                p.achieved_gflops(),
+                p.matmul_peak_gflops,
+                100.0 * p.achieved_gflops() / p.matmul_peak_gflops
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         LearnCommand::Bench {
             configs,
             device: dev,
             iters,
             python,
+            load,
         } => {
             let device = device(dev)?;
             let python = match python {
@@ -453,10 +501,17 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             };
             fowm_learn::bench::check_same_torch(&python)?;
             let configs = if configs.is_empty() {
-                vec!["xarm-sim".to_string(), "state".to_string()]
+                vec![
+                    "xarm-sim".to_string(),
+                    "state".to_string(),
+                    "cpu".to_string(),
+                ]
             } else {
                 configs.clone()
             };
+            let _load = fowm_learn::profile::Load::spawn(*load);
+            let peak = fowm_learn::flops::matmul_peak(device);
+            let mut loops = Vec::new();
             let mut rows = Vec::new();
             for c in &configs {
                 if !cli.json {
@@ -468,36 +523,77 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     (*iters).max(1),
                     &python,
                 )?);
+                // The pretraining loop: draw, assemble and update, on synthetic episodes.
+                loops.push(fowm_learn::profile::profile(
+                    c,
+                    fowm_learn::profile::What::PretrainLoop,
+                    device,
+                    (*iters).max(1),
+                    0,
+                )?);
             }
             if cli.json {
-                outln!("{}", serde_json::to_string_pretty(&rows)?);
+                outln!(
+                    "{}",
+                    serde_json::to_string_pretty(&serde_json::json!({
+                        "rows": rows, "pretrain_loop": loops, "matmul_peak_gflops": peak,
+                        "load": load,
+                    }))?
+                );
             } else {
                 outln!(
-                    "{:<10} {:<9} {:<26} {:>10} {:>10} {:>7}   {:>10} {:>10} {:>7}",
+                    "{:<10} {:<9} {:<26} {:>10} {:>10} {:>7} {:>7}   {:>10} {:>10} {:>7} {:>7}",
                     "config",
                     "variant",
                     "inputs",
                     "update ms",
                     "torch ms",
                     "ratio",
+                    "GFLOP/s",
                     "plan ms",
                     "torch ms",
-                    "ratio"
+                    "ratio",
+                    "GFLOP/s"
                 );
                 for r in &rows {
                     outln!(
-                        "{:<10} {:<9} {:<26} {:>10.2} {:>10.2} {:>6.2}x   {:>10.2} {:>10.2} {:>6.2}x",
+                        "{:<10} {:<9} {:<26} {:>10.2} {:>10.2} {:>6.2}x {:>7.1}   {:>10.2} {:>10.2} {:>6.2}x {:>7.1}",
                         r.config,
                         r.variant,
                         r.shape,
                         r.update_ms,
                         r.torch_update_ms,
                         r.update_ms / r.torch_update_ms,
+                        r.update_gflops,
                         r.plan_ms,
                         r.torch_plan_ms,
-                        r.plan_ms / r.torch_plan_ms
+                        r.plan_ms / r.torch_plan_ms,
+                        r.plan_gflops
                     );
                 }
+                for p in &loops {
+                    outln!(
+                        "{:<10} {:<9} {:<26} {:>10.2} {:>10} {:>7} {:>7.1}   ({:.1} updates/s: replay draw, batch assembly and update)",
+                        p.config,
+                        "loop",
+                        "pretraining loop",
+                        p.median_ms,
+                        "-",
+                        "-",
+                        p.achieved_gflops(),
+                        1e3 / p.median_ms
+                    );
+                }
+                outln!(
+                    "this machine's float32 matmul peak, measured in this run: {peak:.1} GFLOP/s \
+                     ({} threads{})",
+                    tch_threads(),
+                    if *load > 0 {
+                        format!(", {load} busy threads beside every measurement")
+                    } else {
+                        String::new()
+                    }
+                );
                 outln!(
                     "medians of {iters} calls after 3 warm-up calls; ratio = Rust / PyTorch eager \
                      (the reference's member-by-member order); fused = model.fused_q \

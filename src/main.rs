@@ -20,6 +20,8 @@ use clap::Parser;
 use cli::{Cli, Command};
 
 fn main() -> ExitCode {
+    // Allocator, OpenMP and thread settings for tensor work; may re-execute the program once.
+    fowm_learn::runtime::prepare_process();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Catalog(args) => catalog_cmd::run(&cli, args),

@@ -2,7 +2,8 @@
 //! (shared/specs/fowm-algorithm.md §2): the model's losses, one Adam step over the model's
 //! parameters with the global gradient norm clipped, then the policy's AWR step with its own Adam
 //! and clipping (on the latents computed before the model step, with V after it and the target
-//! before its EMA), then the EMA of the target's encoders and Qs every second update.
+//! before its EMA), then the EMA of the target's encoders and Qs every second update (by the
+//! reference's schedule step, which online counts agent steps).
 
 use std::collections::HashMap;
 
@@ -15,6 +16,7 @@ use crate::losses::{
 use crate::model::{fuse_q_variables, ModelConfig, Target, Told};
 use crate::optim::Adam;
 use crate::planner::random_pair;
+use crate::profile::{Laps, Part};
 
 /// The update's settings (the paper's in [`AgentConfig::paper`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +79,10 @@ pub struct Agent {
     pi_opt: Adam,
     /// Updates done.
     pub step: u64,
+    /// The reference's schedule step as of the next update, which decides when the target's EMA
+    /// runs: offline it is the update count; online it counts agent steps (the finetuning loop
+    /// advances it by each trial's length). At utd = 1 the two agree.
+    pub schedule: u64,
 }
 
 impl std::fmt::Debug for Agent {
@@ -152,6 +158,10 @@ impl Agent {
         out.extend(self.opt.state("adam.model"));
         out.extend(self.pi_opt.state("adam.pi"));
         out.push(("agent.step".into(), Tensor::from_slice(&[self.step as i64])));
+        out.push((
+            "agent.schedule".into(),
+            Tensor::from_slice(&[self.schedule as i64]),
+        ));
         out
     }
 
@@ -190,6 +200,10 @@ impl Agent {
             self.step = get("agent.step")
                 .ok_or("agent.step is missing")?
                 .int64_value(&[0]) as u64;
+            // Checkpoints from before the schedule was kept counted it by updates.
+            self.schedule = get("agent.schedule")
+                .map(|t| t.int64_value(&[0]) as u64)
+                .unwrap_or(self.step);
         }
         Ok(())
     }
@@ -211,21 +225,44 @@ impl Agent {
             opt,
             pi_opt,
             step: 0,
+            schedule: 0,
         })
     }
 
-    /// One update on `batch`.
+    /// One offline update on `batch`: the target's EMA runs when the schedule step (the update
+    /// count) is a multiple of `target_every`, and the schedule advances by one.
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
-        let h = batch.horizon() as usize;
-        let k = self.model.cfg.num_q;
-        let v_pairs: Vec<(usize, usize)> = (0..h).map(|_| random_pair(k)).collect();
-        let pi_pairs: Vec<(usize, usize)> = (0..h).map(|_| random_pair(k)).collect();
+        let counter = self.schedule;
+        let stats = self.update_counted(batch, counter, &mut Laps::off());
+        self.schedule += 1;
+        stats
+    }
 
-        let l = model_losses(&self.model, &self.target, batch, &self.cfg.loss, &v_pairs);
+    /// One update on `batch` whose EMA follows `counter`, the reference's schedule step: the
+    /// update count offline, and online the agent steps so far plus ⌊i/utd⌋ for the i-th update
+    /// after a trial, so at utd > 1 the EMA runs on utd consecutive updates, then skips as many.
+    /// `laps` times each part of it.
+    pub fn update_counted(&mut self, batch: &Batch, counter: u64, laps: &mut Laps) -> UpdateStats {
+        let k = self.model.cfg.num_q;
+        let rows = batch.action.size()[0] * batch.action.size()[1];
+        let _threads = crate::runtime::AllThreads::for_work(rows, self.model.cfg.mlp_dim);
+        // One pair per "min of two" call, as the reference: its calls cover all H steps.
+        let (v_pair, pi_pair) = (random_pair(k), random_pair(k));
+
+        let l = model_losses(
+            &self.model,
+            &self.target,
+            batch,
+            &self.cfg.loss,
+            v_pair,
+            laps,
+        );
         self.opt.zero_grad();
-        l.objective.backward();
+        l.backward(laps);
         let norm = clip_grad_norm(self.opt.params(), self.cfg.grad_clip);
+        laps.lap(Part::Clip);
         self.opt.step();
+        laps.lap(Part::Adam);
 
         let p = match self.cfg.loss.policy_objective {
             PolicyObjective::Awr => policy_loss(
@@ -234,23 +271,25 @@ impl Agent {
                 &l.latents,
                 &batch.action,
                 &self.cfg.loss,
-                &pi_pairs,
+                pi_pair,
             ),
             PolicyObjective::MaxQ => {
-                policy_loss_max_q(&self.model, &l.latents, &self.cfg.loss, &pi_pairs)
+                policy_loss_max_q(&self.model, &l.latents, &self.cfg.loss, pi_pair)
             }
         };
         self.pi_opt.zero_grad();
         p.backward();
         clip_grad_norm(self.pi_opt.params(), self.cfg.grad_clip);
         self.pi_opt.step();
+        laps.lap(Part::Policy);
 
-        if self.step % self.cfg.target_every == 0 {
+        if counter % self.cfg.target_every == 0 {
             self.target.copy_from(&self.model, self.cfg.tau);
         }
+        laps.lap(Part::TargetEma);
         self.step += 1;
         let mean = |t: &tch::Tensor| t.mean(Kind::Float).double_value(&[]);
-        UpdateStats {
+        let stats = UpdateStats {
             consistency: mean(&l.consistency),
             reward: mean(&l.reward),
             q_value: mean(&l.q_value),
@@ -263,7 +302,9 @@ impl Agent {
                 .into_iter()
                 .map(|p| p + 1e-6)
                 .collect(),
-        }
+        };
+        laps.lap(Part::HostCopies);
+        stats
     }
 }
 
@@ -398,10 +439,11 @@ mod tests {
             &agent.target,
             &b,
             &agent.cfg.loss,
-            &[(0, 1); 5],
+            (0, 1),
+            &mut Laps::off(),
         );
         agent.opt.zero_grad();
-        l.objective.backward();
+        l.backward(&mut Laps::off());
         agent.opt.step();
         for (a, now) in pi_before
             .iter()
@@ -434,5 +476,73 @@ mod tests {
         );
         agent.update(&b); // step 1: no EMA
         assert!(agent_var(&agent.target.vars, name).equal(&t1));
+    }
+
+    #[test]
+    fn one_pair_of_target_qs_serves_every_step() {
+        // The reference's `Q(zs, a, 'min')` covers all H steps in one call, so one random pair
+        // makes V's target at every step. The update draws V's pair first: seeded alike, the
+        // losses computed with that one pair are the update's.
+        tch::manual_seed(21);
+        let mut agent = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
+        // Random target Qs (a fresh one's last layers are zero, which would hide the pair).
+        tch::no_grad(|| {
+            for (_, mut t) in agent.target.vars.variables() {
+                t.copy_(&(t.randn_like() * 0.3));
+            }
+        });
+        let b = batch(5, 16);
+        tch::manual_seed(99);
+        let pair = random_pair(5);
+        let want = model_losses(
+            &agent.model,
+            &agent.target,
+            &b,
+            &agent.cfg.loss,
+            pair,
+            &mut Laps::off(),
+        );
+        let want_v = want.v_value.mean(Kind::Float).double_value(&[]);
+        // A different pair at any step gives another V loss (the check can fail).
+        let other = (0..5)
+            .flat_map(|i| (0..5).map(move |j| (i, j)))
+            .find(|&(i, j)| i != j && (i, j) != pair && (j, i) != pair)
+            .unwrap();
+        let other_v = model_losses(
+            &agent.model,
+            &agent.target,
+            &b,
+            &agent.cfg.loss,
+            other,
+            &mut Laps::off(),
+        )
+        .v_value
+        .mean(Kind::Float)
+        .double_value(&[]);
+        assert!((other_v - want_v).abs() > 1e-6 * want_v.abs());
+        tch::manual_seed(99);
+        let got = agent.update(&b);
+        assert!(
+            (got.v_value - want_v).abs() <= 1e-6 * want_v.abs().max(1e-6),
+            "{} vs {want_v}",
+            got.v_value
+        );
+    }
+
+    #[test]
+    fn the_schedule_step_survives_a_checkpoint() {
+        tch::manual_seed(13);
+        let mut agent = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
+        agent.update(&batch(3, 8));
+        agent.schedule = 41;
+        let state: HashMap<String, Tensor> = agent.state().into_iter().collect();
+        let mut back = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
+        back.load_state(&state, false).unwrap();
+        assert_eq!((back.step, back.schedule), (1, 41));
+        // An older checkpoint without it counts by updates.
+        let mut old = state;
+        old.remove("agent.schedule");
+        back.load_state(&old, false).unwrap();
+        assert_eq!(back.schedule, 1);
     }
 }

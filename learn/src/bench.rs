@@ -42,6 +42,10 @@ pub struct BenchRow {
     pub torch_plan_ms: f64,
     /// The PyTorch side's `torch.__version__`, which should name the libtorch Rust runs on.
     pub torch_version: String,
+    /// Rust's achieved GFLOP/s per update (architecture FLOP count / median time).
+    pub update_gflops: f64,
+    /// Rust's achieved GFLOP/s per planning call.
+    pub plan_gflops: f64,
 }
 
 /// The Python with torch 2.13 (the libtorch we link): `FOWM_TORCH_PYTHON`, else the venv that
@@ -226,7 +230,7 @@ pub fn bench_config(
     let pc = cfg.planner_config();
     let l = &cfg.loss;
     let json = serde_json::json!({
-        "threads": tch::get_num_threads(),
+        "threads": crate::runtime::ThreadSplit::current().map_or(tch::get_num_threads(), |s| s.encoder),
         "device": match device { Device::Cuda(_) => "cuda", _ => "cpu" },
         "num_q": cfg.model.num_q, "horizon": cfg.optim.horizon, "cameras": cams,
         "action_dim": action, "discount": l.discount, "rho": l.rho, "expectile": l.expectile,
@@ -293,6 +297,9 @@ pub fn bench_config(
     })?;
     let get = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
     let torch_version = v["torch"].as_str().unwrap_or("unknown").to_string();
+    let (b, h) = (cfg.optim.batch_size as i64, cfg.optim.horizon);
+    let update_flop = crate::flops::update_flops(&mc, b, h);
+    let plan_flop = crate::flops::plan_flops(&mc, &pc);
     Ok(["faithful", "fused"]
         .iter()
         .zip(rust)
@@ -305,6 +312,8 @@ pub fn bench_config(
             plan_ms,
             torch_plan_ms: get("plan_ms"),
             torch_version: torch_version.clone(),
+            update_gflops: update_flop / update_ms * 1e-6,
+            plan_gflops: plan_flop / plan_ms * 1e-6,
         })
         .collect())
 }

@@ -296,5 +296,28 @@ pub enum LearnCommand {
         /// The Python with torch 2.13 for the PyTorch side (default: the project's .torch venv).
         #[arg(long)]
         python: Option<PathBuf>,
+        /// Busy threads competing for the cores while timing (the sim, cameras and recorder of a
+        /// trial); 0 measures an idle machine.
+        #[arg(long, default_value_t = 0)]
+        load: usize,
+    },
+    /// Where the time of an update, a planning call or the pretraining loop goes, part by part,
+    /// with the achieved GFLOP/s against this machine's measured float32 matmul peak.
+    Profile {
+        /// The configuration (a built-in name or a TOML file).
+        #[arg(long, default_value = "cpu")]
+        config: String,
+        /// What to time.
+        #[arg(long, value_enum, default_value = "update")]
+        what: crate::profile::What,
+        /// cpu, cuda or auto.
+        #[arg(long, default_value = "auto")]
+        device: String,
+        /// Timed calls (after 3 warm-up calls).
+        #[arg(long, default_value_t = 20)]
+        iters: usize,
+        /// Busy threads competing for the cores while timing; 0 measures an idle machine.
+        #[arg(long, default_value_t = 0)]
+        load: usize,
     },
 }

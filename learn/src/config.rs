@@ -190,6 +190,15 @@ pub struct ReplaySection {
     pub online_ratio: f64,
     /// Random-shift augmentation of images.
     pub augment: bool,
+    /// The reference's `max_buffer_size`: the offline buffer holds max(its data, this) and the
+    /// online one this many transitions, and a full buffer is drawn from without replacement.
+    /// (Configurations saved before this key existed read as 10,000, the reference's xArm value.)
+    #[serde(default = "default_max_buffer_size")]
+    pub max_buffer_size: usize,
+}
+
+fn default_max_buffer_size() -> usize {
+    10_000
 }
 
 /// Planning.

@@ -74,7 +74,7 @@ pub struct DeviceReport {
     pub cuda_devices: i64,
     /// Whether cuDNN is usable.
     pub cudnn: bool,
-    /// Intra-op CPU threads libtorch uses.
+    /// Intra-op CPU threads libtorch uses (for the encoders, under a thread split).
     pub cpu_threads: i32,
     /// Where `auto` would run.
     pub auto_device: String,
@@ -124,7 +124,8 @@ impl DeviceReport {
             cuda_backend: cuda_backend_loaded(),
             cuda_devices: tch::Cuda::device_count(),
             cudnn: tch::Cuda::cudnn_is_available(),
-            cpu_threads: tch::get_num_threads(),
+            cpu_threads: crate::runtime::ThreadSplit::current()
+                .map_or(tch::get_num_threads(), |s| s.encoder),
             auto_device: format!("{:?}", tch::Device::cuda_if_available()),
             libtorch: loaded_libtorch(),
         }

@@ -219,13 +219,12 @@ pub fn finetune(
 
     let agent = new_agent(&job.cfg, &layout, job.device)?;
     let online_buffer = buffer.empty_like();
-    let (alpha, beta) = (job.cfg.replay.per_alpha, job.cfg.replay.per_beta);
     let mut trainer = Trainer::new(
         agent,
-        Prioritized::new(buffer, alpha, beta),
+        Prioritized::offline(buffer, &job.cfg.replay),
         job.cfg.clone(),
     );
-    trainer.online = Some(Prioritized::new(online_buffer, alpha, beta));
+    trainer.online = Some(Prioritized::online(online_buffer, &job.cfg.replay));
     // Trials are read as the offline episodes were: the same cameras (none for a state-only
     // model) at the same size.
     let step_opts = StepOptions {
@@ -420,10 +419,7 @@ pub fn finetune(
             &mut trainer,
         )?;
         let updates = ((steps as f64) * job.cfg.train.utd).ceil() as u64;
-        let mut total = 0.0;
-        for _ in 0..updates {
-            total += trainer.update().total;
-        }
+        let mean_loss = trainer.update_after_episode(steps, updates);
         trials_done = t + 1;
         if success {
             report.trial_successes += 1;
@@ -439,7 +435,7 @@ pub fn finetune(
                 ("success", success.into()),
                 ("steps", steps.into()),
                 ("updates", updates.into()),
-                ("loss", (total / updates.max(1) as f64).into()),
+                ("loss", mean_loss.into()),
                 ("wall_s", started.elapsed().as_secs_f64().into()),
             ],
         })?;

@@ -1,11 +1,13 @@
 //! The losses of one update (shared/specs/fowm-algorithm.md §2), as pure functions of the model,
 //! its target and a batch, so each term can be checked against an independent computation on
 //! fixed weights. Random choices (which two Q members form each "min of two") are inputs, drawn
-//! by the caller.
+//! by the caller: the reference draws one pair per call of `Q(·, 'min')`, and each of its calls
+//! covers all H steps, so each loss takes one pair.
 
 use tch::{Kind, Tensor};
 
 use crate::model::{Target, Told};
+use crate::profile::{Laps, Part};
 
 /// The coefficients and constants of the losses (the paper's values in [`LossConfig::paper`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -123,6 +125,10 @@ pub struct ModelLosses {
     pub priorities: Tensor,
     /// The latents ẑ_0..ẑ_{H−1} of the rollout, detached, for the policy step.
     pub latents: Tensor,
+    /// ẑ_0 as the encoder computed it (in the encoder's graph).
+    pub encoded: Tensor,
+    /// ẑ_0 as the heads saw it: a leaf holding the same values, where their backward pass stops.
+    pub encoded_leaf: Tensor,
 }
 
 /// m_0 = 1 and m_t = m_{t−1}·(1 − done_{t−1}): [H, B, 1].
@@ -142,72 +148,107 @@ pub fn expectile_loss(u: &Tensor, tau: f64) -> Tensor {
     w * u.square()
 }
 
-/// The model step's losses. `v_pairs[t]` names the two target Q members whose minimum is V's
-/// target at step t (and, under [`ValueTarget::PolicyQ`], Q's TD target).
+/// The model step's losses, in the reference's order: the no-grad targets, the latent rollout
+/// (dynamics and reward, step by step), then the Q ensemble, V and V's target on all H latents in
+/// one call each. `v_pair` names the two target Q members whose minimum is V's target (and,
+/// under [`ValueTarget::PolicyQ`], Q's TD target): the reference draws one pair per call, so one
+/// pair serves every step. `laps` attributes the time of each part (see [`crate::profile`]).
 pub fn model_losses(
     model: &Told,
     target: &Target,
     batch: &Batch,
     cfg: &LossConfig,
-    v_pairs: &[(usize, usize)],
+    v_pair: (usize, usize),
+    laps: &mut Laps,
 ) -> ModelLosses {
     let h = batch.horizon();
-    assert_eq!(v_pairs.len() as i64, h, "one pair per step");
     let mask = loss_mask(&batch.done);
     let (next_z_target, td_target) = tch::no_grad(|| {
         let zt = target
             .encoder
             .forward(&batch.next_images, batch.next_state.as_ref());
+        laps.lap(Part::TargetEncoder);
         let zo = model.encode(&batch.next_images, batch.next_state.as_ref());
+        laps.lap(Part::EncoderNoGrad);
         let next_value = match cfg.value_target {
             ValueTarget::InSample => model.v(&zo),
             ValueTarget::PolicyQ => {
-                let per_step: Vec<Tensor> = (0..h)
-                    .map(|t| {
-                        let z = zo.get(t);
-                        target.qs.min_of(&z, &model.pi(&z), v_pairs[t as usize])
-                    })
-                    .collect();
-                Tensor::stack(&per_step, 0)
+                let (hh, b, l) = (zo.size()[0], zo.size()[1], zo.size()[2]);
+                let flat = zo.reshape([hh * b, l]);
+                target
+                    .qs
+                    .min_of(&flat, &model.pi(&flat), v_pair)
+                    .reshape([hh, b, 1])
             }
         };
         let y = &batch.reward + cfg.discount * &batch.mask * next_value;
+        laps.lap(Part::ValueHeads);
         (zt, y)
     });
-    let mut z = model.encode(&batch.images, batch.state.as_ref());
-    let b = z.size()[0];
-    let zeros = || Tensor::zeros([b, 1], (Kind::Float, z.device()));
-    let (mut cons, mut rew, mut qv, mut vv, mut prio) =
-        (zeros(), zeros(), zeros(), zeros(), zeros());
-    let mut latents = Vec::new();
-    let learns_v = cfg.learns_v();
+    // The encoder's output is cut from the rest of the graph at a leaf, so the backward pass can
+    // be split in two (heads, then encoder) and each timed; the gradients are the same.
+    let z_encoded = model.encode(&batch.images, batch.state.as_ref());
+    let z0 = z_encoded.detach().set_requires_grad(true);
+    laps.lap(Part::EncoderForward);
+    let b = z0.size()[0];
+    let mut zs = vec![z0.shallow_clone()];
+    let mut r_hats = Vec::with_capacity(h as usize);
+    let mut z = z0.shallow_clone();
     for t in 0..h {
         let a = batch.action.get(t);
-        let w = mask.get(t) * cfg.rho.powi(t as i32);
-        latents.push(z.detach());
-        let qs = model.qs().all(&z, &a);
-        let v = model.v(&z);
-        let v_target = tch::no_grad(|| target.qs.min_of(&z.detach(), &a, v_pairs[t as usize]));
-        let r_hat = model.reward(&z, &a);
+        r_hats.push(model.reward(&z, &a));
         z = model.next(&z, &a);
-        let y = td_target.get(t);
-        let c = (&z - next_z_target.get(t))
-            .square()
-            .mean_dim(-1, true, Kind::Float);
-        cons += &w * c;
-        rew += &w * (r_hat - batch.reward.get(t)).square();
-        let diff = &qs - &y;
-        qv += &w * diff.square().sum_dim_intlist(0, false, Kind::Float);
-        if learns_v {
-            vv += &w * expectile_loss(&(v_target - v), cfg.expectile);
-        }
-        prio += tch::no_grad(|| &w * diff.abs().sum_dim_intlist(0, false, Kind::Float));
+        zs.push(z.shallow_clone());
     }
+    laps.lap(Part::Rollout);
+    let l_dim = z0.size()[1];
+    let rollout = Tensor::stack(&zs[..h as usize], 0); // ẑ_0..ẑ_{H−1}: [H, B, L]
+    let predicted = Tensor::stack(&zs[1..], 0); // ẑ_1..ẑ_H
+    let r_hat = Tensor::stack(&r_hats, 0);
+    let flat_z = rollout.reshape([h * b, l_dim]);
+    let flat_a = batch.action.reshape([h * b, -1]);
+    let k = model.qs().len() as i64;
+    let qs = model.qs().all(&flat_z, &flat_a).reshape([k, h, b, 1]);
+    laps.lap(Part::QEnsemble);
+    let learns_v = cfg.learns_v();
+    let (v, v_target) = if learns_v {
+        let v = model.v(&flat_z).reshape([h, b, 1]);
+        let vt = tch::no_grad(|| {
+            target
+                .qs
+                .min_of(&flat_z.detach(), &flat_a, v_pair)
+                .reshape([h, b, 1])
+        });
+        (Some(v), Some(vt))
+    } else {
+        (None, None)
+    };
+    laps.lap(Part::ValueHeads);
+    let rho: Vec<f32> = (0..h).map(|t| cfg.rho.powi(t as i32) as f32).collect();
+    let w = Tensor::from_slice(&rho)
+        .to_device(z0.device())
+        .view([h, 1, 1])
+        * &mask;
+    let per_step_sum = |x: Tensor| (&w * x).sum_dim_intlist(0, false, Kind::Float);
+    let cons = per_step_sum(
+        (&predicted - &next_z_target)
+            .square()
+            .mean_dim(-1, true, Kind::Float),
+    );
+    let rew = per_step_sum((&r_hat - &batch.reward).square());
+    let diff = &qs - td_target.unsqueeze(0);
+    let qv = per_step_sum(diff.square().sum_dim_intlist(0, false, Kind::Float));
+    let vv = match (&v, &v_target) {
+        (Some(v), Some(vt)) => per_step_sum(expectile_loss(&(vt - v), cfg.expectile)),
+        _ => Tensor::zeros([b, 1], (Kind::Float, z0.device())),
+    };
+    let prio = tch::no_grad(|| per_step_sum(diff.abs().sum_dim_intlist(0, false, Kind::Float)));
     let total = cfg.consistency_coef * &cons
         + cfg.reward_coef * &rew
         + cfg.value_coef * &qv
         + cfg.value_coef * &vv;
     let objective = (batch.weights.unsqueeze(-1) * &total).mean(Kind::Float) / h as f64;
+    laps.lap(Part::Losses);
     ModelLosses {
         consistency: cons,
         reward: rew,
@@ -216,59 +257,78 @@ pub fn model_losses(
         total,
         objective,
         priorities: prio.squeeze_dim(-1).clamp_max(1e4),
-        latents: Tensor::stack(&latents, 0),
+        latents: rollout.detach(),
+        encoded: z_encoded,
+        encoded_leaf: z0,
+    }
+}
+
+impl ModelLosses {
+    /// Backpropagates the objective into every model parameter: the heads first, down to the
+    /// encoder's output, then the encoder (with the gradient that reached its output), each lap
+    /// timed on its own.
+    pub fn backward(&self, laps: &mut Laps) {
+        self.objective.backward();
+        laps.lap(Part::HeadsBackward);
+        let g = self.encoded_leaf.grad();
+        if g.defined() && self.encoded.requires_grad() {
+            let _threads = crate::runtime::AllThreads::enter();
+            (&self.encoded * g).sum(Kind::Float).backward();
+        }
+        laps.lap(Part::EncoderBackward);
     }
 }
 
 /// The AWR policy loss −(1/H)·Σ_t ρ^t·mean_b[w_{t,b}·log π_{t,b}] on the detached latents
 /// [H, B, L] and the dataset actions [H, B, A], with w = min(exp(β·(Q̄_min2 − V)), 100) detached
-/// (the target ensemble, `pairs[t]` its two members at step t) and log π the unit-variance
-/// Gaussian log-density around the tanh mean. No loss mask and no PER weight, as the reference.
+/// (the target ensemble, members `pair` for every step, as the reference's one call over all H)
+/// and log π the unit-variance Gaussian log-density around the tanh mean. No loss mask and no
+/// PER weight, as the reference.
 pub fn policy_loss(
     model: &Told,
     target: &Target,
     latents: &Tensor,
     action: &Tensor,
     cfg: &LossConfig,
-    pairs: &[(usize, usize)],
+    pair: (usize, usize),
 ) -> Tensor {
-    let h = latents.size()[0];
-    let a_dim = action.size()[2] as f64;
-    let mut loss = Tensor::zeros([], (Kind::Float, latents.device()));
-    for t in 0..h {
-        let z = latents.get(t);
-        let a = action.get(t);
-        let w = tch::no_grad(|| {
-            let adv = target.qs.min_of(&z, &a, pairs[t as usize]) - model.v(&z);
-            (adv * cfg.awr_beta).exp().clamp_max(100.0)
-        });
-        let log_pi = (model.pi(&z) - &a)
-            .square()
-            .sum_dim_intlist(-1, true, Kind::Float)
-            * -0.5
-            - 0.5 * a_dim * (2.0 * std::f64::consts::PI).ln();
-        loss += (w * log_pi).mean(Kind::Float) * cfg.rho.powi(t as i32);
-    }
-    -loss / h as f64
+    let (h, b, l) = (latents.size()[0], latents.size()[1], latents.size()[2]);
+    let a_dim = action.size()[2];
+    let z = latents.reshape([h * b, l]);
+    let a = action.reshape([h * b, a_dim]);
+    let w = tch::no_grad(|| {
+        let adv = target.qs.min_of(&z, &a, pair) - model.v(&z);
+        (adv * cfg.awr_beta).exp().clamp_max(100.0)
+    });
+    let log_pi = (model.pi(&z) - &a)
+        .square()
+        .sum_dim_intlist(-1, true, Kind::Float)
+        * -0.5
+        - 0.5 * a_dim as f64 * (2.0 * std::f64::consts::PI).ln();
+    let per_step = (w * log_pi).reshape([h, b]).mean_dim(1, false, Kind::Float);
+    -(per_step * rho_weights(cfg.rho, h, latents.device())).sum(Kind::Float) / h as f64
 }
 
 /// TD-MPC's policy loss −Σ_t ρ^t·mean_b min(Q_i, Q_j)(z_t, π(z_t)) on the detached latents
-/// [H, B, L], through the online Qs (`pairs[t]` its two members at step t; the caller steps only
-/// the policy's parameters).
+/// [H, B, L], through the online Qs (members `pair` for every step; the caller steps only the
+/// policy's parameters).
 pub fn policy_loss_max_q(
     model: &Told,
     latents: &Tensor,
     cfg: &LossConfig,
-    pairs: &[(usize, usize)],
+    pair: (usize, usize),
 ) -> Tensor {
-    let h = latents.size()[0];
-    let mut loss = Tensor::zeros([], (Kind::Float, latents.device()));
-    for t in 0..h {
-        let z = latents.get(t);
-        let q = model.qs().min_of(&z, &model.pi(&z), pairs[t as usize]);
-        loss -= q.mean(Kind::Float) * cfg.rho.powi(t as i32);
-    }
-    loss
+    let (h, b, l) = (latents.size()[0], latents.size()[1], latents.size()[2]);
+    let z = latents.reshape([h * b, l]);
+    let q = model.qs().min_of(&z, &model.pi(&z), pair);
+    let per_step = q.reshape([h, b]).mean_dim(1, false, Kind::Float);
+    -(per_step * rho_weights(cfg.rho, h, latents.device())).sum(Kind::Float)
+}
+
+/// ρ^0..ρ^{H−1} as a [H] tensor.
+fn rho_weights(rho: f64, h: i64, device: tch::Device) -> Tensor {
+    let w: Vec<f32> = (0..h).map(|t| rho.powi(t as i32) as f32).collect();
+    Tensor::from_slice(&w).to_device(device)
 }
 
 #[cfg(test)]

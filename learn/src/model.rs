@@ -202,6 +202,7 @@ impl Encoder {
             self.images.len(),
             "one image batch per camera"
         );
+        let _threads = (!images.is_empty()).then(crate::runtime::AllThreads::enter);
         let mut parts = Vec::new();
         for (enc, x) in self.images.iter().zip(images) {
             let dims = x.size();

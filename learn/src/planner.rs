@@ -21,6 +21,11 @@ pub trait LatentModel {
     fn ensemble_size(&self) -> usize;
     /// The policy's mean action.
     fn pi(&self, z: &Tensor) -> Tensor;
+    /// The hidden width of its networks, which decides how many threads a plan gets (see
+    /// [`crate::runtime::WIDE`]).
+    fn width(&self) -> i64 {
+        512
+    }
     /// Whether to score every step's reward and Q spread in one batched call after the rollout
     /// (`model.fused_q`) instead of step by step as the reference does; the values are the same
     /// up to float rounding.
@@ -47,6 +52,9 @@ impl LatentModel for Told {
     }
     fn batched_scoring(&self) -> bool {
         self.qs().is_fused()
+    }
+    fn width(&self) -> i64 {
+        self.cfg.mlp_dim
     }
 }
 
@@ -227,6 +235,8 @@ impl Planner {
     /// step (no warm start); outside `eval` the action gets exploration noise std[0]·N(0, 1).
     /// Randomness comes from libtorch's generator.
     pub fn plan(&mut self, model: &dyn LatentModel, z: &Tensor, t0: bool, eval: bool) -> Plan {
+        let rows = self.cfg.samples + self.cfg.pi_trajectories;
+        let _threads = crate::runtime::AllThreads::for_work(rows, model.width());
         tch::no_grad(|| {
             let c = self.cfg;
             let (h, dev) = (c.horizon, z.device());

@@ -475,7 +475,7 @@ pub fn pretrain(
 
     let agent = new_agent(&job.cfg, &layout, job.device)?;
     let transitions = buffer.transitions();
-    let offline = Prioritized::new(buffer, job.cfg.replay.per_alpha, job.cfg.replay.per_beta);
+    let offline = Prioritized::offline(buffer, &job.cfg.replay);
     let mut trainer = Trainer::new(agent, offline, job.cfg.clone());
     let mut last_ckpt = None;
     if job.resume {

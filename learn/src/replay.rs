@@ -2,7 +2,8 @@
 //! windows drawn with P(i) = p_i^α / Σ p^α (α 0.6) and importance weights (N·P(i))^−β normalised
 //! by the batch maximum (β 0.4), new transitions at the current maximum priority, balanced
 //! offline/online batches (the online half first, each half with its own distribution and
-//! weights), and the random-shift image augmentation of the reference.
+//! weights), draws with replacement until a buffer is full and without once it is, and the
+//! random-shift image augmentation of the reference.
 
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -18,7 +19,8 @@ pub struct Prioritized {
     /// The data.
     pub buffer: ReplayBuffer,
     priorities: Vec<f64>,
-    max_priority: f64,
+    /// Transitions at which the buffer counts as full (`usize::MAX`: never).
+    pub capacity: usize,
     /// α.
     pub alpha: f64,
     /// β.
@@ -41,10 +43,36 @@ impl Prioritized {
         Prioritized {
             buffer,
             priorities: vec![1.0; n],
-            max_priority: 1.0,
+            capacity: usize::MAX,
             alpha,
             beta,
         }
+    }
+
+    /// An offline dataset as the reference loads one: actions clipped to ±(1 − 1e-5)
+    /// ([`clip_dataset_actions`]), every priority 1, full at max(|data|, `max_buffer_size`).
+    pub fn offline(mut buffer: ReplayBuffer, cfg: &crate::config::ReplaySection) -> Self {
+        clip_dataset_actions(&mut buffer);
+        let n = buffer.transitions();
+        Prioritized::new(buffer, cfg.per_alpha, cfg.per_beta)
+            .with_capacity(n.max(cfg.max_buffer_size))
+    }
+
+    /// An online buffer as the reference's: full at `max_buffer_size` transitions.
+    pub fn online(buffer: ReplayBuffer, cfg: &crate::config::ReplaySection) -> Self {
+        Prioritized::new(buffer, cfg.per_alpha, cfg.per_beta).with_capacity(cfg.max_buffer_size)
+    }
+
+    /// The same, full once it holds `capacity` transitions (the reference's offline buffer has
+    /// max(|dataset|, max_buffer_size), its online one max_buffer_size).
+    pub fn with_capacity(mut self, capacity: usize) -> Self {
+        self.capacity = capacity;
+        self
+    }
+
+    /// Whether the buffer is full, so draws are without replacement.
+    pub fn is_full(&self) -> bool {
+        self.len() >= self.capacity
     }
 
     /// Transitions held.
@@ -76,21 +104,27 @@ impl Prioritized {
                 self.priorities.len()
             ));
         }
-        self.max_priority = p.iter().copied().fold(1.0, f64::max);
         self.priorities = p;
         Ok(())
     }
 
-    /// Appends an episode's transitions at the current maximum priority (1 while empty).
+    /// The largest stored priority (1 while empty): what new transitions start at.
+    pub fn max_priority(&self) -> f64 {
+        self.priorities
+            .iter()
+            .copied()
+            .reduce(f64::max)
+            .unwrap_or(1.0)
+    }
+
+    /// Appends an episode's transitions at the current maximum of the stored priorities (1 while
+    /// empty), as the reference computes it at each `add`: a maximum that later updates lowered
+    /// is not remembered.
     pub fn push_episode(
         &mut self,
         ep: &fowm_convert::EpisodeSteps,
     ) -> Result<(), fowm_convert::ConvertError> {
-        let p = if self.priorities.is_empty() {
-            1.0
-        } else {
-            self.max_priority
-        };
+        let p = self.max_priority();
         self.buffer.push_episode(ep)?;
         self.priorities.resize(self.buffer.transitions(), p);
         Ok(())
@@ -100,15 +134,24 @@ impl Prioritized {
     pub fn update(&mut self, indices: &[usize], priorities: &[f64]) {
         for (&i, &p) in indices.iter().zip(priorities) {
             self.priorities[i] = p;
-            self.max_priority = self.max_priority.max(p);
         }
     }
 
-    /// `n` indices drawn with replacement by P(i) ∝ p_i^α, with their normalised IS weights.
+    /// `n` indices drawn by P(i) ∝ p_i^α, with replacement while the buffer is not full and
+    /// without once it is, with their normalised IS weights.
     pub fn draw(&self, n: usize, rng: &mut StdRng) -> Draw {
-        draw_union(&[self], n, rng)
+        draw_union(&[self], n, self.is_full(), rng)
             .pop()
             .expect("one draw per buffer")
+    }
+}
+
+/// Clips every action of an offline dataset to ±(1 − 1e-5), as the reference does on loading one
+/// (`data_clip_eps`): actions at exactly ±1 would put the AWR target on tanh's asymptote.
+pub fn clip_dataset_actions(buffer: &mut ReplayBuffer) {
+    const LIMIT: f32 = 1.0 - 1e-5;
+    for a in &mut buffer.actions {
+        *a = a.clamp(-LIMIT, LIMIT);
     }
 }
 
@@ -116,8 +159,10 @@ impl Prioritized {
 /// plus online data): P(i) = p_i^α over the priorities of all of them, IS weights (N·P(i))^−β
 /// with N their total size, max-normalised over all `n` draws; α and β are the first buffer's.
 /// One [`Draw`] per buffer, in order, its indices that buffer's own (empty for a buffer not
-/// drawn from).
-pub fn draw_union(parts: &[&Prioritized], n: usize, rng: &mut StdRng) -> Vec<Draw> {
+/// drawn from). With `distinct` (a full buffer) no index is drawn twice: each draw is from the
+/// priorities of those not drawn yet, as numpy's `choice(replace=False, p=...)`; the IS weights
+/// still use the full distribution P, as the reference's. A draw larger than the data repeats.
+pub fn draw_union(parts: &[&Prioritized], n: usize, distinct: bool, rng: &mut StdRng) -> Vec<Draw> {
     let (alpha, beta) = (parts[0].alpha, parts[0].beta);
     let probs: Vec<f64> = parts
         .iter()
@@ -131,12 +176,45 @@ pub fn draw_union(parts: &[&Prioritized], n: usize, rng: &mut StdRng) -> Vec<Dra
         cum.push(acc);
     }
     let last = cum.len() - 1;
-    let global: Vec<usize> = (0..n)
-        .map(|_| {
-            let u: f64 = rng.random::<f64>() * acc;
-            cum.partition_point(|&c| c <= u).min(last)
-        })
-        .collect();
+    let one = |rng: &mut StdRng| {
+        let u: f64 = rng.random::<f64>() * acc;
+        cum.partition_point(|&c| c <= u).min(last)
+    };
+    let global: Vec<usize> = if distinct && n <= probs.len() {
+        // The first occurrences in a stream of independent draws are distributed as draws from
+        // the not-yet-drawn items (what numpy does, in rounds). Rare repeats when n ≪ N; when n
+        // nears N, repeats get common, so the rest is drawn from a CDF of what is left.
+        let mut seen = vec![false; probs.len()];
+        let mut out = Vec::with_capacity(n);
+        let mut misses = 0;
+        while out.len() < n && misses < 4 * n + 64 {
+            let i = one(rng);
+            if seen[i] {
+                misses += 1;
+            } else {
+                seen[i] = true;
+                out.push(i);
+            }
+        }
+        while out.len() < n {
+            let left: Vec<usize> = (0..probs.len()).filter(|&i| !seen[i]).collect();
+            let mass: f64 = left.iter().map(|&i| probs[i]).sum();
+            let mut u = rng.random::<f64>() * mass;
+            let mut pick = *left.last().expect("n <= N leaves one");
+            for &i in &left {
+                if u < probs[i] {
+                    pick = i;
+                    break;
+                }
+                u -= probs[i];
+            }
+            seen[pick] = true;
+            out.push(pick);
+        }
+        out
+    } else {
+        (0..n).map(|_| one(rng)).collect()
+    };
     let count = probs.len() as f64;
     let raw: Vec<f64> = global
         .iter()
@@ -162,8 +240,11 @@ pub fn draw_union(parts: &[&Prioritized], n: usize, rng: &mut StdRng) -> Vec<Dra
     out
 }
 
-/// Pixels of random shift (the reference's 4-pixel replicate pad).
-pub const SHIFT_PAD: i64 = 4;
+/// Pixels of random shift for `image_size`-pixel images: the reference's int(size / 21), 4 at
+/// 84 px, 3 at 64, 10 at 224.
+pub fn shift_pad(image_size: i64) -> i64 {
+    image_size / 21
+}
 
 /// Pads `images` [N, 3, S, S] by `pad` replicated pixels and crops each at its own random integer
 /// offset in 0..=2·pad: the reference's shift augmentation (its `grid_sample` at whole-pixel
@@ -221,7 +302,7 @@ pub fn window_batch(
     for cam in 0..buf.cameras.len() {
         let mut o0 = img(cam, &first);
         if augment {
-            o0 = random_shift(&o0, SHIFT_PAD, rng);
+            o0 = random_shift(&o0, shift_pad(size), rng);
         }
         images.push(o0.to_device(device));
         let slices: Vec<Tensor> = next
@@ -229,7 +310,7 @@ pub fn window_batch(
             .map(|obs| {
                 let x = img(cam, obs);
                 if augment {
-                    random_shift(&x, SHIFT_PAD, rng)
+                    random_shift(&x, shift_pad(size), rng)
                 } else {
                     x
                 }
@@ -394,7 +475,7 @@ mod tests {
         on.update(&[0, 1], &[8.0, 8.0]);
         let mut rng = StdRng::seed_from_u64(4);
         let n = 100_000;
-        let d = draw_union(&[&on, &off], n, &mut rng);
+        let d = draw_union(&[&on, &off], n, false, &mut rng);
         assert_eq!(d.len(), 2);
         assert_eq!(d[0].indices.len() + d[1].indices.len(), n);
         assert!(d[0].indices.iter().all(|&i| i < 2) && d[1].indices.iter().all(|&i| i < 4));
@@ -475,5 +556,90 @@ mod tests {
         p.push_episode(&extra).unwrap();
         assert_eq!(p.len(), 5);
         assert_eq!((p.priority(3), p.priority(4)), (7.5, 7.5));
+    }
+
+    #[test]
+    fn new_episodes_start_at_the_current_maximum_not_a_past_one() {
+        let mut p = Prioritized::new(buffer(1, 3), 0.6, 0.4);
+        p.update(&[0], &[9.0]);
+        // The 9 is written over: the reference's max is taken over what is stored now.
+        p.update(&[0], &[0.5]);
+        p.push_episode(&episode(2, 0, 0)).unwrap();
+        assert_eq!((p.priority(3), p.priority(4)), (1.0, 1.0));
+        assert_eq!(Prioritized::new(buffer(0, 0), 0.6, 0.4).max_priority(), 1.0);
+    }
+
+    #[test]
+    fn a_full_buffer_is_drawn_without_replacement() {
+        let mut rng = StdRng::seed_from_u64(8);
+        let not_full = Prioritized::new(buffer(2, 5), 0.6, 0.4);
+        assert!(!not_full.is_full());
+        let d = not_full.draw(10, &mut rng);
+        let distinct = |d: &Draw| {
+            let mut v = d.indices.clone();
+            v.sort();
+            v.dedup();
+            v.len()
+        };
+        assert!(distinct(&d) < 10, "with replacement while not full");
+        let full = Prioritized::new(buffer(2, 5), 0.6, 0.4).with_capacity(10);
+        assert!(full.is_full());
+        for _ in 0..50 {
+            assert_eq!(distinct(&full.draw(10, &mut rng)), 10);
+        }
+        // Two of three by priority without replacement: P({i, j}) = p_i p_j/(1 − p_i) +
+        // p_j p_i/(1 − p_j), with p the α-powered priorities normalised.
+        let mut three = Prioritized::new(buffer(1, 3), 1.0, 0.4).with_capacity(3);
+        three.update(&[0, 1, 2], &[1.0, 2.0, 5.0]);
+        let p = [0.125, 0.25, 0.625];
+        let n = 40_000;
+        let mut pairs = 0usize;
+        for _ in 0..n {
+            let d = three.draw(2, &mut rng);
+            assert_ne!(d.indices[0], d.indices[1]);
+            if !d.indices.contains(&2) {
+                pairs += 1;
+            }
+        }
+        let want = p[0] * p[1] / (1.0 - p[0]) + p[1] * p[0] / (1.0 - p[1]);
+        let got = pairs as f64 / n as f64;
+        let sd = (want * (1.0 - want) / n as f64).sqrt();
+        assert!(
+            (got - want).abs() < 5.0 * sd,
+            "P({{0, 1}}) {got}, expected {want}"
+        );
+    }
+
+    #[test]
+    fn the_shift_pad_is_the_references_share_of_the_image() {
+        assert_eq!(
+            (shift_pad(84), shift_pad(64), shift_pad(224), shift_pad(8)),
+            (4, 3, 10, 0)
+        );
+        // 8-pixel images get no shift at all (a fixed 4-pixel pad would move them).
+        let buf = buffer(2, 3);
+        let draw = Draw {
+            indices: vec![0, 2, 4],
+            weights: vec![1.0; 3],
+        };
+        let mut rng = StdRng::seed_from_u64(5);
+        let plain = window_batch(&buf, &draw, 2, false, Device::Cpu, &mut rng);
+        let shifted = window_batch(&buf, &draw, 2, true, Device::Cpu, &mut rng);
+        assert!(plain.images[0].equal(&shifted.images[0]));
+        assert!(plain.next_images[0].equal(&shifted.next_images[0]));
+    }
+
+    #[test]
+    fn offline_actions_are_clipped_as_the_reference_loads_them() {
+        let mut b = ReplayBuffer::empty(vec!["front".into()], 8, 2, 1, 5.0);
+        let mut ep = episode(3, 0, 0);
+        ep.actions = vec![1.0, -1.0, 0.25];
+        b.push_episode(&ep).unwrap();
+        let cfg = crate::config::TrainConfig::resolve("cpu", &[])
+            .unwrap()
+            .replay;
+        let p = Prioritized::offline(b, &cfg);
+        assert_eq!(p.buffer.actions, vec![1.0 - 1e-5, -(1.0 - 1e-5), 0.25]);
+        assert_eq!(p.capacity, 10_000, "max(|data|, max_buffer_size)");
     }
 }

@@ -11,6 +11,7 @@ use tch::Device;
 
 use crate::agent::{Agent, UpdateStats};
 use crate::config::TrainConfig;
+use crate::profile::{Laps, Part};
 use crate::replay::{concat, draw_union, window_batch, Draw, Prioritized};
 
 /// A learner with its offline and (when finetuning) online replay.
@@ -46,6 +47,15 @@ pub fn step_seed(seed: u64, step: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The schedule steps of the `updates` updates after an episode of `steps` agent steps that
+/// began at schedule step `base`: base + ⌊i/utd⌋ (the reference's `step + i // utd`), never past
+/// the episode's last step.
+pub fn episode_schedule(base: u64, steps: u64, updates: u64, utd: f64) -> Vec<u64> {
+    (0..updates)
+        .map(|i| base + ((i as f64 / utd).floor() as u64).min(steps.saturating_sub(1)))
+        .collect()
+}
+
 impl Trainer {
     /// A trainer of `agent` over `offline`.
     pub fn new(agent: Agent, offline: Prioritized, cfg: TrainConfig) -> Self {
@@ -59,8 +69,31 @@ impl Trainer {
         }
     }
 
-    /// One update.
+    /// One offline update: its target EMA follows the schedule step, which advances by one.
     pub fn update(&mut self) -> UpdateStats {
+        let counter = self.agent.schedule;
+        let stats = self.update_counted(counter, &mut Laps::off());
+        self.agent.schedule += 1;
+        stats
+    }
+
+    /// The `updates` updates that follow an online episode of `steps` agent steps, as the
+    /// reference schedules them: the i-th at schedule step base + ⌊i/utd⌋, then the schedule
+    /// moves on by `steps`. Returns the mean total loss.
+    pub fn update_after_episode(&mut self, steps: u64, updates: u64) -> f64 {
+        let base = self.agent.schedule;
+        let mut total = 0.0;
+        for counter in episode_schedule(base, steps, updates, self.cfg.train.utd) {
+            total += self.update_counted(counter, &mut Laps::off()).total;
+        }
+        self.agent.schedule = base + steps;
+        total / updates.max(1) as f64
+    }
+
+    /// One update whose target EMA follows the reference's schedule step `counter` (see
+    /// [`Agent::update_counted`]), each part timed by `laps`.
+    pub fn update_counted(&mut self, counter: u64, laps: &mut Laps) -> UpdateStats {
+        laps.restart();
         let seed = step_seed(self.cfg.train.seed, self.agent.step);
         let mut rng = StdRng::seed_from_u64(seed);
         tch::manual_seed((seed >> 1) as i64);
@@ -84,7 +117,9 @@ impl Trainer {
             }
             // Not balanced: one prioritized draw over both, as if they were one buffer.
             Some(o) => {
-                let mut d = draw_union(&[o, &self.offline], b, &mut rng).into_iter();
+                // One buffer in the reference: the offline one, online episodes added to it.
+                let full = o.len() + self.offline.len() >= self.offline.capacity;
+                let mut d = draw_union(&[o, &self.offline], b, full, &mut rng).into_iter();
                 let (on, off) = (d.next().expect("online"), d.next().expect("offline"));
                 [(true, on), (false, off)]
                     .into_iter()
@@ -92,6 +127,7 @@ impl Trainer {
                     .collect()
             }
         };
+        laps.lap(Part::ReplayDraw);
         let mut parts = Vec::new();
         for (is_online, d) in &draws {
             let buffer = match (is_online, online) {
@@ -106,7 +142,8 @@ impl Trainer {
             Some(second) => concat(first, second),
             None => first,
         };
-        let stats = self.agent.update(&batch);
+        laps.lap(Part::BatchAssembly);
+        let stats = self.agent.update_counted(&batch, counter, laps);
         let mut at = 0;
         for (is_online, d) in draws {
             let n = d.indices.len();
@@ -120,6 +157,25 @@ impl Trainer {
             }
             at += n;
         }
+        laps.lap(Part::HostCopies);
         stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn online_updates_follow_the_references_schedule_step() {
+        // utd 2 after a 3-step episode begun at step 10: two updates per agent step, so the EMA
+        // (even steps) runs on the 1st, 2nd, 5th and 6th, not on every other update.
+        assert_eq!(
+            episode_schedule(10, 3, 6, 2.0),
+            vec![10, 10, 11, 11, 12, 12]
+        );
+        assert_eq!(episode_schedule(7, 4, 4, 1.0), vec![7, 8, 9, 10]);
+        // A fractional utd never schedules past the episode.
+        assert_eq!(episode_schedule(0, 3, 2, 0.5), vec![0, 2]);
     }
 }

@@ -12,6 +12,7 @@ use fowm_learn::losses::{
 };
 use fowm_learn::model::{ModelConfig, Target, Told};
 use fowm_learn::planner::{trajectory_value, PlannerConfig};
+use fowm_learn::profile::Laps;
 
 fn perturb(vars: &tch::nn::VarStore, scale: f64) {
     tch::no_grad(|| {
@@ -73,8 +74,12 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         weights: Tensor::rand([b], f) + 0.5,
     };
     let lc = LossConfig::paper();
-    let v_pairs = [(0, 3), (4, 1), (2, 3)];
-    let pi_pairs = [(1, 2), (0, 4), (3, 0)];
+    // One pair per "min of two" call, as the reference (its calls cover all H steps); the
+    // Python side, which computes step by step, gets that pair at every step.
+    let v_pair = (4, 1);
+    let pi_pair = (3, 0);
+    let v_pairs = [v_pair; 3];
+    let pi_pairs = [pi_pair; 3];
 
     let dir = tempfile::tempdir().unwrap();
     model
@@ -132,9 +137,9 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
     std::fs::write(dir.path().join("config.json"), config.to_string()).unwrap();
 
     // Ours.
-    let l = model_losses(&model, &target, &batch, &lc, &v_pairs);
-    l.objective.backward();
-    let p = policy_loss(&model, &target, &l.latents, &batch.action, &lc, &pi_pairs);
+    let l = model_losses(&model, &target, &batch, &lc, v_pair, &mut Laps::off());
+    l.backward(&mut Laps::off());
+    let p = policy_loss(&model, &target, &l.latents, &batch.action, &lc, pi_pair);
     p.backward();
 
     // Theirs.
@@ -192,7 +197,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         policy_objective: PolicyObjective::MaxQ,
         ..lc
     };
-    let l2 = tch::no_grad(|| model_losses(&model, &target, &batch, &td, &v_pairs));
+    let l2 = tch::no_grad(|| model_losses(&model, &target, &batch, &td, v_pair, &mut Laps::off()));
     for (name, ours) in [
         ("tdmpc:q_value", &l2.q_value),
         ("tdmpc:total", &l2.total),
@@ -201,7 +206,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         close(name, ours, &theirs[name], 1e-4);
     }
     assert_eq!(l2.v_value.abs().sum(Kind::Float).double_value(&[]), 0.0);
-    let p2 = tch::no_grad(|| policy_loss_max_q(&model, &l.latents, &td, &pi_pairs));
+    let p2 = tch::no_grad(|| policy_loss_max_q(&model, &l.latents, &td, pi_pair));
     close(
         "tdmpc:policy",
         &p2.reshape([1]),
