@@ -180,6 +180,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             rig_args: ra,
             resume,
             pace,
+            learn_while_acting,
         } => {
             let home = cli.home();
             let mut catalog = Catalog::open(&home).with_context(|| {
@@ -234,6 +235,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     }),
                     _ => None,
                 },
+                learn_while_acting: learn_while_acting.unwrap_or(rig.starts_with("xarm://")),
             };
             if !cli.json {
                 eprintln!(
@@ -644,6 +646,7 @@ fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
                 "cpu_threads": r.cpu_threads, "auto_device": r.auto_device,
                 "libtorch": r.libtorch.as_ref().map(|l| &l.version),
                 "libtorch_lib": r.libtorch.as_ref().map(|l| l.lib.display().to_string()),
+                "runtime": r.runtime,
             })
         );
     } else {
@@ -662,6 +665,32 @@ fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
         );
         outln!("cudnn:        {}", r.cudnn);
         outln!("cpu threads:  {}", r.cpu_threads);
+        let rt = &r.runtime;
+        match rt.threads {
+            Some((enc, rest)) => {
+                outln!("thread split: {enc} for the encoders, {rest} for the rest")
+            }
+            None => outln!("thread split: none"),
+        }
+        outln!(
+            "allocator:    {}",
+            if rt.allocator.is_empty() {
+                "glibc's defaults (or the MALLOC_* variables set)".to_string()
+            } else {
+                rt.allocator.join(", ")
+            }
+        );
+        outln!(
+            "openmp:       {}",
+            if rt.openmp.is_empty() {
+                "libgomp's defaults".to_string()
+            } else {
+                rt.openmp.join(" ")
+            }
+        );
+        if !rt.tuned {
+            outln!("(FOWM_RUNTIME=plain: no runtime settings made)");
+        }
         outln!("--device auto runs on {}", r.auto_device);
     }
     Ok(ExitCode::SUCCESS)

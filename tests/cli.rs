@@ -109,6 +109,50 @@ fn the_command_carries_libtorchs_cuda_backend() {
 }
 
 #[test]
+fn the_learner_runs_under_its_tuned_runtime_unless_told_otherwise() {
+    let devices = |env: &[(&str, &str)]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_fowm"));
+        c.args(["learn", "devices", "--json"])
+            .env_remove("GOMP_SPINCOUNT")
+            .env_remove("OMP_WAIT_POLICY")
+            .env_remove("FOWM_RUNTIME")
+            .env_remove("FOWM_OPENMP_SET");
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let out = c.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<Value>(&out.stdout).unwrap()["runtime"].clone()
+    };
+    // Tuned: libgomp was started with passive waiting (the program re-executed itself, its
+    // arguments intact: --json still took effect), glibc keeps freed memory, threads are split.
+    let r = devices(&[]);
+    assert_eq!(r["openmp"], serde_json::json!(["GOMP_SPINCOUNT=0"]), "{r}");
+    assert_eq!(r["allocator"].as_array().unwrap().len(), 3, "{r}");
+    assert_eq!(r["threads"][1], 1, "{r}");
+    // A user's own settings win.
+    let r = devices(&[("GOMP_SPINCOUNT", "5000"), ("MALLOC_TOP_PAD_", "1048576")]);
+    assert_eq!(
+        r["openmp"],
+        serde_json::json!(["GOMP_SPINCOUNT=5000"]),
+        "{r}"
+    );
+    assert_eq!(r["allocator"].as_array().unwrap().len(), 2, "{r}");
+    // FOWM_RUNTIME=plain changes nothing.
+    let r = devices(&[("FOWM_RUNTIME", "plain")]);
+    assert_eq!(r["tuned"], false);
+    assert_eq!(r["openmp"], serde_json::json!([]), "{r}");
+    assert!(
+        r["allocator"].as_array().unwrap().is_empty() && r["threads"].is_null(),
+        "{r}"
+    );
+}
+
+#[test]
 fn sim_serve_speaks_the_protocol_to_our_client() {
     use std::io::BufRead;
     let mut child = Command::new(env!("CARGO_BIN_EXE_fowm"))

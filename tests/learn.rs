@@ -529,6 +529,56 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
 }
 
 #[test]
+fn learning_while_acting_trains_on_every_trial_and_records_the_checkpoint_that_acted() {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    pretrained(h);
+    let r = json_of(&mut finetune(
+        h,
+        "runs/w",
+        3,
+        &[
+            "--learn-while-acting",
+            "--eval-every",
+            "100",
+            "--eval-episodes",
+            "0",
+            "--time-scale",
+            "20",
+        ],
+    ));
+    assert_eq!(r["trials"], 3, "{r}");
+    // Each trial's updates ran while the next acted: trials 0 and 1 were both acted by the
+    // checkpoint before any online update, trial 2 by the one that had seen trial 0.
+    let rows = sql(
+        h,
+        "SELECT e.trial, c.step FROM episodes e JOIN checkpoints c \
+         ON c.id = e.checkpoint WHERE e.run = 'w' AND e.source = 'online' ORDER BY e.trial",
+    );
+    let pre: Vec<String> = sql(h, "SELECT max(step) FROM checkpoints WHERE run = 'p'");
+    let lengths = sql(
+        h,
+        "SELECT length FROM episodes WHERE run = 'w' AND source = 'online' ORDER BY trial",
+    );
+    let l0: u64 = lengths[0].parse().unwrap();
+    let p: u64 = pre[0].parse().unwrap();
+    assert_eq!(
+        rows,
+        [format!("0|{p}"), format!("1|{p}"), format!("2|{}", p + l0),],
+        "{lengths:?}"
+    );
+    // Every trial was trained on, once: the last checkpoint has one update per step of all
+    // three, and every trial is in the online buffer.
+    let last = sql(h, "SELECT max(step) FROM checkpoints WHERE run = 'w'");
+    let total: u64 = lengths.iter().map(|l| l.parse::<u64>().unwrap()).sum();
+    assert_eq!(last, [(p + total).to_string()]);
+    assert_eq!(r["steps"], p + total, "{r}");
+    assert_eq!(online_transitions(&h.join("runs/w")), total as usize);
+    let logged = std::fs::read_to_string(h.join("runs/w/trial.csv")).unwrap();
+    assert_eq!(logged.lines().count(), 4, "a row per trial: {logged}");
+}
+
+#[test]
 fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
     let home = tempfile::tempdir().unwrap();
     let h = home.path();
@@ -741,6 +791,7 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
             checkpoint,
             same_data: true,
         }),
+        learn_while_acting: false,
     };
     let spec = TaskSpec::parse("reach", "base").unwrap();
     let mut rig = SimRig::start(SimRigConfig {

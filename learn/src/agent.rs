@@ -65,6 +65,9 @@ pub struct UpdateStats {
     pub grad_norm: f64,
     /// New priorities for the batch's transitions (|TD| sums + 1e-6), in batch order.
     pub priorities: Vec<f64>,
+    /// The two target Q members whose minimum was V's target at every step, and the two that
+    /// weighted the policy's AWR step at every step (one draw each per update).
+    pub pairs: [(usize, usize); 2],
 }
 
 /// A model with its target and optimisers.
@@ -302,6 +305,7 @@ impl Agent {
                 .into_iter()
                 .map(|p| p + 1e-6)
                 .collect(),
+            pairs: [v_pair, pi_pair],
         };
         laps.lap(Part::HostCopies);
         stats
@@ -481,8 +485,8 @@ mod tests {
     #[test]
     fn one_pair_of_target_qs_serves_every_step() {
         // The reference's `Q(zs, a, 'min')` covers all H steps in one call, so one random pair
-        // makes V's target at every step. The update draws V's pair first: seeded alike, the
-        // losses computed with that one pair are the update's.
+        // makes V's target at every step (and one weights the AWR step): the update's losses
+        // are those of the one pair it reports.
         tch::manual_seed(21);
         let mut agent = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
         // Random target Qs (a fresh one's last layers are zero, which would hide the pair).
@@ -492,41 +496,35 @@ mod tests {
             }
         });
         let b = batch(5, 16);
-        tch::manual_seed(99);
-        let pair = random_pair(5);
-        let want = model_losses(
-            &agent.model,
-            &agent.target,
-            &b,
-            &agent.cfg.loss,
-            pair,
-            &mut Laps::off(),
-        );
-        let want_v = want.v_value.mean(Kind::Float).double_value(&[]);
-        // A different pair at any step gives another V loss (the check can fail).
-        let other = (0..5)
-            .flat_map(|i| (0..5).map(move |j| (i, j)))
-            .find(|&(i, j)| i != j && (i, j) != pair && (j, i) != pair)
-            .unwrap();
-        let other_v = model_losses(
-            &agent.model,
-            &agent.target,
-            &b,
-            &agent.cfg.loss,
-            other,
-            &mut Laps::off(),
-        )
-        .v_value
-        .mean(Kind::Float)
-        .double_value(&[]);
-        assert!((other_v - want_v).abs() > 1e-6 * want_v.abs());
-        tch::manual_seed(99);
-        let got = agent.update(&b);
-        assert!(
-            (got.v_value - want_v).abs() <= 1e-6 * want_v.abs().max(1e-6),
-            "{} vs {want_v}",
-            got.v_value
-        );
+        let v_of = |agent: &Agent, pair| {
+            model_losses(
+                &agent.model,
+                &agent.target,
+                &b,
+                &agent.cfg.loss,
+                pair,
+                &mut Laps::off(),
+            )
+            .v_value
+            .mean(Kind::Float)
+            .double_value(&[])
+        };
+        for _ in 0..4 {
+            let before: Vec<f64> = (0..5)
+                .flat_map(|i| (0..5).map(move |j| (i, j)))
+                .filter(|(i, j)| i != j)
+                .map(|p| v_of(&agent, p))
+                .collect();
+            let stats = agent.update(&b);
+            let [(i, j), _] = stats.pairs;
+            assert_ne!(i, j, "two distinct members");
+            let want = before[i * 4 + if j > i { j - 1 } else { j }];
+            assert!(
+                (stats.v_value - want).abs() <= 1e-6 * want.abs().max(1e-6),
+                "{} vs {want}",
+                stats.v_value
+            );
+        }
     }
 
     #[test]

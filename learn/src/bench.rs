@@ -100,10 +100,14 @@ fn python_output(
     args: &[&std::ffi::OsStr],
     what: &str,
 ) -> Result<Vec<u8>, LearnError> {
-    let out = Command::new(python)
-        .args(args)
-        .output()
-        .map_err(LearnError::io(python))?;
+    let mut cmd = Command::new(python);
+    cmd.args(args);
+    // The PyTorch side runs as a PyTorch user's would: without the OpenMP settings fowm's own
+    // start-up added to its environment (crate::runtime).
+    for (k, _) in crate::runtime::added_env() {
+        cmd.env_remove(k);
+    }
+    let out = cmd.output().map_err(LearnError::io(python))?;
     if !out.status.success() {
         return Err(LearnError::Options(format!(
             "{what} under {} failed: {}",

@@ -167,6 +167,11 @@ pub enum LearnCommand {
         /// terminal.
         #[arg(long)]
         pace: bool,
+        /// Run each trial's updates on a learner thread while the next trial acts (true), or
+        /// alternate exactly as the paper (false). Default: true on a real rig, where the arm is
+        /// slow and the cores would idle; false on the sim, which reproduction relies on.
+        #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+        learn_while_acting: Option<bool>,
     },
     /// Success rate of a run's checkpoint at the task's fixed evaluation positions; the
     /// episodes are recorded as `rl`, tagged `eval`, linked to the run and checkpoint.

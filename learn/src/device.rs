@@ -81,6 +81,8 @@ pub struct DeviceReport {
     /// The version of the libtorch this process has loaded (see [`loaded_libtorch`]), when it can
     /// be read.
     pub libtorch: Option<LoadedLibtorch>,
+    /// The allocator, OpenMP and thread settings in force (docs/learner-speed.md).
+    pub runtime: crate::runtime::RuntimeReport,
 }
 
 /// The libtorch a process runs on: found at run time, since `LD_LIBRARY_PATH` can put another one
@@ -128,6 +130,7 @@ impl DeviceReport {
                 .map_or(tch::get_num_threads(), |s| s.encoder),
             auto_device: format!("{:?}", tch::Device::cuda_if_available()),
             libtorch: loaded_libtorch(),
+            runtime: crate::runtime::RuntimeReport::current(),
         }
     }
 }

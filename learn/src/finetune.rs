@@ -5,6 +5,9 @@
 //! on balanced offline/online batches; every K trials the model is evaluated at the task's fixed
 //! positions. A checkpoint after every trial records how many trials it has seen, so `resume`
 //! rebuilds the online buffer from the run's catalogued trials: none lost, none counted twice.
+//! With `learn_while_acting` a trial's updates run on a learner thread while the next trial
+//! acts (a real arm is slow, and the cores would idle); the paper's exact alternation stays the
+//! default on the sim, and what reproduction uses.
 //! With an operator (a real robot) each trial waits for Enter, and keys during a trial abort it
 //! (it runs again), stop the run, or mark the outcome; the real rig's reset asks them to set the
 //! scene by hand.
@@ -71,6 +74,10 @@ pub struct FinetuneJob {
     pub eval_episodes: usize,
     /// The pretraining run to start from.
     pub from: Option<FromRun>,
+    /// Run each trial's updates on a learner thread while the next trial acts, instead of
+    /// between the two (the paper alternates). The acting checkpoint is still recorded with each
+    /// trial; the draws of the two threads interleave, so a run is not reproducible bit for bit.
+    pub learn_while_acting: bool,
 }
 
 /// A run a finetuning job starts from.
@@ -309,13 +316,38 @@ pub fn finetune(
     let mut bar = ProgressBar::new("finetune", trials_done as u64, job.trials as u64, job.quiet);
     let started = Instant::now();
     let spec = rig.spec();
+    // With `learn_while_acting`, a trial's updates run on a learner thread during the next
+    // trial instead of between the two; `pending` is the trial recorded but not yet trained on.
+    let mut pending: Option<Pending> = None;
     loop {
         if stop.load(Ordering::SeqCst) {
+            // A pending trial stays in the catalog untrained: a resume adopts it.
             report.stopped = true;
             break;
         }
-        let t = trials_done;
-        if t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0 {
+        let t = trials_done + u32::from(pending.is_some());
+        let evaluate_here = t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0;
+        if let (Some(p), true) = (&pending, evaluate_here || t >= job.trials) {
+            // An evaluation, and the end of the run, see every trial before them trained on.
+            let loss = trainer.update_after_episode(p.steps, p.updates);
+            (ckpt_path, ckpt_id) = settle(
+                pending.take().expect("pending"),
+                loss,
+                &mut Settle {
+                    job,
+                    trainer: &trainer,
+                    dir: &dir,
+                    layout: &layout,
+                    catalog,
+                    metrics: &metrics,
+                    bar: &mut bar,
+                    report: &mut report,
+                    started,
+                    trials_done: &mut trials_done,
+                },
+            )?;
+        }
+        if evaluate_here {
             let s = evaluate_now(
                 job, &trainer, &layout, &ckpt_id, t, catalog, recorder, rig, stop,
             )?;
@@ -358,41 +390,67 @@ pub fn finetune(
         let id = match catalogued.iter().find(|(i, _)| *i == t) {
             Some((_, id)) => id.clone(),
             None => {
-                let out = {
-                    let mut actor = acting_copy(&trainer, &job.cfg, &layout, &ckpt_id, false)?;
-                    let mut keys = match operator {
-                        Some(open) => {
-                            eprint!("\r\ntrial {t}: {KEYS_HELP}\r\n");
-                            Some(open().map_err(LearnError::io(Path::new("the terminal")))?)
-                        }
-                        None => None,
-                    };
-                    let mut watched;
-                    let policy: &mut dyn Policy = match keys.as_mut() {
-                        Some(k) => {
-                            watched = Supervised::new(&mut actor, k.as_mut());
-                            &mut watched
-                        }
-                        None => &mut actor,
-                    };
-                    recorder.record(
-                        rig,
-                        policy,
-                        &EpisodeOptions {
-                            source: Source::Online,
-                            operator: None,
-                            start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
-                            seed: trial_seed(job.cfg.train.seed, t),
-                            max_steps: spec.episode_steps(),
-                            end_on_success: true,
-                            run: Some(job.name.clone()),
-                            checkpoint: Some(ckpt_id.clone()),
-                            trial: Some(t),
-                            extra: serde_json::Map::new(),
-                        },
-                        stop,
-                    )?
+                let mut actor = acting_copy(&trainer, &job.cfg, &layout, &ckpt_id, false)?;
+                let options = EpisodeOptions {
+                    source: Source::Online,
+                    operator: None,
+                    start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
+                    seed: trial_seed(job.cfg.train.seed, t),
+                    max_steps: spec.episode_steps(),
+                    end_on_success: true,
+                    run: Some(job.name.clone()),
+                    checkpoint: Some(ckpt_id.clone()),
+                    trial: Some(t),
+                    extra: serde_json::Map::new(),
                 };
+                let mut keys = match operator {
+                    Some(open) => {
+                        eprint!("\r\ntrial {t}: {KEYS_HELP}\r\n");
+                        Some(open().map_err(LearnError::io(Path::new("the terminal")))?)
+                    }
+                    None => None,
+                };
+                let mut watched;
+                let policy: &mut dyn Policy = match keys.as_mut() {
+                    Some(k) => {
+                        watched = Supervised::new(&mut actor, k.as_mut());
+                        &mut watched
+                    }
+                    None => &mut actor,
+                };
+                // The previous trial's updates on the learner thread while this one acts.
+                let learner = &mut trainer;
+                let (out, learned) = std::thread::scope(|scope| {
+                    let updates = pending.as_ref().map(|p| {
+                        let (steps, updates) = (p.steps, p.updates);
+                        scope.spawn(move || {
+                            crate::runtime::enter_thread();
+                            learner.update_after_episode(steps, updates)
+                        })
+                    });
+                    let out = recorder.record(rig, policy, &options, stop);
+                    let learned = updates.map(|h| h.join().expect("the learner thread"));
+                    (out, learned)
+                });
+                if let (Some(loss), Some(p)) = (learned, pending.take()) {
+                    (ckpt_path, ckpt_id) = settle(
+                        p,
+                        loss,
+                        &mut Settle {
+                            job,
+                            trainer: &trainer,
+                            dir: &dir,
+                            layout: &layout,
+                            catalog,
+                            metrics: &metrics,
+                            bar: &mut bar,
+                            report: &mut report,
+                            started,
+                            trials_done: &mut trials_done,
+                        },
+                    )?;
+                }
+                let out = out?;
                 if let Some(why) = &out.aborted {
                     if stop.load(Ordering::SeqCst) || out.quit {
                         report.stopped = true;
@@ -419,41 +477,35 @@ pub fn finetune(
             &mut trainer,
         )?;
         let updates = ((steps as f64) * job.cfg.train.utd).ceil() as u64;
-        let mean_loss = trainer.update_after_episode(steps, updates);
-        trials_done = t + 1;
-        if success {
-            report.trial_successes += 1;
+        let trial = Pending {
+            trial: t,
+            id,
+            steps,
+            success,
+            updates,
+        };
+        if job.learn_while_acting {
+            pending = Some(trial);
+        } else {
+            // Exact alternation, as the paper: all of a trial's updates before the next acts.
+            let loss = trainer.update_after_episode(steps, updates);
+            (ckpt_path, ckpt_id) = settle(
+                trial,
+                loss,
+                &mut Settle {
+                    job,
+                    trainer: &trainer,
+                    dir: &dir,
+                    layout: &layout,
+                    catalog,
+                    metrics: &metrics,
+                    bar: &mut bar,
+                    report: &mut report,
+                    started,
+                    trials_done: &mut trials_done,
+                },
+            )?;
         }
-        // The log row first: a crash before the checkpoint leaves a row past the last checkpoint,
-        // which a resume truncates and writes again; the other order could lose it.
-        metrics.append(&Row {
-            kind: "trial",
-            step: trainer.agent.step,
-            fields: vec![
-                ("trial", t.into()),
-                ("episode", id.clone().into()),
-                ("success", success.into()),
-                ("steps", steps.into()),
-                ("updates", updates.into()),
-                ("loss", mean_loss.into()),
-                ("wall_s", started.elapsed().as_secs_f64().into()),
-            ],
-        })?;
-        (ckpt_path, ckpt_id) = save_checkpoint(
-            &trainer,
-            &job.name,
-            &dir,
-            &layout,
-            trials_done as u64,
-            catalog,
-        )?;
-        bar.update(
-            trials_done as u64,
-            &format!(
-                "trial {t}: {} in {steps} steps, {updates} updates",
-                if success { "success" } else { "failure" }
-            ),
-        );
     }
     bar.finish();
     write_finetune_plots(&dir)?;
@@ -467,6 +519,73 @@ pub fn finetune(
 /// The start seed of training trial `t` (distinct from evaluation starts, the same on a rerun).
 pub fn trial_seed(seed: u64, t: u32) -> u64 {
     1_000_000 + seed * 100_000 + t as u64
+}
+
+/// A trial recorded and in the online buffer whose updates have not run yet.
+#[derive(Debug)]
+struct Pending {
+    trial: u32,
+    id: String,
+    steps: u64,
+    success: bool,
+    updates: u64,
+}
+
+/// What [`settle`] writes to.
+struct Settle<'a> {
+    job: &'a FinetuneJob,
+    trainer: &'a Trainer,
+    dir: &'a RunDir,
+    layout: &'a Layout,
+    catalog: &'a mut Catalog,
+    metrics: &'a crate::metrics::Metrics,
+    bar: &'a mut ProgressBar,
+    report: &'a mut FinetuneReport,
+    started: Instant,
+    trials_done: &'a mut u32,
+}
+
+/// Books a trial whose updates have run (mean loss `loss`): its log row, then the checkpoint
+/// that has seen it. Returns the checkpoint's path and id.
+fn settle(trial: Pending, loss: f64, c: &mut Settle) -> Result<(PathBuf, String), LearnError> {
+    *c.trials_done = trial.trial + 1;
+    if trial.success {
+        c.report.trial_successes += 1;
+    }
+    // The log row first: a crash before the checkpoint leaves a row past the last checkpoint,
+    // which a resume truncates and writes again; the other order could lose it.
+    c.metrics.append(&Row {
+        kind: "trial",
+        step: c.trainer.agent.step,
+        fields: vec![
+            ("trial", trial.trial.into()),
+            ("episode", trial.id.clone().into()),
+            ("success", trial.success.into()),
+            ("steps", trial.steps.into()),
+            ("updates", trial.updates.into()),
+            ("loss", loss.into()),
+            ("wall_s", c.started.elapsed().as_secs_f64().into()),
+        ],
+    })?;
+    let saved = save_checkpoint(
+        c.trainer,
+        &c.job.name,
+        c.dir,
+        c.layout,
+        *c.trials_done as u64,
+        c.catalog,
+    )?;
+    c.bar.update(
+        *c.trials_done as u64,
+        &format!(
+            "trial {}: {} in {} steps, {} updates",
+            trial.trial,
+            if trial.success { "success" } else { "failure" },
+            trial.steps,
+            trial.updates
+        ),
+    );
+    Ok(saved)
 }
 
 /// The run's complete training trials in the catalog, (index, episode id), by index; an index

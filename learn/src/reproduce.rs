@@ -713,6 +713,8 @@ fn run_step(
                     eval_every: job.profile.eval_every,
                     eval_episodes: job.profile.eval_episodes,
                     from,
+                    // Reproduction alternates exactly, as the paper.
+                    learn_while_acting: false,
                 },
                 catalog,
                 recorder,

@@ -18,6 +18,10 @@
 //! Each setting is left alone where the user set its environment variable.
 
 use std::sync::atomic::{AtomicI32, Ordering};
+use std::sync::OnceLock;
+
+/// The allocator settings [`prepare_process`] made, for [`RuntimeReport`].
+static ALLOCATOR: OnceLock<Vec<&'static str>> = OnceLock::new();
 
 /// glibc's malloc: blocks up to 32 MiB (its largest mmap threshold) come from the heap, freed
 /// memory is never trimmed back to the kernel, and the heap grows 512 MiB at a time. Variables
@@ -71,9 +75,12 @@ pub fn openmp_env() -> Vec<(&'static str, &'static str)> {
     if user_set {
         Vec::new()
     } else {
-        vec![("GOMP_SPINCOUNT", "0")]
+        OPENMP_DEFAULTS.to_vec()
     }
 }
+
+/// What [`openmp_env`] sets where the user set nothing.
+const OPENMP_DEFAULTS: [(&str, &str); 1] = [("GOMP_SPINCOUNT", "0")];
 
 /// Intra-op threads for the encoders and for everything else.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -179,7 +186,7 @@ pub fn prepare_process() {
     if !tuned() {
         return;
     }
-    tune_allocator();
+    let _ = ALLOCATOR.set(tune_allocator());
     let env = openmp_env();
     if !env.is_empty() && std::env::var_os(REEXEC_MARK).is_none() {
         #[cfg(unix)]
@@ -200,4 +207,54 @@ pub fn prepare_process() {
         }
     }
     ThreadSplit::default_for_this_machine().apply();
+}
+
+/// What this process runs under, as `fowm learn devices` shows it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct RuntimeReport {
+    /// False under `FOWM_RUNTIME=plain`.
+    pub tuned: bool,
+    /// The allocator settings made at start-up (none where the user set them, or untuned).
+    pub allocator: Vec<String>,
+    /// The OpenMP wait settings in the environment libgomp read (`NAME=value`).
+    pub openmp: Vec<String>,
+    /// Threads for the encoders and for the rest, when split.
+    pub threads: Option<(i32, i32)>,
+}
+
+impl RuntimeReport {
+    /// This process's settings.
+    pub fn current() -> Self {
+        RuntimeReport {
+            tuned: tuned(),
+            allocator: ALLOCATOR
+                .get()
+                .map(|v| v.iter().map(|s| s.to_string()).collect())
+                .unwrap_or_default(),
+            openmp: ["OMP_WAIT_POLICY", "GOMP_SPINCOUNT"]
+                .iter()
+                .filter_map(|k| std::env::var(k).ok().map(|v| format!("{k}={v}")))
+                .collect(),
+            threads: ThreadSplit::current().map(|s| (s.encoder, s.heads)),
+        }
+    }
+}
+
+/// Gives a new thread that runs tensor work the split's thread count for the heads (OpenMP's
+/// thread count is per thread, and a new one starts at libgomp's default).
+pub fn enter_thread() {
+    if let Some(s) = ThreadSplit::current() {
+        tch::set_num_threads(s.heads);
+    }
+}
+
+/// The variables [`prepare_process`] added to this process's environment when it re-executed
+/// it (none where it did not), so that child processes can be run without them.
+pub fn added_env() -> Vec<(&'static str, &'static str)> {
+    if std::env::var_os(REEXEC_MARK).is_none() {
+        return Vec::new();
+    }
+    let mut v = vec![(REEXEC_MARK, "1")];
+    v.extend(OPENMP_DEFAULTS);
+    v
 }

@@ -1,0 +1,104 @@
+//! The speed options compute what the plain path computes: an update with the thread split of
+//! `fowm_learn::runtime` (encoders on all threads, the heads on one) trains to the same numbers
+//! as one on a single thread count. (The fused ensemble's equality is tested beside it, in the
+//! agent's and model's unit tests; the allocator and OpenMP settings change no arithmetic.)
+
+use std::collections::HashMap;
+
+use tch::{Device, Kind, Tensor};
+
+use fowm_learn::agent::{Agent, AgentConfig};
+use fowm_learn::losses::Batch;
+use fowm_learn::model::ModelConfig;
+use fowm_learn::runtime::ThreadSplit;
+
+fn cfg() -> ModelConfig {
+    ModelConfig {
+        cameras: 1,
+        image_size: 64,
+        state_dim: Some(4),
+        action_dim: 4,
+        latent_dim: 32,
+        mlp_dim: 128,
+        enc_dim: 64,
+        num_channels: 16,
+        num_q: 5,
+        fused_q: false,
+    }
+}
+
+fn batch(h: i64, b: i64) -> Batch {
+    let f = (Kind::Float, Device::Cpu);
+    Batch {
+        images: vec![(Tensor::rand([b, 3, 64, 64], f) * 255.0).round()],
+        state: Some(Tensor::randn([b, 4], f)),
+        next_images: vec![(Tensor::rand([h, b, 3, 64, 64], f) * 255.0).round()],
+        next_state: Some(Tensor::randn([h, b, 4], f)),
+        action: Tensor::rand([h, b, 4], f) * 2.0 - 1.0,
+        reward: Tensor::rand([h, b, 1], f),
+        mask: Tensor::ones([h, b, 1], f),
+        done: Tensor::zeros([h, b, 1], f),
+        weights: Tensor::rand([b], f) + 0.5,
+    }
+}
+
+#[test]
+fn a_thread_split_update_trains_to_the_plain_updates_numbers() {
+    tch::manual_seed(4);
+    let mut plain = Agent::new(cfg(), AgentConfig::paper(), Device::Cpu).unwrap();
+    // Off the initial point, so no term is trivially zero.
+    tch::no_grad(|| {
+        for (_, mut t) in plain.model.vars.variables() {
+            let noise = t.randn_like() * 0.05;
+            let _ = t.g_add_(&noise);
+        }
+    });
+    let start: HashMap<String, Tensor> = plain
+        .state()
+        .into_iter()
+        .map(|(n, t)| (n, t.copy()))
+        .collect();
+    let mut split = Agent::new(cfg(), AgentConfig::paper(), Device::Cpu).unwrap();
+    split.load_state(&start, false).unwrap();
+    let b = batch(5, 32);
+    let mut runs = Vec::new();
+    for (agent, threads) in [(&mut plain, None), (&mut split, Some((2, 1)))] {
+        match threads {
+            Some((encoder, heads)) => ThreadSplit { encoder, heads }.apply(),
+            None => ThreadSplit::clear(2),
+        }
+        let mut stats = Vec::new();
+        for i in 0..4 {
+            tch::manual_seed(50 + i);
+            stats.push(agent.update(&b));
+        }
+        runs.push(stats);
+    }
+    ThreadSplit::clear(2);
+    for (i, (x, y)) in runs[0].iter().zip(&runs[1]).enumerate() {
+        for (what, u, v) in [
+            ("total", x.total, y.total),
+            ("q", x.q_value, y.q_value),
+            ("v", x.v_value, y.v_value),
+            ("pi", x.pi, y.pi),
+            ("grad norm", x.grad_norm, y.grad_norm),
+        ] {
+            assert!(
+                (u - v).abs() <= 1e-4 * u.abs().max(1e-3),
+                "{what} at update {i}: {u} vs {v}"
+            );
+        }
+    }
+    let want: HashMap<String, Tensor> = plain.state().into_iter().collect();
+    let mut worst = 0.0f64;
+    for (name, g) in split.state() {
+        let w = &want[&name];
+        let scale = w.abs().max().double_value(&[]).max(1e-6);
+        worst = worst.max((w - &g).abs().max().double_value(&[]) / scale);
+    }
+    assert!(worst < 1e-3, "largest relative difference {worst}");
+    assert!(
+        runs[0][3].total != runs[0][0].total,
+        "the updates moved the model"
+    );
+}
