@@ -344,6 +344,7 @@ mod tests {
             mask: Tensor::ones([h, b, 1], f),
             done: Tensor::zeros([h, b, 1], f),
             weights: Tensor::ones([b], f),
+            next_ids: None,
         }
     }
 

@@ -166,6 +166,7 @@ fn batch(cfg: &TrainConfig, cameras: usize, state: i64, action: i64, device: Dev
         mask: Tensor::ones([h, b, 1], f),
         done: Tensor::zeros([h, b, 1], f),
         weights: Tensor::ones([b], f),
+        next_ids: None,
     }
 }
 

@@ -96,6 +96,10 @@ pub struct Batch {
     pub done: Tensor,
     /// PER importance weights: [B].
     pub weights: Tensor,
+    /// Which observation each of o_1..o_H is, t-major ([H·B]), where equal ids are equal frames
+    /// and states (no augmentation): the no-grad encoders then encode each distinct one once.
+    /// `None` encodes every slot.
+    pub next_ids: Option<Vec<i64>>,
 }
 
 impl Batch {
@@ -131,6 +135,59 @@ pub struct ModelLosses {
     pub encoded_leaf: Tensor,
 }
 
+/// o_1..o_H with each distinct observation once, and where each slot's is.
+struct DistinctFrames {
+    /// Per camera [U, 3, S, S], and the state [U, D].
+    images: Vec<Tensor>,
+    state: Option<Tensor>,
+    /// For each of the H·B slots, its row among the U.
+    inverse: Tensor,
+}
+
+impl DistinctFrames {
+    /// The distinct observations of `batch`'s o_1..o_H, or `None` without ids (or with none
+    /// repeated, when gathering would only cost).
+    fn of(batch: &Batch) -> Option<DistinctFrames> {
+        let ids = batch.next_ids.as_ref()?;
+        let mut first: std::collections::HashMap<i64, i64> = std::collections::HashMap::new();
+        let mut keep = Vec::new();
+        let inverse: Vec<i64> = ids
+            .iter()
+            .enumerate()
+            .map(|(slot, id)| {
+                *first.entry(*id).or_insert_with(|| {
+                    keep.push(slot as i64);
+                    keep.len() as i64 - 1
+                })
+            })
+            .collect();
+        if keep.len() == ids.len() {
+            return None;
+        }
+        let device = batch.action.device();
+        let keep = Tensor::from_slice(&keep).to_device(device);
+        let flat = |x: &Tensor| x.flatten(0, 1).index_select(0, &keep);
+        Some(DistinctFrames {
+            images: batch.next_images.iter().map(flat).collect(),
+            state: batch.next_state.as_ref().map(flat),
+            inverse: Tensor::from_slice(&inverse).to_device(device),
+        })
+    }
+
+    /// `encoder`'s latents of o_1..o_H, [H, B, L]: of the distinct frames, spread back to their
+    /// slots (or of every slot without them).
+    fn encode(this: &Option<Self>, encoder: &crate::model::Encoder, batch: &Batch) -> Tensor {
+        match this {
+            None => encoder.forward(&batch.next_images, batch.next_state.as_ref()),
+            Some(d) => {
+                let (h, b) = (batch.action.size()[0], batch.action.size()[1]);
+                let z = encoder.forward(&d.images, d.state.as_ref());
+                z.index_select(0, &d.inverse).reshape([h, b, -1])
+            }
+        }
+    }
+}
+
 /// m_0 = 1 and m_t = m_{t−1}·(1 − done_{t−1}): [H, B, 1].
 pub fn loss_mask(done: &Tensor) -> Tensor {
     let h = done.size()[0];
@@ -164,11 +221,10 @@ pub fn model_losses(
     let h = batch.horizon();
     let mask = loss_mask(&batch.done);
     let (next_z_target, td_target) = tch::no_grad(|| {
-        let zt = target
-            .encoder
-            .forward(&batch.next_images, batch.next_state.as_ref());
+        let next = DistinctFrames::of(batch);
+        let zt = DistinctFrames::encode(&next, &target.encoder, batch);
         laps.lap(Part::TargetEncoder);
-        let zo = model.encode(&batch.next_images, batch.next_state.as_ref());
+        let zo = DistinctFrames::encode(&next, model.encoder(), batch);
         laps.lap(Part::EncoderNoGrad);
         let next_value = match cfg.value_target {
             ValueTarget::InSample => model.v(&zo),

@@ -509,6 +509,11 @@ impl Told {
         }
     }
 
+    /// The encoders.
+    pub fn encoder(&self) -> &Encoder {
+        &self.heads.encoder
+    }
+
     /// The latent of an observation (see [`Encoder::forward`]).
     pub fn encode(&self, images: &[Tensor], state: Option<&Tensor>) -> Tensor {
         self.heads.encoder.forward(images, state)

@@ -203,7 +203,7 @@ pub enum What {
     /// Planning calls.
     Plan,
     /// The pretraining loop: replay draw, batch assembly and update, on a buffer of synthetic
-    /// episodes the size of the demo's.
+    /// episodes the size of the demo's reach data (50 episodes of 13 steps).
     PretrainLoop,
 }
 
@@ -339,8 +339,8 @@ pub fn profile(
     let peak = flops::matmul_peak(device);
     tch::manual_seed(0);
     let agent = Agent::new(mc.clone(), cfg.agent_config(), device)?;
-    // The demo's reach data: 50 episodes of 50 steps.
-    let buffer = synthetic_buffer(&cfg, 50, 50);
+    // The size of the demo's reach data: 50 episodes, 631 transitions.
+    let buffer = synthetic_buffer(&cfg, 50, 13);
     let mut trainer = Trainer::new(
         agent,
         Prioritized::offline(buffer, &cfg.replay),

@@ -359,6 +359,8 @@ pub fn window_batch(
             1,
         ),
         weights: Tensor::from_slice(&draw.weights).to_device(device),
+        // Unshifted, the same observation is the same frame and state wherever it appears.
+        next_ids: (!augment).then(|| next.iter().flatten().map(|&o| o as i64).collect()),
     }
 }
 
@@ -393,6 +395,24 @@ pub fn concat(a: Batch, b: Batch) -> Batch {
         mask: cat(&a.mask, &b.mask, 1),
         done: cat(&a.done, &b.done, 1),
         weights: cat(&a.weights, &b.weights, 0),
+        // t-major, each step's ids A's then B's; B's are another buffer's, so set apart.
+        next_ids: match (&a.next_ids, &b.next_ids) {
+            (Some(x), Some(y)) => {
+                let h = a.action.size()[0] as usize;
+                let (na, nb) = (x.len() / h, y.len() / h);
+                Some(
+                    (0..h)
+                        .flat_map(|t| {
+                            x[t * na..(t + 1) * na]
+                                .iter()
+                                .copied()
+                                .chain(y[t * nb..(t + 1) * nb].iter().map(|v| v + (1 << 40)))
+                        })
+                        .collect(),
+                )
+            }
+            _ => None,
+        },
     }
 }
 

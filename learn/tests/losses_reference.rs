@@ -72,6 +72,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         mask,
         done,
         weights: Tensor::rand([b], f) + 0.5,
+        next_ids: None,
     };
     let lc = LossConfig::paper();
     // One pair per "min of two" call, as the reference (its calls cover all H steps); the

@@ -39,6 +39,7 @@ fn batch(h: i64, b: i64) -> Batch {
         mask: Tensor::ones([h, b, 1], f),
         done: Tensor::zeros([h, b, 1], f),
         weights: Tensor::rand([b], f) + 0.5,
+        next_ids: None,
     }
 }
 
@@ -101,4 +102,81 @@ fn a_thread_split_update_trains_to_the_plain_updates_numbers() {
         runs[0][3].total != runs[0][0].total,
         "the updates moved the model"
     );
+}
+
+#[test]
+fn encoding_each_distinct_frame_once_gives_every_slots_values() {
+    use fowm_learn::config::TrainConfig;
+    use fowm_learn::losses::model_losses;
+    use fowm_learn::model::Target;
+    use fowm_learn::profile::{synthetic_buffer, Laps};
+    use fowm_learn::replay::{window_batch, Prioritized};
+    use rand::SeedableRng;
+
+    let cfg = TrainConfig::resolve("cpu", &[]).unwrap();
+    // 20 transitions, 32 windows of 5: observations repeat within and across windows.
+    let data = Prioritized::offline(synthetic_buffer(&cfg, 4, 5), &cfg.replay);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(2);
+    let draw = data.draw(32, &mut rng);
+    let deduped = window_batch(&data.buffer, &draw, 5, false, Device::Cpu, &mut rng);
+    let ids = deduped.next_ids.clone().expect("ids without augmentation");
+    let mut distinct = ids.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert!(
+        distinct.len() * 2 < ids.len(),
+        "{} of {}",
+        distinct.len(),
+        ids.len()
+    );
+    let every = Batch {
+        images: deduped.images.iter().map(|t| t.shallow_clone()).collect(),
+        state: deduped.state.as_ref().map(|t| t.shallow_clone()),
+        next_images: deduped
+            .next_images
+            .iter()
+            .map(|t| t.shallow_clone())
+            .collect(),
+        next_state: deduped.next_state.as_ref().map(|t| t.shallow_clone()),
+        action: deduped.action.shallow_clone(),
+        reward: deduped.reward.shallow_clone(),
+        mask: deduped.mask.shallow_clone(),
+        done: deduped.done.shallow_clone(),
+        weights: deduped.weights.shallow_clone(),
+        next_ids: None,
+    };
+    tch::manual_seed(8);
+    let mc = cfg.model_config(1, Some(4), 4);
+    let agent = Agent::new(mc, cfg.agent_config(), Device::Cpu).unwrap();
+    let target = Target::of(&agent.model);
+    tch::no_grad(|| {
+        for (_, mut t) in target.vars.variables() {
+            let noise = t.randn_like() * 0.05;
+            let _ = t.g_add_(&noise);
+        }
+    });
+    let losses = |b: &Batch| {
+        tch::no_grad(|| {
+            model_losses(
+                &agent.model,
+                &target,
+                b,
+                &agent.cfg.loss,
+                (1, 3),
+                &mut Laps::off(),
+            )
+        })
+    };
+    let (x, y) = (losses(&deduped), losses(&every));
+    for (name, a, b) in [
+        ("consistency", &x.consistency, &y.consistency),
+        ("q", &x.q_value, &y.q_value),
+        ("v", &x.v_value, &y.v_value),
+        ("priorities", &x.priorities, &y.priorities),
+    ] {
+        let d = (a - b).abs().max().double_value(&[]);
+        let scale = b.abs().max().double_value(&[]).max(1e-6);
+        assert!(d <= 1e-5 * scale, "{name}: {d} against {scale}");
+        assert!(scale > 1e-6, "{name} is not trivially zero");
+    }
 }
