@@ -277,7 +277,8 @@ fn the_bench_times_rust_against_the_pytorch_eager_implementation() {
         "--device",
         "cpu",
     ]));
-    let rows = rows.as_array().unwrap();
+    let out = rows;
+    let rows = out["rows"].as_array().unwrap();
     // Each config twice: the faithful ensemble and the fused one.
     assert_eq!(rows.len(), 4);
     let variants: Vec<&str> = rows
@@ -293,7 +294,72 @@ fn the_bench_times_rust_against_the_pytorch_eager_implementation() {
         // The PyTorch side ran on the libtorch the Rust side links.
         let v = r["torch_version"].as_str().unwrap();
         assert!(v.starts_with("2.13.0"), "{v}");
+        // Achieved GFLOP/s from the architecture's count, beside the times.
+        for k in ["update_gflops", "plan_gflops"] {
+            assert!(r[k].as_f64().is_some_and(|g| g > 0.0), "{k} in {r}");
+        }
     }
+    // A pretraining-loop row per config, and the machine's matmul peak from the same run.
+    let loops = out["pretrain_loop"].as_array().unwrap();
+    assert_eq!(loops.len(), 2);
+    for l in loops {
+        assert_eq!(l["what"], "pretrain-loop", "{l}");
+        let parts: Vec<&str> = l["parts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p[0].as_str().unwrap())
+            .collect();
+        assert!(
+            parts.contains(&"replay draw") && parts.contains(&"backward: encoder"),
+            "{parts:?}"
+        );
+        assert!(l["median_ms"].as_f64().unwrap() > 0.0);
+    }
+    assert!(out["matmul_peak_gflops"].as_f64().unwrap() > 1.0, "{out}");
+}
+
+#[test]
+fn the_profile_breaks_an_update_into_its_parts() {
+    let home = tempfile::tempdir().unwrap();
+    let p = json_of(fowm(home.path()).args([
+        "learn", "profile", "--config", "cpu", "--what", "update", "--iters", "2", "--device",
+        "cpu",
+    ]));
+    let parts: Vec<(String, f64)> = p["parts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| (x[0].as_str().unwrap().to_string(), x[1].as_f64().unwrap()))
+        .collect();
+    // Every part of an update on a cached batch, in order, each with some time; no replay.
+    let names: Vec<&str> = parts.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names.first(), Some(&"target encoder (o1..oH)"), "{names:?}");
+    assert_eq!(
+        names.last(),
+        Some(&"host copies, priority write-back"),
+        "{names:?}"
+    );
+    assert!(!names.contains(&"replay draw"));
+    assert!(parts.iter().all(|(_, ms)| *ms >= 0.0));
+    // The parts add up to the update (the laps cover it end to end).
+    let sum: f64 = parts.iter().map(|(_, ms)| ms).sum();
+    let median = p["median_ms"].as_f64().unwrap();
+    assert!(
+        sum > 0.5 * median && sum < 2.0 * median,
+        "{sum} against {median}"
+    );
+    assert!(
+        (p["flop"].as_f64().unwrap() / 1e9 - 5.70).abs() < 0.05,
+        "{p}"
+    );
+    // Anything else is refused by name.
+    let out = fowm(home.path())
+        .args(["learn", "profile", "--what", "everything"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("everything"));
 }
 
 #[test]
