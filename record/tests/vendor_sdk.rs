@@ -27,10 +27,18 @@ from xarm.core.config.x_config import XCONF
 XCONF.SocketConf.TCP_CONTROL_PORT = int(sys.argv[1])
 from xarm.wrapper import XArmAPI
 
+
+def say(line):
+    # One write per line: the SDK's own threads print too, and an unbuffered print's separate
+    # writes of its parts can be split by theirs.
+    sys.stdout.write(line + '\n')
+    sys.stdout.flush()
+
+
 arm = XArmAPI('127.0.0.1', is_radian=False, forbid_uds=True)
 assert arm.connected, 'not connected'
-print('version', arm.version)
-print('axis', arm.axis)
+say(f'version {arm.version}')
+say(f'axis {arm.axis}')
 codes = {}
 codes['motion_enable'] = arm.motion_enable(enable=True)
 codes['set_mode'] = arm.set_mode(0)
@@ -38,17 +46,17 @@ codes['set_state'] = arm.set_state(0)
 time.sleep(0.3)
 code, pos = arm.get_position()
 codes['get_position'] = code
-print('start', [round(v, 2) for v in pos])
+say(f'start {[round(v, 2) for v in pos]}')
 codes['set_position'] = arm.set_position(x=400, y=20, z=230, roll=180, pitch=0, yaw=0, speed=200, wait=True)
 code, pos = arm.get_position()
-print('after', [round(v, 2) for v in pos])
+say(f'after {[round(v, 2) for v in pos]}')
 codes['set_gripper_mode'] = arm.set_gripper_mode(0)
 codes['set_gripper_enable'] = arm.set_gripper_enable(True)
 codes['set_gripper_speed'] = arm.set_gripper_speed(3000)
 codes['set_gripper_position'] = arm.set_gripper_position(400, wait=True)
 code, g = arm.get_gripper_position()
 codes['get_gripper_position'] = code
-print('gripper', round(g))
+say(f'gripper {round(g)}')
 codes['servo_mode'] = arm.set_mode(1)
 codes['servo_state'] = arm.set_state(0)
 time.sleep(0.2)
@@ -57,10 +65,10 @@ for i in range(10):
     time.sleep(0.01)
 arm.emergency_stop()
 code, state = arm.get_state()
-print('state', state)
+say(f'state {state}')
 arm.disconnect()
 bad = {k: v for k, v in codes.items() if v != 0}
-print('codes', 'all 0' if not bad else bad)
+say('codes ' + ('all 0' if not bad else str(bad)))
 "#;
 
 #[test]
