@@ -20,9 +20,16 @@ use clap::Parser;
 use cli::{Cli, Command};
 
 fn main() -> ExitCode {
-    // Allocator, OpenMP and thread settings for tensor work; may re-execute the program once.
-    fowm_learn::runtime::prepare_process();
     let cli = Cli::parse();
+    // Allocator, OpenMP and thread settings for tensor work. Commands that run a model (learning,
+    // or recording with a checkpoint's policy) re-execute once with OpenMP's settings; parsing
+    // made no thread.
+    let tensor_work = match &cli.command {
+        Command::Learn(_) => true,
+        Command::Record(_) => std::env::args().any(|a| a.contains("checkpoint:")),
+        _ => false,
+    };
+    fowm_learn::runtime::prepare_process(tensor_work);
     let result = match &cli.command {
         Command::Catalog(args) => catalog_cmd::run(&cli, args),
         Command::Episode(args) => episode_cmd::run(&cli, args),

@@ -8,8 +8,8 @@
 //! - **OpenMP waiting.** libgomp's threads spin for a while at every barrier. Idle, that saves a
 //!   wake-up; beside the sim, the cameras and the recorder it steals their core and makes every
 //!   update several times slower. [`openmp_env`] names the wait policy that wins in both cases;
-//!   it must be in the environment before libgomp loads, so the binary re-executes itself with
-//!   it once at start-up.
+//!   it must be in the environment before libgomp loads, so a command that does tensor work
+//!   re-executes itself with it once at start-up.
 //! - **Threads per part.** The convolutions gain from both cores; the small matmuls of the heads
 //!   gain nothing and pay a barrier per op. With a [`ThreadSplit`] the heads run on one thread
 //!   and the encoders on all, switched around each encoder call ([`AllThreads`]); heads wide
@@ -179,16 +179,17 @@ pub fn tuned() -> bool {
 const REEXEC_MARK: &str = "FOWM_OPENMP_SET";
 
 /// What a binary calls first thing in `main`, before any thread exists: tunes the allocator and,
-/// when libgomp's environment is not yet what [`openmp_env`] asks for, re-executes the program
-/// with it (once; libgomp reads it only as it loads). Then applies the default [`ThreadSplit`].
-/// Does nothing under `FOWM_RUNTIME=plain`.
-pub fn prepare_process() {
+/// for a command that does tensor work (`tensor_work`) when libgomp's environment is not yet
+/// what [`openmp_env`] asks for, re-executes the program with it (once; libgomp reads it only as
+/// it loads, and a second start costs about as much as the first, so other commands skip it).
+/// Then applies the default [`ThreadSplit`]. Does nothing under `FOWM_RUNTIME=plain`.
+pub fn prepare_process(tensor_work: bool) {
     if !tuned() {
         return;
     }
     let _ = ALLOCATOR.set(tune_allocator());
     let env = openmp_env();
-    if !env.is_empty() && std::env::var_os(REEXEC_MARK).is_none() {
+    if tensor_work && !env.is_empty() && std::env::var_os(REEXEC_MARK).is_none() {
         #[cfg(unix)]
         if let Ok(exe) = std::env::current_exe() {
             use std::os::unix::process::CommandExt;
