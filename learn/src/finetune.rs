@@ -319,20 +319,12 @@ pub fn finetune(
     // With `learn_while_acting`, a trial's updates run on a learner thread during the next
     // trial instead of between the two; `pending` is the trial recorded but not yet trained on.
     let mut pending: Option<Pending> = None;
-    loop {
-        if stop.load(Ordering::SeqCst) {
-            // A pending trial stays in the catalog untrained: a resume adopts it.
-            report.stopped = true;
-            break;
-        }
-        let t = trials_done + u32::from(pending.is_some());
-        let evaluate_here = t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0;
-        if let (Some(p), true) = (&pending, evaluate_here || t >= job.trials) {
-            // An evaluation, and the end of the run, see every trial before them trained on.
-            let loss = trainer.update_after_episode(p.steps, p.updates);
+    // Books a trial whose updates have run: its log row, then the checkpoint that has seen it.
+    macro_rules! settle {
+        ($trial:expr, $loss:expr) => {
             (ckpt_path, ckpt_id) = settle(
-                pending.take().expect("pending"),
-                loss,
+                $trial,
+                $loss,
                 &mut Settle {
                     job,
                     trainer: &trainer,
@@ -345,7 +337,21 @@ pub fn finetune(
                     started,
                     trials_done: &mut trials_done,
                 },
-            )?;
+            )?
+        };
+    }
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            // A pending trial stays in the catalog untrained: a resume adopts it.
+            report.stopped = true;
+            break;
+        }
+        let t = trials_done + u32::from(pending.is_some());
+        let evaluate_here = t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0;
+        if let (Some(p), true) = (&pending, evaluate_here || t >= job.trials) {
+            // An evaluation, and the end of the run, see every trial before them trained on.
+            let loss = trainer.update_after_episode(p.steps, p.updates);
+            settle!(pending.take().expect("pending"), loss);
         }
         if evaluate_here {
             let s = evaluate_now(
@@ -433,22 +439,7 @@ pub fn finetune(
                     (out, learned)
                 });
                 if let (Some(loss), Some(p)) = (learned, pending.take()) {
-                    (ckpt_path, ckpt_id) = settle(
-                        p,
-                        loss,
-                        &mut Settle {
-                            job,
-                            trainer: &trainer,
-                            dir: &dir,
-                            layout: &layout,
-                            catalog,
-                            metrics: &metrics,
-                            bar: &mut bar,
-                            report: &mut report,
-                            started,
-                            trials_done: &mut trials_done,
-                        },
-                    )?;
+                    settle!(p, loss);
                 }
                 let out = out?;
                 if let Some(why) = &out.aborted {
@@ -489,22 +480,7 @@ pub fn finetune(
         } else {
             // Exact alternation, as the paper: all of a trial's updates before the next acts.
             let loss = trainer.update_after_episode(steps, updates);
-            (ckpt_path, ckpt_id) = settle(
-                trial,
-                loss,
-                &mut Settle {
-                    job,
-                    trainer: &trainer,
-                    dir: &dir,
-                    layout: &layout,
-                    catalog,
-                    metrics: &metrics,
-                    bar: &mut bar,
-                    report: &mut report,
-                    started,
-                    trials_done: &mut trials_done,
-                },
-            )?;
+            settle!(trial, loss);
         }
     }
     bar.finish();
