@@ -1,6 +1,6 @@
-//! LeRobot export: our validator passes our exports and names every trap of the spec's section 8
-//! in deliberately broken copies; LeRobot 0.6 itself loads our export offline and returns exactly
-//! the values in the episode files; a grown subset is appended, not rewritten.
+//! LeRobot export: our validator passes our exports and names every trap of docs/lerobot-format.md
+//! §8 in deliberately broken copies; LeRobot 0.6 itself loads our export offline and returns
+//! exactly the values in the episode files; a grown subset is appended, not rewritten.
 
 mod common;
 

@@ -1,6 +1,6 @@
 """The project's PyTorch eager implementation of one FOWM update and one planning call
-(shared/specs/fowm-algorithm.md §2, §3, §7), written from the spec, timed on the weights, batch and
-settings `fowm learn bench` saved, on the same libtorch and thread count as the Rust side.
+(docs/learning-algorithm.md §2, §3, §7), written from that description, timed on the weights,
+batch and settings `fowm learn bench` saved, on the same libtorch and thread count as the Rust side.
 
 Usage: bench_eager.py DIR   (DIR holds model/pi/target/batch .safetensors and config.json)
 Prints one JSON object: median milliseconds per update and per planning call.

@@ -1,6 +1,6 @@
-"""The TOLD model of shared/specs/fowm-algorithm.md §1 in plain PyTorch, as functions of weight
+"""The TOLD model of docs/learning-algorithm.md §1 in plain PyTorch, as functions of weight
 dicts named like the Rust VarStores (`encoder.image0.c0.weight`, `qs.q3.0.bias`, ...). Written in
-this project from the spec; the reference test (tests/python/reference_losses.py) and the
+this project from that description; the reference test (tests/python/reference_losses.py) and the
 benchmark (bench_eager.py) both compute with it. No numpy: the torch venv has none.
 """
 import json

@@ -1,5 +1,5 @@
 //! One learner: the model, its target, the two optimisers, and the update step of the reference
-//! (shared/specs/fowm-algorithm.md §2): the model's losses, one Adam step over the model's
+//! (docs/learning-algorithm.md §2): the model's losses, one Adam step over the model's
 //! parameters with the global gradient norm clipped, then the policy's AWR step with its own Adam
 //! and clipping (on the latents computed before the model step, with V after it and the target
 //! before its EMA), then the EMA of the target's encoders and Qs every second update (by the

@@ -2,8 +2,8 @@
 //! 256 × 5 at the paper's sizes) and per planning call, for the Rust learner and the project's
 //! PyTorch eager implementation of the same architecture (`learn/python/bench_eager.py`) on the
 //! same weights, batch, libtorch, device and thread count, in one run, with their ratio. Both
-//! time compute only: one cached batch, as the spec's "compute only" measurement. The Python side
-//! is compiled into the binary, so a copied or installed `fowm` benches without a checkout.
+//! time compute only: one cached batch (docs/learning-algorithm.md §7). The Python side is
+//! compiled into the binary, so a copied or installed `fowm` benches without a checkout.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -143,7 +143,7 @@ fn time(n: usize, device: Device, mut f: impl FnMut()) -> f64 {
     median(out)
 }
 
-/// The batch shapes of the spec's §7 for `cfg`: `cameras` images, a state of `state`.
+/// The batch shapes of the paper-size update for `cfg`: `cameras` images, a state of `state`.
 fn batch(cfg: &TrainConfig, cameras: usize, state: i64, action: i64, device: Device) -> Batch {
     let (b, h, s) = (
         cfg.optim.batch_size as i64,
@@ -179,7 +179,7 @@ pub fn bench_config(
     python: &Path,
 ) -> Result<Vec<BenchRow>, LearnError> {
     let cfg = TrainConfig::resolve(config, &[])?;
-    // The spec's shapes: xArm with one camera, a 4-value state and 4 actions; state-only as
+    // The paper's shapes: xArm with one camera, a 4-value state and 4 actions; state-only as
     // hopper (11 values, 3 actions).
     let (cams, state, action) = if cfg.model.use_images {
         (1, 4, 4)

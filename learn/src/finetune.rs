@@ -1,4 +1,4 @@
-//! Online finetuning on a rig (shared/specs/fowm-algorithm.md §5, online phase): each training
+//! Online finetuning on a rig (docs/learning-algorithm.md §5, online phase): each training
 //! trial is one episode acted by the planner with its exploration noise, recorded through the
 //! recorder into the catalog (source `online`, linked to the run, the checkpoint that acted and
 //! the trial's index), appended to the online buffer, and followed by len(episode)·utd updates

@@ -109,8 +109,8 @@ mod tests {
 
     #[test]
     fn counts_match_the_references_estimate_at_the_papers_sizes() {
-        // The spec's estimate for xarm_lift, one 84 px camera: ≈ 16.1 M MAC per image and
-        // ≈ 130–140 GFLOP per update at batch 256, horizon 5.
+        // The estimate of docs/learning-algorithm.md §7 for xarm_lift, one 84 px camera: ≈ 16.1 M
+        // MAC per image and ≈ 130–140 GFLOP per update at batch 256, horizon 5.
         let cfg = ModelConfig::paper(1, Some(4), 4);
         let per_image = image_encoder_macs(&cfg) / 1e6;
         assert!((per_image - 16.1).abs() < 0.5, "{per_image} M MAC");

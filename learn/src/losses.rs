@@ -1,4 +1,4 @@
-//! The losses of one update (shared/specs/fowm-algorithm.md §2), as pure functions of the model,
+//! The losses of one update (docs/learning-algorithm.md §2), as pure functions of the model,
 //! its target and a batch, so each term can be checked against an independent computation on
 //! fixed weights. Random choices (which two Q members form each "min of two") are inputs, drawn
 //! by the caller: the reference draws one pair per call of `Q(·, 'min')`, and each of its calls

@@ -1,5 +1,5 @@
 //! The TOLD world model of the paper as its reference code defines it
-//! (shared/specs/fowm-algorithm.md §1): an image encoder per camera and a state encoder whose
+//! (docs/learning-algorithm.md §1): an image encoder per camera and a state encoder whose
 //! sigmoid latents are averaged, latent dynamics, a reward head, a deterministic tanh policy, an
 //! ensemble of Q functions and a state-value V, with the reference initialisation (orthogonal
 //! weights, zero biases, zeroed last layers of the reward head and of every Q).

@@ -1,4 +1,4 @@
-//! The planner (shared/specs/fowm-algorithm.md §3): MPPI-style CEM over H-step action sequences in
+//! The planner (docs/learning-algorithm.md §3): MPPI-style CEM over H-step action sequences in
 //! the latent space, mixing Gaussian samples with policy trajectories, scoring each sequence by
 //! its predicted rewards and terminal value minus λ times the Q ensemble's spread at every step
 //! (the terminal one included), refining a mean and std from the elites with a temperature and

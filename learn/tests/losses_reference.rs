@@ -1,5 +1,5 @@
 //! Every loss term of one update, the PER priorities, the policy loss and the gradients match an
-//! independent PyTorch eager computation written from the spec
+//! independent PyTorch eager computation written from docs/learning-algorithm.md
 //! (tests/python/reference_losses.py), on the same weights and batch.
 
 use std::path::Path;

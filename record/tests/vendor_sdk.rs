@@ -1,8 +1,8 @@
 //! The unmodified vendor Python SDK (xarm-python-sdk 1.18.4, installed into the test venv by
-//! scripts/setup) drives the simulated controller: connect, enable, move with
-//! `set_position(..., wait=True)`, read `get_position()`, drive the gripper, stream servo steps,
-//! emergency stop (spec §7's smoke sequence). The SDK only knows the real report ports, so this
-//! test serves 30002; the command port is free and handed to the SDK through its config.
+//! scripts/setup) drives the simulated controller: connect, enable, move with `set_position(...,
+//! wait=True)`, read `get_position()`, drive the gripper, stream servo steps, emergency stop (the
+//! sequence of docs/xarm-protocol.md §9). The SDK only knows the real report ports, so this test
+//! serves 30002; the command port is free and handed to the SDK through its config.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

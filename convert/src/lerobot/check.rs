@@ -1,6 +1,6 @@
-//! The validator: the checklist of shared/specs/lerobot-v3-format.md section 7, run with our own
+//! The validator: the checklist of docs/lerobot-format.md §7, run with our own
 //! parquet reader, one clear message per violation (numbered by the checklist item it breaks).
-//! It exists because LeRobot loads several broken layouts silently (section 8): a task index in
+//! It exists because LeRobot loads several broken layouts silently (§8 there): a task index in
 //! place of the task string, all-null columns, windows that read the wrong rows.
 
 use std::collections::{BTreeMap, BTreeSet};

@@ -1,4 +1,4 @@
-//! LeRobot v3.0 datasets (shared/specs/lerobot-v3-format.md): the on-disk layout, export from
+//! LeRobot v3.0 datasets (docs/lerobot-format.md): the on-disk layout, export from
 //! episode files, the validator, and import into episode files.
 
 pub mod check;

@@ -1,6 +1,6 @@
-"""An independent PyTorch eager computation of one update's losses (shared/specs/fowm-algorithm.md
-§2), written from the spec, on the weights and batch the Rust test saved. Prints the loss terms
-and a few gradients as safetensors for the Rust side to compare.
+"""An independent PyTorch eager computation of one update's losses (docs/learning-algorithm.md
+§2), written from that description, on the weights and batch the Rust test saved. Prints the loss
+terms and a few gradients as safetensors for the Rust side to compare.
 
 Usage: reference_losses.py IN_DIR OUT.safetensors
 IN_DIR holds model.safetensors, pi.safetensors, target.safetensors, batch.safetensors and

@@ -1,5 +1,5 @@
-//! The simulated arm behind the controller: the state machine of spec §5/§7, a kinematic
-//! end-effector that moves in straight lines at the commanded speed, and the gripper.
+//! The simulated arm behind the controller: the state machine of docs/xarm-protocol.md §5 and §9, a
+//! kinematic end-effector that moves in straight lines at the commanded speed, and the gripper.
 //! Time is passed in explicitly, so the model is deterministic under test.
 
 use std::collections::VecDeque;
@@ -17,7 +17,7 @@ pub const START_POSE: [f32; 6] = [350.0, 0.0, 250.0, std::f32::consts::PI, 0.0, 
 /// Gripper travel per second at speed 1500 r/min, in pulses (full travel in about 0.6 s).
 const GRIPPER_PULSES_PER_S_AT_1500: f32 = 1500.0;
 
-/// Controller states (spec §5).
+/// Controller states (docs/xarm-protocol.md §5).
 pub mod state {
     /// Moving.
     pub const MOVING: u8 = 1;
@@ -219,7 +219,7 @@ impl Arm {
     /// parameters that do not parse).
     pub fn handle(&mut self, cmd: Option<Command>) -> Reply {
         let Some(cmd) = cmd else {
-            // Unknown command code: warning 13, as the spec suggests the controller answers.
+            // Unknown command code: warning 13, our choice, docs/xarm-protocol.md §9.
             self.warning = 13;
             return self.reply(Vec::new());
         };

@@ -1,6 +1,7 @@
 //! The simulated xArm controller: the command port and the report ports on loopback, speaking the
-//! protocol of spec §2–§4 (one thread per connection; replies echo tid, protocol id and register
-//! exactly, as the vendor SDK requires). It presents itself as the paper's arm, an xArm 7.
+//! protocol of docs/xarm-protocol.md §2–§4 (one thread per connection; replies echo tid, protocol
+//! id and register exactly, as the vendor SDK requires). It presents itself as the paper's arm, an
+//! xArm 7.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, TcpListener, TcpStream};

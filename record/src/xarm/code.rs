@@ -1,7 +1,8 @@
 //! Controller error and warning codes (report bytes 89/90, register 15) and what they mean, so an
 //! error can say more than a number.
 
-/// The meaning of a controller error code (spec §5), or `None` for codes the spec does not name.
+/// The meaning of a controller error code (docs/xarm-protocol.md §5), or `None` for codes it does
+/// not name.
 pub fn error_meaning(code: u8) -> Option<&'static str> {
     Some(match code {
         0 => "no error",
@@ -24,7 +25,8 @@ pub fn error_meaning(code: u8) -> Option<&'static str> {
     })
 }
 
-/// The meaning of a controller warning code (spec §5), or `None` for codes the spec does not name.
+/// The meaning of a controller warning code (docs/xarm-protocol.md §5), or `None` for codes it does
+/// not name.
 pub fn warning_meaning(code: u8) -> Option<&'static str> {
     Some(match code {
         0 => "no warning",

@@ -1,6 +1,6 @@
-//! Typed commands and their parameter layouts (spec §3). `encode` picks the layout the firmware
-//! version calls for; `decode` reads any layout a client may send, keyed off the parameter length
-//! (the simulated controller must accept both the old and the new `move_line`).
+//! Typed commands and their parameter layouts (docs/xarm-protocol.md §3). `encode` picks the layout
+//! the firmware version calls for; `decode` reads any layout a client may send, keyed off the
+//! parameter length (the simulated controller must accept both the old and the new `move_line`).
 //!
 //! Units on the wire: mm, rad, mm/s, mm/s², rad/s, rad/s².
 
@@ -227,9 +227,9 @@ impl Command {
         (r, p)
     }
 
-    /// Reads a command from its register and parameters, accepting every layout the spec lists.
-    /// `Ok(None)` for a register this implementation does not model (the controller answers
-    /// those with warning 13).
+    /// Reads a command from its register and parameters, accepting every layout
+    /// docs/xarm-protocol.md §3 lists. `Ok(None)` for a register this implementation does not model
+    /// (the controller answers those with warning 13).
     pub fn decode(register: u8, p: &[u8]) -> Result<Option<Self>, ProtocolError> {
         let need = |n: usize, what: &'static str| {
             if p.len() < n {
@@ -344,7 +344,7 @@ mod tests {
         FirmwareVersion::parse(s.as_bytes()).unwrap()
     }
 
-    /// The length fields the vendor SDK sends, as observed on the wire (spec §3).
+    /// The length fields the vendor SDK sends, as observed on the wire (docs/xarm-protocol.md §3).
     #[test]
     fn length_fields_match_the_sdk() {
         let fw = v("7,7,XI1303,AC1303,v2.6.0");

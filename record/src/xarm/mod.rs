@@ -1,4 +1,4 @@
-//! The UFactory xArm controller protocol (shared/specs/xarm-protocol.md), written from the spec:
+//! The UFactory xArm controller protocol (docs/xarm-protocol.md), written from that description:
 //! command frames on port 502, the status byte, register numbers, controller error and warning
 //! codes, firmware versions and the layouts they select, and the report streams (30001–30003).
 //! Everything here is pure encoding and decoding over byte slices, so the TCP client and the

@@ -1,8 +1,8 @@
 //! The status byte of every command reply.
 
-/// The status byte (offset 7 of a reply). Bits, per the spec: 0x08 result invalid / execution
-/// failed, 0x10 the arm cannot move now, 0x20 a warning is pending, 0x40 an error is pending. The
-/// payload is present and valid whatever the bits say.
+/// The status byte (offset 7 of a reply). Bits (docs/xarm-protocol.md §2): 0x08 result invalid /
+/// execution failed, 0x10 the arm cannot move now, 0x20 a warning is pending, 0x40 an error is
+/// pending. The payload is present and valid whatever the bits say.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Status(pub u8);
 

@@ -1,5 +1,6 @@
-//! The firmware version string (register 1) and the wire layouts each version selects (spec §2,
-//! §3, §7). The client reads it first and picks layouts from it, as the vendor SDK does.
+//! The firmware version string (register 1) and the wire layouts each version selects
+//! (docs/xarm-protocol.md §2, §3, §9). The client reads it first and picks layouts from it, as the
+//! vendor SDK does.
 
 use std::fmt;
 
