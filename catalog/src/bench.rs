@@ -69,19 +69,8 @@ pub fn generated_episode(rng: &mut StdRng, i: u64) -> EpisodeMeta {
     let length = rng.random_range(20..300u64);
     let success = rng.random_bool(0.5);
     EpisodeMeta {
-        id: None,
-        task,
-        source,
-        variant,
         robot: Some("xarm7".into()),
-        cameras: Vec::new(),
-        fps: 10.0,
         operator: Some(format!("op-{}", rng.random_range(0..8))),
-        notes: None,
-        policy: None,
-        checkpoint: None,
-        run: None,
-        trial: None,
         seed: Some(i),
         started_at,
         ended_at: Timestamp::from_unix_micros(start_us + length as i64 * 100_000),
@@ -93,14 +82,12 @@ pub fn generated_episode(rng: &mut StdRng, i: u64) -> EpisodeMeta {
             0.0
         }),
         length,
-        file: format!("gen/{i:08}.mcap"),
         content_hash: Some(format!("sha256:{:064x}", i)),
-        software_version: Some(fowm_schemas::SOFTWARE_VERSION.into()),
         label: Some(LabelProvenance::Detector {
             name: "bench".into(),
             version: "0".into(),
         }),
-        extra: Default::default(),
+        ..EpisodeMeta::new(task, source, variant, 10.0, format!("gen/{i:08}.mcap"))
     }
 }
 

@@ -50,10 +50,6 @@ pub fn write_demo_data(home: &Home, out: &Path, n: u64, seed: u64) -> Result<Vec
         );
         std::fs::write(&file, body).map_err(|e| CatalogError::io(&file, e))?;
         let meta = EpisodeMeta {
-            id: None,
-            task: task.into(),
-            source,
-            variant: variant.into(),
             robot: Some("sim-xarm7".into()),
             cameras: vec![CameraSpec {
                 name: "front".into(),
@@ -61,13 +57,8 @@ pub fn write_demo_data(home: &Home, out: &Path, n: u64, seed: u64) -> Result<Vec
                 height: Some(84),
                 device: Some("sim".into()),
             }],
-            fps,
             operator: (source == Source::Teleop).then(|| ["ann", "bo"][(i % 2) as usize].into()),
-            notes: None,
             policy,
-            checkpoint: None,
-            run: None,
-            trial: None,
             seed: Some(seed * 1_000_000 + i),
             started_at: Timestamp::from_unix_micros(start).expect("in range"),
             ended_at: Timestamp::from_unix_micros(start + (length as f64 / fps * 1e6) as i64),
@@ -79,9 +70,6 @@ pub fn write_demo_data(home: &Home, out: &Path, n: u64, seed: u64) -> Result<Vec
                 0.0
             }),
             length,
-            file: file.to_string_lossy().into_owned(),
-            content_hash: None,
-            software_version: Some(fowm_schemas::SOFTWARE_VERSION.into()),
             label: Some(if source == Source::Teleop {
                 LabelProvenance::Human { operator: None }
             } else {
@@ -90,7 +78,7 @@ pub fn write_demo_data(home: &Home, out: &Path, n: u64, seed: u64) -> Result<Vec
                     version: "0.1.0".into(),
                 }
             }),
-            extra: Default::default(),
+            ..EpisodeMeta::new(task, source, variant, fps, file.to_string_lossy())
         };
         let meta_path = out.join(format!("{seed}-{i:05}.json"));
         let json = serde_json::to_string_pretty(&meta).expect("metadata serialises");

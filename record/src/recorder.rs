@@ -194,14 +194,9 @@ impl Recorder {
         }
         let mut meta = EpisodeMeta {
             id: Some(id.clone()),
-            task: spec.kind.to_string(),
-            source: opts.source,
-            variant: spec.variant.as_str().to_string(),
             robot: Some(rig.robot()),
             cameras: rig.cameras(),
-            fps: rig.fps(),
             operator: opts.operator.clone(),
-            notes: None,
             policy: Some(policy.name()),
             checkpoint: opts.checkpoint.clone(),
             run: opts.run.clone(),
@@ -210,17 +205,14 @@ impl Recorder {
                 Start::Seed(s) => s,
                 Start::Eval(_) => opts.seed,
             }),
-            started_at: Timestamp::now(),
-            ended_at: None,
-            status: EpisodeStatus::Recording,
-            success: None,
-            return_: None,
-            length: 0,
-            file: file.clone(),
-            content_hash: None,
-            software_version: Some(format!("fowm {}", env!("CARGO_PKG_VERSION"))),
-            label: None,
             extra,
+            ..EpisodeMeta::new(
+                spec.kind.to_string(),
+                opts.source,
+                spec.variant.as_str(),
+                rig.fps(),
+                file.clone(),
+            )
         };
         let config = serde_json::json!({
             "task": spec.kind.to_string(), "variant": spec.variant.as_str(),
@@ -298,6 +290,20 @@ impl Recorder {
             .insert("control_overruns".into(), run.overruns.into());
         meta.extra
             .insert("envelope_clamps".into(), run.clamps.into());
+        // What a person at the rig should hear about, beside what the metadata keeps.
+        for (camera, n) in rig.camera_drops().into_iter().filter(|(_, n)| *n > 0) {
+            log::warn!("episode {id}: camera {camera} dropped {n} frame(s)");
+        }
+        if run.overruns > 0 {
+            log::warn!(
+                "episode {id}: {} of {} control steps overran their slot",
+                run.overruns,
+                meta.length
+            );
+        }
+        if let Some(why) = &aborted {
+            log::warn!("episode {id} aborted: {why}");
+        }
         let drops: serde_json::Map<String, serde_json::Value> = rig
             .camera_drops()
             .into_iter()

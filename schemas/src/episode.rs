@@ -244,6 +244,45 @@ fn default_status() -> EpisodeStatus {
 }
 
 impl EpisodeMeta {
+    /// A new episode's metadata: what it is (task, source, variant), its control rate and its
+    /// file, started now, `recording`, written by this software ([`crate::SOFTWARE`]); every other
+    /// field empty, for the caller to fill with struct update syntax.
+    pub fn new(
+        task: impl Into<String>,
+        source: Source,
+        variant: impl Into<String>,
+        fps: f64,
+        file: impl Into<String>,
+    ) -> Self {
+        EpisodeMeta {
+            id: None,
+            task: task.into(),
+            source,
+            variant: variant.into(),
+            robot: None,
+            cameras: Vec::new(),
+            fps,
+            operator: None,
+            notes: None,
+            policy: None,
+            checkpoint: None,
+            run: None,
+            trial: None,
+            seed: None,
+            started_at: Timestamp::now(),
+            ended_at: None,
+            status: EpisodeStatus::Recording,
+            success: None,
+            return_: None,
+            length: 0,
+            file: file.into(),
+            content_hash: None,
+            software_version: Some(crate::SOFTWARE.into()),
+            label: None,
+            extra: serde_json::Map::new(),
+        }
+    }
+
     /// Checks the rules serde cannot express: names are non-empty and free of whitespace, the
     /// rate is a positive finite number, times are ordered, and a finished episode is labelled.
     pub fn validate(&self) -> Result<(), SchemaError> {

@@ -17,5 +17,8 @@ pub use id::EpisodeId;
 pub use time::Timestamp;
 pub use units::{Millimetres, MillimetresPerSecond, MillimetresPerSecond2, Radians};
 
-/// The version of the fowm software, written into every record it produces.
+/// The version of the fowm software (the workspace's version; the one place it is read).
 pub const SOFTWARE_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The software that wrote an episode, as its metadata's `software_version` records it.
+pub const SOFTWARE: &str = concat!("fowm ", env!("CARGO_PKG_VERSION"));

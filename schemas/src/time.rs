@@ -44,11 +44,6 @@ impl Timestamp {
         DateTime::from_timestamp_micros(us).map(Timestamp)
     }
 
-    /// The underlying chrono value.
-    pub fn datetime(&self) -> DateTime<Utc> {
-        self.0
-    }
-
     /// Seconds from `self` to `later` (negative if `later` is earlier).
     pub fn seconds_until(&self, later: &Timestamp) -> f64 {
         (later.unix_micros() - self.unix_micros()) as f64 / 1e6

@@ -12,7 +12,6 @@ use arrow_array::types::{
 use arrow_array::{Array, GenericListArray, OffsetSizeTrait, RecordBatch};
 use arrow_schema::DataType;
 
-use crate::lerobot::layout;
 use crate::lerobot::parquet_io::read_file;
 use crate::ConvertError;
 
@@ -415,14 +414,4 @@ fn slice(c: &Column, a: usize, b: usize) -> Column {
         Column::Image(v) => Column::Image(v[a..b].to_vec()),
         Column::Text(v) => Column::Text(v[a..b].to_vec()),
     }
-}
-
-/// `meta/episodes` files of a dataset.
-pub fn episodes_files(root: &Path) -> Result<Vec<PathBuf>, ConvertError> {
-    parquet_files(&root.join("meta/episodes"))
-}
-
-/// The required default columns, for callers that check them.
-pub fn default_feature_names() -> impl Iterator<Item = &'static str> {
-    layout::DEFAULT_FEATURES.iter().map(|(n, _)| *n)
 }

@@ -882,7 +882,7 @@ pub fn pandas_task_metadata() -> String {
             {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null},
             {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null}
         ],
-        "creator": {"library": "fowm", "version": env!("CARGO_PKG_VERSION")},
+        "creator": {"library": "fowm", "version": fowm_schemas::SOFTWARE_VERSION},
         "pandas_version": "2.3.3"
     })
     .to_string()

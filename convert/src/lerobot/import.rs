@@ -300,34 +300,23 @@ fn write_episode(
     }
     let mut meta = EpisodeMeta {
         id: Some(id.clone()),
-        task: opts.task.clone(),
-        source: opts.source,
-        variant: opts.variant.clone(),
         robot: ds.info["robot_type"].as_str().map(String::from),
         cameras: specs.clone(),
-        fps: ds.fps as f64,
         operator: opts.operator.clone(),
         notes: Some(format!(
             "imported from the LeRobot dataset {}, episode {}",
             ds.root.display(),
             ep.index
         )),
-        policy: None,
-        checkpoint: None,
-        run: None,
-        trial: None,
-        seed: None,
         started_at,
-        ended_at: None,
-        status: EpisodeStatus::Recording,
-        success: None,
-        return_: None,
-        length: 0,
-        file: file.to_string(),
-        content_hash: None,
-        software_version: Some(format!("fowm {}", env!("CARGO_PKG_VERSION"))),
-        label: None,
         extra,
+        ..EpisodeMeta::new(
+            opts.task.clone(),
+            opts.source,
+            opts.variant.clone(),
+            ds.fps as f64,
+            file.to_string(),
+        )
     };
     meta.validate().map_err(|e| bad(format!("metadata: {e}")))?;
     let config = serde_json::json!({"imported_from": ds.root.display().to_string(), "episode_index": ep.index, "info": ds.info});

@@ -161,30 +161,17 @@ pub fn run(
         .collect();
     let meta = EpisodeMeta {
         id: Some(EpisodeId::generate()),
-        task: "kitchen".into(),
-        source: Source::Scripted,
-        variant: "base".into(),
         robot: Some("bench".into()),
         cameras: cameras.clone(),
-        fps: 30.0,
-        operator: None,
         notes: Some("fowm record bench".into()),
-        policy: None,
-        checkpoint: None,
-        run: None,
-        trial: None,
-        seed: None,
-        started_at: Timestamp::now(),
-        ended_at: None,
-        status: EpisodeStatus::Recording,
-        success: None,
-        return_: None,
-        length: 0,
-        file: path.to_string_lossy().into_owned(),
-        content_hash: None,
         software_version: None,
-        label: None,
-        extra: Default::default(),
+        ..EpisodeMeta::new(
+            "kitchen",
+            Source::Scripted,
+            "base",
+            30.0,
+            path.to_string_lossy(),
+        )
     };
     let mut w = EpisodeWriter::create(&path, &meta, &cameras, &serde_json::json!({"bench": true}))?;
     let (tx, rx) = sync_channel::<Item>(2 * 30 + 100);

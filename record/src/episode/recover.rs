@@ -102,7 +102,10 @@ pub fn salvage<W: std::io::Write + std::io::Seek>(
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
-        .library(format!("fowm/{} (recovered)", env!("CARGO_PKG_VERSION")))
+        .library(format!(
+            "fowm/{} (recovered)",
+            fowm_schemas::SOFTWARE_VERSION
+        ))
         .create(out)
         .map_err(mcap_err)?;
     let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();

@@ -75,7 +75,7 @@ impl EpisodeWriter {
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(4 << 20))
             .profile("")
-            .library(format!("fowm/{}", env!("CARGO_PKG_VERSION")))
+            .library(format!("fowm/{}", fowm_schemas::SOFTWARE_VERSION))
             .create(BufWriter::new(file))
             .map_err(|source| EpisodeError::Mcap {
                 path: path.to_path_buf(),

@@ -1,5 +1,5 @@
-//! Command frames on port 502 (spec §2): a 6-byte big-endian header (transaction id, protocol id,
-//! length), then the register, then (in replies) the status byte and the payload.
+//! Command frames on port 502 (docs/xarm-protocol.md §2): a 6-byte big-endian header (transaction
+//! id, protocol id, length), then the register, then (in replies) the status byte and the payload.
 //!
 //! The stream functions take whatever bytes have arrived and return `Ok(None)` until a whole frame
 //! is there, so one TCP read may hold part of a frame or several frames.
@@ -18,8 +18,6 @@ pub const PROTOCOL_PRIVATE: u16 = 2;
 pub const PROTOCOL_PRIVATE_HEARTBEAT: u16 = 3;
 /// Protocol id of the SDK's optional 1 Hz heartbeat frames, which get no reply.
 pub const PROTOCOL_HEARTBEAT: u16 = 1;
-/// Protocol id of standard Modbus-TCP on the same port.
-pub const PROTOCOL_MODBUS: u16 = 0;
 
 /// A request (client → controller).
 #[derive(Debug, Clone, PartialEq, Eq)]

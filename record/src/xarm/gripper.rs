@@ -1,6 +1,6 @@
 //! The xArm Gripper on the tool RS-485 bus (Modbus slave 8), reached through register 124
-//! (spec §3, "Gripper"): Modbus-RTU frames without CRC (the controller adds it). Register data is
-//! big-endian; 32-bit values span two registers, high word first.
+//! (docs/xarm-protocol.md §6): Modbus-RTU frames without CRC (the controller adds it). Register
+//! data is big-endian; 32-bit values span two registers, high word first.
 
 use crate::xarm::ProtocolError;
 
@@ -29,8 +29,6 @@ pub const REG_SPEED: u16 = 0x0303;
 pub const REG_TARGET: u16 = 0x0700;
 /// Current position, pulses (two registers).
 pub const REG_POSITION: u16 = 0x0702;
-/// Firmware major version (minor and revision follow).
-pub const REG_VERSION: u16 = 0x0801;
 
 /// Fully closed, in pulses.
 pub const CLOSED: i32 = 0;

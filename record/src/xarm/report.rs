@@ -1,6 +1,7 @@
-//! The report streams (spec §4): 30001 "normal", 30002 "rich" (the SDK default), 30003 "real"
-//! (100 Hz). Each frame starts with its total length as a big-endian u32; fields are parsed by
-//! length, so frames from newer firmware with longer tails still parse (the tail is ignored).
+//! The report streams (docs/xarm-protocol.md §4): 30001 "normal", 30002 "rich" (the SDK default),
+//! 30003 "real" (100 Hz). Each frame starts with its total length as a big-endian u32; fields are
+//! parsed by length, so frames from newer firmware with longer tails still parse (the tail is
+//! ignored).
 
 use crate::xarm::frame::{get_f32s, put_f32s};
 use crate::xarm::ProtocolError;
@@ -16,8 +17,6 @@ pub const REAL_FT_LEN: usize = 135;
 pub const NORMAL_OLD_LEN: usize = 133;
 /// Length of the 30001 frame / the common part of 30002.
 pub const NORMAL_LEN: usize = 145;
-/// The shortest 30002 frame the SDK parses without complaint.
-pub const RICH_MIN_LEN: usize = 245;
 /// The 30002 frame length of firmware 2.x, which the simulated controller sends.
 pub const RICH_LEN: usize = 587;
 
