@@ -6,8 +6,8 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use rand::rngs::StdRng;
 use rand::SeedableRng;
+use rand_chacha::ChaCha12Rng;
 use tch::{Kind, Tensor};
 
 use fowm_catalog::{Catalog, Run, RunKind};
@@ -109,7 +109,7 @@ pub fn clone_policy(
         if stop.load(Ordering::SeqCst) {
             break;
         }
-        let mut rng = StdRng::seed_from_u64(step_seed(job.cfg.train.seed, step));
+        let mut rng = ChaCha12Rng::seed_from_u64(step_seed(job.cfg.train.seed, step));
         let draw = data.draw(job.cfg.optim.batch_size, &mut rng);
         let b = window_batch(
             &data.buffer,

@@ -11,8 +11,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
 use tch::Device;
 
 use fowm_convert::{EpisodeSteps, ReplayBuffer};
@@ -283,7 +283,7 @@ impl Profile {
 pub fn synthetic_buffer(cfg: &TrainConfig, episodes: usize, steps: usize) -> ReplayBuffer {
     let cams = if cfg.model.use_images { 1 } else { 0 };
     let size = cfg.model.image_size as usize;
-    let mut rng = StdRng::seed_from_u64(3);
+    let mut rng = ChaCha12Rng::seed_from_u64(3);
     let names: Vec<String> = (0..cams).map(|i| format!("cam{i}")).collect();
     let mut buf = ReplayBuffer::empty(names.clone(), size, 4, 4, 5.0);
     for e in 0..episodes {
@@ -357,7 +357,7 @@ pub fn profile(
             flop = flops::update_flops(&mc, b, h);
             // Update: one cached batch, drawn once; the loop draws and assembles every time.
             let cached = (what == What::Update).then(|| {
-                let mut rng = StdRng::seed_from_u64(1);
+                let mut rng = ChaCha12Rng::seed_from_u64(1);
                 let d = trainer.offline.draw(cfg.optim.batch_size, &mut rng);
                 crate::replay::window_batch(
                     &trainer.offline.buffer,
@@ -395,7 +395,7 @@ pub fn profile(
         What::Plan => {
             let pc = cfg.planner_config();
             flop = flops::plan_flops(&mc, &pc);
-            let mut rng = StdRng::seed_from_u64(1);
+            let mut rng = ChaCha12Rng::seed_from_u64(1);
             let d = trainer.offline.draw(1, &mut rng);
             let one = crate::replay::window_batch(
                 &trainer.offline.buffer,

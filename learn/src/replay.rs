@@ -1,12 +1,12 @@
-//! Prioritised replay over the converter's buffers (shared/specs/fowm-algorithm.md §4): H-step
+//! Prioritised replay over the converter's buffers (docs/learning-algorithm.md §4): H-step
 //! windows drawn with P(i) = p_i^α / Σ p^α (α 0.6) and importance weights (N·P(i))^−β normalised
 //! by the batch maximum (β 0.4), new transitions at the current maximum priority, balanced
 //! offline/online batches (the online half first, each half with its own distribution and
 //! weights), draws with replacement until a buffer is full and without once it is, and the
 //! random-shift image augmentation of the reference.
 
-use rand::rngs::StdRng;
 use rand::Rng;
+use rand_chacha::ChaCha12Rng;
 use tch::{Device, Kind, Tensor};
 
 use fowm_convert::ReplayBuffer;
@@ -139,7 +139,7 @@ impl Prioritized {
 
     /// `n` indices drawn by P(i) ∝ p_i^α, with replacement while the buffer is not full and
     /// without once it is, with their normalised IS weights.
-    pub fn draw(&self, n: usize, rng: &mut StdRng) -> Draw {
+    pub fn draw(&self, n: usize, rng: &mut ChaCha12Rng) -> Draw {
         draw_union(&[self], n, self.is_full(), rng)
             .pop()
             .expect("one draw per buffer")
@@ -162,7 +162,12 @@ pub fn clip_dataset_actions(buffer: &mut ReplayBuffer) {
 /// drawn from). With `distinct` (a full buffer) no index is drawn twice: each draw is from the
 /// priorities of those not drawn yet, as numpy's `choice(replace=False, p=...)`; the IS weights
 /// still use the full distribution P, as the reference's. A draw larger than the data repeats.
-pub fn draw_union(parts: &[&Prioritized], n: usize, distinct: bool, rng: &mut StdRng) -> Vec<Draw> {
+pub fn draw_union(
+    parts: &[&Prioritized],
+    n: usize,
+    distinct: bool,
+    rng: &mut ChaCha12Rng,
+) -> Vec<Draw> {
     let (alpha, beta) = (parts[0].alpha, parts[0].beta);
     let probs: Vec<f64> = parts
         .iter()
@@ -176,7 +181,7 @@ pub fn draw_union(parts: &[&Prioritized], n: usize, distinct: bool, rng: &mut St
         cum.push(acc);
     }
     let last = cum.len() - 1;
-    let one = |rng: &mut StdRng| {
+    let one = |rng: &mut ChaCha12Rng| {
         let u: f64 = rng.random::<f64>() * acc;
         cum.partition_point(|&c| c <= u).min(last)
     };
@@ -249,7 +254,7 @@ pub fn shift_pad(image_size: i64) -> i64 {
 /// Pads `images` [N, 3, S, S] by `pad` replicated pixels and crops each at its own random integer
 /// offset in 0..=2·pad: the reference's shift augmentation (its `grid_sample` at whole-pixel
 /// shifts samples pixel centres exactly, so the crop gives the same values).
-pub fn random_shift(images: &Tensor, pad: i64, rng: &mut StdRng) -> Tensor {
+pub fn random_shift(images: &Tensor, pad: i64, rng: &mut ChaCha12Rng) -> Tensor {
     let s = images.size();
     let (n, h, w) = (s[0], s[2], s[3]);
     let padded = images.pad([pad, pad, pad, pad], "replicate", None);
@@ -272,7 +277,7 @@ pub fn window_batch(
     horizon: i64,
     augment: bool,
     device: Device,
-    rng: &mut StdRng,
+    rng: &mut ChaCha12Rng,
 ) -> Batch {
     let n_tr = buf.transitions();
     let b = draw.indices.len() as i64;
@@ -460,7 +465,7 @@ mod tests {
     fn draws_follow_the_priorities() {
         let mut p = Prioritized::new(buffer(1, 4), 0.6, 0.4);
         p.update(&[0, 1, 2, 3], &[1.0, 2.0, 4.0, 8.0]);
-        let mut rng = StdRng::seed_from_u64(1);
+        let mut rng = ChaCha12Rng::seed_from_u64(1);
         let n = 200_000;
         let d = p.draw(n, &mut rng);
         let mut counts = [0f64; 4];
@@ -493,7 +498,7 @@ mod tests {
         let off = Prioritized::new(buffer(1, 4), 0.6, 0.4);
         let mut on = Prioritized::new(buffer(1, 2), 0.6, 0.4);
         on.update(&[0, 1], &[8.0, 8.0]);
-        let mut rng = StdRng::seed_from_u64(4);
+        let mut rng = ChaCha12Rng::seed_from_u64(4);
         let n = 100_000;
         let d = draw_union(&[&on, &off], n, false, &mut rng);
         assert_eq!(d.len(), 2);
@@ -518,7 +523,7 @@ mod tests {
     #[test]
     fn windows_cross_episode_ends_masked_by_done() {
         let buf = buffer(2, 3);
-        let mut rng = StdRng::seed_from_u64(2);
+        let mut rng = ChaCha12Rng::seed_from_u64(2);
         let draw = Draw {
             indices: vec![1, 4],
             weights: vec![1.0, 0.5],
@@ -557,7 +562,7 @@ mod tests {
     #[test]
     fn shifts_move_whole_images_by_at_most_the_pad() {
         let img = Tensor::arange(2 * 3 * 8 * 8, (Kind::Float, Device::Cpu)).reshape([2, 3, 8, 8]);
-        let mut rng = StdRng::seed_from_u64(3);
+        let mut rng = ChaCha12Rng::seed_from_u64(3);
         let out = random_shift(&img, 4, &mut rng);
         assert_eq!(out.size(), [2, 3, 8, 8]);
         // Every output pixel is some input pixel of the same image and channel (replicate pad).
@@ -591,7 +596,7 @@ mod tests {
 
     #[test]
     fn a_full_buffer_is_drawn_without_replacement() {
-        let mut rng = StdRng::seed_from_u64(8);
+        let mut rng = ChaCha12Rng::seed_from_u64(8);
         let not_full = Prioritized::new(buffer(2, 5), 0.6, 0.4);
         assert!(!not_full.is_full());
         let d = not_full.draw(10, &mut rng);
@@ -642,7 +647,7 @@ mod tests {
             indices: vec![0, 2, 4],
             weights: vec![1.0; 3],
         };
-        let mut rng = StdRng::seed_from_u64(5);
+        let mut rng = ChaCha12Rng::seed_from_u64(5);
         let plain = window_batch(&buf, &draw, 2, false, Device::Cpu, &mut rng);
         let shifted = window_batch(&buf, &draw, 2, true, Device::Cpu, &mut rng);
         assert!(plain.images[0].equal(&shifted.images[0]));

@@ -5,8 +5,8 @@
 //! seeded from (seed, k), so a run resumed from a checkpoint draws exactly what the uninterrupted
 //! run would have.
 
-use rand::rngs::StdRng;
 use rand::SeedableRng;
+use rand_chacha::ChaCha12Rng;
 use tch::Device;
 
 use crate::agent::{Agent, UpdateStats};
@@ -95,7 +95,7 @@ impl Trainer {
     pub fn update_counted(&mut self, counter: u64, laps: &mut Laps) -> UpdateStats {
         laps.restart();
         let seed = step_seed(self.cfg.train.seed, self.agent.step);
-        let mut rng = StdRng::seed_from_u64(seed);
+        let mut rng = ChaCha12Rng::seed_from_u64(seed);
         tch::manual_seed((seed >> 1) as i64);
         let (b, h) = (self.cfg.optim.batch_size, self.cfg.optim.horizon);
         let augment = self.cfg.replay.augment;

@@ -116,7 +116,7 @@ fn encoding_each_distinct_frame_once_gives_every_slots_values() {
     let cfg = TrainConfig::resolve("cpu", &[]).unwrap();
     // 20 transitions, 32 windows of 5: observations repeat within and across windows.
     let data = Prioritized::offline(synthetic_buffer(&cfg, 4, 5), &cfg.replay);
-    let mut rng = rand::rngs::StdRng::seed_from_u64(2);
+    let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(2);
     let draw = data.draw(32, &mut rng);
     let deduped = window_batch(&data.buffer, &draw, 5, false, Device::Cpu, &mut rng);
     let ids = deduped.next_ids.clone().expect("ids without augmentation");

@@ -7,8 +7,8 @@
 //! the task object (at random heights on it) carried and lifted to random places, grasps of
 //! distractors, and objects let go (onto the table, onto each other, into the sink).
 
-use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
 
 use crate::camera::sim::SimCameras;
 use crate::detect::for_task;
@@ -90,7 +90,7 @@ pub struct DetectorScore {
 pub fn score(spec: TaskSpec, n: usize, seed: u64, size: usize) -> DetectorScore {
     let det = for_task(spec);
     let cams = SimCameras::new(spec.cameras(), size, true, Box::new(|| None));
-    let mut rng = StdRng::seed_from_u64(seed);
+    let mut rng = ChaCha12Rng::seed_from_u64(seed);
     let mut success = Agreement::default();
     let mut grasped = Agreement::default();
     let mut level_right = 0;
@@ -132,7 +132,7 @@ pub fn all_specs() -> Vec<TaskSpec> {
     .collect()
 }
 
-fn area_xy(rng: &mut StdRng) -> [f32; 2] {
+fn area_xy(rng: &mut ChaCha12Rng) -> [f32; 2] {
     [
         rng.random_range(AREA_X.0..AREA_X.1),
         rng.random_range(AREA_Y.0..AREA_Y.1),
@@ -140,7 +140,7 @@ fn area_xy(rng: &mut StdRng) -> [f32; 2] {
 }
 
 /// One random state and the gripper command (pulses) that goes with it.
-pub fn random_state(spec: TaskSpec, rng: &mut StdRng, start_seed: u64) -> (Scene, f32) {
+pub fn random_state(spec: TaskSpec, rng: &mut ChaCha12Rng, start_seed: u64) -> (Scene, f32) {
     let mut s = spec.start(start_seed);
     match spec.kind {
         TaskKind::Reach => {
@@ -186,7 +186,7 @@ pub fn random_state(spec: TaskSpec, rng: &mut StdRng, start_seed: u64) -> (Scene
 }
 
 /// Opens above object `i`, goes down to a random height on it, closes.
-fn grasp(s: &mut Scene, i: usize, rng: &mut StdRng) {
+fn grasp(s: &mut Scene, i: usize, rng: &mut ChaCha12Rng) {
     let o = &s.objects[i];
     let g = o.grip_point();
     let z = if matches!(
@@ -203,7 +203,7 @@ fn grasp(s: &mut Scene, i: usize, rng: &mut StdRng) {
 }
 
 /// Moves what is held to a random place and height; sometimes lets it go there.
-fn carry(s: &mut Scene, spec: TaskSpec, rng: &mut StdRng) -> (Scene, f32) {
+fn carry(s: &mut Scene, spec: TaskSpec, rng: &mut ChaCha12Rng) -> (Scene, f32) {
     let target = match (spec.kind, s.sink) {
         (TaskKind::Kitchen, Some(k)) if rng.random_bool(0.6) => {
             // Somewhere around the sink, held by the handle: offset the end-effector.

@@ -2,8 +2,8 @@
 //! sustained push towards a random side that runs into the workspace boundary (the safety
 //! envelope clamps it), and random gripper opening and closing.
 
-use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
 
 use crate::observation::Observation;
 use crate::policy::{Policy, PolicyError};
@@ -13,7 +13,7 @@ use crate::sim::task::TaskSpec;
 #[derive(Debug, Clone)]
 pub struct Explore {
     spec: TaskSpec,
-    rng: StdRng,
+    rng: ChaCha12Rng,
     last: Vec<f32>,
     push: Option<(Vec<f32>, u32)>,
     gripper: f32,
@@ -24,7 +24,7 @@ impl Explore {
     pub fn new(spec: TaskSpec) -> Self {
         Explore {
             spec,
-            rng: StdRng::seed_from_u64(0),
+            rng: ChaCha12Rng::seed_from_u64(0),
             last: vec![0.0; spec.action_dim()],
             push: None,
             gripper: 1.0,
@@ -38,7 +38,7 @@ impl Policy for Explore {
     }
 
     fn reset(&mut self, seed: u64) {
-        self.rng = StdRng::seed_from_u64(seed ^ 0xE8_9107E);
+        self.rng = ChaCha12Rng::seed_from_u64(seed ^ 0xE8_9107E);
         self.last = vec![0.0; self.spec.action_dim()];
         self.push = None;
         self.gripper = 1.0;

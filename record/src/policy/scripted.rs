@@ -4,8 +4,8 @@
 //! random ones and jitters the rest, which (with the episode's time limit) sets its success rate:
 //! the default gives about half, like the paper's behaviour-cloning data.
 
-use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
 
 use crate::observation::Observation;
 use crate::policy::{Policy, PolicyError};
@@ -28,7 +28,7 @@ pub fn default_noise(kind: TaskKind) -> f32 {
 pub struct NoisyExpert {
     spec: TaskSpec,
     noise: f32,
-    rng: StdRng,
+    rng: ChaCha12Rng,
 }
 
 impl NoisyExpert {
@@ -37,7 +37,7 @@ impl NoisyExpert {
         NoisyExpert {
             spec,
             noise,
-            rng: StdRng::seed_from_u64(0),
+            rng: ChaCha12Rng::seed_from_u64(0),
         }
     }
 
@@ -100,7 +100,7 @@ impl Policy for NoisyExpert {
     }
 
     fn reset(&mut self, seed: u64) {
-        self.rng = StdRng::seed_from_u64(seed ^ 0xE4_9E47);
+        self.rng = ChaCha12Rng::seed_from_u64(seed ^ 0xE4_9E47);
     }
 
     fn act(&mut self, obs: &Observation) -> Result<Vec<f32>, PolicyError> {

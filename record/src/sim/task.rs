@@ -13,8 +13,8 @@
 use std::fmt;
 use std::str::FromStr;
 
-use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
 
 use crate::sim::scene::{Area, Object, Rgb, Scene, Shape, BLUE, GREEN, RED, TABLE_Z};
 
@@ -215,7 +215,7 @@ impl TaskSpec {
 
     /// A start state drawn from `seed` (the same seed gives the same scene).
     pub fn start(&self, seed: u64) -> Scene {
-        let mut rng = StdRng::seed_from_u64(seed ^ 0x5EED_F0A1);
+        let mut rng = ChaCha12Rng::seed_from_u64(seed ^ 0x5EED_F0A1);
         let main = random_xy(&mut rng);
         let ee = loop {
             let p = random_xy(&mut rng);
@@ -238,14 +238,14 @@ impl TaskSpec {
             for (j, &y) in ys.iter().enumerate() {
                 let main = [x, y];
                 let ee = [AREA_X.0 + AREA_X.1 - x, -y];
-                let mut rng = StdRng::seed_from_u64(1000 + (i * 3 + j) as u64);
+                let mut rng = ChaCha12Rng::seed_from_u64(1000 + (i * 3 + j) as u64);
                 out.push(self.build(main, ee, &mut rng));
             }
         }
         out
     }
 
-    fn build(&self, main: [f32; 2], ee: [f32; 2], rng: &mut StdRng) -> Scene {
+    fn build(&self, main: [f32; 2], ee: [f32; 2], rng: &mut ChaCha12Rng) -> Scene {
         let mut objects = Vec::new();
         let mut target = None;
         let mut sink = None;
@@ -389,7 +389,7 @@ fn placed(mut o: Object, xy: [f32; 2]) -> Object {
     o
 }
 
-fn random_xy(rng: &mut StdRng) -> [f32; 2] {
+fn random_xy(rng: &mut ChaCha12Rng) -> [f32; 2] {
     [
         rng.random_range(AREA_X.0..AREA_X.1),
         rng.random_range(AREA_Y.0..AREA_Y.1),
@@ -402,7 +402,7 @@ fn dist(a: [f32; 2], b: [f32; 2]) -> f32 {
 
 /// A random spot at least `gap` from every spot in `taken` (the workspace is large enough that
 /// this ends quickly; after many tries the last candidate is taken).
-fn free_spot(rng: &mut StdRng, taken: &[[f32; 2]], gap: f32) -> [f32; 2] {
+fn free_spot(rng: &mut ChaCha12Rng, taken: &[[f32; 2]], gap: f32) -> [f32; 2] {
     let mut p = random_xy(rng);
     for _ in 0..1000 {
         if taken.iter().all(|t| dist(*t, p) >= gap) {
@@ -526,6 +526,39 @@ mod tests {
                     assert!(o.position[0] >= AREA_X.0 - 100.0 && o.position[0] <= AREA_X.1 + 100.0);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn seeded_starts_do_not_move_between_releases() {
+        // Results and their evaluation starts are compared across versions of fowm, so the
+        // scenes a seed gives are pinned here: a change of generator (or of how its output
+        // becomes a position) fails this test instead of silently moving every start.
+        let near = |a: [f32; 3], b: [f32; 3]| (0..3).all(|i| (a[i] - b[i]).abs() < 1e-3);
+        let t = spec("pick", "distractor");
+        let e5 = &t.eval_starts()[5];
+        let s3 = t.start(3);
+        for (scene, want) in [
+            (
+                e5,
+                [
+                    [278.0, 100.0, 100.0],
+                    [240.69023, -29.130692, 100.0],
+                    [366.81433, 63.823135, 100.0],
+                ],
+            ),
+            (
+                &s3,
+                [
+                    [280.6196, -129.7042, 100.0],
+                    [414.5239, 44.327225, 100.0],
+                    [400.49326, -67.176674, 100.0],
+                ],
+            ),
+        ] {
+            let got: Vec<[f32; 3]> = scene.objects.iter().map(|o| o.position).collect();
+            assert_eq!(got.len(), 3, "{got:?}");
+            assert!(got.iter().zip(&want).all(|(g, w)| near(*g, *w)), "{got:?}");
         }
     }
 }
