@@ -5,7 +5,8 @@
 //!   the binary names the real, version-keyed cache path);
 //! - libtorch_cuda kept as a dependency: it registers the CUDA backend from static initialisers
 //!   and nothing references one of its symbols, so the default `--as-needed` link would drop it
-//!   and CUDA would be missing even on a GPU machine.
+//!   and CUDA would be missing even on a GPU machine. In the root package that is done for the
+//!   learner executable and the tests only: the `fowm` executable must not load libtorch.
 fn main() {
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     let Ok(lib) = std::env::var("DEP_TCH_LIBTORCH_LIB") else {
@@ -15,6 +16,12 @@ fn main() {
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
     println!("cargo:rustc-env=FOWM_LIBTORCH_LIB={}", lib.display());
     if lib.join("libtorch_cuda.so").exists() {
-        println!("cargo:rustc-link-arg=-Wl,--no-as-needed,-ltorch_cuda,--as-needed");
+        let keep = "-Wl,--no-as-needed,-ltorch_cuda,--as-needed";
+        if std::env::var("CARGO_PKG_NAME").as_deref() == Ok("fowm") {
+            println!("cargo:rustc-link-arg-bin=fowm-learn={keep}");
+            println!("cargo:rustc-link-arg-tests={keep}");
+        } else {
+            println!("cargo:rustc-link-arg={keep}");
+        }
     }
 }

@@ -13,10 +13,10 @@ use fowm_catalog::{
 };
 use fowm_schemas::EpisodeMeta;
 
-use crate::cli::Cli;
+use crate::cli::Globals;
 use crate::output::{json, num, yes_no, Table};
 
-pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
+pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
     let home = cli.home();
     let open = || Catalog::open(&home);
     match &args.command {
@@ -283,7 +283,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                 );
             }
             if !report.is_clean() {
-                return Ok(ExitCode::from(1));
+                return Ok(ExitCode::from(crate::cli::EXIT_PROBLEMS));
             }
         }
         CatalogCommand::Sql { statement, timeout } => sql(cli, &home, statement, *timeout)?,
@@ -356,7 +356,7 @@ pub fn run(cli: &Cli, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()> {
+fn subset(cli: &Globals, home: &Home, command: &SubsetCommand) -> anyhow::Result<()> {
     let mut cat = Catalog::open(home)?;
     match command {
         SubsetCommand::Create { name, query } => {
@@ -487,7 +487,13 @@ fn subset(cli: &Cli, home: &Home, command: &SubsetCommand) -> anyhow::Result<()>
     Ok(())
 }
 
-fn list(cli: &Cli, cat: &Catalog, q: &Query, limit: usize, ids_only: bool) -> anyhow::Result<()> {
+fn list(
+    cli: &Globals,
+    cat: &Catalog,
+    q: &Query,
+    limit: usize,
+    ids_only: bool,
+) -> anyhow::Result<()> {
     let limit = (limit > 0).then_some(limit);
     if ids_only {
         let ids = cat.query_ids(q)?;
@@ -529,7 +535,7 @@ fn list(cli: &Cli, cat: &Catalog, q: &Query, limit: usize, ids_only: bool) -> an
     Ok(())
 }
 
-fn sql(cli: &Cli, home: &Home, statement: &str, timeout: f64) -> anyhow::Result<()> {
+fn sql(cli: &Globals, home: &Home, statement: &str, timeout: f64) -> anyhow::Result<()> {
     let limit = std::time::Duration::try_from_secs_f64(timeout)
         .ok()
         .filter(|d| !d.is_zero())
@@ -683,7 +689,7 @@ fn duration(s: f64) -> String {
 }
 
 /// `fowm catalog rebuild`: the catalog rebuilt from the episode files (fowm_record::rebuild).
-fn rebuild(cli: &Cli, home: &Home, replace: bool) -> anyhow::Result<()> {
+fn rebuild(cli: &Globals, home: &Home, replace: bool) -> anyhow::Result<()> {
     let r = fowm_record::rebuild::rebuild(home, replace)?;
     if cli.json {
         json(&r)?;

@@ -1,21 +1,38 @@
-//! Top-level arguments: global options and the subcommand groups.
+//! Top-level arguments: global options, the subcommand groups and what the exit status means.
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 
 use fowm_catalog::cli::CatalogArgs;
 use fowm_catalog::Home;
 use fowm_convert::cli::ConvertArgs;
-use fowm_learn::cli::LearnArgs;
 use fowm_record::cli::{RecordArgs, SimArgs};
 
 use crate::episode_cmd::EpisodeArgs;
 
 /// Record robot episodes, curate them in a catalog, and learn world models from them.
 #[derive(Debug, Parser)]
-#[command(name = "fowm", version, about, propagate_version = true)]
+#[command(
+    name = "fowm",
+    version,
+    about,
+    propagate_version = true,
+    after_help = EXIT_STATUS
+)]
 pub struct Cli {
+    /// The options every subcommand takes.
+    #[command(flatten)]
+    pub globals: Globals,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The options every subcommand takes (also parsed by the learner executable, `fowm-learn`).
+#[derive(Debug, Clone, Args)]
+pub struct Globals {
     /// Data folder: catalog at DIR/catalog.sqlite, episode files under DIR/episodes/.
     #[arg(
         long,
@@ -31,12 +48,17 @@ pub struct Cli {
     /// Print machine-readable JSON instead of tables.
     #[arg(long, global = true)]
     pub json: bool,
-    /// What to do.
-    #[command(subcommand)]
-    pub command: Command,
+    /// Report more on standard error: -v info (what each step does), -vv debug, -vvv trace.
+    /// Warnings (safety-envelope clamps, camera drops, lost connections) show by default.
+    /// RUST_LOG (e.g. `info,fowm_record::xarm=debug`) overrides both flags.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// Report less: -q errors only, -qq nothing.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub quiet: u8,
 }
 
-impl Cli {
+impl Globals {
     /// The data folder layout these options name.
     pub fn home(&self) -> Home {
         let home = Home::new(&self.home);
@@ -46,6 +68,18 @@ impl Cli {
         }
     }
 }
+
+/// What the exit status means, for `--help` (and scripts).
+pub const EXIT_STATUS: &str = "Exit status: 0 when the command did what was asked; 1 when a check \
+ran and found problems (catalog verify, convert check, record recover); 2 when the command \
+failed (bad arguments, a bad query, a damaged or unreadable file, a lost connection), with the \
+reason on standard error.";
+
+/// Exit status of a check that ran and found problems.
+pub const EXIT_PROBLEMS: u8 = 1;
+
+/// Exit status of a command that failed.
+pub const EXIT_FAILED: u8 = 2;
 
 /// The subcommand groups.
 #[derive(Debug, Subcommand)]
@@ -61,5 +95,15 @@ pub enum Command {
     /// Turn catalog subsets into LeRobot v3 datasets and replay buffers.
     Convert(ConvertArgs),
     /// The FOWM learner: offline pretraining, online finetuning, evaluation.
-    Learn(LearnArgs),
+    Learn(Forwarded),
+}
+
+/// The arguments of a subcommand that the learner executable parses and runs (see
+/// [`crate::learner`]): taken as they are, help flags included.
+#[derive(Debug, Args)]
+#[command(disable_help_flag = true)]
+pub struct Forwarded {
+    /// Everything after the subcommand's name.
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, num_args = 0..)]
+    pub args: Vec<OsString>,
 }

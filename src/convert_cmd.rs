@@ -14,10 +14,10 @@ use fowm_convert::lerobot::import::{import, ImportOptions};
 use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
 use fowm_schemas::Source;
 
-use crate::cli::Cli;
+use crate::cli::Globals;
 use crate::output::{json, Table};
 
-pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
+pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
     let home = cli.home();
     match &args.command {
         ConvertCommand::Lerobot {
@@ -116,7 +116,7 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             Ok(if rep.ok() {
                 ExitCode::SUCCESS
             } else {
-                ExitCode::from(1)
+                ExitCode::from(crate::cli::EXIT_PROBLEMS)
             })
         }
         ConvertCommand::ImportLerobot {

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use fowm_catalog::Catalog;
 
-use crate::cli::Cli;
+use crate::cli::Globals;
 use crate::output::Table;
 
 /// `fowm episode ...`
@@ -44,7 +44,7 @@ pub enum EpisodeCommand {
     },
 }
 
-pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
+pub fn run(cli: &Globals, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         EpisodeCommand::Schema => {
             let schema = fowm_schemas::episode_metadata_schema();
@@ -57,7 +57,7 @@ pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
                     "error: episode file {} is damaged or cut off {why}",
                     path.display()
                 );
-                return Ok(ExitCode::FAILURE);
+                return Ok(ExitCode::from(crate::cli::EXIT_FAILED));
             }
         }
         EpisodeCommand::Sheet {
@@ -81,7 +81,7 @@ pub fn run(cli: &Cli, args: &EpisodeArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// The file an argument names: a path that exists, else a catalogued id.
-pub fn episode_file(cli: &Cli, arg: &str) -> anyhow::Result<PathBuf> {
+pub fn episode_file(cli: &Globals, arg: &str) -> anyhow::Result<PathBuf> {
     let p = Path::new(arg);
     if p.is_file() {
         return Ok(p.to_path_buf());
@@ -95,7 +95,7 @@ pub fn episode_file(cli: &Cli, arg: &str) -> anyhow::Result<PathBuf> {
 }
 
 /// Prints what the file holds; returns the file and why reading stopped early, if it did.
-fn show(cli: &Cli, arg: &str) -> anyhow::Result<Option<(PathBuf, String)>> {
+fn show(cli: &Globals, arg: &str) -> anyhow::Result<Option<(PathBuf, String)>> {
     let path = episode_file(cli, arg)?;
     let s = fowm_record::episode::reader::read(&path)?;
     let damaged = s.stopped.clone().map(|why| (path.clone(), why));

@@ -1,51 +1,37 @@
-//! `fowm`: the one command. A thin shell: it parses arguments (each crate owns its own clap
-//! types), calls the library crates, and prints. All behaviour lives in the crates.
-
-// First, so that its printing macros are in scope in the other modules.
-#[macro_use]
-mod output;
-
-mod catalog_cmd;
-mod cli;
-mod convert_cmd;
-mod episode_cmd;
-mod learn_cmd;
-mod record_cmd;
-mod sim_cmd;
+//! `fowm`: the one command. It parses arguments, hands commands that run a model to the learner
+//! executable (`fowm-learn`, which links libtorch), and runs the rest through the library crates.
 
 use std::process::ExitCode;
 
 use clap::Parser;
 
-use cli::{Cli, Command};
+use fowm_cli::cli::{Cli, Command, EXIT_FAILED};
+use fowm_cli::{catalog_cmd, convert_cmd, episode_cmd, learner, logging, record_cmd, sim_cmd};
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    // Allocator, OpenMP and thread settings for tensor work. Commands that run a model (learning,
-    // or recording with a checkpoint's policy) re-execute once with OpenMP's settings; parsing
-    // made no thread.
-    let tensor_work = match &cli.command {
-        Command::Learn(_) => true,
-        Command::Record(_) => std::env::args().any(|a| a.contains("checkpoint:")),
-        _ => false,
-    };
-    fowm_learn::runtime::prepare_process(tensor_work);
-    let result = match &cli.command {
-        Command::Catalog(args) => catalog_cmd::run(&cli, args),
-        Command::Episode(args) => episode_cmd::run(&cli, args),
-        Command::Learn(args) => learn_cmd::run(&cli, args),
-        Command::Sim(args) => sim_cmd::run(&cli, args),
-        Command::Record(args) => record_cmd::run(&cli, args),
-        Command::Convert(args) => convert_cmd::run(&cli, args),
-    };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {e}");
-            for cause in e.chain().skip(1) {
-                eprintln!("  caused by: {cause}");
-            }
-            ExitCode::from(1)
-        }
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    if learner::asks_help_for_learn(&args) {
+        return handed_over(&args);
     }
+    let cli = Cli::parse_from(&args);
+    if learner::runs(&cli) {
+        return handed_over(&args);
+    }
+    logging::init(cli.globals.verbose, cli.globals.quiet);
+    let g = &cli.globals;
+    fowm_cli::report(match &cli.command {
+        Command::Catalog(a) => catalog_cmd::run(g, a),
+        Command::Episode(a) => episode_cmd::run(g, a),
+        Command::Sim(a) => sim_cmd::run(g, a),
+        Command::Record(a) => record_cmd::run(g, a, None),
+        Command::Convert(a) => convert_cmd::run(g, a),
+        Command::Learn(_) => unreachable!("the learner runs learn commands"),
+    })
+}
+
+/// Runs the learner in this process's place; returns only if it cannot.
+fn handed_over(args: &[std::ffi::OsString]) -> ExitCode {
+    let why = learner::exec(args);
+    eprintln!("error: {why}");
+    ExitCode::from(EXIT_FAILED)
 }

@@ -6,12 +6,14 @@ use serde::Serialize;
 
 /// `println!` that ends the process quietly (status 0) when stdout is a closed pipe, as in
 /// `fowm catalog ls | head`: Rust ignores SIGPIPE, so a plain `println!` would panic there.
+#[macro_export]
 macro_rules! outln {
     () => { $crate::output::write_stdout(format_args!("\n")) };
     ($($arg:tt)*) => { $crate::output::write_stdout(format_args!("{}\n", format_args!($($arg)*))) };
 }
 
 /// `print!` with [`outln!`]'s handling of a closed pipe.
+#[macro_export]
 macro_rules! out {
     ($($arg:tt)*) => { $crate::output::write_stdout(format_args!($($arg)*)) };
 }
@@ -19,7 +21,7 @@ macro_rules! out {
 /// Writes to stdout. A reader that went away (broken pipe) ends the process with status 0, the
 /// way ripgrep does; SIGPIPE stays ignored so that a dropped robot or camera connection is still
 /// an error the code handles, not a signal that kills it. Any other write error is reported and
-/// ends the process with status 1.
+/// ends the process as a failed command (status 2).
 pub fn write_stdout(args: std::fmt::Arguments) {
     let mut out = std::io::stdout().lock();
     if let Err(e) = out.write_fmt(args).and_then(|()| out.flush()) {
@@ -27,7 +29,7 @@ pub fn write_stdout(args: std::fmt::Arguments) {
             std::process::exit(0);
         }
         eprintln!("error: writing to stdout: {e}");
-        std::process::exit(1);
+        std::process::exit(crate::cli::EXIT_FAILED.into());
     }
 }
 

@@ -13,10 +13,19 @@ use fowm_record::rig::{Rig, SimRig, SimRigConfig, Start};
 use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
 
-use crate::cli::Cli;
+use crate::cli::Globals;
 use crate::output::Table;
 
-pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
+/// Loads a learned policy from what follows `checkpoint:` in `--policy` (a run, `RUN@STEP` or a
+/// checkpoint file). Only the learner executable has one: it links the model.
+pub type LearnedPolicy = dyn Fn(&str) -> anyhow::Result<Box<dyn policy::Policy>>;
+
+/// `fowm record ...`; `learned` loads `checkpoint:` policies.
+pub fn run(
+    cli: &Globals,
+    args: &RecordArgs,
+    learned: Option<&LearnedPolicy>,
+) -> anyhow::Result<ExitCode> {
     if let RecordCommand::Bench { seconds } = &args.command {
         return bench(cli, *seconds);
     }
@@ -47,7 +56,7 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
                 ExitCode::SUCCESS
             } else {
                 eprintln!("error: {problems} recording(s) could not be recovered (see above)");
-                ExitCode::FAILURE
+                ExitCode::from(crate::cli::EXIT_PROBLEMS)
             });
         }
         RecordCommand::Policy {
@@ -67,15 +76,13 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
     let spec = TaskSpec::parse(&rig_args.task, &rig_args.variant)?;
     let mut policy: Box<dyn policy::Policy> = match policy_desc.strip_prefix("checkpoint:") {
         // Learned policies live in the learner's crate; the recorder drives them like any other.
-        Some(ck) => {
-            let path = fowm_learn::checkpoint::resolve(ck)?;
-            Box::new(fowm_learn::actor::Actor::from_checkpoint(
-                &path,
-                fowm_learn::DeviceChoice::Auto.resolve()?,
-                None,
-                true,
-            )?)
-        }
+        Some(ck) => match learned {
+            Some(load) => load(ck)?,
+            None => bail!(
+                "--policy checkpoint:... runs in {}",
+                crate::learner::LEARNER
+            ),
+        },
         None => policy::parse(policy_desc, spec)?,
     };
     let mut rig = open_rig(rig_args, spec)?;
@@ -167,7 +174,7 @@ pub fn run(cli: &Cli, args: &RecordArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-pub(crate) fn open_rig(args: &RigArgs, spec: TaskSpec) -> anyhow::Result<Box<dyn Rig>> {
+pub fn open_rig(args: &RigArgs, spec: TaskSpec) -> anyhow::Result<Box<dyn Rig>> {
     match args.rig.as_str() {
         "sim" => {
             if !(args.time_scale > 0.0 && args.time_scale <= 100.0) {
@@ -270,7 +277,7 @@ fn realsense_cameras(
     )
 }
 
-fn teleop(cli: &Cli, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<ExitCode> {
+fn teleop(cli: &Globals, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<ExitCode> {
     use fowm_record::policy::teleop::{Teleop, TerminalKeys};
     let spec = TaskSpec::parse(&args.task, &args.variant)?;
     let mut rig = open_rig(args, spec)?;
@@ -343,7 +350,7 @@ fn teleop(cli: &Cli, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<
     Ok(ExitCode::SUCCESS)
 }
 
-fn bench(cli: &Cli, seconds: f64) -> anyhow::Result<ExitCode> {
+fn bench(cli: &Globals, seconds: f64) -> anyhow::Result<ExitCode> {
     if !seconds.is_finite() || seconds <= 0.0 {
         bail!("--seconds must be positive");
     }

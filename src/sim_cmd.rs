@@ -10,10 +10,10 @@ use fowm_record::sim::render::{render, write_png, Camera};
 use fowm_record::sim::task::TaskSpec;
 use fowm_record::sim::{ControllerConfig, SimController};
 
-use crate::cli::Cli;
+use crate::cli::Globals;
 use crate::output::Table;
 
-pub fn run(cli: &Cli, args: &SimArgs) -> anyhow::Result<ExitCode> {
+pub fn run(cli: &Globals, args: &SimArgs) -> anyhow::Result<ExitCode> {
     match args.command {
         SimCommand::Serve {
             host,

@@ -58,11 +58,88 @@ fn help_lists_every_subcommand() {
         let help = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args([sub, "--help"]));
         assert!(help.contains("Usage: fowm"), "{sub} --help: {help}");
     }
-    for opt in ["--home", "--catalog", "--json", "--version"] {
+    for opt in [
+        "--home",
+        "--catalog",
+        "--json",
+        "--version",
+        "--verbose",
+        "--quiet",
+    ] {
         assert!(out.contains(opt), "{opt} missing");
     }
+    assert!(
+        out.contains("Exit status: 0") && out.contains("1 when a check"),
+        "{out}"
+    );
     let v = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).arg("--version"));
     assert_eq!(v.trim(), format!("fowm {}", env!("CARGO_PKG_VERSION")));
+    // The learner's commands are listed and explained as fowm's own, however help is asked for.
+    let learn = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["learn", "--help"]));
+    for s in [
+        "Usage: fowm learn",
+        "pretrain",
+        "finetune",
+        "--home",
+        "--json",
+    ] {
+        assert!(learn.contains(s), "{s} missing from learn --help:\n{learn}");
+    }
+    let asked = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["help", "learn"]));
+    assert_eq!(asked, learn);
+    let sub = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["learn", "pretrain", "--help"]));
+    assert!(sub.contains("Usage: fowm learn pretrain"), "{sub}");
+}
+
+/// What the dynamic loader loads for `args`, as glibc's `LD_DEBUG=libs` reports it.
+fn libraries_loaded(exe: &str, args: &[&str]) -> String {
+    let out = Command::new(exe)
+        .args(args)
+        .env("LD_DEBUG", "libs")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{exe} {args:?}: {:?}", out.status);
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn commands_that_do_not_learn_start_without_libtorch() {
+    // libtorch costs about a second and 500 MB to load; only the learner executable links it.
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().to_str().unwrap();
+    for args in [
+        &["--version"][..],
+        &["--home", home, "catalog", "init"],
+        &["--home", home, "catalog", "ls"],
+    ] {
+        let libs = libraries_loaded(env!("CARGO_BIN_EXE_fowm"), args);
+        assert!(
+            libs.contains("calling init"),
+            "LD_DEBUG said nothing: {libs}"
+        );
+        assert!(
+            !libs.contains("libtorch") && !libs.contains("libc10"),
+            "fowm {args:?} loaded libtorch:\n{libs}"
+        );
+    }
+    let libs = libraries_loaded(env!("CARGO_BIN_EXE_fowm-learn"), &["--version"]);
+    assert!(libs.contains("libtorch_cpu"), "{libs}");
+}
+
+#[test]
+fn warnings_reach_stderr_and_rust_log_is_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("h");
+    ok(fowm(&home).args(["catalog", "init"]));
+    let out = run(fowm(&home)
+        .args(["catalog", "ls"])
+        .env("RUST_LOG", "info,fowm_record=loud"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("warning: RUST_LOG directive \"fowm_record=loud\""),
+        "{err}"
+    );
 }
 
 #[test]
@@ -93,7 +170,7 @@ fn a_closed_pipe_ends_a_listing_quietly_and_a_full_disk_is_an_error() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
         err.contains("writing to stdout") && err.contains("No space left"),
         "{err}"
@@ -486,7 +563,8 @@ fn metadata_paths_are_read_relative_to_the_metadata_file() {
 fn bad_input_gets_a_clear_error() {
     let (dir, home, _) = demo_home();
     let out = run(fowm(&home).args(["catalog", "query", "task=reach colour=red"]));
-    assert_eq!(out.status.code(), Some(1));
+    // A failed command exits 2; 1 is kept for a check that found problems.
+    assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("\"colour=red\"") && err.contains("valid keys"),

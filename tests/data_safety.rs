@@ -234,7 +234,7 @@ fn corrupt_fixtures() -> Vec<PathBuf> {
 /// The exit status of a command that must fail with a message, not abort or panic.
 fn assert_named_failure(out: &Output, names: &str) {
     let err = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "exit status: {err}");
+    assert_eq!(out.status.code(), Some(2), "exit status: {err}");
     assert!(!err.contains("memory allocation"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.contains(names), "names {names}: {err}");
@@ -263,7 +263,7 @@ fn corrupt_chunks_are_named_errors_in_every_command() {
         assert!(
             !text(&out.stderr).contains("panicked")
                 && !text(&out.stderr).contains("memory allocation")
-                && out.status.code().is_some_and(|c| c <= 1),
+                && matches!(out.status.code(), Some(0 | 2)),
             "{}",
             text(&out.stderr)
         );

@@ -228,9 +228,16 @@ impl XArmClient {
 
     /// Drops the connection (if any) and makes a new one, version check included.
     pub fn reconnect(&mut self) -> Result<(), XarmError> {
+        log::warn!(
+            "xArm at {}:{}: reconnecting",
+            self.cfg.host,
+            self.cfg.command_port
+        );
         self.stream = None;
         self.reports = None;
-        self.open()
+        self.open()?;
+        log::info!("xArm at {}: connected again", self.cfg.host);
+        Ok(())
     }
 
     /// Whether the command socket is believed open (a lost connection shows on the next call).

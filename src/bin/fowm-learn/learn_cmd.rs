@@ -20,9 +20,11 @@ use fowm_record::cli::RigArgs;
 use fowm_record::recorder::Recorder;
 use fowm_record::sim::task::TaskSpec;
 
-use crate::cli::Cli;
+use fowm_cli::cli::Globals;
+use fowm_cli::record_cmd::open_rig;
+use fowm_cli::{out, outln};
 
-pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
+pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         LearnCommand::Devices => devices(cli),
         LearnCommand::Pretrain {
@@ -39,7 +41,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let mut eval_parts = match eval_rig {
                 Some(r) => {
                     let spec = TaskSpec::parse(task, variant)?;
-                    let rig = crate::record_cmd::open_rig(&rig_args(r, task, variant, rig), spec)?;
+                    let rig = open_rig(&rig_args(r, task, variant, rig), spec)?;
                     let (recorder, _) = Recorder::open(&home)?;
                     Some((recorder, rig))
                 }
@@ -120,7 +122,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 .context("the checkpoint's run is not in this catalog (or names no task)")?;
             let spec = TaskSpec::parse(&task, variant)?;
             let rig_name = rig;
-            let mut rig = crate::record_cmd::open_rig(&rig_args(rig, &task, variant, ra), spec)?;
+            let mut rig = open_rig(&rig_args(rig, &task, variant, ra), spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
             let stop = stop_flag()?;
             let mut extra = serde_json::Map::new();
@@ -251,7 +253,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             let spec = TaskSpec::parse(&task, variant)?;
             let real = rig.starts_with("xarm://");
-            let mut rig = crate::record_cmd::open_rig(&rig_args(rig, &task, variant, ra), spec)?;
+            let mut rig = open_rig(&rig_args(rig, &task, variant, ra), spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
             let stop = stop_flag()?;
             let paced = *pace || (real && std::io::stdin().is_terminal());
@@ -616,7 +618,7 @@ pub fn run(cli: &Cli, args: &LearnArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// The training job `a` describes, and the catalog it runs against.
-fn job(cli: &Cli, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob, Catalog)> {
+fn job(cli: &Globals, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob, Catalog)> {
     let cfg = TrainConfig::resolve(&a.train.config, &a.train.set)?;
     let home = cli.home();
     let catalog = Catalog::open(&home)
@@ -635,7 +637,7 @@ fn job(cli: &Cli, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob, Cat
     Ok((job, catalog))
 }
 
-fn devices(cli: &Cli) -> anyhow::Result<ExitCode> {
+fn devices(cli: &Globals) -> anyhow::Result<ExitCode> {
     let r = DeviceReport::probe();
     if cli.json {
         outln!(
@@ -795,4 +797,16 @@ pub(crate) fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 
 fn tch_threads() -> i32 {
     DeviceReport::probe().cpu_threads
+}
+
+/// A recorder policy from `checkpoint:SPEC` (a run, `RUN@STEP` or a checkpoint file): the trained
+/// model planning, on the best device there is.
+pub fn checkpoint_policy(spec: &str) -> anyhow::Result<Box<dyn fowm_record::policy::Policy>> {
+    let path = checkpoint::resolve(spec)?;
+    Ok(Box::new(Actor::from_checkpoint(
+        &path,
+        DeviceChoice::Auto.resolve()?,
+        None,
+        true,
+    )?))
 }

@@ -1,0 +1,54 @@
+//! `fowm-learn`: the part of the `fowm` command that runs models, in its own executable because
+//! it links libtorch (loading it costs about a second and 500 MB, which no other command should
+//! pay). `fowm` hands it the `learn` commands and recordings with a `checkpoint:` policy, with
+//! the arguments unchanged; it parses them as `fowm` does, so help and errors read the same.
+
+mod learn_cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use fowm_cli::cli::{Globals, EXIT_STATUS};
+use fowm_cli::{logging, record_cmd};
+use fowm_learn::cli::LearnArgs;
+use fowm_record::cli::RecordArgs;
+
+/// Record robot episodes, curate them in a catalog, and learn world models from them.
+#[derive(Debug, Parser)]
+#[command(
+    name = "fowm",
+    bin_name = "fowm",
+    version,
+    about,
+    propagate_version = true,
+    after_help = EXIT_STATUS
+)]
+struct LearnerCli {
+    #[command(flatten)]
+    globals: Globals,
+    #[command(subcommand)]
+    command: LearnerCommand,
+}
+
+/// What `fowm` hands over.
+#[derive(Debug, Subcommand)]
+enum LearnerCommand {
+    /// Record teleoperation, policy and exploration episodes into MCAP files and the catalog.
+    Record(RecordArgs),
+    /// The FOWM learner: offline pretraining, online finetuning, evaluation.
+    Learn(LearnArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = LearnerCli::parse();
+    // Allocator, OpenMP and thread settings for tensor work; the first start re-executes once
+    // with OpenMP's settings (parsing made no thread).
+    fowm_learn::runtime::prepare_process(true);
+    logging::init(cli.globals.verbose, cli.globals.quiet);
+    let g = &cli.globals;
+    fowm_cli::report(match &cli.command {
+        LearnerCommand::Learn(a) => learn_cmd::run(g, a),
+        LearnerCommand::Record(a) => record_cmd::run(g, a, Some(&learn_cmd::checkpoint_policy)),
+    })
+}
