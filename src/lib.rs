@@ -18,6 +18,24 @@ pub mod record_cmd;
 pub mod sim_cmd;
 
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::Context;
+
+/// Ctrl-C sets the returned flag, which the running command checks to finish the episode or
+/// step in progress cleanly (checkpointing where it learns); a second Ctrl-C exits at once.
+pub fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || {
+        if s.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
 
 /// Prints a failed command's error and its causes; the exit status says it failed.
 pub fn report(result: anyhow::Result<ExitCode>) -> ExitCode {

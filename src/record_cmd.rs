@@ -2,14 +2,13 @@
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::{bail, Context};
 
 use fowm_record::cli::{RecordArgs, RecordCommand, RigArgs};
 use fowm_record::policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
-use fowm_record::rig::{Rig, SimRig, SimRigConfig, Start};
+use fowm_record::rig::Start;
 use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
 
@@ -85,18 +84,8 @@ pub fn run(
         },
         None => policy::parse(policy_desc, spec)?,
     };
-    let mut rig = open_rig(rig_args, spec)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // Ctrl-C finishes the episode in progress cleanly; a second one exits at once.
-        ctrlc::set_handler(move || {
-            if stop.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-        })
-        .context("installing the Ctrl-C handler")?;
-    }
+    let mut rig = fowm_record::rig::open(rig_args, spec)?;
+    let stop = crate::stop_flag()?;
     let mut outcomes = Vec::new();
     for i in 0..rig_args.episodes {
         if stop.load(Ordering::SeqCst) {
@@ -174,113 +163,10 @@ pub fn run(
     Ok(ExitCode::SUCCESS)
 }
 
-pub fn open_rig(args: &RigArgs, spec: TaskSpec) -> anyhow::Result<Box<dyn Rig>> {
-    match args.rig.as_str() {
-        "sim" => {
-            if !(args.time_scale > 0.0 && args.time_scale <= 100.0) {
-                bail!("--time-scale must be above 0 and at most 100");
-            }
-            let rig = SimRig::start(SimRigConfig {
-                image_size: args.size,
-                time_scale: args.time_scale,
-                ..SimRigConfig::new(spec)
-            })
-            .context("starting the sim rig")?;
-            Ok(Box::new(rig))
-        }
-        other if other.starts_with("xarm://") => real_rig(args, spec, &other["xarm://".len()..]),
-        other => bail!("unknown rig {other:?}: use sim or xarm://HOST"),
-    }
-}
-
-/// The cameras named on the command line: (name, serial).
-fn camera_args(args: &RigArgs) -> anyhow::Result<Vec<(String, String)>> {
-    args.cameras
-        .iter()
-        .map(|c| {
-            let (name, dev) = c
-                .split_once('=')
-                .with_context(|| format!("--camera {c}: expected NAME=realsense:SERIAL"))?;
-            let serial = dev
-                .strip_prefix("realsense:")
-                .with_context(|| format!("--camera {c}: only realsense:SERIAL cameras exist"))?;
-            Ok((name.to_string(), serial.to_string()))
-        })
-        .collect()
-}
-
-fn real_rig(args: &RigArgs, spec: TaskSpec, host: &str) -> anyhow::Result<Box<dyn Rig>> {
-    use fowm_record::rig::real::{read_calibration, RealRig, RealRigConfig};
-    if host.is_empty() {
-        bail!("--rig xarm://HOST needs the control box's address, e.g. xarm://192.168.1.222");
-    }
-    let cams = camera_args(args)?;
-    let calib_path = args.calibration.as_ref().context(
-        "a real rig needs --calibration FILE with each camera's pose (the success detectors map \
-         pixels to the table with it)",
-    )?;
-    let calib = read_calibration(calib_path)?;
-    let mut cameras = Vec::new();
-    for (name, serial) in &cams {
-        let pose = *calib
-            .get(name)
-            .with_context(|| format!("{} has no pose for camera {name}", calib_path.display()))?;
-        cameras.push((name.clone(), format!("realsense:{serial}"), pose));
-    }
-    let source = realsense_cameras(&cams, args.size)?;
-    let prompt: fowm_record::rig::real::Prompt = Box::new(|msg: &str| {
-        eprintln!("{msg}");
-        let mut line = String::new();
-        std::io::stdin().read_line(&mut line).is_ok() && line.trim() != "q"
-    });
-    let rig = RealRig::connect(
-        RealRigConfig {
-            spec,
-            host: host.to_string(),
-            fps: 5.0,
-            envelope: Default::default(),
-            cameras,
-        },
-        source,
-        prompt,
-    )
-    .with_context(|| format!("connecting to the arm at {host}"))?;
-    Ok(Box::new(rig))
-}
-
-#[cfg(feature = "realsense")]
-fn realsense_cameras(
-    cams: &[(String, String)],
-    size: usize,
-) -> anyhow::Result<Box<dyn fowm_record::camera::FrameSource>> {
-    use fowm_record::camera::realsense::{RealSenseCamera, RealSenseConfig};
-    let mut set: Vec<Box<dyn fowm_record::camera::FrameSource>> = Vec::new();
-    for (name, serial) in cams {
-        let cam = RealSenseCamera::open(RealSenseConfig {
-            serial: Some(serial.clone()),
-            depth: true,
-            ..RealSenseConfig::new(name, size)
-        })?;
-        set.push(Box::new(cam));
-    }
-    Ok(Box::new(fowm_record::camera::CameraSet::new(set)))
-}
-
-#[cfg(not(feature = "realsense"))]
-fn realsense_cameras(
-    _cams: &[(String, String)],
-    _size: usize,
-) -> anyhow::Result<Box<dyn fowm_record::camera::FrameSource>> {
-    bail!(
-        "this fowm was built without RealSense support; build it with \
-         `cargo build --release --features realsense` (needs librealsense >= 2.56)"
-    )
-}
-
 fn teleop(cli: &Globals, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Result<ExitCode> {
     use fowm_record::policy::teleop::{Teleop, TerminalKeys};
     let spec = TaskSpec::parse(&args.task, &args.variant)?;
-    let mut rig = open_rig(args, spec)?;
+    let mut rig = fowm_record::rig::open(args, spec)?;
     let keys = TerminalKeys::open().context("teleoperation needs an interactive terminal")?;
     let mut policy = Teleop::new(spec, Box::new(keys));
     recorder.set_progress(Box::new(|s| {

@@ -8,7 +8,7 @@ use fowm_convert::lerobot::check;
 use fowm_convert::lerobot::export::{export, ExportOptions};
 use fowm_convert::{BufferOptions, ConvertError, ReplayBuffer, Selection};
 use fowm_record::episode::EpisodeWriter;
-use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, Source, Timestamp};
+use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, Source};
 
 /// Replaces an episode's file with `bytes` and re-catalogues it (as if it had been written so).
 fn replace_file(catalog: &mut Catalog, id: &str, bytes: &[u8]) -> std::path::PathBuf {
@@ -123,30 +123,7 @@ fn non_finite_actions_are_refused_with_episode_and_time() {
     let path = catalog.episodes_dir().join(&file);
     let mut meta = EpisodeMeta {
         id: Some(id.clone()),
-        task: "reach".into(),
-        source: Source::Teleop,
-        variant: "base".into(),
-        robot: None,
-        cameras: Vec::new(),
-        fps: 5.0,
-        operator: None,
-        notes: None,
-        policy: None,
-        checkpoint: None,
-        run: None,
-        trial: None,
-        seed: None,
-        started_at: Timestamp::now(),
-        ended_at: None,
-        status: EpisodeStatus::Recording,
-        success: None,
-        return_: None,
-        length: 0,
-        file: file.clone(),
-        content_hash: None,
-        software_version: None,
-        label: None,
-        extra: serde_json::Map::new(),
+        ..EpisodeMeta::new("reach", Source::Teleop, "base", 5.0, file.clone())
     };
     let mut w = EpisodeWriter::create(&path, &meta, &[], &serde_json::json!({})).unwrap();
     let t0 = 1_700_000_000_000_000_000u64;

@@ -6,6 +6,7 @@
 
 pub mod action;
 pub mod arm;
+pub mod open;
 pub mod real;
 pub mod sim;
 
@@ -20,6 +21,7 @@ use crate::xarm::envelope::EnvelopeError;
 
 pub use action::ActionSpace;
 pub use arm::{ArmRig, ArmRigConfig};
+pub use open::{open, OpenError};
 pub use real::{RealRig, RealRigConfig};
 pub use sim::{SimRig, SimRigConfig};
 

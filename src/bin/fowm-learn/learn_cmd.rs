@@ -3,8 +3,6 @@
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::{bail, Context};
 
@@ -21,8 +19,8 @@ use fowm_record::recorder::Recorder;
 use fowm_record::sim::task::TaskSpec;
 
 use fowm_cli::cli::Globals;
-use fowm_cli::record_cmd::open_rig;
 use fowm_cli::{out, outln};
+use fowm_record::rig::open as open_rig;
 
 pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
@@ -37,7 +35,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
         } => {
             let (job, mut catalog) = job(cli, ra, *resume)?;
             let (cfg, task, home) = (&job.cfg, &ra.task, cli.home());
-            let stop = stop_flag()?;
+            let stop = fowm_cli::stop_flag()?;
             let mut eval_parts = match eval_rig {
                 Some(r) => {
                     let spec = TaskSpec::parse(task, variant)?;
@@ -124,7 +122,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let rig_name = rig;
             let mut rig = open_rig(&rig_args(rig, &task, variant, ra), spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
-            let stop = stop_flag()?;
+            let stop = fowm_cli::stop_flag()?;
             let mut extra = serde_json::Map::new();
             let lam = lambda.unwrap_or(l.config.planner.lambda);
             extra.insert("lambda".into(), lam.into());
@@ -255,7 +253,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let real = rig.starts_with("xarm://");
             let mut rig = open_rig(&rig_args(rig, &task, variant, ra), spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
-            let stop = stop_flag()?;
+            let stop = fowm_cli::stop_flag()?;
             let paced = *pace || (real && std::io::stdin().is_terminal());
             let open_keys =
                 || -> std::io::Result<Box<dyn fowm_record::policy::teleop::KeySource>> {
@@ -403,7 +401,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 }
                 return Ok(ExitCode::SUCCESS);
             }
-            let stop = stop_flag()?;
+            let stop = fowm_cli::stop_flag()?;
             let r = reproduce::reproduce(&job, &stop).context("reproducing the paper's tables")?;
             if cli.json {
                 outln!("{}", serde_json::to_string_pretty(&r)?);
@@ -421,7 +419,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
         }
         LearnCommand::Bc { run: ra, steps } => {
             let (job, mut catalog) = job(cli, ra, false)?;
-            let stop = stop_flag()?;
+            let stop = fowm_cli::stop_flag()?;
             let r = fowm_learn::bc::clone_policy(
                 &job,
                 steps.unwrap_or(job.cfg.train.offline_steps),
@@ -780,19 +778,6 @@ pub(crate) fn rig_args(rig: &str, task: &str, variant: &str, a: &ActRigArgs) -> 
         time_scale: a.time_scale,
         size: a.size,
     }
-}
-
-/// Ctrl-C finishes the current step (and checkpoints); a second Ctrl-C exits at once.
-pub(crate) fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || {
-        if s.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-    })
-    .context("installing the Ctrl-C handler")?;
-    Ok(stop)
 }
 
 fn tch_threads() -> i32 {
