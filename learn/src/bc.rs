@@ -51,7 +51,7 @@ pub fn clone_policy(
 ) -> Result<BcReport, LearnError> {
     let dir = RunDir::new(&job.out);
     if !checkpoint::list(&dir.checkpoints())?.is_empty() {
-        return Err(LearnError::Options(format!(
+        return Err(LearnError::Run(format!(
             "{} already holds a run; choose another --out",
             job.out.display()
         )));

@@ -56,7 +56,7 @@ pub fn torch_python() -> Result<PathBuf, LearnError> {
     }
     let link = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.torch");
     let missing = |why: String| {
-        LearnError::Options(format!(
+        LearnError::Python(format!(
             "{why}: run scripts/setup, or set FOWM_TORCH_PYTHON"
         ))
     };
@@ -82,7 +82,7 @@ pub fn check_same_torch(python: &Path) -> Result<String, LearnError> {
     )?;
     let theirs = String::from_utf8_lossy(&out).trim().to_string();
     match crate::device::loaded_libtorch() {
-        Some(ours) if ours.version != theirs => Err(LearnError::Options(format!(
+        Some(ours) if ours.version != theirs => Err(LearnError::Python(format!(
             "{} has torch {theirs}, but fowm runs on libtorch {} ({}): the benchmark compares \
              the two on the same libtorch; pass --python with torch {}",
             python.display(),
@@ -109,7 +109,7 @@ fn python_output(
     }
     let out = cmd.output().map_err(LearnError::io(python))?;
     if !out.status.success() {
-        return Err(LearnError::Options(format!(
+        return Err(LearnError::Python(format!(
             "{what} under {} failed: {}",
             python.display(),
             String::from_utf8_lossy(&out.stderr).trim()
@@ -294,7 +294,7 @@ pub fn bench_config(
         "the PyTorch eager bench (learn/python/bench_eager.py)",
     )?;
     let v: serde_json::Value = serde_json::from_slice(&out).map_err(|e| {
-        LearnError::Options(format!(
+        LearnError::Python(format!(
             "the PyTorch eager bench under {} printed no JSON ({e}): {}",
             python.display(),
             String::from_utf8_lossy(&out)

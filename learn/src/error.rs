@@ -34,7 +34,36 @@ pub enum LearnError {
         /// The cause.
         source: std::io::Error,
     },
-    /// Options that do not fit together, or data that does not fit the model.
+    /// A task or variant the simulator does not have.
+    #[error(transparent)]
+    Task(#[from] fowm_record::sim::task::TaskError),
+    /// A policy description that does not parse, or a policy that cannot act.
+    #[error(transparent)]
+    Policy(#[from] fowm_record::policy::PolicyError),
+    /// A rig that could not be started.
+    #[error("{context}")]
+    Rig {
+        /// What was being done.
+        context: String,
+        /// Why the rig failed.
+        #[source]
+        source: fowm_record::rig::RigError,
+    },
+    /// The data does not fit the task or the model (other tasks, other cameras or sizes, a
+    /// selection that now means other episodes).
+    #[error("{0}")]
+    Data(String),
+    /// A run's folder or catalog records do not fit the command (it exists already, it was made
+    /// with other data or settings, a trial or checkpoint it names is missing).
+    #[error("{0}")]
+    Run(String),
+    /// An evaluation episode that could not be completed.
+    #[error("{0}")]
+    Evaluation(String),
+    /// The PyTorch side of the benchmark (its Python, its torch, its output).
+    #[error("{0}")]
+    Python(String),
+    /// Options that do not fit together.
     #[error("{0}")]
     Options(String),
 }

@@ -106,7 +106,7 @@ pub fn evaluate(
                 break;
             }
             actor.eval = was;
-            return Err(LearnError::Options(format!(
+            return Err(LearnError::Evaluation(format!(
                 "evaluation episode {} ({}) was aborted: {why}",
                 i + 1,
                 out.id

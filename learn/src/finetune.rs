@@ -149,7 +149,7 @@ pub fn finetune(
             let hash = subset_hash.clone().unwrap_or_default();
             let trained_on = catalog.run(&f.run)?.subset_hash;
             if f.same_data && trained_on.as_deref().is_some_and(|h| h != hash) {
-                return Err(LearnError::Options(format!(
+                return Err(LearnError::Data(format!(
                     "run {} trained on {} when it hashed to {}; it now selects other episodes \
                      (hash {hash}). Freeze the data as a subset, or pass \
                      --offline-query or --offline-subset",
@@ -179,7 +179,7 @@ pub fn finetune(
             if (p.cameras.clone(), p.state_dim, p.action_dim)
                 != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
             {
-                return Err(LearnError::Options(format!(
+                return Err(LearnError::Data(format!(
                     "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
                      cameras {:?}, state {}, actions {}",
                     path.display(),
@@ -260,7 +260,7 @@ pub fn finetune(
             }
             let have = catalogued.iter().filter(|(t, _)| *t < seen).count() as u32;
             if have != seen {
-                return Err(LearnError::Options(format!(
+                return Err(LearnError::Run(format!(
                     "{} has seen {seen} trials but the catalog holds {have} complete trials of \
                      run {} before it; was an episode removed?",
                     path.display(),
@@ -594,9 +594,10 @@ fn push_trial(
     trainer: &mut Trainer,
 ) -> Result<(u64, bool), LearnError> {
     let resolved = Selection::Query(format!("id={id}")).resolve(catalog)?;
-    let member = resolved.members.first().ok_or_else(|| {
-        LearnError::Options(format!("trial {t}: episode {id} is not in the catalog"))
-    })?;
+    let member = resolved
+        .members
+        .first()
+        .ok_or_else(|| LearnError::Run(format!("trial {t}: episode {id} is not in the catalog")))?;
     let mut steps = member.read_steps(opts)?;
     if learn_stats {
         *layout = layout.with_state_statistics(&steps.states);
@@ -771,7 +772,7 @@ pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, Path
             Selection::Query(n[OFFLINE_QUERY.len()..].to_string())
         }
         _ => {
-            return Err(LearnError::Options(format!(
+            return Err(LearnError::Run(format!(
                 "run {run} names no offline subset or query; pass --offline-query"
             )))
         }
@@ -779,11 +780,11 @@ pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, Path
     let task = r
         .task
         .clone()
-        .ok_or_else(|| LearnError::Options(format!("run {run} names no task; pass --task")))?;
+        .ok_or_else(|| LearnError::Run(format!("run {run} names no task; pass --task")))?;
     let ckpts = catalog.checkpoints(run)?;
     let last = ckpts
         .iter()
         .max_by_key(|c| c.step)
-        .ok_or_else(|| LearnError::Options(format!("run {run} has no checkpoint to start from")))?;
+        .ok_or_else(|| LearnError::Run(format!("run {run} has no checkpoint to start from")))?;
     Ok((selection, task, Path::new(&last.path).to_path_buf()))
 }

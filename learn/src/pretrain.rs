@@ -134,7 +134,7 @@ pub fn load_buffer(
         .map(|m| format!("{} ({})", m.id, m.meta.task))
         .collect();
     if !other.is_empty() {
-        return Err(LearnError::Options(format!(
+        return Err(LearnError::Data(format!(
             "{selection} holds episodes of other tasks than {task}: {}",
             other.join(", ")
         )));
@@ -239,7 +239,7 @@ pub fn restore_loaded(
     offline_priorities: bool,
     online_priorities: bool,
 ) -> Result<(), LearnError> {
-    let at = |e: String| LearnError::Options(format!("{}: {e}", path.display()));
+    let at = |e: String| LearnError::Run(format!("{}: {e}", path.display()));
     trainer.agent.load_state(&l.tensors, false).map_err(at)?;
     let prio = |t: &Tensor| Vec::<f64>::try_from(t.to_kind(Kind::Double)).expect("priorities");
     if let (true, Some(p)) = (
@@ -333,7 +333,7 @@ pub fn write_plots(dir: &RunDir, x_key: &str, x_label: &str) -> Result<(), Learn
 pub fn existing_checkpoints(dir: &RunDir, resume: bool) -> Result<Vec<(u64, PathBuf)>, LearnError> {
     let existing = checkpoint::list(&dir.checkpoints())?;
     if !resume && (!existing.is_empty() || dir.metrics().jsonl_path().exists()) {
-        return Err(LearnError::Options(format!(
+        return Err(LearnError::Run(format!(
             "{} already holds a run; pass --resume to continue it, or choose another --out",
             dir.root.display()
         )));
@@ -353,7 +353,7 @@ pub fn open_run(
 ) -> Result<(), LearnError> {
     match catalog.run(&run.name) {
         Ok(_) if !resume => {
-            return Err(LearnError::Options(format!(
+            return Err(LearnError::Run(format!(
                 "the catalog already has a run named {}; choose another name or --resume",
                 run.name
             )))
@@ -361,7 +361,7 @@ pub fn open_run(
         Ok(r) => {
             if let (Some(was), Some(now)) = (&r.subset_hash, &run.subset_hash) {
                 if was != now {
-                    return Err(LearnError::Options(format!(
+                    return Err(LearnError::Run(format!(
                         "run {} used data with hash {was}, but {data} now hashes to {now}: \
                          resuming would mix data; start a new run",
                         run.name

@@ -555,11 +555,11 @@ pub fn check_profile(job: &ReproduceJob, record: bool) -> Result<(), LearnError>
     match std::fs::read_to_string(&path) {
         Ok(text) => {
             let was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-                LearnError::Options(format!("{} is not a profile: {e}", path.display()))
+                LearnError::Run(format!("{} is not a profile: {e}", path.display()))
             })?;
             let now = shape(&job.profile);
             if was != now {
-                return Err(LearnError::Options(format!(
+                return Err(LearnError::Run(format!(
                     "this home was reproduced with {was}, not {now} ({}); pass the same \
                      settings, or use another --home",
                     path.display()
@@ -583,15 +583,17 @@ fn sim_rig(
     variant: &str,
     time_scale: f64,
 ) -> Result<SimRig, LearnError> {
-    let spec = TaskSpec::parse(task, variant)
-        .map_err(|e| LearnError::Options(format!("{task} {variant}: {e}")))?;
+    let spec = TaskSpec::parse(task, variant)?;
     let cfg = TrainConfig::resolve(&job.profile.config, &job.profile.set)?;
     SimRig::start(SimRigConfig {
         image_size: cfg.model.image_size as usize,
         time_scale,
         ..SimRigConfig::new(spec)
     })
-    .map_err(|e| LearnError::Options(format!("starting the sim rig for {task} {variant}: {e}")))
+    .map_err(|source| LearnError::Rig {
+        context: format!("starting the sim rig for {task} {variant}"),
+        source,
+    })
 }
 
 /// Runs one step; true when a stop request cut it short.
@@ -605,12 +607,10 @@ fn run_step(
     let buffer = BufferOptions::new(Some(job.home.root().join("cache/buffers")));
     match step {
         Step::Record(r) => {
-            let spec = TaskSpec::parse(&r.task, "base")
-                .map_err(|e| LearnError::Options(format!("{}: {e}", r.task)))?;
+            let spec = TaskSpec::parse(&r.task, "base")?;
             // Scripted policies need no time to think: the sim runs 50 times faster than real.
             let mut rig = sim_rig(job, &r.task, "base", 50.0)?;
-            let mut pol = policy::parse(&r.policy, spec)
-                .map_err(|e| LearnError::Options(format!("policy {}: {e}", r.policy)))?;
+            let mut pol = policy::parse(&r.policy, spec)?;
             let have = recorded(catalog, &r.tag)?;
             for i in have..r.count {
                 if stop.load(Ordering::SeqCst) {
