@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
+use fowm_convert::cli::SelectionArgs;
 
 /// `fowm learn ...`
 #[derive(Debug, Args)]
@@ -11,18 +12,6 @@ pub struct LearnArgs {
     /// What to do.
     #[command(subcommand)]
     pub command: LearnCommand,
-}
-
-/// The offline data of a run: a subset or a query.
-#[derive(Debug, Args, Clone)]
-#[group(required = true, multiple = false)]
-pub struct DataArgs {
-    /// A subset (its frozen members; the run records its content hash).
-    #[arg(long)]
-    pub subset: Option<String>,
-    /// A catalog query, e.g. "task=reach status=complete".
-    #[arg(long)]
-    pub query: Option<String>,
 }
 
 /// Configuration and device.
@@ -42,9 +31,9 @@ pub struct TrainArgs {
 /// What a training run learns from and where it writes.
 #[derive(Debug, Args, Clone)]
 pub struct RunArgs {
-    /// The offline data.
+    /// The offline data (the run records the content hash of the episodes it selects).
     #[command(flatten)]
-    pub data: DataArgs,
+    pub data: SelectionArgs,
     /// The task (every selected episode must be of it).
     #[arg(long)]
     pub task: String,

@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 use fowm_catalog::Catalog;
 use fowm_convert::{BufferOptions, Selection};
 use fowm_learn::actor::Actor;
-use fowm_learn::cli::{ActRigArgs, DataArgs, LearnArgs, LearnCommand, RunArgs};
+use fowm_learn::cli::{ActRigArgs, LearnArgs, LearnCommand, RunArgs};
 use fowm_learn::config::TrainConfig;
 use fowm_learn::evaluate::{evaluate, EvalOptions};
 use fowm_learn::pretrain::{pretrain, Evaluation, PretrainJob};
@@ -625,7 +625,7 @@ fn job(cli: &Globals, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob,
         name: run_name(&a.name, &a.out)?,
         out: a.out.clone(),
         task: a.task.clone(),
-        selection: selection(&a.data),
+        selection: a.data.selection(),
         cfg,
         device: device(&a.train.device)?,
         resume,
@@ -699,14 +699,6 @@ fn devices(cli: &Globals) -> anyhow::Result<ExitCode> {
 pub(crate) fn device(s: &str) -> anyhow::Result<fowm_learn::Device> {
     let c: DeviceChoice = s.parse()?;
     Ok(c.resolve()?)
-}
-
-pub(crate) fn selection(d: &DataArgs) -> Selection {
-    match (&d.subset, &d.query) {
-        (Some(s), _) => Selection::Subset(s.clone()),
-        (None, Some(q)) => Selection::Query(q.clone()),
-        (None, None) => unreachable!("clap requires one"),
-    }
 }
 
 pub(crate) fn run_name(name: &Option<String>, out: &Path) -> anyhow::Result<String> {
