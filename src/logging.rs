@@ -17,10 +17,24 @@ struct Logger {
 }
 
 impl Logger {
+    /// Everything at `level`, with no per-target directives.
+    fn at(level: LevelFilter) -> Self {
+        Logger {
+            default: level,
+            targets: Vec::new(),
+        }
+    }
+
     fn level_for(&self, target: &str) -> LevelFilter {
+        // A directive names a whole module path: `a::b` covers `a::b` and `a::b::c`, not `a::bc`.
+        let covers = |t: &str| {
+            target
+                .strip_prefix(t)
+                .is_some_and(|rest| rest.is_empty() || rest.starts_with("::"))
+        };
         self.targets
             .iter()
-            .filter(|(t, _)| target == t || target.starts_with(&format!("{t}::")))
+            .filter(|(t, _)| covers(t))
             .max_by_key(|(t, _)| t.len())
             .map_or(self.default, |(_, l)| *l)
     }
@@ -78,10 +92,7 @@ pub fn level_from_flags(verbose: u8, quiet: u8) -> LevelFilter {
 
 /// Parses a `RUST_LOG` value; an unreadable directive is an error naming it.
 fn parse(spec: &str, fallback: LevelFilter) -> Result<Logger, String> {
-    let mut logger = Logger {
-        default: fallback,
-        targets: Vec::new(),
-    };
+    let mut logger = Logger::at(fallback);
     for d in spec.split(',').map(str::trim).filter(|d| !d.is_empty()) {
         let (target, level) = match d.split_once('=') {
             Some((t, l)) => (Some(t.trim()), l.trim()),
@@ -105,15 +116,9 @@ pub fn init(verbose: u8, quiet: u8) {
     let logger = match std::env::var("RUST_LOG") {
         Ok(spec) if !spec.trim().is_empty() => parse(&spec, flags).unwrap_or_else(|e| {
             eprintln!("warning: {e}; using the level of -v/-q");
-            Logger {
-                default: flags,
-                targets: Vec::new(),
-            }
+            Logger::at(flags)
         }),
-        _ => Logger {
-            default: flags,
-            targets: Vec::new(),
-        },
+        _ => Logger::at(flags),
     };
     log::set_max_level(logger.max_level());
     // Only fails if a logger is already set, which nothing else in this process does.

@@ -291,7 +291,8 @@ impl Recorder {
         meta.extra
             .insert("envelope_clamps".into(), run.clamps.into());
         // What a person at the rig should hear about, beside what the metadata keeps.
-        for (camera, n) in rig.camera_drops().into_iter().filter(|(_, n)| *n > 0) {
+        let camera_drops = rig.camera_drops();
+        for (camera, n) in camera_drops.iter().filter(|(_, n)| *n > 0) {
             log::warn!("episode {id}: camera {camera} dropped {n} frame(s)");
         }
         if run.overruns > 0 {
@@ -304,8 +305,7 @@ impl Recorder {
         if let Some(why) = &aborted {
             log::warn!("episode {id} aborted: {why}");
         }
-        let drops: serde_json::Map<String, serde_json::Value> = rig
-            .camera_drops()
+        let drops: serde_json::Map<String, serde_json::Value> = camera_drops
             .into_iter()
             .map(|(c, n)| (c, n.into()))
             .collect();
