@@ -50,7 +50,7 @@ pub struct Globals {
     pub json: bool,
     /// Report more on standard error: -v info (what each step does), -vv debug, -vvv trace.
     /// Warnings (safety-envelope clamps, camera drops, lost connections) show by default.
-    /// RUST_LOG (e.g. `info,fowm_record::xarm=debug`) overrides both flags.
+    /// RUST_LOG (e.g. `info,fowm_xarm=debug`) overrides both flags.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     pub verbose: u8,
     /// Report less: -q errors only, -qq nothing.

@@ -3,7 +3,7 @@
 //!
 //! The level comes from `-v`/`-q` (warnings by default; `-v` info, `-vv` debug, `-vvv` trace;
 //! `-q` errors only, `-qq` nothing), unless `RUST_LOG` is set: a comma-separated list of
-//! `LEVEL` or `TARGET=LEVEL` directives (`RUST_LOG=info,fowm_record::xarm=debug`), where the
+//! `LEVEL` or `TARGET=LEVEL` directives (`RUST_LOG=info,fowm_xarm=debug`), where the
 //! longest matching target prefix wins. Printing stays out of the libraries.
 
 use std::io::Write;
@@ -142,23 +142,16 @@ mod tests {
 
     #[test]
     fn rust_log_directives_choose_by_longest_target() {
-        let l = parse(
-            "info,fowm_record=warn,fowm_record::xarm=debug",
-            LevelFilter::Warn,
-        )
-        .unwrap();
+        let l = parse("info,fowm_record=warn,fowm_xarm=debug", LevelFilter::Warn).unwrap();
         assert_eq!(l.level_for("fowm_learn::pretrain"), LevelFilter::Info);
-        assert_eq!(l.level_for("fowm_record::camera"), LevelFilter::Warn);
-        assert_eq!(
-            l.level_for("fowm_record::xarm::envelope"),
-            LevelFilter::Debug
-        );
+        assert_eq!(l.level_for("fowm_camera"), LevelFilter::Warn);
+        assert_eq!(l.level_for("fowm_xarm::envelope"), LevelFilter::Debug);
         // A prefix that is not a whole path segment does not match.
         assert_eq!(l.level_for("fowm_recorder"), LevelFilter::Info);
         assert_eq!(l.max_level(), LevelFilter::Debug);
         // Crate names may be written with dashes, as in Cargo.toml.
         let l = parse("fowm-record=trace", LevelFilter::Warn).unwrap();
-        assert_eq!(l.level_for("fowm_record::sim"), LevelFilter::Trace);
+        assert_eq!(l.level_for("fowm_sim"), LevelFilter::Trace);
         assert_eq!(l.level_for("fowm_learn"), LevelFilter::Warn);
         let e = parse("info,fowm_record=loud", LevelFilter::Warn)
             .err()

@@ -9,8 +9,8 @@ use fowm_record::cli::{RecordArgs, RecordCommand, RigArgs};
 use fowm_record::policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::Start;
-use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
+use fowm_sim::task::TaskSpec;
 
 use crate::cli::Globals;
 use crate::output::Table;

@@ -6,9 +6,9 @@ use anyhow::Context;
 
 use fowm_record::cli::{SimArgs, SimCommand};
 use fowm_record::detect::bench::{all_specs, score, Agreement, DetectorScore};
-use fowm_record::sim::render::{render, write_png, Camera};
-use fowm_record::sim::task::TaskSpec;
-use fowm_record::sim::{ControllerConfig, SimController};
+use fowm_sim::render::{render, write_png, Camera};
+use fowm_sim::task::TaskSpec;
+use fowm_sim::{ControllerConfig, SimController};
 
 use crate::cli::Globals;
 use crate::output::Table;
@@ -45,7 +45,7 @@ pub fn run(cli: &Globals, args: &SimArgs) -> anyhow::Result<ExitCode> {
                 "command": sim.command_addr().to_string(),
                 "rich_report": sim.rich_addr().map(|a| a.to_string()),
                 "real_report": sim.real_addr().map(|a| a.to_string()),
-                "version": fowm_record::sim::controller::XARM7_VERSION,
+                "version": fowm_sim::controller::XARM7_VERSION,
                 "task": task.map(|(t, seed)| format!("{} {} seed {seed}", t.kind, t.variant.as_str())),
             });
             if cli.json {
@@ -53,7 +53,7 @@ pub fn run(cli: &Globals, args: &SimArgs) -> anyhow::Result<ExitCode> {
             } else {
                 outln!(
                     "simulated xArm 7 ({}) serving commands on {}, reports on {} (rich) and {} (real-time); Ctrl-C stops it",
-                    fowm_record::sim::controller::XARM7_VERSION,
+                    fowm_sim::controller::XARM7_VERSION,
                     sim.command_addr(),
                     sim.rich_addr().map(|a| a.to_string()).unwrap_or_default(),
                     sim.real_addr().map(|a| a.to_string()).unwrap_or_default(),
@@ -94,7 +94,7 @@ pub fn run(cli: &Globals, args: &SimArgs) -> anyhow::Result<ExitCode> {
             seconds,
             states,
         } => {
-            let b = fowm_record::sim::bench::run(calls, seconds)?;
+            let b = fowm_sim::bench::run(calls, seconds)?;
             let detectors: Vec<DetectorScore> = if states == 0 {
                 Vec::new()
             } else {

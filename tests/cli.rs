@@ -262,13 +262,13 @@ fn sim_serve_speaks_the_protocol_to_our_client() {
             .parse()
             .unwrap()
     };
-    let cfg = fowm_record::xarm::client::ClientConfig {
+    let cfg = fowm_xarm::client::ClientConfig {
         command_port: port("command"),
         report_port: Some(port("real_report")),
-        ..fowm_record::xarm::client::ClientConfig::new("127.0.0.1")
+        ..fowm_xarm::client::ClientConfig::new("127.0.0.1")
     };
-    let envelope = fowm_record::xarm::envelope::Envelope::new(Default::default()).unwrap();
-    let result = fowm_record::xarm::client::XArmClient::connect(cfg, envelope).and_then(|mut c| {
+    let envelope = fowm_xarm::envelope::Envelope::new(Default::default()).unwrap();
+    let result = fowm_xarm::client::XArmClient::connect(cfg, envelope).and_then(|mut c| {
         c.bring_up(0)?;
         Ok((c.version().axes, c.state()?))
     });

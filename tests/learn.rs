@@ -825,7 +825,7 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
     use fowm_record::policy::teleop::{Key, KeySource, ScriptedKeys};
     use fowm_record::recorder::Recorder;
     use fowm_record::rig::{SimRig, SimRigConfig};
-    use fowm_record::sim::task::TaskSpec;
+    use fowm_sim::task::TaskSpec;
 
     let home = tempfile::tempdir().unwrap();
     let h = home.path();

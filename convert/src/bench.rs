@@ -15,8 +15,8 @@ use fowm_catalog::{Catalog, Home, Query};
 use fowm_record::policy::scripted::{default_noise, NoisyExpert};
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::sim::{SimRig, SimRigConfig};
-use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
+use fowm_sim::task::TaskSpec;
 
 use crate::buffer::{BufferOptions, ReplayBuffer};
 use crate::lerobot::export::{export, ExportOptions};

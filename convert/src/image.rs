@@ -2,8 +2,8 @@
 //! decoded to packed 8-bit RGB, brought to the square training size, and encoded as the 8-bit RGB
 //! PNG files LeRobot's `image` features hold.
 
-use fowm_record::camera::crop::SquareCrop;
-use fowm_record::camera::frame::MAX_SIDE;
+use fowm_camera::crop::SquareCrop;
+use fowm_camera::frame::MAX_SIDE;
 
 /// A decoded image: packed RGB, 3 bytes per pixel.
 #[derive(Debug, Clone, PartialEq, Eq)]

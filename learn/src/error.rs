@@ -36,7 +36,7 @@ pub enum LearnError {
     },
     /// A task or variant the simulator does not have.
     #[error(transparent)]
-    Task(#[from] fowm_record::sim::task::TaskError),
+    Task(#[from] fowm_sim::task::TaskError),
     /// A policy description that does not parse, or a policy that cannot act.
     #[error(transparent)]
     Policy(#[from] fowm_record::policy::PolicyError),

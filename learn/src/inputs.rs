@@ -6,9 +6,9 @@
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
+use fowm_camera::frame::PixelFormat;
 use fowm_convert::image::{to_square, Rgb};
 use fowm_convert::{ReplayBuffer, Stats};
-use fowm_record::camera::frame::PixelFormat;
 use fowm_record::observation::Observation;
 
 /// The inputs a model was trained on.

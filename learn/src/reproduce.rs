@@ -14,8 +14,8 @@ use fowm_convert::{BufferOptions, Selection};
 use fowm_record::policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{SimRig, SimRigConfig};
-use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
+use fowm_sim::task::TaskSpec;
 
 use crate::checkpoint;
 use crate::config::TrainConfig;

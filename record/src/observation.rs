@@ -4,10 +4,10 @@
 
 use fowm_schemas::{Millimetres, Radians};
 
-use crate::camera::calibration::CameraModel;
-use crate::camera::frame::{Frame, FrameSet, StreamKind};
-use crate::sim::render::Camera;
-use crate::sim::scene::{Scene, MM_PER_PULSE};
+use fowm_camera::calibration::CameraModel;
+use fowm_camera::frame::{Frame, FrameSet, StreamKind};
+use fowm_sim::render::Camera;
+use fowm_sim::scene::{Scene, MM_PER_PULSE};
 
 /// Proprioception: where the end-effector is and what the gripper does.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -114,7 +114,7 @@ impl Observation {
     /// and proprioception with the gripper last commanded to `gripper_command_pulses`.
     pub fn of_scene(
         scene: &Scene,
-        cams: &crate::camera::sim::SimCameras,
+        cams: &fowm_sim::camera::SimCameras,
         gripper_command_pulses: f32,
     ) -> Self {
         let frames = cams.capture(scene, 0);
@@ -126,9 +126,9 @@ impl Observation {
         let proprio = Proprio {
             ee: scene.ee.map(Millimetres),
             rpy: [
-                crate::sim::arm::START_POSE[3],
-                crate::sim::arm::START_POSE[4],
-                crate::sim::arm::START_POSE[5],
+                fowm_sim::arm::START_POSE[3],
+                fowm_sim::arm::START_POSE[4],
+                fowm_sim::arm::START_POSE[5],
             ]
             .map(Radians),
             gripper_opening: Millimetres(scene.opening),

@@ -1,13 +1,13 @@
 //! The success detectors judge from observations only; these tests hold them against the sim's
 //! ground truth on random states and on the cases each task's variants were made for.
 
-use fowm_record::camera::sim::SimCameras;
-use fowm_record::camera::StreamKind;
+use fowm_camera::StreamKind;
 use fowm_record::detect::bench::{all_specs, score};
 use fowm_record::detect::{for_task, DetectError};
 use fowm_record::observation::Observation;
-use fowm_record::sim::scene::Scene;
-use fowm_record::sim::task::TaskSpec;
+use fowm_sim::camera::SimCameras;
+use fowm_sim::scene::Scene;
+use fowm_sim::task::TaskSpec;
 
 const OPEN: f32 = 850.0;
 const CLOSED: f32 = 0.0;

@@ -10,8 +10,8 @@ use fowm_catalog::{Home, Query};
 use fowm_record::policy;
 use fowm_record::recorder::{EpisodeOptions, EpisodeOutcome, Recorder};
 use fowm_record::rig::{Rig, SimRig, SimRigConfig};
-use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::{EpisodeStatus, Source};
+use fowm_sim::task::TaskSpec;
 
 fn python() -> PathBuf {
     let p = std::env::var_os("FOWM_TEST_PYTHON")

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::Array;
 use arrow_schema::DataType;
-use fowm_record::camera::frame::MAX_SIDE;
+use fowm_camera::frame::MAX_SIDE;
 use serde::Serialize;
 
 use crate::lerobot::dataset::{column_of, features_of, parquet_files, Column, FeatureDef};

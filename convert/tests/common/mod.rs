@@ -15,8 +15,8 @@ use fowm_record::policy::scripted::{default_noise, NoisyExpert};
 use fowm_record::policy::Policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::sim::{SimRig, SimRigConfig};
-use fowm_record::sim::task::TaskSpec;
 use fowm_schemas::Source;
+use fowm_sim::task::TaskSpec;
 
 /// Records `n` episodes of `task`/`variant` on the sim rig (at most `max_steps` steps each),
 /// scripted unless `explore`; returns their ids.

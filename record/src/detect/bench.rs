@@ -10,11 +10,11 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
 
-use crate::camera::sim::SimCameras;
 use crate::detect::for_task;
 use crate::observation::Observation;
-use crate::sim::scene::Scene;
-use crate::sim::task::{TaskKind, TaskSpec, AREA_X, AREA_Y};
+use fowm_sim::camera::SimCameras;
+use fowm_sim::scene::Scene;
+use fowm_sim::task::{TaskKind, TaskSpec, AREA_X, AREA_Y};
 
 /// Gripper pulses: fully open and closed.
 const OPEN: f32 = 850.0;
@@ -191,7 +191,7 @@ fn grasp(s: &mut Scene, i: usize, rng: &mut ChaCha12Rng) {
     let g = o.grip_point();
     let z = if matches!(
         o.shape,
-        crate::sim::scene::Shape::Pot | crate::sim::scene::Shape::Teapot
+        fowm_sim::scene::Shape::Pot | fowm_sim::scene::Shape::Teapot
     ) {
         g[2]
     } else {

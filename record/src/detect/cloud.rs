@@ -1,9 +1,9 @@
 //! Pixels to points: the pixels of a colour class in one view, each as a 3-D point in the base
 //! frame (from depth) or as a footprint on a horizontal plane (for flat things on the table).
 
-use crate::camera::calibration::CameraModel;
 use crate::detect::colour::ColourClass;
 use crate::observation::CameraView;
+use fowm_camera::calibration::CameraModel;
 
 /// Points (mm, base frame) of the pixels of `class` that have a depth reading and pass `keep`.
 pub fn points(

@@ -23,8 +23,8 @@ pub mod pick;
 pub mod reach;
 
 use crate::observation::Observation;
-use crate::sim::scene::Area;
-use crate::sim::task::{TaskKind, TaskSpec, Variant};
+use fowm_sim::scene::Area;
+use fowm_sim::task::{TaskKind, TaskSpec, Variant};
 
 /// A detector's verdict on one observation.
 #[derive(Debug, Clone, PartialEq)]
@@ -95,7 +95,7 @@ pub struct DetectorConfig {
 impl DetectorConfig {
     /// The sim rig's geometry for `spec`.
     pub fn for_task(spec: TaskSpec) -> Self {
-        let z = crate::sim::scene::TABLE_Z;
+        let z = fowm_sim::scene::TABLE_Z;
         DetectorConfig {
             table_z: z,
             target_half: 30.0,
@@ -108,7 +108,7 @@ impl DetectorConfig {
             } else {
                 22.85
             },
-            lift_mm: crate::sim::task::LIFT_MM,
+            lift_mm: fowm_sim::task::LIFT_MM,
             object_colour: if spec.kind == TaskKind::Pick && spec.variant == Variant::Colour {
                 colour::ColourClass::Green
             } else {

@@ -11,14 +11,14 @@ use std::time::{Duration, Instant};
 
 use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, Source, Timestamp};
 
-use crate::camera::calibration::Intrinsics;
-use crate::camera::crop::SquareCrop;
-use crate::camera::frame::{Frame, PixelFormat, StreamKind, TimeDomain};
 use crate::episode::writer::EpisodeWriter;
 use crate::episode::{now_ns, EpisodeError};
-use crate::sim::render::{render, Camera};
-use crate::sim::task::TaskSpec;
-use crate::xarm::report::RealReport;
+use fowm_camera::calibration::Intrinsics;
+use fowm_camera::crop::SquareCrop;
+use fowm_camera::frame::{Frame, PixelFormat, StreamKind, TimeDomain};
+use fowm_sim::render::{render, Camera};
+use fowm_sim::task::TaskSpec;
+use fowm_xarm::report::RealReport;
 
 /// One configuration's figures.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

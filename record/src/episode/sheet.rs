@@ -8,10 +8,10 @@ use std::path::Path;
 
 use prost::Message;
 
-use crate::camera::frame::MAX_SIDE;
 use crate::episode::schema::CompressedImage;
 use crate::episode::{read_mcap, records, EpisodeError};
-use crate::sim::render::{write_png, Image};
+use fowm_camera::frame::MAX_SIDE;
+use fowm_sim::render::{write_png, Image};
 
 /// 3×5 glyphs, one row per 3 bits, top row first.
 fn glyph(c: char) -> [u8; 5] {

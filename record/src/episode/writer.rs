@@ -14,13 +14,13 @@ use fowm_catalog::ownership::{self, EpisodeLock};
 use fowm_schemas::{CameraSpec, EpisodeMeta};
 use prost::Message;
 
-use crate::camera::calibration::Intrinsics;
-use crate::camera::frame::{Frame, PixelFormat};
 use crate::detect::Detection;
 use crate::episode::schema::{self, CameraCalibration, CompressedImage};
 use crate::episode::{json_time, sync_parent, EpisodeError, META_KEY, META_RECORD};
 use crate::observation::Proprio;
-use crate::xarm::report::RealReport;
+use fowm_camera::calibration::Intrinsics;
+use fowm_camera::frame::{Frame, PixelFormat};
+use fowm_xarm::report::RealReport;
 
 /// Chunks are closed at least this often, bounding what a crash can lose.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha12Rng;
 
 use crate::observation::Observation;
 use crate::policy::{Policy, PolicyError};
-use crate::sim::task::TaskSpec;
+use fowm_sim::task::TaskSpec;
 
 /// See the module docs.
 #[derive(Debug, Clone)]

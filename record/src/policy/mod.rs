@@ -8,7 +8,7 @@ pub mod supervised;
 pub mod teleop;
 
 use crate::observation::Observation;
-use crate::sim::task::TaskSpec;
+use fowm_sim::task::TaskSpec;
 
 pub use explore::Explore;
 pub use scripted::NoisyExpert;

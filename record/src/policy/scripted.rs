@@ -10,7 +10,7 @@ use rand_chacha::ChaCha12Rng;
 use crate::observation::Observation;
 use crate::policy::{Policy, PolicyError};
 use crate::rig::action::STEP_MM;
-use crate::sim::task::{TaskKind, TaskSpec};
+use fowm_sim::task::{TaskKind, TaskSpec};
 
 /// The noise that gives about half successes within the task's time limit. Measured on the sim
 /// rig (`fowm record policy --task T --episodes 20..30 --time-scale 10`, seeds from 0): reach

@@ -6,7 +6,7 @@
 
 use crate::observation::Observation;
 use crate::policy::{OperatorVerdict, Policy, PolicyError};
-use crate::sim::task::TaskSpec;
+use fowm_sim::task::TaskSpec;
 
 /// A key the teleoperator pressed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

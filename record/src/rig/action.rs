@@ -2,8 +2,8 @@
 //! [`STEP_MM`] per step (reach moves only in the plane, at its fixed height), and the gripper value
 //! maps −1 … 1 onto fully closed … fully open.
 
-use crate::sim::task::{TaskKind, TaskSpec};
-use crate::xarm::gripper;
+use fowm_sim::task::{TaskKind, TaskSpec};
+use fowm_xarm::gripper;
 
 /// End-effector displacement per step at action 1, mm.
 pub const STEP_MM: f32 = 20.0;

@@ -8,16 +8,16 @@ use std::time::Duration;
 
 use fowm_schemas::{CameraSpec, Millimetres, MillimetresPerSecond, MillimetresPerSecond2, Radians};
 
-use crate::camera::calibration::CameraModel;
-use crate::camera::FrameSource;
 use crate::detect::Detector;
 use crate::observation::{Observation, Proprio};
 use crate::rig::action::ActionSpace;
 use crate::rig::{RigError, Transition};
-use crate::sim::scene::MM_PER_PULSE;
-use crate::sim::task::TaskSpec;
-use crate::xarm::client::{TimedReport, XArmClient};
-use crate::xarm::pacer::Pacer;
+use fowm_camera::calibration::CameraModel;
+use fowm_camera::FrameSource;
+use fowm_sim::scene::MM_PER_PULSE;
+use fowm_sim::task::TaskSpec;
+use fowm_xarm::client::{TimedReport, XArmClient};
+use fowm_xarm::pacer::Pacer;
 
 /// How long a camera may take to deliver a frame set before the episode is aborted.
 pub const CAMERA_TIMEOUT: Duration = Duration::from_secs(2);

@@ -12,12 +12,12 @@ pub mod sim;
 
 use fowm_schemas::CameraSpec;
 
-use crate::camera::CameraError;
 use crate::detect::{DetectError, Detection};
 use crate::observation::Observation;
-use crate::sim::task::TaskSpec;
-use crate::xarm::client::XarmError;
-use crate::xarm::envelope::EnvelopeError;
+use fowm_camera::CameraError;
+use fowm_sim::task::TaskSpec;
+use fowm_xarm::client::XarmError;
+use fowm_xarm::envelope::EnvelopeError;
 
 pub use action::ActionSpace;
 pub use arm::{ArmRig, ArmRigConfig};
@@ -94,7 +94,7 @@ pub trait Rig: Send {
     fn step(&mut self, action: &[f32]) -> Result<Transition, RigError>;
     /// Real-time robot state reports received since the last call (for recording at the
     /// report rate), each with its host arrival time in ns since the Unix epoch.
-    fn drain_reports(&mut self) -> Vec<(crate::xarm::report::RealReport, u64)>;
+    fn drain_reports(&mut self) -> Vec<(fowm_xarm::report::RealReport, u64)>;
     /// Camera frames dropped so far (frame-number gaps), all cameras together.
     fn dropped_frames(&self) -> u64;
     /// The same per camera.

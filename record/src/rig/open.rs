@@ -4,11 +4,11 @@
 
 use std::path::PathBuf;
 
-use crate::camera::FrameSource;
 use crate::cli::RigArgs;
 use crate::rig::real::{read_calibration, Prompt, RealRig, RealRigConfig};
 use crate::rig::{Rig, RigError, SimRig, SimRigConfig};
-use crate::sim::task::TaskSpec;
+use fowm_camera::FrameSource;
+use fowm_sim::task::TaskSpec;
 
 /// Why a rig could not be opened from its options.
 #[derive(Debug, thiserror::Error)]
@@ -155,7 +155,7 @@ fn realsense_cameras(
     cams: &[(String, String)],
     size: usize,
 ) -> Result<Box<dyn FrameSource>, OpenError> {
-    use crate::camera::realsense::{RealSenseCamera, RealSenseConfig};
+    use fowm_camera::realsense::{RealSenseCamera, RealSenseConfig};
     let mut set: Vec<Box<dyn FrameSource>> = Vec::new();
     for (name, serial) in cams {
         let cam = RealSenseCamera::open(RealSenseConfig {
@@ -166,7 +166,7 @@ fn realsense_cameras(
         .map_err(RigError::from)?;
         set.push(Box::new(cam));
     }
-    Ok(Box::new(crate::camera::CameraSet::new(set)))
+    Ok(Box::new(fowm_camera::CameraSet::new(set)))
 }
 
 #[cfg(not(feature = "realsense"))]

@@ -8,17 +8,17 @@ use std::path::Path;
 
 use fowm_schemas::{CameraSpec, MillimetresPerSecond, MillimetresPerSecond2};
 
-use crate::camera::calibration::{CameraModel, CameraPose, Intrinsics};
-use crate::camera::FrameSource;
 use crate::detect::for_task;
 use crate::rig::arm::{ArmRig, ArmRigConfig};
 use crate::rig::{Rig, RigError, Start, Transition};
-use crate::sim::arm::START_POSE;
-use crate::sim::task::{TaskKind, TaskSpec};
-use crate::xarm::client::{ClientConfig, XArmClient};
-use crate::xarm::envelope::{Envelope, EnvelopeConfig};
-use crate::xarm::gripper;
-use crate::xarm::report::RealReport;
+use fowm_camera::calibration::{CameraModel, CameraPose, Intrinsics};
+use fowm_camera::FrameSource;
+use fowm_sim::arm::START_POSE;
+use fowm_sim::task::{TaskKind, TaskSpec};
+use fowm_xarm::client::{ClientConfig, XArmClient};
+use fowm_xarm::envelope::{Envelope, EnvelopeConfig};
+use fowm_xarm::gripper;
+use fowm_xarm::report::RealReport;
 
 /// Asks the operator something and waits; `false` means they declined (quit).
 pub type Prompt = Box<dyn FnMut(&str) -> bool + Send>;

@@ -5,17 +5,17 @@
 
 use fowm_schemas::{CameraSpec, MillimetresPerSecond, MillimetresPerSecond2};
 
-use crate::camera::sim::SimCameras;
 use crate::detect::for_task;
 use crate::rig::arm::{ArmRig, ArmRigConfig};
 use crate::rig::{Rig, RigError, Start, Transition};
-use crate::sim::arm::START_POSE;
-use crate::sim::scene::MM_PER_PULSE;
-use crate::sim::task::TaskSpec;
-use crate::sim::{ControllerConfig, SimController};
-use crate::xarm::client::{ClientConfig, XArmClient};
-use crate::xarm::envelope::{Envelope, EnvelopeConfig};
-use crate::xarm::report::RealReport;
+use fowm_sim::arm::START_POSE;
+use fowm_sim::camera::SimCameras;
+use fowm_sim::scene::MM_PER_PULSE;
+use fowm_sim::task::TaskSpec;
+use fowm_sim::{ControllerConfig, SimController};
+use fowm_xarm::client::{ClientConfig, XArmClient};
+use fowm_xarm::envelope::{Envelope, EnvelopeConfig};
+use fowm_xarm::report::RealReport;
 
 /// How the sim rig is set up.
 #[derive(Debug, Clone)]

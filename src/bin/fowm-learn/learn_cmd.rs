@@ -16,7 +16,7 @@ use fowm_learn::pretrain::{pretrain, Evaluation, PretrainJob};
 use fowm_learn::{checkpoint, DeviceChoice, DeviceReport};
 use fowm_record::cli::RigArgs;
 use fowm_record::recorder::Recorder;
-use fowm_record::sim::task::TaskSpec;
+use fowm_sim::task::TaskSpec;
 
 use fowm_cli::cli::Globals;
 use fowm_cli::{out, outln};
