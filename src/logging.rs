@@ -143,7 +143,7 @@ mod tests {
     #[test]
     fn rust_log_directives_choose_by_longest_target() {
         let l = parse("info,fowm_record=warn,fowm_xarm=debug", LevelFilter::Warn).unwrap();
-        assert_eq!(l.level_for("fowm_learn::pretrain"), LevelFilter::Info);
+        assert_eq!(l.level_for("fowm_learn::runs::pretrain"), LevelFilter::Info);
         assert_eq!(l.level_for("fowm_camera"), LevelFilter::Warn);
         assert_eq!(l.level_for("fowm_xarm::envelope"), LevelFilter::Debug);
         // A prefix that is not a whole path segment does not match.

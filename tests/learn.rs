@@ -821,7 +821,7 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
     use std::sync::atomic::AtomicBool;
     use std::sync::Mutex;
 
-    use fowm_learn::finetune::{finetune, from_run, FinetuneJob, FromRun};
+    use fowm_learn::runs::finetune::{finetune, from_run, FinetuneJob, FromRun};
     use fowm_record::policy::teleop::{Key, KeySource, ScriptedKeys};
     use fowm_record::recorder::Recorder;
     use fowm_record::rig::{SimRig, SimRigConfig};
@@ -833,7 +833,7 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
     let fhome = fowm_catalog::Home::new(h);
     let mut catalog = fowm_catalog::Catalog::open(&fhome).unwrap();
     let (selection, task, checkpoint) = from_run(&catalog, "p").unwrap();
-    let cfg = fowm_learn::checkpoint::load(&checkpoint)
+    let cfg = fowm_learn::runs::checkpoint::load(&checkpoint)
         .unwrap()
         .config
         .with_overrides(&["optim.batch_size=16".into()])

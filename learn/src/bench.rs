@@ -12,12 +12,12 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 
-use crate::agent::{fuse_state, Agent};
 use crate::config::TrainConfig;
 use crate::error::LearnError;
-use crate::losses::Batch;
-use crate::model::ModelConfig;
-use crate::planner::Planner;
+use crate::model::agent::{fuse_state, Agent};
+use crate::model::losses::Batch;
+use crate::model::planner::Planner;
+use crate::model::told::ModelConfig;
 
 /// The PyTorch eager side and the model it imports, written beside the saved weights at run time.
 const BENCH_EAGER: &str = include_str!("../python/bench_eager.py");

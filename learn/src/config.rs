@@ -7,10 +7,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::AgentConfig;
-use crate::losses::{LossConfig, PolicyObjective, ValueTarget};
-use crate::model::ModelConfig;
-use crate::planner::PlannerConfig;
+use crate::model::agent::AgentConfig;
+use crate::model::losses::{LossConfig, PolicyObjective, ValueTarget};
+use crate::model::planner::PlannerConfig;
+use crate::model::told::ModelConfig;
 
 /// What can be wrong with a configuration.
 #[derive(Debug, thiserror::Error)]

@@ -10,7 +10,7 @@ pub enum LearnError {
     Config(#[from] crate::config::ConfigError),
     /// A checkpoint.
     #[error(transparent)]
-    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    Checkpoint(#[from] crate::runs::checkpoint::CheckpointError),
     /// Loading the data.
     #[error(transparent)]
     Convert(#[from] fowm_convert::ConvertError),

@@ -9,8 +9,8 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 
-use crate::model::ModelConfig;
-use crate::planner::PlannerConfig;
+use crate::model::planner::PlannerConfig;
+use crate::model::told::ModelConfig;
 
 /// Multiply-accumulates of one image through one camera's encoder.
 pub fn image_encoder_macs(cfg: &ModelConfig) -> f64 {

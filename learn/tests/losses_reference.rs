@@ -7,12 +7,12 @@ use std::process::Command;
 
 use tch::{Device, Kind, Tensor};
 
-use fowm_learn::losses::{
+use fowm_learn::model::laps::Laps;
+use fowm_learn::model::losses::{
     model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective, ValueTarget,
 };
-use fowm_learn::model::{ModelConfig, Target, Told};
-use fowm_learn::planner::{trajectory_value, PlannerConfig};
-use fowm_learn::profile::Laps;
+use fowm_learn::model::planner::{trajectory_value, PlannerConfig};
+use fowm_learn::model::told::{ModelConfig, Target, Told};
 
 fn perturb(vars: &tch::nn::VarStore, scale: f64) {
     tch::no_grad(|| {

@@ -7,9 +7,9 @@ use std::collections::HashMap;
 
 use tch::{Device, Kind, Tensor};
 
-use fowm_learn::agent::{Agent, AgentConfig};
-use fowm_learn::losses::Batch;
-use fowm_learn::model::ModelConfig;
+use fowm_learn::model::agent::{Agent, AgentConfig};
+use fowm_learn::model::losses::Batch;
+use fowm_learn::model::told::ModelConfig;
 use fowm_learn::runtime::ThreadSplit;
 
 fn cfg() -> ModelConfig {
@@ -107,10 +107,11 @@ fn a_thread_split_update_trains_to_the_plain_updates_numbers() {
 #[test]
 fn encoding_each_distinct_frame_once_gives_every_slots_values() {
     use fowm_learn::config::TrainConfig;
-    use fowm_learn::losses::model_losses;
-    use fowm_learn::model::Target;
-    use fowm_learn::profile::{synthetic_buffer, Laps};
-    use fowm_learn::replay::{window_batch, Prioritized};
+    use fowm_learn::data::replay::{window_batch, Prioritized};
+    use fowm_learn::model::laps::Laps;
+    use fowm_learn::model::losses::model_losses;
+    use fowm_learn::model::told::Target;
+    use fowm_learn::profile::synthetic_buffer;
     use rand::SeedableRng;
 
     let cfg = TrainConfig::resolve("cpu", &[]).unwrap();

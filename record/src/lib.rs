@@ -11,6 +11,7 @@
 pub mod cli;
 pub mod detect;
 pub mod episode;
+pub mod error;
 pub mod observation;
 pub mod policy;
 pub mod rebuild;

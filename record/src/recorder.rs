@@ -7,46 +7,15 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions};
+use fowm_catalog::{Catalog, Home, IngestItem, IngestOptions};
 use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, LabelProvenance, Source, Timestamp};
 
 use crate::episode::{now_ns, EpisodeError, EpisodeWriter};
-use crate::policy::{OperatorVerdict, Policy, PolicyError};
+use crate::policy::{OperatorVerdict, Policy};
 use crate::recovery::{self, Recovery};
-use crate::rig::{Rig, RigError, Start, Transition};
+use crate::rig::{Rig, Start, Transition};
 
-/// What can stop a recording.
-#[derive(Debug, thiserror::Error)]
-pub enum RecordError {
-    /// The catalog.
-    #[error(transparent)]
-    Catalog(#[from] CatalogError),
-    /// The episode file.
-    #[error(transparent)]
-    Episode(#[from] EpisodeError),
-    /// The rig, before the episode could start.
-    #[error(transparent)]
-    Rig(#[from] RigError),
-    /// The policy.
-    #[error(transparent)]
-    Policy(#[from] PolicyError),
-}
-
-impl RecordError {
-    /// Whether the disk ran out of space (anywhere in the chain of causes).
-    pub fn is_disk_full(&self) -> bool {
-        let mut e: Option<&(dyn std::error::Error + 'static)> = Some(self);
-        while let Some(err) = e {
-            if let Some(io) = err.downcast_ref::<std::io::Error>() {
-                if io.kind() == std::io::ErrorKind::StorageFull {
-                    return true;
-                }
-            }
-            e = err.source();
-        }
-        false
-    }
-}
+pub use crate::error::RecordError;
 
 /// How one episode is recorded.
 #[derive(Debug, Clone)]

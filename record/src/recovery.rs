@@ -14,7 +14,7 @@ use fowm_schemas::{EpisodeMeta, EpisodeStatus};
 
 use crate::episode::recover::keep_original;
 use crate::episode::{recover_file, EpisodeError, RecoveryReport};
-use crate::recorder::RecordError;
+use crate::error::RecordError;
 
 /// What the sweep did with one `recording` row.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

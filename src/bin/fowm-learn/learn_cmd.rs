@@ -8,12 +8,13 @@ use anyhow::{bail, Context};
 
 use fowm_catalog::Catalog;
 use fowm_convert::{BufferOptions, Selection};
-use fowm_learn::actor::Actor;
 use fowm_learn::cli::{ActRigArgs, LearnArgs, LearnCommand, RunArgs};
 use fowm_learn::config::TrainConfig;
-use fowm_learn::evaluate::{evaluate, EvalOptions};
-use fowm_learn::pretrain::{pretrain, Evaluation, PretrainJob};
-use fowm_learn::{checkpoint, DeviceChoice, DeviceReport};
+use fowm_learn::runs::actor::Actor;
+use fowm_learn::runs::checkpoint;
+use fowm_learn::runs::evaluate::{evaluate, EvalOptions};
+use fowm_learn::runs::pretrain::{pretrain, Evaluation, PretrainJob};
+use fowm_learn::{DeviceChoice, DeviceReport};
 use fowm_record::cli::RigArgs;
 use fowm_record::recorder::Recorder;
 use fowm_sim::task::TaskSpec;
@@ -189,7 +190,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             // The parent run gives defaults for the data, task and configuration.
             let parent = match from {
                 Some(run) => Some(
-                    fowm_learn::finetune::from_run(&catalog, run)
+                    fowm_learn::runs::finetune::from_run(&catalog, run)
                         .with_context(|| format!("finetuning from run {run}"))?,
                 ),
                 None => None,
@@ -213,7 +214,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 (None, Some((_, _, path))) => checkpoint::load(path)?.config.with_overrides(set)?,
                 (None, None) => TrainConfig::resolve("cpu", set)?,
             };
-            let job = fowm_learn::finetune::FinetuneJob {
+            let job = fowm_learn::runs::finetune::FinetuneJob {
                 name: run_name(name, out)?,
                 out: out.clone(),
                 task: task.clone(),
@@ -228,7 +229,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 trials: *trials,
                 eval_every: *eval_every,
                 from: match (from, &parent) {
-                    (Some(r), Some((_, _, p))) => Some(fowm_learn::finetune::FromRun {
+                    (Some(r), Some((_, _, p))) => Some(fowm_learn::runs::finetune::FromRun {
                         run: r.clone(),
                         checkpoint: p.clone(),
                         same_data: offline_query.is_none() && offline_subset.is_none(),
@@ -259,12 +260,12 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 || -> std::io::Result<Box<dyn fowm_record::policy::teleop::KeySource>> {
                     Ok(Box::new(fowm_record::policy::teleop::TerminalKeys::open()?))
                 };
-            let r = fowm_learn::finetune::finetune(
+            let r = fowm_learn::runs::finetune::finetune(
                 &job,
                 &mut catalog,
                 &mut recorder,
                 rig.as_mut(),
-                paced.then_some(&open_keys as &fowm_learn::finetune::OperatorKeys),
+                paced.then_some(&open_keys as &fowm_learn::runs::finetune::OperatorKeys),
                 &stop,
             )
             .with_context(|| format!("finetuning run {}", job.name))?;
@@ -317,11 +318,11 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 }
                 parsed.push((label.to_string(), runs));
             }
-            let table = fowm_learn::table::success_table(&catalog, &parsed, at)?;
+            let table = fowm_learn::experiments::table::success_table(&catalog, &parsed, at)?;
             if cli.json {
                 outln!("{}", serde_json::to_string_pretty(&table)?);
             } else {
-                out!("{}", fowm_learn::table::render(&table, at));
+                out!("{}", fowm_learn::experiments::table::render(&table, at));
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -343,7 +344,8 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             report_only,
             plan,
         } => {
-            use fowm_learn::reproduce::{self, Part, Profile, ReproduceJob};
+            use fowm_learn::experiments::plan::{Part, Profile, ReproduceJob};
+            use fowm_learn::experiments::{plan as reproduce_plan, reproduce};
             let home = cli.home();
             for t in tasks {
                 TaskSpec::parse(t, "base")?;
@@ -385,7 +387,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     format!("opening the catalog at {}", home.catalog_path().display())
                 })?;
                 if *plan {
-                    for (i, step) in reproduce::plan(&job).iter().enumerate() {
+                    for (i, step) in reproduce_plan::plan(&job).iter().enumerate() {
                         let done = reproduce::is_done(&job, &catalog, step)?;
                         outln!(
                             "{:>3} {:<5} {}",
@@ -396,7 +398,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     }
                 }
                 if *report_only {
-                    fowm_learn::results::write(&job, &catalog)?;
+                    fowm_learn::experiments::results::write(&job, &catalog)?;
                     outln!("wrote {}", job.docs.join("results.md").display());
                 }
                 return Ok(ExitCode::SUCCESS);
@@ -420,7 +422,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
         LearnCommand::Bc { run: ra, steps } => {
             let (job, mut catalog) = job(cli, ra, false)?;
             let stop = fowm_cli::stop_flag()?;
-            let r = fowm_learn::bc::clone_policy(
+            let r = fowm_learn::runs::bc::clone_policy(
                 &job,
                 steps.unwrap_or(job.cfg.train.offline_steps),
                 &mut catalog,

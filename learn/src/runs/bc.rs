@@ -13,18 +13,16 @@ use tch::{Kind, Tensor};
 use fowm_catalog::{Catalog, Run, RunKind};
 use fowm_convert::Selection;
 
-use crate::checkpoint::{self, CheckpointMeta};
+use crate::data::inputs::Layout;
+use crate::data::replay::{window_batch, Prioritized};
+use crate::data::trainer::step_seed;
 use crate::error::LearnError;
-use crate::inputs::Layout;
-use crate::metrics::Row;
-use crate::optim::Adam;
-use crate::pretrain::{load_buffer, new_agent, PretrainJob, RunDir};
-use crate::progress::ProgressBar;
-use crate::replay::{window_batch, Prioritized};
-use crate::trainer::step_seed;
-
-/// The tensor that marks a checkpoint as a cloned policy.
-pub const BC_MARKER: &str = "bc.marker";
+use crate::model::optim::Adam;
+use crate::runs::checkpoint::{self, CheckpointMeta, BC_MARKER};
+use crate::runs::metrics::Row;
+use crate::runs::pretrain::PretrainJob;
+use crate::runs::progress::ProgressBar;
+use crate::runs::scaffold::{load_buffer, new_agent, RunDir};
 
 /// What a cloning run did.
 #[derive(Debug, Clone, serde::Serialize)]

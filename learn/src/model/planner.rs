@@ -7,7 +7,7 @@
 
 use tch::{Kind, Tensor};
 
-use crate::model::Told;
+use crate::model::told::Told;
 
 /// What the planner needs of a world model (the learned [`Told`] model, or a toy one in tests).
 pub trait LatentModel {
@@ -451,8 +451,8 @@ mod tests {
     #[test]
     fn batched_scoring_of_a_fused_model_gives_the_faithful_values() {
         tch::manual_seed(9);
-        let cfg = crate::model::ModelConfig::paper(0, Some(6), 3);
-        let (sep, fus) = crate::model::tests::faithful_and_fused(cfg);
+        let cfg = crate::model::told::ModelConfig::paper(0, Some(6), 3);
+        let (sep, fus) = crate::model::told::tests::faithful_and_fused(cfg);
         assert!(fus.batched_scoring() && !sep.batched_scoring());
         let f = (Kind::Float, Device::Cpu);
         let z = Tensor::rand([1, 50], f);

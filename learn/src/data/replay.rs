@@ -11,7 +11,7 @@ use tch::{Device, Kind, Tensor};
 
 use fowm_convert::ReplayBuffer;
 
-use crate::losses::Batch;
+use crate::model::losses::Batch;
 
 /// Priorities over a buffer's transitions.
 #[derive(Debug, Clone)]
@@ -535,7 +535,8 @@ mod tests {
         assert_eq!(a, vec![1.0, 4.0, 2.0, 5.0, 3.0, 5.0]);
         let done: Vec<f32> = Vec::try_from(b.done.flatten(0, -1)).unwrap();
         assert_eq!(done, vec![0.0, 0.0, 1.0, 1.0, 0.0, 1.0]);
-        let m: Vec<f32> = Vec::try_from(crate::losses::loss_mask(&b.done).flatten(0, -1)).unwrap();
+        let m: Vec<f32> =
+            Vec::try_from(crate::model::losses::loss_mask(&b.done).flatten(0, -1)).unwrap();
         // Step 2 of the first window is in the next episode, of the second past the buffer's end.
         assert_eq!(
             m,

@@ -6,7 +6,7 @@
 use fowm_catalog::{Catalog, Query};
 
 use crate::error::LearnError;
-use crate::evaluate::EVAL_TAG;
+use crate::runs::evaluate::EVAL_TAG;
 
 /// One cell: the mean and (population) std of the runs' success rates, in percent.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

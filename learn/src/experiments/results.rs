@@ -11,12 +11,12 @@ use std::path::Path;
 use fowm_catalog::{Catalog, Query};
 
 use crate::error::LearnError;
-use crate::plot::{Chart, Series};
-use crate::reproduce::{
+use crate::experiments::plan::{
     datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
     Part, ReproduceJob, Step, LAMBDAS,
 };
-use crate::table::run_success;
+use crate::experiments::table::run_success;
+use crate::runs::plot::{Chart, Series};
 
 /// The columns of every table: online trials seen (0, 10, 20 for the paper's 20 trials
 /// evaluated every 10).

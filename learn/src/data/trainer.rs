@@ -9,10 +9,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
 use tch::Device;
 
-use crate::agent::{Agent, UpdateStats};
 use crate::config::TrainConfig;
-use crate::profile::{Laps, Part};
-use crate::replay::{concat, draw_union, window_batch, Draw, Prioritized};
+use crate::data::replay::{concat, draw_union, window_batch, Draw, Prioritized};
+use crate::model::agent::{Agent, UpdateStats};
+use crate::model::laps::{Laps, Part};
 
 /// A learner with its offline and (when finetuning) online replay.
 pub struct Trainer {

@@ -10,13 +10,13 @@ use std::collections::HashMap;
 use tch::nn;
 use tch::{Device, Kind, Tensor};
 
-use crate::losses::{
+use crate::model::laps::{Laps, Part};
+use crate::model::losses::{
     model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective,
 };
-use crate::model::{fuse_q_variables, ModelConfig, Target, Told};
-use crate::optim::Adam;
-use crate::planner::random_pair;
-use crate::profile::{Laps, Part};
+use crate::model::optim::Adam;
+use crate::model::planner::random_pair;
+use crate::model::told::{fuse_q_variables, ModelConfig, Target, Told};
 
 /// The update's settings (the paper's in [`AgentConfig::paper`]).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -12,7 +12,10 @@ use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
 use crate::config::TrainConfig;
-use crate::inputs::Layout;
+use crate::data::inputs::Layout;
+
+/// The tensor that marks a checkpoint as a cloned policy (written by `bc`, read by `actor`).
+pub const BC_MARKER: &str = "bc.marker";
 
 /// The sidecar's format tag.
 pub const FORMAT: &str = "fowm-checkpoint/1";

@@ -9,10 +9,10 @@ use tch::Device;
 use fowm_record::observation::Observation;
 use fowm_record::policy::{Policy, PolicyError};
 
-use crate::agent::Agent;
-use crate::checkpoint::{self, CheckpointError};
-use crate::inputs::{Inputs, Layout};
-use crate::planner::{Planner, PlannerConfig};
+use crate::data::inputs::{Inputs, Layout};
+use crate::model::agent::Agent;
+use crate::model::planner::{Planner, PlannerConfig};
+use crate::runs::checkpoint::{self, CheckpointError};
 
 /// How the actor picks actions.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,7 +116,7 @@ impl Actor {
 
 /// Whether a checkpoint holds a behaviour-cloning policy (it acts with π only).
 fn is_bc(l: &checkpoint::Loaded) -> bool {
-    l.tensors.contains_key(crate::bc::BC_MARKER)
+    l.tensors.contains_key(crate::runs::checkpoint::BC_MARKER)
 }
 
 /// A fresh agent of the checkpoint's configuration and layout with its weights loaded.

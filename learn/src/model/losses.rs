@@ -6,8 +6,8 @@
 
 use tch::{Kind, Tensor};
 
-use crate::model::{Target, Told};
-use crate::profile::{Laps, Part};
+use crate::model::laps::{Laps, Part};
+use crate::model::told::{Target, Told};
 
 /// The coefficients and constants of the losses (the paper's values in [`LossConfig::paper`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -176,7 +176,7 @@ impl DistinctFrames {
 
     /// `encoder`'s latents of o_1..o_H, [H, B, L]: of the distinct frames, spread back to their
     /// slots (or of every slot without them).
-    fn encode(this: &Option<Self>, encoder: &crate::model::Encoder, batch: &Batch) -> Tensor {
+    fn encode(this: &Option<Self>, encoder: &crate::model::told::Encoder, batch: &Batch) -> Tensor {
         match this {
             None => encoder.forward(&batch.next_images, batch.next_state.as_ref()),
             Some(d) => {
@@ -209,7 +209,7 @@ pub fn expectile_loss(u: &Tensor, tau: f64) -> Tensor {
 /// (dynamics and reward, step by step), then the Q ensemble, V and V's target on all H latents in
 /// one call each. `v_pair` names the two target Q members whose minimum is V's target (and,
 /// under [`ValueTarget::PolicyQ`], Q's TD target): the reference draws one pair per call, so one
-/// pair serves every step. `laps` attributes the time of each part (see [`crate::profile`]).
+/// pair serves every step. `laps` attributes the time of each part (see [`crate::model::laps`]).
 pub fn model_losses(
     model: &Told,
     target: &Target,

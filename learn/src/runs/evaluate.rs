@@ -9,8 +9,8 @@ use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{Rig, Start};
 use fowm_schemas::Source;
 
-use crate::actor::Actor;
 use crate::error::LearnError;
+use crate::runs::actor::Actor;
 
 /// The tag every evaluation episode carries.
 pub const EVAL_TAG: &str = "eval";

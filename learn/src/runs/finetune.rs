@@ -27,20 +27,20 @@ use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{Rig, Start};
 use fowm_schemas::Source;
 
-use crate::checkpoint;
 use crate::config::TrainConfig;
+use crate::data::inputs::Layout;
+use crate::data::replay::Prioritized;
+use crate::data::trainer::Trainer;
 use crate::error::LearnError;
-use crate::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
-use crate::inputs::Layout;
-use crate::metrics::Row;
-use crate::plot::{Chart, Series};
-use crate::pretrain::{
+use crate::runs::checkpoint;
+use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
+use crate::runs::metrics::Row;
+use crate::runs::plot::{Chart, Series};
+use crate::runs::progress::ProgressBar;
+use crate::runs::scaffold::{
     acting_copy, catalog_checkpoint, eval_row, existing_checkpoints, load_buffer, new_agent,
     offline_notes, offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
 };
-use crate::progress::ProgressBar;
-use crate::replay::Prioritized;
-use crate::trainer::Trainer;
 
 /// What to finetune.
 #[derive(Debug, Clone)]
@@ -514,7 +514,7 @@ struct Settle<'a> {
     dir: &'a RunDir,
     layout: &'a Layout,
     catalog: &'a mut Catalog,
-    metrics: &'a crate::metrics::Metrics,
+    metrics: &'a crate::runs::metrics::Metrics,
     bar: &'a mut ProgressBar,
     report: &'a mut FinetuneReport,
     started: Instant,

@@ -1,0 +1,7 @@
+//! What the model learns from: replay with priorities, H-step windows and balanced
+//! offline/online batches ([`replay`]), each update's seeded batch draw ([`trainer`]), and a rig's
+//! observation turned into model inputs exactly as the converter fills buffers ([`inputs`]).
+
+pub mod inputs;
+pub mod replay;
+pub mod trainer;

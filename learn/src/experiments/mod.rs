@@ -1,0 +1,8 @@
+//! The paper's experiments: the plan of runs ([`plan`]), its resumable execution
+//! ([`reproduce`]), success tables from the catalog ([`table`]) and the report with its plots
+//! and findings ([`results`]).
+
+pub mod plan;
+pub mod reproduce;
+pub mod results;
+pub mod table;

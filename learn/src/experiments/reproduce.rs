@@ -1,0 +1,301 @@
+//! `fowm learn reproduce`: the paper's sim experiments as one resumable plan. Each step is what
+//! a user would run by hand — record scripted and exploratory episodes into the catalog and tag
+//! them, freeze subsets from tag queries, pretrain from a subset, finetune for 20 trials from a
+//! pretraining run (or from scratch) — named so that a rerun finds what is already done in the
+//! catalog and the run directories, resumes what a crash cut short, and runs only the rest. The
+//! report (`results`) is rewritten after every finished finetuning run.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use fowm_catalog::{Catalog, Query};
+use fowm_convert::{BufferOptions, Selection};
+use fowm_record::policy;
+use fowm_record::recorder::{EpisodeOptions, Recorder};
+use fowm_record::rig::{SimRig, SimRigConfig};
+use fowm_schemas::Source;
+use fowm_sim::task::TaskSpec;
+
+use crate::config::TrainConfig;
+use crate::error::LearnError;
+use crate::experiments::plan::{plan, Profile, ReproduceJob, Step};
+use crate::experiments::table::run_success;
+use crate::runs::checkpoint;
+use crate::runs::finetune::{finetune, from_run, FinetuneJob, FromRun};
+use crate::runs::pretrain::{pretrain, PretrainJob};
+
+/// Whether `step` is already done.
+pub fn is_done(job: &ReproduceJob, catalog: &Catalog, step: &Step) -> Result<bool, LearnError> {
+    Ok(match step {
+        Step::Record(r) => recorded(catalog, &r.tag)? >= r.count,
+        Step::Subset { name, .. } => catalog.subset(name).is_ok(),
+        Step::Pretrain { name, .. } => {
+            let dir = job.runs.join(name).join("checkpoints");
+            checkpoint::list(&dir)?
+                .last()
+                .is_some_and(|(s, _)| *s >= job.profile.updates)
+        }
+        Step::Finetune { name, .. } => {
+            catalog.run(name).is_ok()
+                && run_success(catalog, name, job.profile.trials)?
+                    .is_some_and(|(_, n)| n >= job.profile.eval_episodes)
+        }
+    })
+}
+
+fn recorded(catalog: &Catalog, tag: &str) -> Result<u64, LearnError> {
+    Ok(catalog.count(&Query::parse(&format!("tag={tag} status=complete"))?)?)
+}
+
+/// What a reproduction did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ReproduceReport {
+    /// Steps in the plan.
+    pub planned: usize,
+    /// Of which already done before this call.
+    pub already_done: usize,
+    /// Of which run now.
+    pub ran: usize,
+    /// Whether a stop request ended it early.
+    pub stopped: bool,
+    /// The report written.
+    pub results: PathBuf,
+}
+
+/// Runs every step of the plan not yet done, rewriting the report after each finetuning run.
+pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceReport, LearnError> {
+    check_profile(job, true)?;
+    let steps = plan(job);
+    let (mut recorder, _) = Recorder::open(&job.home)?;
+    let mut catalog = Catalog::open(&job.home)?;
+    let mut report = ReproduceReport {
+        planned: steps.len(),
+        already_done: 0,
+        ran: 0,
+        stopped: false,
+        results: job.docs.join("results.md"),
+    };
+    for (i, step) in steps.iter().enumerate() {
+        if stop.load(Ordering::SeqCst) {
+            report.stopped = true;
+            break;
+        }
+        if is_done(job, &catalog, step)? {
+            report.already_done += 1;
+            continue;
+        }
+        if !job.quiet {
+            eprintln!("[{}/{}] {}", i + 1, steps.len(), step.describe());
+        }
+        let started = Instant::now();
+        let stopped = run_step(job, &mut catalog, &mut recorder, step, stop)?;
+        report.ran += 1;
+        if !job.quiet {
+            eprintln!(
+                "[{}/{}] {} {} in {:.0} s",
+                i + 1,
+                steps.len(),
+                step.describe(),
+                if stopped { "stopped" } else { "done" },
+                started.elapsed().as_secs_f64()
+            );
+        }
+        if stopped {
+            report.stopped = true;
+            break;
+        }
+        if matches!(step, Step::Finetune { .. }) {
+            crate::experiments::results::write(job, &catalog)?;
+        }
+    }
+    crate::experiments::results::write(job, &catalog)?;
+    Ok(report)
+}
+
+/// The settings that shape the numbers must stay those of the first call in this home: a rerun
+/// with other ones would mix, say, 3,000-update and 12,000-update models in one table. Seeds may
+/// be added. The first call that runs the plan (`record`) records them in
+/// `HOME/reproduce-profile.json`; `--plan` and `--report-only` only check them, so a report
+/// never states other settings than those its numbers came from.
+pub fn check_profile(job: &ReproduceJob, record: bool) -> Result<(), LearnError> {
+    let path = job.home.root().join("reproduce-profile.json");
+    let shape = |p: &Profile| {
+        let mut v = serde_json::to_value(p).expect("profile serialises");
+        v.as_object_mut().expect("an object").remove("seeds");
+        v
+    };
+    match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            let was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+                LearnError::Run(format!("{} is not a profile: {e}", path.display()))
+            })?;
+            let now = shape(&job.profile);
+            if was != now {
+                return Err(LearnError::Run(format!(
+                    "this home was reproduced with {was}, not {now} ({}); pass the same \
+                     settings, or use another --home",
+                    path.display()
+                )));
+            }
+            Ok(())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !record => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::create_dir_all(job.home.root()).map_err(LearnError::io(job.home.root()))?;
+            let text = serde_json::to_string_pretty(&shape(&job.profile)).expect("json");
+            std::fs::write(&path, text).map_err(LearnError::io(&path))
+        }
+        Err(e) => Err(LearnError::io(&path)(e)),
+    }
+}
+
+fn sim_rig(
+    job: &ReproduceJob,
+    task: &str,
+    variant: &str,
+    time_scale: f64,
+) -> Result<SimRig, LearnError> {
+    let spec = TaskSpec::parse(task, variant)?;
+    let cfg = TrainConfig::resolve(&job.profile.config, &job.profile.set)?;
+    SimRig::start(SimRigConfig {
+        image_size: cfg.model.image_size as usize,
+        time_scale,
+        ..SimRigConfig::new(spec)
+    })
+    .map_err(|source| LearnError::Rig {
+        context: format!("starting the sim rig for {task} {variant}"),
+        source,
+    })
+}
+
+/// Runs one step; true when a stop request cut it short.
+fn run_step(
+    job: &ReproduceJob,
+    catalog: &mut Catalog,
+    recorder: &mut Recorder,
+    step: &Step,
+    stop: &AtomicBool,
+) -> Result<bool, LearnError> {
+    let buffer = BufferOptions::new(Some(job.home.root().join("cache/buffers")));
+    match step {
+        Step::Record(r) => {
+            let spec = TaskSpec::parse(&r.task, "base")?;
+            // Scripted policies need no time to think: the sim runs 50 times faster than real.
+            let mut rig = sim_rig(job, &r.task, "base", 50.0)?;
+            let mut pol = policy::parse(&r.policy, spec)?;
+            let have = recorded(catalog, &r.tag)?;
+            for i in have..r.count {
+                if stop.load(Ordering::SeqCst) {
+                    return Ok(true);
+                }
+                let seed = r.seed + i;
+                let opts = EpisodeOptions::seeded(Source::Scripted, seed, spec.episode_steps());
+                let out = recorder.record(&mut rig, pol.as_mut(), &opts, stop)?;
+                if out.aborted.is_some() {
+                    return Ok(true);
+                }
+                catalog.tag(&[out.id], std::slice::from_ref(&r.tag), &[])?;
+            }
+            Ok(false)
+        }
+        Step::Subset { name, query } => {
+            catalog.create_subset(name, query)?;
+            Ok(false)
+        }
+        Step::Pretrain {
+            name,
+            task,
+            subset,
+            method,
+            seed,
+        } => {
+            let mut set = vec![
+                format!("train.algorithm={}", method.algorithm()),
+                format!("train.seed={seed}"),
+                format!("train.offline_steps={}", job.profile.updates),
+                format!("train.eval_every={}", job.profile.updates),
+            ];
+            set.extend(job.profile.set.iter().cloned());
+            let out = job.runs.join(name);
+            let resume = catalog.run(name).is_ok() || out.exists();
+            let r = pretrain(
+                &PretrainJob {
+                    name: name.clone(),
+                    out,
+                    task: task.clone(),
+                    selection: Selection::Subset(subset.clone()),
+                    cfg: TrainConfig::resolve(&job.profile.config, &set)?,
+                    device: job.device,
+                    resume,
+                    buffer,
+                    quiet: job.quiet,
+                },
+                catalog,
+                None,
+                stop,
+            )?;
+            Ok(r.stopped)
+        }
+        Step::Finetune {
+            name,
+            task,
+            variant,
+            from,
+            seed,
+            lambda,
+        } => {
+            let mut set: Vec<String> = Vec::new();
+            if let Some(l) = lambda {
+                set.push(format!("planner.lambda={l}"));
+            }
+            let (selection, cfg, from) = match from {
+                Some(run) => {
+                    let (sel, _, path) = from_run(catalog, run)?;
+                    let cfg = checkpoint::load(&path)?.config.with_overrides(&set)?;
+                    let f = FromRun {
+                        run: run.clone(),
+                        checkpoint: path,
+                        same_data: true,
+                    };
+                    (Some(sel), cfg, Some(f))
+                }
+                None => {
+                    set.insert(0, "train.algorithm=tdmpc".into());
+                    set.insert(1, format!("train.seed={seed}"));
+                    set.extend(job.profile.set.iter().cloned());
+                    (None, TrainConfig::resolve(&job.profile.config, &set)?, None)
+                }
+            };
+            let out = job.runs.join(name);
+            let resume = catalog.run(name).is_ok() || out.exists();
+            let mut rig = sim_rig(job, task, variant, job.profile.time_scale)?;
+            let r = finetune(
+                &FinetuneJob {
+                    name: name.clone(),
+                    out,
+                    task: task.clone(),
+                    variant: variant.clone(),
+                    selection,
+                    cfg,
+                    device: job.device,
+                    resume,
+                    buffer,
+                    quiet: job.quiet,
+                    trials: job.profile.trials,
+                    eval_every: job.profile.eval_every,
+                    eval_episodes: job.profile.eval_episodes,
+                    from,
+                    // Reproduction alternates exactly, as the paper.
+                    learn_while_acting: false,
+                },
+                catalog,
+                recorder,
+                &mut rig,
+                None,
+                stop,
+            )?;
+            Ok(r.stopped)
+        }
+    }
+}
