@@ -1,21 +1,16 @@
 //! The `fowm` command end to end, as a user runs it: the README's catalog walk-through, bad input,
 //! two writers at once, and the catalog read by independent tools (Python's sqlite3, jsonschema).
 
-mod common;
-
-use common::{fowm, json_of, ok, python};
+use crate::common::{fowm, json_of, ok, run};
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
+use fowm_testkit::python::test_python;
 use serde_json::Value;
 
-fn run(cmd: &mut Command) -> Output {
-    cmd.output().unwrap()
-}
-
 fn py(script: &str, args: &[&Path]) -> String {
-    let out = Command::new(python())
+    let out = Command::new(test_python())
         .arg("-c")
         .arg(script)
         .args(args)

@@ -2,10 +2,9 @@
 //! check it (and a broken copy), read it with pyarrow, import it elsewhere, load buffers (the
 //! second from the cache), and run the converter bench.
 
-mod common;
+use crate::common::{fowm, ok};
 
-use common::{fowm, ok, python};
-
+use fowm_testkit::python::test_python;
 use std::process::Command;
 
 #[test]
@@ -54,7 +53,7 @@ fn export_check_import_and_buffers_from_the_command_line() {
         assert str(t.schema.field('observation.state').type) == 'fixed_size_list<element: float>[8]'\n\
         assert t.column('index').to_pylist() == list(range(t.num_rows))\n\
         print(t.num_rows)";
-    let o = Command::new(python())
+    let o = Command::new(test_python())
         .arg("-c")
         .arg(script)
         .arg(&ds)
@@ -136,7 +135,7 @@ fn the_bench_prints_both_conversions_against_the_pyarrow_writer() {
             "1",
             "--python",
         ])
-        .arg(python())
+        .arg(test_python())
         .current_dir(env!("CARGO_MANIFEST_DIR")));
     for want in [
         "pick (1 camera)",

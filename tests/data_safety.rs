@@ -3,27 +3,16 @@
 //! recoveries on one home all keep whole episodes; damaged files are named errors, never aborts;
 //! rebuild and recovery never lose the catalog or touch files outside the home.
 
-mod common;
-
-use common::{fowm, in_private_mounts, json_of, ok};
+use crate::common::{count, fowm, json_of, ok, run};
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use fowm_catalog::{Catalog, Home, Query};
+use fowm_testkit::fixtures;
+use fowm_testkit::mounts::in_private_mounts;
 use serde_json::Value;
-
-fn count(home: &Path, q: &str) -> u64 {
-    match Catalog::open(&Home::new(home)) {
-        Ok(c) => c.count(&Query::parse(q).unwrap()).unwrap_or(0),
-        Err(_) => 0,
-    }
-}
-
-fn run(cmd: &mut Command) -> Output {
-    cmd.output().unwrap()
-}
 
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
@@ -216,21 +205,6 @@ fn three_recorders_and_a_recover_loop_on_one_home_keep_every_episode_whole() {
     assert!(v.status.success(), "{}", text(&v.stdout));
 }
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("record/tests/fixtures")
-        .join(name)
-}
-
-fn corrupt_fixtures() -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(fixture("corrupt"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    v.sort();
-    v
-}
-
 /// The exit status of a command that must fail with a message, not abort or panic.
 fn assert_named_failure(out: &Output, names: &str) {
     let err = text(&out.stderr);
@@ -247,7 +221,7 @@ fn assert_named_failure(out: &Output, names: &str) {
 fn corrupt_chunks_are_named_errors_in_every_command() {
     let dir = tempfile::tempdir().unwrap();
     let home = dir.path().join("home");
-    for f in corrupt_fixtures() {
+    for f in fixtures::corrupt() {
         let shown = f.to_str().unwrap();
         let out = run(fowm(&home).args(["episode", "show", shown]));
         assert_named_failure(&out, shown);
@@ -272,13 +246,13 @@ fn corrupt_chunks_are_named_errors_in_every_command() {
     // A home with two good episodes and the corrupt files beside them.
     record_reach(&home, 2, 5);
     let eps = home.join("episodes");
-    for f in corrupt_fixtures() {
+    for f in fixtures::corrupt() {
         std::fs::copy(&f, eps.join(f.file_name().unwrap())).unwrap();
     }
     let rebuilt = json_of(fowm(&home).args(["catalog", "rebuild", "--replace"]));
     assert_eq!(rebuilt["catalogued"], 2, "{rebuilt}");
     let skipped = rebuilt["skipped"].as_array().unwrap();
-    assert_eq!(skipped.len(), corrupt_fixtures().len(), "{rebuilt}");
+    assert_eq!(skipped.len(), fixtures::corrupt().len(), "{rebuilt}");
     for s in skipped {
         assert!(s["why"].as_str().unwrap().contains("at byte"), "{s}");
     }
@@ -287,7 +261,7 @@ fn corrupt_chunks_are_named_errors_in_every_command() {
 
     // A corrupt file whose row says `recording` (its recorder crashed): recovery salvages what
     // it can or says why not, and recorders still start and record.
-    let bad = eps.join(corrupt_fixtures()[0].file_name().unwrap());
+    let bad = eps.join(fixtures::corrupt()[0].file_name().unwrap());
     let meta = serde_json::json!({"task": "reach", "source": "bc", "variant": "base",
         "status": "recording", "length": 0, "fps": 10,
         "started_at": "2026-03-01T10:00:00Z", "file": bad});
@@ -333,7 +307,11 @@ fn rebuild_swaps_in_a_complete_catalog_and_keeps_the_old_one() {
         "checked",
     ]));
     let eps = home.join("episodes");
-    std::fs::copy(fixture("corrupt/flip-1-012.mcap"), eps.join("zz-bad.mcap")).unwrap();
+    std::fs::copy(
+        fixtures::fixture("corrupt/flip-1-012.mcap"),
+        eps.join("zz-bad.mcap"),
+    )
+    .unwrap();
     let r = json_of(fowm(&home).args(["catalog", "rebuild", "--replace"]));
     assert_eq!(r["catalogued"], 3);
     assert_eq!(count(&home, ""), 3);
@@ -368,7 +346,7 @@ fn recovery_never_touches_a_file_outside_the_home() {
     let home = dir.path().join("home");
     ok(fowm(&home).args(["catalog", "init"]));
     let outside = dir.path().join("precious.mcap");
-    std::fs::copy(fixture("reach-6-steps.mcap"), &outside).unwrap();
+    std::fs::copy(fixtures::fixture("reach-6-steps.mcap"), &outside).unwrap();
     let before = std::fs::read(&outside).unwrap();
     let meta = serde_json::json!({"task": "reach", "source": "bc", "variant": "base",
         "status": "recording", "length": 0, "fps": 10,

@@ -3,13 +3,12 @@
 //! evaluation episodes recorded and linked in the catalog, behaviour cloning driving the
 //! recorder, and the errors a user meets.
 
-mod common;
-
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{fowm, json_of, ok};
+use crate::common::{fowm, json_of, ok};
+use fowm_testkit::sqlite::sqlite3;
 
 /// Records `n` scripted episodes of `task` at 64 px (the cpu configs' size) into `home`.
 fn record(home: &Path, task: &str, policy: &str, n: u64, seed: u64, eval: bool) {
@@ -107,8 +106,8 @@ fn a_killed_run_resumes_to_the_weights_of_an_uninterrupted_one_and_not_another_s
         })
         .max()
         .unwrap();
-    sql(
-        home.path(),
+    sqlite3(
+        &home.path().join("catalog.sqlite"),
         &format!("DELETE FROM checkpoints WHERE run = 'b' AND step = {latest}"),
     );
     // Without --resume the directory is refused, not overwritten.
@@ -170,15 +169,12 @@ fn a_killed_run_resumes_to_the_weights_of_an_uninterrupted_one_and_not_another_s
     }
 
     // The run and its checkpoints are in the catalog, with the data's hash.
-    let runs = std::process::Command::new("sqlite3")
-        .arg(home.path().join("catalog.sqlite"))
-        .arg(
-            "SELECT name, kind, subset_hash IS NOT NULL FROM runs ORDER BY name; \
-              SELECT count(*) FROM checkpoints WHERE run = 'b';",
-        )
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&runs.stdout);
+    let text = sqlite3(
+        &home.path().join("catalog.sqlite"),
+        "SELECT name, kind, subset_hash IS NOT NULL FROM runs ORDER BY name; \
+          SELECT count(*) FROM checkpoints WHERE run = 'b';",
+    )
+    .join("\n");
     assert!(
         text.contains("a|pretrain|1") && text.contains("b|pretrain|1"),
         "{text}"
@@ -423,25 +419,6 @@ fn a_cloned_policy_drives_the_recorder() {
     assert!(meta["length"].as_u64().unwrap() > 0);
 }
 
-/// One read-only SQL statement on `home`'s catalog with the sqlite3 shell: rows of `|`-joined
-/// columns.
-fn sql(home: &Path, statement: &str) -> Vec<String> {
-    let out = Command::new("sqlite3")
-        .arg(home.join("catalog.sqlite"))
-        .arg(statement)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(str::to_string)
-        .collect()
-}
-
 /// A pretrained state-only run `p` on 6 scripted reach episodes (small and quick).
 fn pretrained(home: &Path) {
     record(home, "reach", "scripted", 6, 0, false);
@@ -514,8 +491,8 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
 
     // The trials, as sqlite3 reads the catalog: source online, indices 0..3, each acted by a
     // checkpoint of this run that the catalog holds.
-    let trials = sql(
-        h,
+    let trials = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT e.trial, e.checkpoint, e.variant, c.run, e.length FROM episodes e \
          LEFT JOIN checkpoints c ON c.id = e.checkpoint \
          WHERE e.run = 'f' AND e.source = 'online' ORDER BY e.trial",
@@ -532,15 +509,15 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
     // Every trial went into the online buffer, once.
     assert_eq!(online_transitions(&h.join("runs/f")), steps);
     // The evaluations are recorded and marked, apart from the trials.
-    let evals = sql(
-        h,
+    let evals = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT count(*) FROM episodes e JOIN tags t ON t.seq = e.seq \
          WHERE e.run = 'f' AND e.source = 'rl' AND t.tag = 'eval'",
     );
     assert_eq!(evals, ["2"]);
     // The run names its parent and the offline data's hash.
-    let run = sql(
-        h,
+    let run = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT f.kind, f.parent_run, f.subset_hash = p.subset_hash FROM runs f, runs p \
          WHERE f.name = 'f' AND p.name = 'p'",
     );
@@ -549,8 +526,8 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
         assert!(h.join("runs/f").join(f).exists(), "{f}");
     }
     // Lineage: trial → checkpoint → run → offline data and hash → parent run.
-    let id = sql(
-        h,
+    let id = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT id FROM episodes WHERE run = 'f' AND source = 'online' AND trial = 1",
     );
     let l = json_of(fowm(h).args(["catalog", "lineage", &id[0]]));
@@ -616,14 +593,17 @@ fn learning_while_acting_trains_on_every_trial_and_records_the_checkpoint_that_a
     assert_eq!(r["trials"], 3, "{r}");
     // Each trial's updates ran while the next acted: trials 0 and 1 were both acted by the
     // checkpoint before any online update, trial 2 by the one that had seen trial 0.
-    let rows = sql(
-        h,
+    let rows = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT e.trial, c.step FROM episodes e JOIN checkpoints c \
          ON c.id = e.checkpoint WHERE e.run = 'w' AND e.source = 'online' ORDER BY e.trial",
     );
-    let pre: Vec<String> = sql(h, "SELECT max(step) FROM checkpoints WHERE run = 'p'");
-    let lengths = sql(
-        h,
+    let pre: Vec<String> = sqlite3(
+        &h.join("catalog.sqlite"),
+        "SELECT max(step) FROM checkpoints WHERE run = 'p'",
+    );
+    let lengths = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT length FROM episodes WHERE run = 'w' AND source = 'online' ORDER BY trial",
     );
     let l0: u64 = lengths[0].parse().unwrap();
@@ -635,7 +615,10 @@ fn learning_while_acting_trains_on_every_trial_and_records_the_checkpoint_that_a
     );
     // Every trial was trained on, once: the last checkpoint has one update per step of all
     // three, and every trial is in the online buffer.
-    let last = sql(h, "SELECT max(step) FROM checkpoints WHERE run = 'w'");
+    let last = sqlite3(
+        &h.join("catalog.sqlite"),
+        "SELECT max(step) FROM checkpoints WHERE run = 'w'",
+    );
     let total: u64 = lengths.iter().map(|l| l.parse::<u64>().unwrap()).sum();
     assert_eq!(last, [(p + total).to_string()]);
     assert_eq!(r["steps"], p + total, "{r}");
@@ -689,8 +672,8 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
     assert!(r["trials_now"].as_u64().unwrap() <= 2, "{r}");
     // Each trial index has exactly one complete episode; the one killed mid-way (if the kill
     // landed inside it) was salvaged as such and is not a trial.
-    let complete = sql(
-        h,
+    let complete = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT trial, count(*), sum(length) FROM episodes \
          WHERE run = 'f' AND source = 'online' AND status = 'complete' GROUP BY trial",
     );
@@ -707,8 +690,8 @@ fn finetuning_killed_mid_trial_resumes_with_no_trial_lost_or_counted_twice() {
         .iter()
         .map(|r| r.split('|').nth(2).unwrap().parse::<usize>().unwrap())
         .sum();
-    let others = sql(
-        h,
+    let others = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT status FROM episodes WHERE run = 'f' AND source = 'online' AND status != 'complete'",
     );
     // A cut trial is `recovered`, or `aborted` when the kill came before its first flush.
@@ -741,8 +724,8 @@ fn evaluation_cut_short_then_resumed(signal: &str) {
     let h = home.path();
     pretrained(h);
     let evals = |h: &Path| {
-        sql(
-            h,
+        sqlite3(
+            &h.join("catalog.sqlite"),
             "SELECT json_extract(m.meta_json, '$.extra.eval_start'), e.success FROM episodes e \
              JOIN episode_meta m USING (seq) \
              WHERE e.run = 'f' AND e.source = 'rl' AND e.status = 'complete' ORDER BY e.seq",
@@ -892,8 +875,8 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
     .unwrap();
     assert_eq!((r.trials, r.stopped), (2, true));
     // Trial 0 twice: the aborted one kept and marked, then the one that counts.
-    let rows = sql(
-        h,
+    let rows = sqlite3(
+        &h.join("catalog.sqlite"),
         "SELECT e.trial, e.status, (SELECT count(*) FROM tags t WHERE t.seq = e.seq \
          AND t.tag = 'discarded') FROM episodes e WHERE e.run = 'op' ORDER BY e.seq",
     );
@@ -940,8 +923,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
 
     // An independent reader sees the data, the subset and the runs' lineage.
     assert_eq!(
-        sql(
-            home,
+        sqlite3(
+            &home.join("catalog.sqlite"),
             "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY tag"
         ),
         // Two evaluations (before and after the trial) of one episode for each of 6 runs.
@@ -953,11 +936,14 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         ]
     );
     assert_eq!(
-        sql(home, "SELECT name, episode_count FROM subsets"),
+        sqlite3(
+            &home.join("catalog.sqlite"),
+            "SELECT name, episode_count FROM subsets"
+        ),
         ["repro-reach-diverse120|5"]
     );
-    let runs = sql(
-        home,
+    let runs = sqlite3(
+        &home.join("catalog.sqlite"),
         "SELECT name, kind, coalesce(parent_run, '-'), coalesce(offline_subset, '-') FROM runs \
          ORDER BY name",
     );
@@ -976,8 +962,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     );
     // From scratch: no offline data, no parent, TD-MPC's two Qs; its one trial is in the catalog.
     assert_eq!(
-        sql(
-            home,
+        sqlite3(
+            &home.join("catalog.sqlite"),
             "SELECT notes, subset_hash IS NULL FROM runs WHERE name = 'repro-reach-scratch-s1-ft'"
         ),
         ["from scratch: online trials only|1"]
@@ -1012,8 +998,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         "cpu-state"
     );
     let cfg = |run: &str| -> toml::Table {
-        sql(
-            home,
+        sqlite3(
+            &home.join("catalog.sqlite"),
             &format!("SELECT config FROM runs WHERE name = '{run}'"),
         )
         .join("\n")
@@ -1038,8 +1024,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         );
     }
     assert_eq!(
-        sql(
-            home,
+        sqlite3(
+            &home.join("catalog.sqlite"),
             "SELECT run, count(*) FROM episodes WHERE source = 'online' GROUP BY run ORDER BY run"
         )
         .len(),
@@ -1059,8 +1045,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
     // The timing row counts every step that acted: evaluation (source rl) and trials (online).
     let steps = |source: &str| {
-        sql(
-            home,
+        sqlite3(
+            &home.join("catalog.sqlite"),
             &format!("SELECT sum(length) FROM episodes WHERE source = '{source}'"),
         )[0]
         .clone()

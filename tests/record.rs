@@ -1,15 +1,14 @@
 //! Recording through the `fowm` command as a user runs it: episodes on the sim rig, a recorder
 //! killed with SIGKILL mid-episode and recovered, the catalog rebuilt from the files.
 
-mod common;
-
-use common::{fowm, in_private_mounts, json_of, ok, python};
+use crate::common::{count, fowm, json_of, ok};
 
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fowm_catalog::{Catalog, Home, Query};
+use fowm_testkit::mounts::in_private_mounts;
+use fowm_testkit::python::test_python;
 use serde_json::Value;
 
 fn now_ns() -> u64 {
@@ -17,13 +16,6 @@ fn now_ns() -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_nanos() as u64
-}
-
-fn count(home: &Path, q: &str) -> u64 {
-    match Catalog::open(&Home::new(home)) {
-        Ok(c) => c.count(&Query::parse(q).unwrap()).unwrap_or(0),
-        Err(_) => 0,
-    }
 }
 
 #[test]
@@ -104,7 +96,7 @@ fn a_recorder_killed_mid_episode_is_recovered_and_the_rest_is_intact() {
 
     // The independent reader streams the recovered file (no summary to lean on).
     let recovered = r["path"].as_str().unwrap();
-    let out = Command::new(python())
+    let out = Command::new(test_python())
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("record/tests/python/check_episode.py"))
         .args(["stream", recovered])
         .output()

@@ -1,8 +1,6 @@
 //! Adding metadata: validation before any write, hashing, and insert-or-update.
 
-mod common;
-
-use common::Fixture;
+use crate::common::Fixture;
 use fowm_catalog::{CatalogError, IngestOptions, MissingFiles, Query};
 use serde_json::json;
 

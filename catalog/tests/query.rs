@@ -1,8 +1,6 @@
 //! The query language: every term kind, errors that name the bad term, and injection attempts.
 
-mod common;
-
-use common::Fixture;
+use crate::common::Fixture;
 use fowm_catalog::{CatalogError, Query};
 use serde_json::json;
 

@@ -1,10 +1,8 @@
 //! Ad-hoc SQL: read-only, and stopped at its time limit (a recursive CTE used to run forever).
 
-mod common;
-
 use std::time::{Duration, Instant};
 
-use common::Fixture;
+use crate::common::Fixture;
 use fowm_catalog::sql::run_read_only;
 use fowm_catalog::CatalogError;
 use serde_json::json;

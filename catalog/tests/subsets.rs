@@ -1,8 +1,6 @@
 //! Frozen subsets: later episodes never change them silently; refresh reports and applies.
 
-mod common;
-
-use common::Fixture;
+use crate::common::Fixture;
 use fowm_catalog::{CatalogError, IngestOptions};
 use serde_json::json;
 

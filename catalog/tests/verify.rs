@@ -1,8 +1,6 @@
 //! `verify`: missing, changed and orphan files are all reported; a clean catalog is clean.
 
-mod common;
-
-use common::Fixture;
+use crate::common::Fixture;
 use serde_json::json;
 
 #[test]

@@ -1,8 +1,6 @@
 //! Bad input is named, never silently converted: damaged and changed episode files (skipped only
 //! when asked, and then listed), NaN in actions, and episodes that do not fit together.
 
-mod common;
-
 use fowm_catalog::{Catalog, Home, IngestItem, IngestOptions};
 use fowm_convert::lerobot::check;
 use fowm_convert::lerobot::export::{export, ExportOptions};
@@ -33,7 +31,7 @@ fn replace_file(catalog: &mut Catalog, id: &str, bytes: &[u8]) -> std::path::Pat
 fn damaged_files_are_named_and_skipped_only_when_asked() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    let ids = common::record(&home, "reach", "base", 4, 5, 0, false);
+    let ids = crate::common::record(&home, "reach", "base", 4, 5, 0, false);
     let mut catalog = Catalog::open(&home).unwrap();
     let full =
         std::fs::read(catalog.resolve_path(&catalog.get(&ids[1]).unwrap().meta.file)).unwrap();
@@ -92,7 +90,7 @@ fn damaged_files_are_named_and_skipped_only_when_asked() {
 fn a_file_changed_behind_the_catalogs_back_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    let ids = common::record(&home, "reach", "base", 1, 4, 0, false);
+    let ids = crate::common::record(&home, "reach", "base", 1, 4, 0, false);
     let catalog = Catalog::open(&home).unwrap();
     let path = catalog.resolve_path(&catalog.get(&ids[0]).unwrap().meta.file);
     let mut bytes = std::fs::read(&path).unwrap();
@@ -174,8 +172,8 @@ fn non_finite_actions_are_refused_with_episode_and_time() {
 fn episodes_that_do_not_fit_together_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    let reach = common::record(&home, "reach", "base", 1, 3, 0, false);
-    let pick = common::record(&home, "pick", "base", 1, 3, 0, false);
+    let reach = crate::common::record(&home, "reach", "base", 1, 3, 0, false);
+    let pick = crate::common::record(&home, "pick", "base", 1, 3, 0, false);
     let catalog = Catalog::open(&home).unwrap();
     let sel = Selection::Query("task=reach,pick".into());
     let e = export(

@@ -1,8 +1,6 @@
 //! Replay buffers: what they hold, statistics of exactly the data loaded, the content-hash cache
 //! (hit, invalidated by a changed subset, damaged files rebuilt), and buffers from LeRobot data.
 
-mod common;
-
 use fowm_catalog::{Catalog, Home};
 use fowm_convert::lerobot::export::{export, ExportOptions};
 use fowm_convert::{read_steps, BufferOptions, ReplayBuffer, Selection, StepOptions};
@@ -11,10 +9,10 @@ use fowm_convert::{read_steps, BufferOptions, ReplayBuffer, Selection, StepOptio
 fn a_subset_buffer_holds_its_transitions_and_only_its_statistics() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    let ids = common::record(&home, "pick", "base", 2, 6, 0, false);
+    let ids = crate::common::record(&home, "pick", "base", 2, 6, 0, false);
     let mut catalog = Catalog::open(&home).unwrap();
     catalog.create_subset("two", "task=pick").unwrap();
-    common::record(&home, "pick", "base", 1, 6, 50, true);
+    crate::common::record(&home, "pick", "base", 1, 6, 50, true);
     let opts = BufferOptions::new(None);
     let (b, info) =
         ReplayBuffer::from_selection(&catalog, &Selection::Subset("two".into()), &opts).unwrap();
@@ -116,7 +114,7 @@ fn a_subset_buffer_holds_its_transitions_and_only_its_statistics() {
 fn the_cache_is_hit_again_and_never_stale() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "reach", "base", 2, 5, 0, false);
+    crate::common::record(&home, "reach", "base", 2, 5, 0, false);
     let mut catalog = Catalog::open(&home).unwrap();
     catalog.create_subset("base", "task=reach").unwrap();
     let sel = Selection::Subset("base".into());
@@ -144,7 +142,7 @@ fn the_cache_is_hit_again_and_never_stale() {
     assert!(!ic.cache_hit && c.image_size == 32);
 
     // The subset changes: its hash changes, so the old cache file is not used.
-    common::record(&home, "reach", "base", 1, 5, 9, false);
+    crate::common::record(&home, "reach", "base", 1, 5, 9, false);
     catalog.refresh_subset("base", false).unwrap();
     let (d, id) = ReplayBuffer::from_selection(&catalog, &sel, &opts).unwrap();
     assert!(!id.cache_hit);
@@ -174,7 +172,7 @@ fn the_cache_is_hit_again_and_never_stale() {
 fn a_lerobot_dataset_gives_the_same_transitions() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "kitchen", "base", 2, 5, 1, false);
+    crate::common::record(&home, "kitchen", "base", 2, 5, 1, false);
     let catalog = Catalog::open(&home).unwrap();
     let sel = Selection::Query("task=kitchen".into());
     let ds = tmp.path().join("ds");

@@ -1,8 +1,6 @@
 //! Import: LeRobot datasets become catalogued episode files, and exporting them again gives back
 //! every value, whether the dataset came from us or from LeRobot's own writer.
 
-mod common;
-
 use std::path::Path;
 
 use arrow_array::RecordBatch;
@@ -15,6 +13,7 @@ use fowm_convert::lerobot::import::{import, ImportOptions};
 use fowm_convert::lerobot::parquet_io::read_file;
 use fowm_convert::Selection;
 use fowm_schemas::Source;
+use fowm_testkit::python::run_lerobot_python;
 
 fn data(d: &Path) -> Vec<RecordBatch> {
     parquet_files(&d.join("data"))
@@ -51,7 +50,7 @@ fn json(p: &Path) -> serde_json::Value {
 fn our_export_imported_and_exported_again_is_the_same_dataset() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "kitchen", "base", 2, 6, 3, false);
+    crate::common::record(&home, "kitchen", "base", 2, 6, 3, false);
     let catalog = Catalog::open(&home).unwrap();
     let first = tmp.path().join("first");
     export(
@@ -120,7 +119,7 @@ fn a_dataset_written_by_lerobot_imports_with_every_value() {
     let tmp = tempfile::tempdir().unwrap();
     let theirs = tmp.path().join("theirs");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/make_lerobot_dataset.py");
-    let o = common::run_lerobot_python(&[script.as_os_str(), theirs.as_os_str()]);
+    let o = run_lerobot_python(&[script.as_os_str(), theirs.as_os_str()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Our validator agrees with LeRobot's own writer.
     let r = check(&theirs).unwrap();
@@ -219,7 +218,7 @@ fn a_dataset_written_by_lerobot_imports_with_every_value() {
 fn video_datasets_and_missing_actions_are_refused_by_name() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "reach", "base", 1, 4, 0, false);
+    crate::common::record(&home, "reach", "base", 1, 4, 0, false);
     let catalog = Catalog::open(&home).unwrap();
     let ds = tmp.path().join("ds");
     export(

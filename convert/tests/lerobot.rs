@@ -2,8 +2,6 @@
 //! §8 in deliberately broken copies; LeRobot 0.6 itself loads our export offline and returns
 //! exactly the values in the episode files; a grown subset is appended, not rewritten.
 
-mod common;
-
 use std::path::Path;
 use std::sync::Arc;
 
@@ -15,6 +13,7 @@ use fowm_convert::lerobot::export::{export, ExportMode, ExportOptions};
 use fowm_convert::lerobot::parquet_io::{read_file, write_file};
 use fowm_convert::lerobot::{check, CheckReport};
 use fowm_convert::Selection;
+use fowm_testkit::python::run_lerobot_python;
 
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
@@ -63,7 +62,7 @@ fn edit_parquet(
 /// validator passes.
 fn reach_export(tmp: &Path) -> std::path::PathBuf {
     let home = Home::new(tmp.join("home"));
-    common::record(&home, "reach", "base", 2, 6, 0, false);
+    crate::common::record(&home, "reach", "base", 2, 6, 0, false);
     let catalog = Catalog::open(&home).unwrap();
     let base = tmp.join("sets/base");
     export(
@@ -90,7 +89,7 @@ fn broken(base: &Path, name: &str, f: impl FnOnce(&Path)) -> CheckReport {
 fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "kitchen", "base", 3, 8, 0, false);
+    crate::common::record(&home, "kitchen", "base", 3, 8, 0, false);
     let catalog = Catalog::open(&home).unwrap();
     let sel = Selection::Query("task=kitchen".into());
     let out = tmp.path().join("ds");
@@ -112,7 +111,7 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
         "two cameras, every row"
     );
 
-    let exp = common::expected(&catalog, &sel, 84);
+    let exp = crate::common::expected(&catalog, &sel, 84);
     assert_eq!(
         exp["rows"].as_array().unwrap().len() as u64,
         rep.total_frames
@@ -120,8 +119,7 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     let exp_path = tmp.path().join("expected.json");
     std::fs::write(&exp_path, serde_json::to_vec(&exp).unwrap()).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_lerobot.py");
-    let o =
-        common::run_lerobot_python(&[script.as_os_str(), out.as_os_str(), exp_path.as_os_str()]);
+    let o = run_lerobot_python(&[script.as_os_str(), out.as_os_str(), exp_path.as_os_str()]);
     assert!(
         o.status.success(),
         "LeRobot:\n{}\n{}",
@@ -142,7 +140,7 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     // layout (info.json, every column type, statistics shapes, tasks) and the same values.
     let golden = tmp.path().join("golden");
     let diff = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/golden_diff.py");
-    let o = common::run_lerobot_python(&[diff.as_os_str(), out.as_os_str(), golden.as_os_str()]);
+    let o = run_lerobot_python(&[diff.as_os_str(), out.as_os_str(), golden.as_os_str()]);
     assert!(
         o.status.success(),
         "golden writer:\n{}",
@@ -169,8 +167,7 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     let a = wrong["rows"][3]["action"][0].as_f64().unwrap();
     wrong["rows"][3]["action"][0] = (a + 0.25).into();
     std::fs::write(&exp_path, serde_json::to_vec(&wrong).unwrap()).unwrap();
-    let o =
-        common::run_lerobot_python(&[script.as_os_str(), out.as_os_str(), exp_path.as_os_str()]);
+    let o = run_lerobot_python(&[script.as_os_str(), out.as_os_str(), exp_path.as_os_str()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && err.contains("MISMATCH: row 3: action"),
@@ -383,7 +380,7 @@ fn the_validator_names_every_trap() {
 fn a_refreshed_subset_appends_only_its_new_episodes() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    common::record(&home, "reach", "base", 2, 5, 0, false);
+    crate::common::record(&home, "reach", "base", 2, 5, 0, false);
     let mut catalog = Catalog::open(&home).unwrap();
     catalog.create_subset("base", "task=reach").unwrap();
     let sel = Selection::Subset("base".into());
@@ -396,7 +393,7 @@ fn a_refreshed_subset_appends_only_its_new_episodes() {
     let again = export(&catalog, &sel, &ExportOptions::new(&out), &mut |_, _| {}).unwrap();
     assert_eq!(again.mode, ExportMode::UpToDate);
 
-    common::record(&home, "reach", "base", 2, 5, 10, false);
+    crate::common::record(&home, "reach", "base", 2, 5, 10, false);
     catalog.refresh_subset("base", false).unwrap();
     let grown = export(&catalog, &sel, &ExportOptions::new(&out), &mut |_, _| {}).unwrap();
     assert_eq!(grown.mode, ExportMode::Appended { kept: 2 });

@@ -6,28 +6,15 @@
 //! chunk header whose compression string claims 4 GiB, which the `mcap` parser reserved before
 //! reading. They also seed the `episode_reader` fuzz target.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use fowm_record::episode::{reader, records, robustness};
+use fowm_testkit::fixtures;
 use rand::{Rng, SeedableRng};
-
-fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
-}
-
-fn corrupt_fixtures() -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(fixtures().join("corrupt"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    v.sort();
-    assert!(v.len() >= 5, "the crashing inputs are kept");
-    v
-}
 
 #[test]
 fn the_intact_fixture_reads_whole() {
-    let s = reader::read(&fixtures().join("reach-6-steps.mcap")).unwrap();
+    let s = reader::read(&fixtures::folder().join("reach-6-steps.mcap")).unwrap();
     assert!(s.complete, "{:?}", s.stopped);
     assert_eq!(s.stopped, None);
     assert_eq!(s.meta.unwrap().length, 6);
@@ -41,7 +28,7 @@ fn the_intact_fixture_reads_whole() {
 
 #[test]
 fn each_crashing_input_is_an_error_naming_the_offset() {
-    for f in corrupt_fixtures() {
+    for f in fixtures::corrupt() {
         let bytes = std::fs::read(&f).unwrap();
         let last = records(&f, &bytes).unwrap().last().unwrap();
         let e = last.expect_err("reading ends in an error");
@@ -58,7 +45,7 @@ fn each_crashing_input_is_an_error_naming_the_offset() {
 /// every truncation length at a stride. Any abort kills this test's process.
 #[test]
 fn random_flips_and_truncations_never_abort_or_panic() {
-    let good = std::fs::read(fixtures().join("reach-6-steps.mcap")).unwrap();
+    let good = std::fs::read(fixtures::folder().join("reach-6-steps.mcap")).unwrap();
     // Top-level chunk extents.
     let mut chunks = Vec::new();
     let mut at = 8;

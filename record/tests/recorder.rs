@@ -12,22 +12,11 @@ use fowm_record::recorder::{EpisodeOptions, EpisodeOutcome, Recorder};
 use fowm_record::rig::{Rig, SimRig, SimRigConfig};
 use fowm_schemas::{EpisodeStatus, Source};
 use fowm_sim::task::TaskSpec;
-
-fn python() -> PathBuf {
-    let p = std::env::var_os("FOWM_TEST_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (or scripts/test)",
-        p.display()
-    );
-    p
-}
+use fowm_testkit::python::test_python;
 
 /// What the independent reader found in each file.
 fn python_check(mode: &str, files: &[PathBuf]) -> Vec<serde_json::Value> {
-    let out = Command::new(python())
+    let out = Command::new(test_python())
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_episode.py"))
         .arg(mode)
         .args(files)

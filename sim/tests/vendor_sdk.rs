@@ -4,22 +4,10 @@
 //! sequence of docs/xarm-protocol.md §9). The SDK only knows the real report ports, so this test
 //! serves 30002; the command port is free and handed to the SDK through its config.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use fowm_sim::{ControllerConfig, SimController};
-
-fn python() -> PathBuf {
-    let p = std::env::var_os("FOWM_TEST_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (or scripts/test)",
-        p.display()
-    );
-    p
-}
+use fowm_testkit::python::test_python;
 
 const SMOKE: &str = r#"
 import sys, time
@@ -79,7 +67,7 @@ fn the_vendor_sdk_drives_the_simulated_controller() {
     };
     let sim =
         SimController::start(cfg).expect("serve 30002 (is another simulated controller running?)");
-    let out = Command::new(python())
+    let out = Command::new(test_python())
         .arg("-c")
         .arg(SMOKE)
         .arg(sim.command_addr().port().to_string())

@@ -1,9 +1,12 @@
 //! What every test of the `fowm` command needs: the command pointed at a home, running it
-//! expecting success, and the project's test Python.
+//! (expecting success, or keeping whatever it returns), and counting what a catalog holds. The
+//! helpers every crate's tests share (Python, sqlite3, fixtures, mounts) are in `fowm-testkit`.
 #![allow(dead_code)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
+
+use fowm_catalog::{Catalog, Home, Query};
 
 use serde_json::Value;
 
@@ -31,31 +34,15 @@ pub fn json_of(cmd: &mut Command) -> Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{cmd:?}: not JSON ({e}): {text}"))
 }
 
-/// The project's test Python (set up by scripts/setup).
-pub fn python() -> PathBuf {
-    let p = std::env::var_os("FOWM_TEST_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (or scripts/test)",
-        p.display()
-    );
-    p
+/// Runs and returns whatever the command returned.
+pub fn run(cmd: &mut Command) -> Output {
+    cmd.output().unwrap()
 }
 
-/// Runs `script` in a private mount namespace, where a test may mount a small tmpfs or a
-/// read-only bind (root only: `None`, after saying so, where `unshare --mount` is refused).
-pub fn in_private_mounts(script: &str) -> Option<Output> {
-    let probe = Command::new("unshare").args(["--mount", "true"]).output();
-    if !probe.is_ok_and(|o| o.status.success()) {
-        eprintln!("skipped: a private mount namespace needs root (unshare --mount)");
-        return None;
+/// How many episodes of the catalog in `home` match `q` (0 when there is no catalog yet).
+pub fn count(home: &Path, q: &str) -> u64 {
+    match Catalog::open(&Home::new(home)) {
+        Ok(c) => c.count(&Query::parse(q).unwrap()).unwrap_or(0),
+        Err(_) => 0,
     }
-    Some(
-        Command::new("unshare")
-            .args(["--mount", "sh", "-c", script])
-            .output()
-            .unwrap(),
-    )
 }

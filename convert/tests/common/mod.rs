@@ -1,9 +1,8 @@
-//! Shared by the converter tests: sim episodes recorded the way a user records them, the
-//! independent Python readers, and what an export should hold, computed from the episode files.
+//! Shared by the converter tests: sim episodes recorded the way a user records them, and what an
+//! export should hold, computed from the episode files. (The Python readers are in
+//! `fowm-testkit`.)
 #![allow(dead_code)]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::atomic::AtomicBool;
 
 use sha2::{Digest, Sha256};
@@ -59,36 +58,6 @@ pub fn record(
                 .id
         })
         .collect()
-}
-
-/// The Python with LeRobot 0.6 (scripts/setup links it as .venv-lerobot).
-pub fn lerobot_python() -> PathBuf {
-    let p = std::env::var_os("FOWM_LEROBOT_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv-lerobot/bin/python")
-        });
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (or scripts/test)",
-        p.display()
-    );
-    p
-}
-
-/// Runs a Python script with LeRobot's environment kept offline and out of the user's caches.
-pub fn run_lerobot_python(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    let cache = tempfile::tempdir().unwrap();
-    Command::new(lerobot_python())
-        .args(args)
-        .env("HF_HUB_OFFLINE", "1")
-        .env("HF_DATASETS_OFFLINE", "1")
-        .env("HF_DATASETS_CACHE", cache.path().join("datasets"))
-        .env("HF_LEROBOT_HOME", cache.path().join("lerobot"))
-        .env("HF_HOME", cache.path().join("hf"))
-        .env_remove("LEROBOT_HOME")
-        .output()
-        .unwrap()
 }
 
 /// What an export of `sel` at `size` must hold, from the episode files themselves: rows with

@@ -1,0 +1,8 @@
+//! The `fowm` command as a user runs it, in one binary: each module is one area.
+
+mod cli;
+mod common;
+mod convert;
+mod data_safety;
+mod learn;
+mod record;
