@@ -39,7 +39,7 @@ pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
             batch_size,
         } => {
             let mut cat = open()?;
-            let items = read_metadata(meta)?;
+            let items = fowm_catalog::metadata_file::read_metadata_files(meta)?;
             let opts = IngestOptions {
                 missing: if *allow_missing {
                     MissingFiles::Allow
@@ -567,53 +567,6 @@ fn sql(cli: &Globals, home: &Home, statement: &str, timeout: f64) -> anyhow::Res
     }
     t.print();
     Ok(())
-}
-
-/// Reads metadata files: a JSON object, a JSON array of objects, or JSON lines. Relative episode
-/// paths are made absolute against the metadata file's folder.
-fn read_metadata(files: &[PathBuf]) -> anyhow::Result<Vec<IngestItem>> {
-    let mut items = Vec::new();
-    for f in files {
-        let text =
-            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
-        let base = f.parent().unwrap_or(Path::new("."));
-        let mut push = |origin: String, value: serde_json::Value| -> anyhow::Result<()> {
-            let mut meta: EpisodeMeta = serde_json::from_value(value)
-                .with_context(|| format!("{origin}: not valid episode metadata"))?;
-            // Relative to the metadata file, made absolute now: the catalog reads a relative
-            // path as relative to the episodes folder.
-            let p = Path::new(&meta.file);
-            if p.is_relative() {
-                meta.file = normalize(&base.join(p)).to_string_lossy().into_owned();
-            }
-            items.push(IngestItem { origin, meta });
-            Ok(())
-        };
-        let is_jsonl = f.extension().is_some_and(|e| e == "jsonl");
-        if is_jsonl {
-            for (n, line) in text.lines().enumerate() {
-                if line.trim().is_empty() {
-                    continue;
-                }
-                let origin = format!("{}:{}", f.display(), n + 1);
-                let v: serde_json::Value =
-                    serde_json::from_str(line).with_context(|| format!("{origin}: not JSON"))?;
-                push(origin, v)?;
-            }
-        } else {
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not JSON", f.display()))?;
-            match v {
-                serde_json::Value::Array(list) => {
-                    for (n, v) in list.into_iter().enumerate() {
-                        push(format!("{}[{n}]", f.display()), v)?;
-                    }
-                }
-                v => push(f.display().to_string(), v)?,
-            }
-        }
-    }
-    Ok(items)
 }
 
 /// One line per link, from the episode up to the first run.

@@ -144,14 +144,14 @@ mod tests {
     fn rust_log_directives_choose_by_longest_target() {
         let l = parse("info,fowm_record=warn,fowm_xarm=debug", LevelFilter::Warn).unwrap();
         assert_eq!(l.level_for("fowm_learn::runs::pretrain"), LevelFilter::Info);
-        assert_eq!(l.level_for("fowm_camera"), LevelFilter::Warn);
+        assert_eq!(l.level_for("fowm_record::recorder"), LevelFilter::Warn);
         assert_eq!(l.level_for("fowm_xarm::envelope"), LevelFilter::Debug);
         // A prefix that is not a whole path segment does not match.
         assert_eq!(l.level_for("fowm_recorder"), LevelFilter::Info);
         assert_eq!(l.max_level(), LevelFilter::Debug);
         // Crate names may be written with dashes, as in Cargo.toml.
         let l = parse("fowm-record=trace", LevelFilter::Warn).unwrap();
-        assert_eq!(l.level_for("fowm_sim"), LevelFilter::Trace);
+        assert_eq!(l.level_for("fowm_record::episode"), LevelFilter::Trace);
         assert_eq!(l.level_for("fowm_learn"), LevelFilter::Warn);
         let e = parse("info,fowm_record=loud", LevelFilter::Warn)
             .err()

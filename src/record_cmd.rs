@@ -1,14 +1,15 @@
 //! `fowm record ...`: recording episodes on a rig into the catalog.
 
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use anyhow::{bail, Context};
 
 use fowm_record::cli::{RecordArgs, RecordCommand, RigArgs};
 use fowm_record::policy;
-use fowm_record::recorder::{EpisodeOptions, Recorder};
-use fowm_record::rig::Start;
+use fowm_record::policy::teleop::TELEOP_MAX_STEPS;
+use fowm_record::recorder::Recorder;
+use fowm_record::session::{record_session, Session, SessionError, SessionEvent};
 use fowm_schemas::Source;
 use fowm_sim::task::TaskSpec;
 
@@ -86,59 +87,38 @@ pub fn run(
     };
     let mut rig = fowm_record::rig::open(rig_args, spec)?;
     let stop = crate::stop_flag()?;
-    let mut outcomes = Vec::new();
-    for i in 0..rig_args.episodes {
-        if stop.load(Ordering::SeqCst) {
-            break;
-        }
-        let start = if rig_args.eval {
-            Start::Eval(((rig_args.seed + i) % 18) as usize)
-        } else {
-            Start::Seed(rig_args.seed + i)
-        };
-        let opts = EpisodeOptions {
-            source,
-            operator: rig_args.operator.clone(),
-            start,
-            seed: rig_args.seed + i,
-            max_steps: rig_args.max_steps.unwrap_or_else(|| spec.episode_steps()),
-            end_on_success: !rig_args.no_end_on_success,
-            run: None,
-            checkpoint: None,
-            trial: None,
-            extra: serde_json::Map::new(),
-        };
-        let out = recorder
-            .record(rig.as_mut(), policy.as_mut(), &opts, &stop)
-            .map_err(|e| {
-                let full = e.is_disk_full();
-                let e = anyhow::Error::new(e)
-                    .context(format!("recording episode {} of {}", i + 1, rig_args.episodes));
-                if full {
-                    e.context(
-                        "the disk is full: the arm is stopped, and the episode's file is readable up \
-                         to its last closed chunk; free some space, then run `fowm record recover`",
-                    )
-                } else {
-                    e
+    let session = Session::from_args(rig_args, source, spec.episode_steps());
+    let outcomes = record_session(
+        &mut recorder,
+        rig.as_mut(),
+        policy.as_mut(),
+        &session,
+        &stop,
+        &mut |event| {
+            if let SessionEvent::Finished {
+                index,
+                start,
+                outcome: out,
+            } = event
+            {
+                let m = &out.meta;
+                if !cli.json {
+                    eprintln!(
+                        "episode {}/{}  {}  {start:?}  {} steps  success {}  return {:.1}  {}  saved in {:.3} s",
+                        index + 1,
+                        session.episodes,
+                        out.id,
+                        m.length,
+                        m.success.map_or("-".into(), |s| s.to_string()),
+                        m.return_.unwrap_or(0.0),
+                        m.status,
+                        out.save_s
+                    );
                 }
-            })?;
-        let m = &out.meta;
-        if !cli.json {
-            eprintln!(
-                "episode {}/{}  {}  {start:?}  {} steps  success {}  return {:.1}  {}  saved in {:.3} s",
-                i + 1,
-                rig_args.episodes,
-                out.id,
-                m.length,
-                m.success.map_or("-".into(), |s| s.to_string()),
-                m.return_.unwrap_or(0.0),
-                m.status,
-                out.save_s
-            );
-        }
-        outcomes.push(out);
-    }
+            }
+        },
+    )
+    .map_err(session_failure)?;
     if cli.json {
         let rows: Vec<_> = outcomes
             .iter()
@@ -180,60 +160,61 @@ fn teleop(cli: &Globals, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Res
             s.drops
         );
     }));
+    // Ctrl-C reaches a raw-mode terminal as a key, not a signal: q ends the session instead.
     let never = AtomicBool::new(false);
-    let mut recorded = 0;
-    for i in 0..args.episodes {
-        eprint!(
-            "\r\nepisode {} of at most {}: {} {}. Enter starts; then arrows x/y, w/s z, space \
-             gripper; y success, n failure, x discard, q quit\r\n",
-            i + 1,
-            args.episodes,
-            spec.kind,
-            spec.variant.as_str()
-        );
-        if !policy.wait_for_start() {
-            break;
-        }
-        let opts = EpisodeOptions {
-            source: Source::Teleop,
-            operator: args.operator.clone(),
-            start: if args.eval {
-                Start::Eval(((args.seed + i) % 18) as usize)
-            } else {
-                Start::Seed(args.seed + i)
-            },
-            seed: args.seed + i,
-            max_steps: args.max_steps.unwrap_or(300),
-            end_on_success: !args.no_end_on_success,
-            run: None,
-            checkpoint: None,
-            trial: None,
-            extra: serde_json::Map::new(),
-        };
-        let out = recorder.record(rig.as_mut(), &mut policy, &opts, &never)?;
-        recorded += 1;
-        eprint!(
-            "\r\n{}: {} steps, success {} ({}), {}\r\n",
-            out.id,
-            out.meta.length,
-            out.meta.success.map_or("-".into(), |b| b.to_string()),
-            match &out.meta.label {
-                Some(fowm_schemas::LabelProvenance::Human { .. }) => "marked by the operator",
-                _ => "by the detector",
-            },
-            out.aborted
-                .clone()
-                .unwrap_or_else(|| out.meta.status.to_string())
-        );
-        if out.quit {
-            break;
-        }
-    }
+    let session = Session::from_args(args, Source::Teleop, TELEOP_MAX_STEPS);
+    let recorded = record_session(
+        recorder,
+        rig.as_mut(),
+        &mut policy,
+        &session,
+        &never,
+        &mut |event| match event {
+            SessionEvent::Starting { index, .. } => eprint!(
+                "\r\nepisode {} of at most {}: {} {}. Enter starts; then arrows x/y, w/s z, space \
+                 gripper; y success, n failure, x discard, q quit\r\n",
+                index + 1,
+                session.episodes,
+                spec.kind,
+                spec.variant.as_str()
+            ),
+            SessionEvent::Finished { outcome: out, .. } => eprint!(
+                "\r\n{}: {} steps, success {} ({}), {}\r\n",
+                out.id,
+                out.meta.length,
+                out.meta.success.map_or("-".into(), |b| b.to_string()),
+                match &out.meta.label {
+                    Some(fowm_schemas::LabelProvenance::Human { .. }) => "marked by the operator",
+                    _ => "by the detector",
+                },
+                out.aborted
+                    .clone()
+                    .unwrap_or_else(|| out.meta.status.to_string())
+            ),
+        },
+    )
+    .map_err(session_failure)?
+    .len();
     drop(policy);
     if !cli.json {
         outln!("recorded {recorded} teleoperated episode(s)");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A failed session as the user reads it; a full disk says what state the arm and file are in
+/// and what to run next.
+fn session_failure(e: SessionError) -> anyhow::Error {
+    let full = e.source.is_disk_full();
+    let e = anyhow::Error::new(e);
+    if full {
+        e.context(
+            "the disk is full: the arm is stopped, and the episode's file is readable up to its last \
+             closed chunk; free some space, then run `fowm record recover`",
+        )
+    } else {
+        e
+    }
 }
 
 fn bench(cli: &Globals, seconds: f64) -> anyhow::Result<ExitCode> {

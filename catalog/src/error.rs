@@ -64,6 +64,14 @@ pub enum CatalogError {
         /// The rule broken.
         source: fowm_schemas::SchemaError,
     },
+    /// A metadata file (or one of its lines or entries) that is not JSON episode metadata.
+    #[error("{origin}: {why}")]
+    MetadataFile {
+        /// The file, with its line (`FILE:N`) or entry (`FILE[N]`).
+        origin: String,
+        /// What is wrong.
+        why: String,
+    },
     /// An episode file named by metadata does not exist.
     #[error("{origin}: episode file {file} does not exist")]
     MissingFile {

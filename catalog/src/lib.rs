@@ -13,6 +13,7 @@ pub mod hash;
 pub mod home;
 pub mod ingest;
 pub mod lineage;
+pub mod metadata_file;
 pub mod migration;
 pub mod ownership;
 pub mod query;

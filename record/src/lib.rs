@@ -6,7 +6,8 @@
 //!
 //! Modules: [`observation`], [`detect`] (the success detectors), [`rig`] (sim and real rigs,
 //! opened from a spec), [`policy`] (scripted, exploration, teleoperation), [`episode`] (MCAP files,
-//! salvage), [`recorder`] and [`recovery`] (the sweep over crashed recordings).
+//! salvage), [`recorder`] (one episode), [`session`] (several, as the `record` commands run them)
+//! and [`recovery`] (the sweep over crashed recordings).
 
 pub mod cli;
 pub mod detect;
@@ -18,3 +19,4 @@ pub mod rebuild;
 pub mod recorder;
 pub mod recovery;
 pub mod rig;
+pub mod session;

@@ -22,7 +22,7 @@ use crate::error::LearnError;
 use crate::experiments::plan::{plan, Profile, ReproduceJob, Step};
 use crate::experiments::table::run_success;
 use crate::runs::checkpoint;
-use crate::runs::finetune::{finetune, from_run, FinetuneJob, FromRun};
+use crate::runs::finetune::{finetune, FinetuneJob, FinetuneSettings, OfflineData};
 use crate::runs::pretrain::{pretrain, PretrainJob};
 
 /// Whether `step` is already done.
@@ -249,46 +249,42 @@ fn run_step(
             if let Some(l) = lambda {
                 set.push(format!("planner.lambda={l}"));
             }
-            let (selection, cfg, from) = match from {
-                Some(run) => {
-                    let (sel, _, path) = from_run(catalog, run)?;
-                    let cfg = checkpoint::load(&path)?.config.with_overrides(&set)?;
-                    let f = FromRun {
-                        run: run.clone(),
-                        checkpoint: path,
-                        same_data: true,
-                    };
-                    (Some(sel), cfg, Some(f))
-                }
+            let out = job.runs.join(name);
+            let settings = FinetuneSettings {
+                name: name.clone(),
+                resume: catalog.run(name).is_ok() || out.exists(),
+                out,
+                variant: variant.clone(),
+                device: job.device,
+                buffer,
+                quiet: job.quiet,
+                trials: job.profile.trials,
+                eval_every: job.profile.eval_every,
+                eval_episodes: Some(job.profile.eval_episodes),
+                // Reproduction alternates exactly, as the paper.
+                learn_while_acting: false,
+            };
+            let ft = match from {
+                Some(run) => FinetuneJob::from_parent(
+                    catalog,
+                    run,
+                    OfflineData::Parent,
+                    Some(task.clone()),
+                    None,
+                    &set,
+                    settings,
+                )?,
                 None => {
                     set.insert(0, "train.algorithm=tdmpc".into());
                     set.insert(1, format!("train.seed={seed}"));
                     set.extend(job.profile.set.iter().cloned());
-                    (None, TrainConfig::resolve(&job.profile.config, &set)?, None)
+                    let cfg = TrainConfig::resolve(&job.profile.config, &set)?;
+                    FinetuneJob::without_parent(None, task.clone(), cfg, settings)
                 }
             };
-            let out = job.runs.join(name);
-            let resume = catalog.run(name).is_ok() || out.exists();
             let mut rig = sim_rig(job, task, variant, job.profile.time_scale)?;
             let r = finetune(
-                &FinetuneJob {
-                    name: name.clone(),
-                    out,
-                    task: task.clone(),
-                    variant: variant.clone(),
-                    selection,
-                    cfg,
-                    device: job.device,
-                    resume,
-                    buffer,
-                    quiet: job.quiet,
-                    trials: job.profile.trials,
-                    eval_every: job.profile.eval_every,
-                    eval_episodes: job.profile.eval_episodes,
-                    from,
-                    // Reproduction alternates exactly, as the paper.
-                    learn_while_acting: false,
-                },
+                &ft,
                 catalog,
                 recorder,
                 &mut rig,

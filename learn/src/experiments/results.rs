@@ -220,12 +220,69 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
     let plots = job.docs.join("results");
     std::fs::create_dir_all(&plots).map_err(LearnError::io(&plots))?;
     let n = job.profile.seeds.len();
-    let p = &job.profile;
     let at = columns(job);
     let last = *at.last().expect("trial 0 is a column");
     // The paper's figures stand beside ours only where the columns are its own.
     let paper_shaped = at == [0, 10, 20];
-    let mut md = String::new();
+    let mut page = Page {
+        job,
+        catalog,
+        plots,
+        n,
+        at,
+        last,
+        paper_shaped,
+        md: String::new(),
+        findings: Vec::new(),
+    };
+    setup_section(&mut page)?;
+    data_section(&mut page)?;
+    let reach = job.tasks.iter().any(|t| t == "reach");
+    if job.parts.contains(&Part::Table1) {
+        table1(&mut page)?;
+    }
+    if job.parts.contains(&Part::Table3) && reach {
+        table3(&mut page)?;
+    }
+    if job.parts.contains(&Part::Table2) {
+        table2(&mut page)?;
+    }
+    if job.parts.contains(&Part::Lambda) && reach {
+        lambda_section(&mut page)?;
+    }
+    findings_section(&mut page)?;
+    write_atomically(&job.docs.join("results.md"), page.md.as_bytes())
+}
+
+/// The page as it is written, section by section, and what every section needs.
+struct Page<'a> {
+    job: &'a ReproduceJob,
+    catalog: &'a Catalog,
+    /// The folder of the page's plots.
+    plots: PathBuf,
+    /// Seeds planned per cell.
+    n: usize,
+    /// The table columns (online trials seen).
+    at: Vec<u32>,
+    /// The last column.
+    last: u32,
+    /// The columns are the paper's own, so its figures can stand beside ours.
+    paper_shaped: bool,
+    /// The Markdown so far.
+    md: String,
+    /// The findings the tables checked.
+    findings: Vec<Finding>,
+}
+
+/// The page's title, how it was made, and the settings every number was measured with.
+fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
     let seeds: Vec<String> = p.seeds.iter().map(|s| s.to_string()).collect();
     let _ = writeln!(
         md,
@@ -287,7 +344,18 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
          len(trial) updates per trial.\n"
     );
 
-    // Data.
+    Ok(())
+}
+
+/// The offline data each task recorded, as the catalog holds it.
+fn data_section(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
     let _ = writeln!(md, "## Offline data\n");
     let _ = writeln!(md, "Recorded on the sim rig with `fowm record policy --policy scripted` (the noisy expert, about half successful, standing in for the paper's behaviour-cloning data) and `--policy explore` (random exploration, the paper's \"diverse\" trajectories), tagged, and frozen as subsets with `fowm catalog subset create NAME --query \"task=T status=complete tag=...\"`.\n");
     let _ = writeln!(
@@ -319,256 +387,298 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
     }
     let _ = writeln!(md);
 
-    let mut findings: Vec<Finding> = Vec::new();
-    let methods = [Method::Scratch, Method::Tdmpc, Method::Ours];
+    Ok(())
+}
 
-    // Table 1.
-    if job.parts.contains(&Part::Table1) {
-        let _ = writeln!(md, "## Table 1: offline-to-online\n");
-        let mut h = "| task | trials | TD-MPC (scratch) | TD-MPC (+offline) | ours |".to_string();
-        if paper_shaped {
-            h.push_str(" paper: scratch | paper: +offline | paper: ours |");
-        }
-        let cols = h.matches('|').count() - 1;
-        let _ = writeln!(md, "{h}\n|{}", "---|".repeat(cols));
-        for task in &job.tasks {
-            let main = main_dataset(task);
-            let paper_rows = PAPER_TABLE1.iter().find(|(t, _)| t == task).map(|(_, r)| r);
-            let mut series = Vec::new();
-            let mut at20 = Vec::new();
-            for m in methods {
-                let runs = runs_of(job, task, &main, m, "base", None);
-                let mut pts = Vec::new();
-                for &t in &at {
-                    if let Some(x) = measure(catalog, &runs, p.eval_episodes, t)? {
-                        pts.push((t as f64, x.mean));
-                    }
+/// Table 1 (offline-to-online): the three methods on every task against online trials.
+fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
+    let methods = [Method::Scratch, Method::Tdmpc, Method::Ours];
+    let _ = writeln!(md, "## Table 1: offline-to-online\n");
+    let mut h = "| task | trials | TD-MPC (scratch) | TD-MPC (+offline) | ours |".to_string();
+    if paper_shaped {
+        h.push_str(" paper: scratch | paper: +offline | paper: ours |");
+    }
+    let cols = h.matches('|').count() - 1;
+    let _ = writeln!(md, "{h}\n|{}", "---|".repeat(cols));
+    for task in &job.tasks {
+        let main = main_dataset(task);
+        let paper_rows = PAPER_TABLE1.iter().find(|(t, _)| t == task).map(|(_, r)| r);
+        let mut series = Vec::new();
+        let mut at20 = Vec::new();
+        for m in methods {
+            let runs = runs_of(job, task, &main, m, "base", None);
+            let mut pts = Vec::new();
+            for &t in &at {
+                if let Some(x) = measure(catalog, &runs, p.eval_episodes, t)? {
+                    pts.push((t as f64, x.mean));
                 }
-                at20.push(measure(catalog, &runs, p.eval_episodes, last)?);
-                series.push(Series {
-                    name: m.label().into(),
-                    points: pts,
-                });
             }
-            for (k, &t) in at.iter().enumerate() {
-                let mut row = format!("| {task} | {t} |");
-                for m in methods {
-                    let runs = runs_of(job, task, &main, m, "base", None);
-                    let _ = write!(
-                        row,
-                        " {} |",
-                        cell(measure(catalog, &runs, p.eval_episodes, t)?, n)
-                    );
-                }
-                if let Some(pr) = paper_rows.filter(|_| paper_shaped) {
-                    for pm in pr {
-                        let _ = write!(row, " {} |", paper(pm[k]));
-                    }
-                }
-                let _ = writeln!(md, "{row}");
-            }
-            chart(
-                &format!("table 1, {task}: success vs online trials"),
-                series,
-            )
-            .write_png(&plots.join(format!("table1-{task}.png")))?;
-            let (s, t, o) = (at20[0], at20[1], at20[2]);
-            findings.push(Finding {
-                claim: format!(
-                    "{task}, after {last} trials: ours ≥ TD-MPC (+offline) > TD-MPC (scratch)"
-                ),
-                verdict: match (s, t, o) {
-                    (Some(s), Some(t), Some(o)) => Some(o.mean >= t.mean && t.mean > s.mean),
-                    _ => None,
-                },
-                evidence: format!("{} / {} / {}", cell(o, n), cell(t, n), cell(s, n)),
-                gaps: match (s, t, o) {
-                    (Some(s), Some(t), Some(o)) => vec![(o, t), (t, s)],
-                    _ => Vec::new(),
-                },
+            at20.push(measure(catalog, &runs, p.eval_episodes, last)?);
+            series.push(Series {
+                name: m.label().into(),
+                points: pts,
             });
         }
-        let _ = writeln!(md);
-        for task in &job.tasks {
-            let _ = writeln!(md, "![table 1 {task}](results/table1-{task}.png)");
-        }
-        let _ = writeln!(md);
-    }
-
-    let reach = job.tasks.iter().any(|t| t == "reach");
-    // Table 3.
-    if job.parts.contains(&Part::Table3) && reach {
-        let _ = writeln!(
-            md,
-            "## Table 3: base against diverse offline data (reach)\n"
-        );
-        let _ = writeln!(md, "{}", header(&["method", "data"], &at, paper_shaped));
-        let mut at0 = std::collections::HashMap::new();
-        for (m, data, pr) in PAPER_TABLE3 {
-            let subset = format!("repro-reach-{data}");
-            let runs = runs_of(job, "reach", &subset, m, "base", None);
-            let mut row = format!("| {} | {data} |", m.label());
-            for &t in &at {
-                let x = measure(catalog, &runs, p.eval_episodes, t)?;
-                if t == 0 {
-                    at0.insert((m.slug(), data), x);
-                }
-                let _ = write!(row, " {} |", cell(x, n));
+        for (k, &t) in at.iter().enumerate() {
+            let mut row = format!("| {task} | {t} |");
+            for m in methods {
+                let runs = runs_of(job, task, &main, m, "base", None);
+                let _ = write!(
+                    row,
+                    " {} |",
+                    cell(measure(catalog, &runs, p.eval_episodes, t)?, n)
+                );
             }
-            for v in pr.iter().filter(|_| paper_shaped) {
-                let _ = write!(row, " {} |", paper(*v));
+            if let Some(pr) = paper_rows.filter(|_| paper_shaped) {
+                for pm in pr {
+                    let _ = write!(row, " {} |", paper(pm[k]));
+                }
             }
             let _ = writeln!(md, "{row}");
         }
-        let _ = writeln!(md);
-        for (m, base, diverse) in [
-            (Method::Ours, "base50", "diverse70"),
-            (Method::Ours, "base100", "diverse120"),
-            (Method::Tdmpc, "base100", "diverse120"),
-        ] {
-            let (b, d) = (at0[&(m.slug(), base)], at0[&(m.slug(), diverse)]);
-            findings.push(Finding {
-                claim: format!("{}: {diverse} beats {base} at 0 trials", m.label()),
-                verdict: match (b, d) {
-                    (Some(b), Some(d)) => Some(d.mean > b.mean),
-                    _ => None,
-                },
-                evidence: format!("{} against {}", cell(d, n), cell(b, n)),
-                gaps: b.zip(d).map(|(b, d)| vec![(d, b)]).unwrap_or_default(),
-            });
-        }
+        chart(
+            &format!("table 1, {task}: success vs online trials"),
+            series,
+        )
+        .write_png(&plots.join(format!("table1-{task}.png")))?;
+        let (s, t, o) = (at20[0], at20[1], at20[2]);
+        findings.push(Finding {
+            claim: format!(
+                "{task}, after {last} trials: ours ≥ TD-MPC (+offline) > TD-MPC (scratch)"
+            ),
+            verdict: match (s, t, o) {
+                (Some(s), Some(t), Some(o)) => Some(o.mean >= t.mean && t.mean > s.mean),
+                _ => None,
+            },
+            evidence: format!("{} / {} / {}", cell(o, n), cell(t, n), cell(s, n)),
+            gaps: match (s, t, o) {
+                (Some(s), Some(t), Some(o)) => vec![(o, t), (t, s)],
+                _ => Vec::new(),
+            },
+        });
     }
+    let _ = writeln!(md);
+    for task in &job.tasks {
+        let _ = writeln!(md, "![table 1 {task}](results/table1-{task}.png)");
+    }
+    let _ = writeln!(md);
+    Ok(())
+}
 
-    // Table 2.
-    if job.parts.contains(&Part::Table2) {
-        let _ = writeln!(md, "## Table 2: finetuning to unseen variants (ours)\n");
-        let _ = writeln!(md, "{}", header(&["task", "variant"], &at, paper_shaped));
-        for task in &job.tasks {
-            let main = main_dataset(task);
-            for v in variants(task) {
-                let runs = runs_of(job, task, &main, Method::Ours, v, None);
-                let mut row = format!("| {task} | {v} |");
-                let mut got = Vec::new();
-                for &t in &at {
-                    let x = measure(catalog, &runs, p.eval_episodes, t)?;
-                    got.push(x);
-                    let _ = write!(row, " {} |", cell(x, n));
-                }
-                let paper_row = PAPER_TABLE2.iter().find(|(t, vv, _)| t == task && vv == v);
-                let (before, after) = (got[0], got[got.len() - 1]);
-                // The paper's trials raised every variant but pick colour, which stayed at 0.
-                let gained = paper_row.is_none_or(|(_, _, pr)| pr[2].0 > pr[0].0);
-                findings.push(if gained {
-                    Finding {
-                        claim: format!(
-                            "{task} {v}: ours after {last} trials above 0 trials (unseen variant)"
-                        ),
-                        verdict: before.zip(after).map(|(b, a)| a.mean > b.mean),
-                        evidence: format!("{} against {}", cell(after, n), cell(before, n)),
-                        gaps: before
-                            .zip(after)
-                            .map(|(b, a)| vec![(a, b)])
-                            .unwrap_or_default(),
-                    }
-                } else {
-                    Finding {
-                        claim: format!(
-                            "{task} {v}: ours never succeeds, before or after {last} trials"
-                        ),
-                        verdict: before
-                            .zip(after)
-                            .map(|(b, a)| b.mean == 0.0 && a.mean == 0.0),
-                        evidence: format!("{} and {}", cell(before, n), cell(after, n)),
-                        gaps: Vec::new(),
-                    }
-                });
-                if let Some((_, _, pr)) = paper_row.filter(|_| paper_shaped) {
-                    for x in pr {
-                        let _ = write!(row, " {} |", paper(*x));
-                    }
-                }
-                let _ = writeln!(md, "{row}");
+/// Table 3 (reach): which offline data the pretraining used.
+fn table3(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
+    let _ = writeln!(
+        md,
+        "## Table 3: base against diverse offline data (reach)\n"
+    );
+    let _ = writeln!(md, "{}", header(&["method", "data"], &at, paper_shaped));
+    let mut at0 = std::collections::HashMap::new();
+    for (m, data, pr) in PAPER_TABLE3 {
+        let subset = format!("repro-reach-{data}");
+        let runs = runs_of(job, "reach", &subset, m, "base", None);
+        let mut row = format!("| {} | {data} |", m.label());
+        for &t in &at {
+            let x = measure(catalog, &runs, p.eval_episodes, t)?;
+            if t == 0 {
+                at0.insert((m.slug(), data), x);
             }
+            let _ = write!(row, " {} |", cell(x, n));
         }
-        let _ = writeln!(md);
+        for v in pr.iter().filter(|_| paper_shaped) {
+            let _ = write!(row, " {} |", paper(*v));
+        }
+        let _ = writeln!(md, "{row}");
     }
+    let _ = writeln!(md);
+    for (m, base, diverse) in [
+        (Method::Ours, "base50", "diverse70"),
+        (Method::Ours, "base100", "diverse120"),
+        (Method::Tdmpc, "base100", "diverse120"),
+    ] {
+        let (b, d) = (at0[&(m.slug(), base)], at0[&(m.slug(), diverse)]);
+        findings.push(Finding {
+            claim: format!("{}: {diverse} beats {base} at 0 trials", m.label()),
+            verdict: match (b, d) {
+                (Some(b), Some(d)) => Some(d.mean > b.mean),
+                _ => None,
+            },
+            evidence: format!("{} against {}", cell(d, n), cell(b, n)),
+            gaps: b.zip(d).map(|(b, d)| vec![(d, b)]).unwrap_or_default(),
+        });
+    }
+    Ok(())
+}
 
-    // λ.
-    if job.parts.contains(&Part::Lambda) && reach {
-        let _ = writeln!(md, "## The uncertainty coefficient λ (reach, ours)\n");
-        let _ = writeln!(md, "λ is a test-time setting: every row finetunes the same pretrained models (`ours` on `repro-reach-diverse120`), acting and evaluating with its λ. The paper shows this ablation on D4RL only (its Figure 5), without a table.\n");
-        let _ = writeln!(md, "{}", header(&["λ"], &at, false));
-        let main = main_dataset("reach");
-        let mut by = Vec::new();
-        let mut series = Vec::new();
-        for l in LAMBDAS {
-            let runs = runs_of(
-                job,
-                "reach",
-                &main,
-                Method::Ours,
-                "base",
-                (l != 1.0).then_some(l),
-            );
-            let mut row = format!("| {l} |");
-            let mut pts = Vec::new();
+/// Table 2: finetuning on variants of the task the model was pretrained on.
+fn table2(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
+    let _ = writeln!(md, "## Table 2: finetuning to unseen variants (ours)\n");
+    let _ = writeln!(md, "{}", header(&["task", "variant"], &at, paper_shaped));
+    for task in &job.tasks {
+        let main = main_dataset(task);
+        for v in variants(task) {
+            let runs = runs_of(job, task, &main, Method::Ours, v, None);
+            let mut row = format!("| {task} | {v} |");
             let mut got = Vec::new();
             for &t in &at {
                 let x = measure(catalog, &runs, p.eval_episodes, t)?;
-                if let Some(x) = x {
-                    pts.push((t as f64, x.mean));
-                }
                 got.push(x);
                 let _ = write!(row, " {} |", cell(x, n));
             }
+            let paper_row = PAPER_TABLE2.iter().find(|(t, vv, _)| t == task && vv == v);
+            let (before, after) = (got[0], got[got.len() - 1]);
+            // The paper's trials raised every variant but pick colour, which stayed at 0.
+            let gained = paper_row.is_none_or(|(_, _, pr)| pr[2].0 > pr[0].0);
+            findings.push(if gained {
+                Finding {
+                    claim: format!(
+                        "{task} {v}: ours after {last} trials above 0 trials (unseen variant)"
+                    ),
+                    verdict: before.zip(after).map(|(b, a)| a.mean > b.mean),
+                    evidence: format!("{} against {}", cell(after, n), cell(before, n)),
+                    gaps: before
+                        .zip(after)
+                        .map(|(b, a)| vec![(a, b)])
+                        .unwrap_or_default(),
+                }
+            } else {
+                Finding {
+                    claim: format!(
+                        "{task} {v}: ours never succeeds, before or after {last} trials"
+                    ),
+                    verdict: before
+                        .zip(after)
+                        .map(|(b, a)| b.mean == 0.0 && a.mean == 0.0),
+                    evidence: format!("{} and {}", cell(before, n), cell(after, n)),
+                    gaps: Vec::new(),
+                }
+            });
+            if let Some((_, _, pr)) = paper_row.filter(|_| paper_shaped) {
+                for x in pr {
+                    let _ = write!(row, " {} |", paper(*x));
+                }
+            }
             let _ = writeln!(md, "{row}");
-            series.push(Series {
-                name: format!("λ {l}"),
-                points: pts,
-            });
-            by.push((l, got[0], got[got.len() - 1]));
         }
-        chart("λ ablation, reach: success vs online trials", series)
-            .write_png(&plots.join("lambda.png"))?;
-        let _ = writeln!(md, "\n![lambda](results/lambda.png)\n");
-        let zero = by[0];
-        let best_pos = |k: usize| {
-            by[1..]
-                .iter()
-                .filter_map(|b| if k == 0 { b.1 } else { b.2 })
-                .fold(None, |a: Option<Measured>, x| match a {
-                    Some(a) if a.mean >= x.mean => Some(a),
-                    _ => Some(x),
-                })
-        };
-        for (k, when) in [(0usize, "offline"), (1, "after the trials")] {
-            let z = if k == 0 { zero.1 } else { zero.2 };
-            let b = best_pos(k);
-            findings.push(Finding {
-                claim: format!("λ > 0 beats λ = 0 {when}"),
-                verdict: match (z, b) {
-                    (Some(z), Some(b)) => Some(b.mean > z.mean),
-                    _ => None,
-                },
-                evidence: format!("best λ > 0: {}, λ 0: {}", cell(b, n), cell(z, n)),
-                gaps: b.zip(z).map(|(b, z)| vec![(b, z)]).unwrap_or_default(),
-            });
+    }
+    let _ = writeln!(md);
+    Ok(())
+}
+
+/// The test-time uncertainty coefficient λ.
+fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
+    let _ = writeln!(md, "## The uncertainty coefficient λ (reach, ours)\n");
+    let _ = writeln!(md, "λ is a test-time setting: every row finetunes the same pretrained models (`ours` on `repro-reach-diverse120`), acting and evaluating with its λ. The paper shows this ablation on D4RL only (its Figure 5), without a table.\n");
+    let _ = writeln!(md, "{}", header(&["λ"], &at, false));
+    let main = main_dataset("reach");
+    let mut by = Vec::new();
+    let mut series = Vec::new();
+    for l in LAMBDAS {
+        let runs = runs_of(
+            job,
+            "reach",
+            &main,
+            Method::Ours,
+            "base",
+            (l != 1.0).then_some(l),
+        );
+        let mut row = format!("| {l} |");
+        let mut pts = Vec::new();
+        let mut got = Vec::new();
+        for &t in &at {
+            let x = measure(catalog, &runs, p.eval_episodes, t)?;
+            if let Some(x) = x {
+                pts.push((t as f64, x.mean));
+            }
+            got.push(x);
+            let _ = write!(row, " {} |", cell(x, n));
         }
-        let (one, twenty) = (by[1].2, by[3].2);
+        let _ = writeln!(md, "{row}");
+        series.push(Series {
+            name: format!("λ {l}"),
+            points: pts,
+        });
+        by.push((l, got[0], got[got.len() - 1]));
+    }
+    chart("λ ablation, reach: success vs online trials", series)
+        .write_png(&plots.join("lambda.png"))?;
+    let _ = writeln!(md, "\n![lambda](results/lambda.png)\n");
+    let zero = by[0];
+    let best_pos = |k: usize| {
+        by[1..]
+            .iter()
+            .filter_map(|b| if k == 0 { b.1 } else { b.2 })
+            .fold(None, |a: Option<Measured>, x| match a {
+                Some(a) if a.mean >= x.mean => Some(a),
+                _ => Some(x),
+            })
+    };
+    for (k, when) in [(0usize, "offline"), (1, "after the trials")] {
+        let z = if k == 0 { zero.1 } else { zero.2 };
+        let b = best_pos(k);
         findings.push(Finding {
-            claim: format!("very large λ (20) hurts online: below λ 1 after {last} trials"),
-            verdict: match (one, twenty) {
-                (Some(o), Some(t)) => Some(t.mean < o.mean),
+            claim: format!("λ > 0 beats λ = 0 {when}"),
+            verdict: match (z, b) {
+                (Some(z), Some(b)) => Some(b.mean > z.mean),
                 _ => None,
             },
-            evidence: format!("λ 20: {}, λ 1: {}", cell(twenty, n), cell(one, n)),
-            gaps: one
-                .zip(twenty)
-                .map(|(o, t)| vec![(o, t)])
-                .unwrap_or_default(),
+            evidence: format!("best λ > 0: {}, λ 0: {}", cell(b, n), cell(z, n)),
+            gaps: b.zip(z).map(|(b, z)| vec![(b, z)]).unwrap_or_default(),
         });
     }
+    let (one, twenty) = (by[1].2, by[3].2);
+    findings.push(Finding {
+        claim: format!("very large λ (20) hurts online: below λ 1 after {last} trials"),
+        verdict: match (one, twenty) {
+            (Some(o), Some(t)) => Some(t.mean < o.mean),
+            _ => None,
+        },
+        evidence: format!("λ 20: {}, λ 1: {}", cell(twenty, n), cell(one, n)),
+        gaps: one
+            .zip(twenty)
+            .map(|(o, t)| vec![(o, t)])
+            .unwrap_or_default(),
+    });
+    Ok(())
+}
 
+/// The paper's findings, each checked against the measured gaps and their noise, then the
+/// discussion kept beside the page.
+fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last, paper_shaped) =
+        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let plots = page.plots.clone();
+    let md = &mut page.md;
+    let findings = &mut page.findings;
     let _ = writeln!(md, "## The paper's findings, checked\n");
     let _ = writeln!(
         md,
@@ -582,7 +692,7 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
         md,
         "| finding | here | measured | Δ against noise |\n|---|---|---|---|"
     );
-    for f in &findings {
+    for f in findings.iter() {
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} |",
@@ -601,8 +711,8 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
         Err(e) => return Err(LearnError::io(&discussion)(e)),
     }
-    let path = job.docs.join("results.md");
-    write_atomically(&path, md.as_bytes())
+
+    Ok(())
 }
 
 /// A table header: `first` columns, then one per trial count (and the paper's when shaped

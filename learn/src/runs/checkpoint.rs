@@ -62,6 +62,41 @@ pub enum CheckpointError {
         /// What is wrong.
         why: String,
     },
+    /// A run named in the catalog has no checkpoint there (at the step asked for).
+    #[error("{}", missing_in_catalog(.run, *.step, .steps))]
+    NotInCatalog {
+        /// The run.
+        run: String,
+        /// The step asked for (`None`: any).
+        step: Option<u64>,
+        /// The steps the catalog has for the run.
+        steps: Vec<u64>,
+    },
+    /// Looking the run up in the catalog failed.
+    #[error("looking up run {run}: {source}")]
+    Catalog {
+        /// The run.
+        run: String,
+        /// Why.
+        source: fowm_catalog::CatalogError,
+    },
+}
+
+fn missing_in_catalog(run: &str, step: Option<u64>, steps: &[u64]) -> String {
+    match step {
+        Some(s) if !steps.is_empty() => format!(
+            "run {run} has no checkpoint at step {s}; it has {}",
+            steps
+                .iter()
+                .map(u64::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        _ => format!(
+            "run {run} has no checkpoints in the catalog (give its directory instead, or check \
+             `fowm catalog runs`)"
+        ),
+    }
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -235,6 +270,38 @@ pub fn resolve(spec: &str) -> Result<PathBuf, CheckpointError> {
             },
         )
     })
+}
+
+/// The checkpoint a user names by run: a run directory or checkpoint file (then as
+/// [`resolve`]), or else a run's name in `catalog`; `step` picks one (default: the latest).
+pub fn lookup(
+    catalog: &fowm_catalog::Catalog,
+    run: &str,
+    step: Option<u64>,
+) -> Result<PathBuf, CheckpointError> {
+    if Path::new(run).is_dir() || Path::new(run).is_file() {
+        let spec = match step {
+            Some(s) => format!("{run}@{s}"),
+            None => run.to_string(),
+        };
+        return resolve(&spec);
+    }
+    let cks = catalog
+        .checkpoints(run)
+        .map_err(|source| CheckpointError::Catalog {
+            run: run.to_string(),
+            source,
+        })?;
+    let ck = match step {
+        Some(s) => cks.iter().find(|c| c.step == s),
+        None => cks.last(),
+    };
+    ck.map(|c| PathBuf::from(&c.path))
+        .ok_or_else(|| CheckpointError::NotInCatalog {
+            run: run.to_string(),
+            step,
+            steps: cks.iter().map(|c| c.step).collect(),
+        })
 }
 
 #[cfg(test)]

@@ -135,103 +135,17 @@ pub fn finetune(
 ) -> Result<FinetuneReport, LearnError> {
     let dir = RunDir::new(&job.out);
     let existing = existing_checkpoints(&dir, job.resume)?;
-    let (mut buffer, subset_hash) = match &job.selection {
-        Some(sel) => {
-            let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.buffer)?;
-            let h = b.content_hash.clone().unwrap_or_default();
-            (b, Some(h))
-        }
-        None => (scratch_buffer(rig, &job.cfg), None),
-    };
-    // A pretrained model keeps the inputs it learned on (its state statistics above all).
-    let parent = match &job.from {
-        Some(f) => {
-            let hash = subset_hash.clone().unwrap_or_default();
-            let trained_on = catalog.run(&f.run)?.subset_hash;
-            if f.same_data && trained_on.as_deref().is_some_and(|h| h != hash) {
-                return Err(LearnError::Data(format!(
-                    "run {} trained on {} when it hashed to {}; it now selects other episodes \
-                     (hash {hash}). Freeze the data as a subset, or pass \
-                     --offline-query or --offline-subset",
-                    f.run,
-                    data_name(job),
-                    trained_on.unwrap_or_default()
-                )));
-            }
-            let same = trained_on.as_deref() == Some(hash.as_str());
-            Some((
-                f.run.clone(),
-                f.checkpoint.clone(),
-                checkpoint::load(&f.checkpoint)?,
-                same,
-            ))
-        }
-        None => None,
-    };
+    let (mut buffer, subset_hash) = offline_buffer(job, catalog, rig)?;
+    let parent = parent_checkpoint(job, catalog, subset_hash.as_deref())?;
     let last_ckpt = match existing.last() {
         Some((_, p)) => Some((p.clone(), checkpoint::load(p)?)),
         None => None,
     };
-    let mut layout = match (&parent, &last_ckpt, &job.selection) {
-        (Some((_, path, l, _)), _, _) => {
-            let fresh = Layout::of_buffer(&buffer, job.cfg.model.use_images, false);
-            let p = &l.meta.layout;
-            if (p.cameras.clone(), p.state_dim, p.action_dim)
-                != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
-            {
-                return Err(LearnError::Data(format!(
-                    "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
-                     cameras {:?}, state {}, actions {}",
-                    path.display(),
-                    p.cameras,
-                    p.state_dim,
-                    p.action_dim,
-                    fresh.cameras,
-                    fresh.state_dim,
-                    fresh.action_dim
-                )));
-            }
-            p.clone()
-        }
-        // From scratch the state statistics come from the first trial; a resumed run keeps
-        // the ones its checkpoint was trained with.
-        (None, Some((_, l)), None) => l.meta.layout.clone(),
-        _ => Layout::of_buffer(
-            &buffer,
-            job.cfg.model.use_images,
-            job.cfg.model.normalize_state,
-        ),
-    };
+    let mut layout = model_inputs(job, &buffer, parent.as_ref(), last_ckpt.as_ref())?;
     layout.normalize_states(&mut buffer.states);
-    open_run(
-        catalog,
-        &dir,
-        &Run {
-            name: job.name.clone(),
-            kind: RunKind::Finetune,
-            task: Some(job.task.clone()),
-            config: Some(toml::to_string(&job.cfg).expect("config serialises")),
-            offline_subset: job.selection.as_ref().and_then(offline_subset),
-            subset_hash: subset_hash.clone(),
-            parent_run: parent.as_ref().map(|(r, _, _, _)| r.clone()),
-            created_at: String::new(),
-            notes: match &job.selection {
-                Some(sel) => offline_notes(sel),
-                None => Some(SCRATCH_NOTE.to_string()),
-            },
-        },
-        job.resume,
-        &data_name(job),
-    )?;
+    record_run(job, catalog, &dir, subset_hash, parent.as_ref())?;
 
-    let agent = new_agent(&job.cfg, &layout, job.device)?;
-    let online_buffer = buffer.empty_like();
-    let mut trainer = Trainer::new(
-        agent,
-        Prioritized::offline(buffer, &job.cfg.replay),
-        job.cfg.clone(),
-    );
-    trainer.online = Some(Prioritized::online(online_buffer, &job.cfg.replay));
+    let mut trainer = new_trainer(job, &layout, buffer)?;
     // Trials are read as the offline episodes were: the same cameras (none for a state-only
     // model) at the same size.
     let step_opts = StepOptions {
@@ -240,52 +154,16 @@ pub fn finetune(
     };
     // Trials the catalog holds for this run, by index (complete ones only).
     let mut catalogued = run_trials(catalog, &job.name)?;
-    let mut trials_done = 0u32;
-    let mut successes_before = 0u32;
-    match (&last_ckpt, &parent) {
-        (Some((path, l)), _) => {
-            let seen = l.meta.trials as u32;
-            // The online buffer as it was at the checkpoint, then the weights and priorities.
-            for (t, id) in catalogued.iter().filter(|(t, _)| *t < seen) {
-                let (_, ok) = push_trial(
-                    catalog,
-                    id,
-                    *t,
-                    &step_opts,
-                    &mut layout,
-                    false,
-                    &mut trainer,
-                )?;
-                successes_before += u32::from(ok);
-            }
-            let have = catalogued.iter().filter(|(t, _)| *t < seen).count() as u32;
-            if have != seen {
-                return Err(LearnError::Run(format!(
-                    "{} has seen {seen} trials but the catalog holds {have} complete trials of \
-                     run {} before it; was an episode removed?",
-                    path.display(),
-                    job.name
-                )));
-            }
-            restore_loaded(&mut trainer, l, path, true, true)?;
-            catalog_checkpoint(catalog, path, &l.meta)?;
-            trials_done = seen;
-            if !job.quiet {
-                eprintln!(
-                    "resuming {} after trial {seen} from {}",
-                    job.name,
-                    path.display()
-                );
-            }
-        }
-        (None, Some((_, path, l, same_data))) => {
-            // The pretrained weights, moments and update count; its offline priorities only
-            // when the offline data is the one they belong to.
-            restore_loaded(&mut trainer, l, path, *same_data, false)?;
-            catalogued.clear();
-        }
-        (None, None) => catalogued.clear(),
-    }
+    let (mut trials_done, successes_before) = restore(
+        job,
+        catalog,
+        &mut trainer,
+        &mut layout,
+        &step_opts,
+        &mut catalogued,
+        last_ckpt.as_ref(),
+        parent.as_ref(),
+    )?;
     let metrics = dir.metrics();
     metrics.truncate_after(trainer.agent.step)?;
     let (mut ckpt_path, mut ckpt_id) = match &last_ckpt {
@@ -397,18 +275,7 @@ pub fn finetune(
             Some((_, id)) => id.clone(),
             None => {
                 let mut actor = acting_copy(&trainer, &job.cfg, &layout, &ckpt_id, false)?;
-                let options = EpisodeOptions {
-                    source: Source::Online,
-                    operator: None,
-                    start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
-                    seed: trial_seed(job.cfg.train.seed, t),
-                    max_steps: spec.episode_steps(),
-                    end_on_success: true,
-                    run: Some(job.name.clone()),
-                    checkpoint: Some(ckpt_id.clone()),
-                    trial: Some(t),
-                    extra: serde_json::Map::new(),
-                };
+                let options = trial_options(job, spec, t, &ckpt_id);
                 let mut keys = match operator {
                     Some(open) => {
                         eprint!("\r\ntrial {t}: {KEYS_HELP}\r\n");
@@ -490,6 +357,231 @@ pub fn finetune(
     report.steps = trainer.agent.step;
     report.checkpoint = ckpt_path;
     Ok(report)
+}
+
+/// The pretraining run a job starts from: its checkpoint, loaded, and whether the job's offline
+/// data is the one that run trained on (then its priorities carry over).
+struct Parent {
+    run: String,
+    path: PathBuf,
+    loaded: checkpoint::Loaded,
+    same_data: bool,
+}
+
+/// The offline buffer of `job`'s selection and its content hash, or, from scratch, an empty
+/// buffer shaped by the rig.
+fn offline_buffer(
+    job: &FinetuneJob,
+    catalog: &Catalog,
+    rig: &dyn Rig,
+) -> Result<(ReplayBuffer, Option<String>), LearnError> {
+    Ok(match &job.selection {
+    Some(sel) => {
+        let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.buffer)?;
+        let h = b.content_hash.clone().unwrap_or_default();
+        (b, Some(h))
+    }
+    None => (scratch_buffer(rig, &job.cfg), None),
+})
+}
+
+/// The parent run's checkpoint, refused when the parent's own data now selects other episodes.
+fn parent_checkpoint(
+    job: &FinetuneJob,
+    catalog: &Catalog,
+    subset_hash: Option<&str>,
+) -> Result<Option<Parent>, LearnError> {
+    // A pretrained model keeps the inputs it learned on (its state statistics above all).
+    Ok(match &job.from {
+    Some(f) => {
+        let hash = subset_hash.unwrap_or_default();
+        let trained_on = catalog.run(&f.run)?.subset_hash;
+        if f.same_data && trained_on.as_deref().is_some_and(|h| h != hash) {
+            return Err(LearnError::Data(format!(
+                "run {} trained on {} when it hashed to {}; it now selects other episodes \
+                 (hash {hash}). Freeze the data as a subset, or pass \
+                 --offline-query or --offline-subset",
+                f.run,
+                data_name(job),
+                trained_on.unwrap_or_default()
+            )));
+        }
+        Some(Parent {
+            run: f.run.clone(),
+            path: f.checkpoint.clone(),
+            loaded: checkpoint::load(&f.checkpoint)?,
+            same_data: trained_on.as_deref() == Some(hash),
+        })
+    }
+    None => None,
+})
+}
+
+/// The model's inputs: a parent's (checked against the offline data), a resumed run's, or the
+/// offline data's own.
+fn model_inputs(
+    job: &FinetuneJob,
+    buffer: &ReplayBuffer,
+    parent: Option<&Parent>,
+    last_ckpt: Option<&(PathBuf, checkpoint::Loaded)>,
+) -> Result<Layout, LearnError> {
+    Ok(match (parent, last_ckpt, &job.selection) {
+    (Some(Parent { path, loaded: l, .. }), _, _) => {
+        let fresh = Layout::of_buffer(buffer, job.cfg.model.use_images, false);
+        let p = &l.meta.layout;
+        if (p.cameras.clone(), p.state_dim, p.action_dim)
+            != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
+        {
+            return Err(LearnError::Data(format!(
+                "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
+                 cameras {:?}, state {}, actions {}",
+                path.display(),
+                p.cameras,
+                p.state_dim,
+                p.action_dim,
+                fresh.cameras,
+                fresh.state_dim,
+                fresh.action_dim
+            )));
+        }
+        p.clone()
+    }
+    // From scratch the state statistics come from the first trial; a resumed run keeps
+    // the ones its checkpoint was trained with.
+    (None, Some((_, l)), None) => l.meta.layout.clone(),
+    _ => Layout::of_buffer(
+        buffer,
+        job.cfg.model.use_images,
+        job.cfg.model.normalize_state,
+    ),
+})
+}
+
+/// Opens (or, resuming, reopens) the run's catalog record: its data, its hash and its parent.
+fn record_run(
+    job: &FinetuneJob,
+    catalog: &mut Catalog,
+    dir: &RunDir,
+    subset_hash: Option<String>,
+    parent: Option<&Parent>,
+) -> Result<(), LearnError> {
+    open_run(
+        catalog,
+        dir,
+        &Run {
+            name: job.name.clone(),
+            kind: RunKind::Finetune,
+            task: Some(job.task.clone()),
+            config: Some(toml::to_string(&job.cfg).expect("config serialises")),
+            offline_subset: job.selection.as_ref().and_then(offline_subset),
+            subset_hash,
+            parent_run: parent.map(|p| p.run.clone()),
+            created_at: String::new(),
+            notes: match &job.selection {
+                Some(sel) => offline_notes(sel),
+                None => Some(SCRATCH_NOTE.to_string()),
+            },
+        },
+        job.resume,
+        &data_name(job),
+    )
+}
+
+/// A trainer of a fresh agent on `buffer`, with an empty online buffer beside it.
+fn new_trainer(
+    job: &FinetuneJob,
+    layout: &Layout,
+    buffer: ReplayBuffer,
+) -> Result<Trainer, LearnError> {
+    let agent = new_agent(&job.cfg, layout, job.device)?;
+    let online_buffer = buffer.empty_like();
+    let mut trainer = Trainer::new(
+        agent,
+        Prioritized::offline(buffer, &job.cfg.replay),
+        job.cfg.clone(),
+    );
+    trainer.online = Some(Prioritized::online(online_buffer, &job.cfg.replay));
+    Ok(trainer)
+}
+
+/// Restores the run's state: a resumed run's online buffer, weights and priorities from its
+/// latest checkpoint (refused when the catalog lacks trials it has seen), or the parent's
+/// weights; forgets catalogued trials that a fresh start will not adopt. Returns the trials done
+/// and how many of them succeeded.
+#[allow(clippy::too_many_arguments)]
+fn restore(
+    job: &FinetuneJob,
+    catalog: &mut Catalog,
+    trainer: &mut Trainer,
+    layout: &mut Layout,
+    step_opts: &StepOptions,
+    catalogued: &mut Vec<(u32, String)>,
+    last_ckpt: Option<&(PathBuf, checkpoint::Loaded)>,
+    parent: Option<&Parent>,
+) -> Result<(u32, u32), LearnError> {
+    let mut trials_done = 0u32;
+    let mut successes_before = 0u32;
+    match (last_ckpt, parent) {
+        (Some((path, l)), _) => {
+            let seen = l.meta.trials as u32;
+            // The online buffer as it was at the checkpoint, then the weights and priorities.
+            for (t, id) in catalogued.iter().filter(|(t, _)| *t < seen) {
+                let (_, ok) = push_trial(
+                    catalog,
+                    id,
+                    *t,
+                    step_opts,
+                    layout,
+                    false,
+                    trainer,
+                )?;
+                successes_before += u32::from(ok);
+            }
+            let have = catalogued.iter().filter(|(t, _)| *t < seen).count() as u32;
+            if have != seen {
+                return Err(LearnError::Run(format!(
+                    "{} has seen {seen} trials but the catalog holds {have} complete trials of \
+                     run {} before it; was an episode removed?",
+                    path.display(),
+                    job.name
+                )));
+            }
+            restore_loaded(trainer, l, path, true, true)?;
+            catalog_checkpoint(catalog, path, &l.meta)?;
+            trials_done = seen;
+            if !job.quiet {
+                eprintln!(
+                    "resuming {} after trial {seen} from {}",
+                    job.name,
+                    path.display()
+                );
+            }
+        }
+        (None, Some(p)) => {
+            // The pretrained weights, moments and update count; its offline priorities only
+            // when the offline data is the one they belong to.
+            restore_loaded(trainer, &p.loaded, &p.path, p.same_data, false)?;
+            catalogued.clear();
+        }
+        (None, None) => catalogued.clear(),
+    }
+    Ok((trials_done, successes_before))
+}
+
+/// The recorder's options for trial `t`, acted by checkpoint `ckpt_id`.
+fn trial_options(job: &FinetuneJob, spec: TaskSpec, t: u32, ckpt_id: &str) -> EpisodeOptions {
+    EpisodeOptions {
+    source: Source::Online,
+    operator: None,
+    start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
+    seed: trial_seed(job.cfg.train.seed, t),
+    max_steps: spec.episode_steps(),
+    end_on_success: true,
+    run: Some(job.name.clone()),
+    checkpoint: Some(ckpt_id.to_string()),
+    trial: Some(t),
+    extra: serde_json::Map::new(),
+}
 }
 
 /// The start seed of training trial `t` (distinct from evaluation starts, the same on a rerun).
@@ -762,8 +854,8 @@ fn write_finetune_plots(dir: &RunDir) -> Result<(), LearnError> {
     Ok(())
 }
 
-/// The pretraining run `run`'s offline selection (its subset, else the query in its notes) and
-/// its latest checkpoint.
+/// The pretraining run `run`'s offline selection (its subset, else the query in its notes), its
+/// task and its latest checkpoint.
 pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, PathBuf), LearnError> {
     let r = catalog.run(run)?;
     let selection = match (&r.offline_subset, &r.notes) {
@@ -787,4 +879,111 @@ pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, Path
         .max_by_key(|c| c.step)
         .ok_or_else(|| LearnError::Run(format!("run {run} has no checkpoint to start from")))?;
     Ok((selection, task, Path::new(&last.path).to_path_buf()))
+}
+
+/// The offline data of a job that starts from a pretraining run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum OfflineData {
+    /// The parent run's own selection (which must still hash as it did).
+    Parent,
+    /// Another subset or query.
+    Other(Selection),
+    /// None: learn from the online trials alone.
+    Nothing,
+}
+
+/// What a finetuning job needs besides its data, task, configuration and parent.
+#[derive(Debug, Clone)]
+pub struct FinetuneSettings {
+    /// The run's name in the catalog.
+    pub name: String,
+    /// The run directory.
+    pub out: PathBuf,
+    /// The variant trials and evaluations run on.
+    pub variant: String,
+    /// Where the tensors live.
+    pub device: tch::Device,
+    /// Continue the run in `out`.
+    pub resume: bool,
+    /// How the offline buffer is built.
+    pub buffer: BufferOptions,
+    /// No progress output.
+    pub quiet: bool,
+    /// Training trials to run in all.
+    pub trials: u32,
+    /// Evaluate before trial 0 and after every this many trials.
+    pub eval_every: u32,
+    /// Episodes per evaluation (default: the configuration's `train.eval_episodes`).
+    pub eval_episodes: Option<usize>,
+    /// See [`FinetuneJob::learn_while_acting`].
+    pub learn_while_acting: bool,
+}
+
+impl FinetuneJob {
+    /// A job that starts from the pretraining run `parent` in `catalog`: from its latest
+    /// checkpoint (weights, optimiser moments, update count), with `offline` data, on `task`
+    /// (default: the parent's), configured by `config` (default: the configuration the parent's
+    /// checkpoint was trained with), `set` overrides applied last.
+    pub fn from_parent(
+        catalog: &Catalog,
+        parent: &str,
+        offline: OfflineData,
+        task: Option<String>,
+        config: Option<&str>,
+        set: &[String],
+        settings: FinetuneSettings,
+    ) -> Result<Self, LearnError> {
+        let (parent_data, parent_task, checkpoint) = from_run(catalog, parent)?;
+        let cfg = match config {
+            Some(c) => TrainConfig::resolve(c, set)?,
+            None => checkpoint::load(&checkpoint)?.config.with_overrides(set)?,
+        };
+        let from = FromRun {
+            run: parent.to_string(),
+            checkpoint,
+            same_data: offline == OfflineData::Parent,
+        };
+        let selection = match offline {
+            OfflineData::Parent => Some(parent_data),
+            OfflineData::Other(s) => Some(s),
+            OfflineData::Nothing => None,
+        };
+        let mut job = Self::without_parent(
+            selection,
+            task.unwrap_or(parent_task),
+            cfg,
+            settings,
+        );
+        job.from = Some(from);
+        Ok(job)
+    }
+
+    /// A job with a freshly initialised model: from `selection` (`None`: the online trials
+    /// alone, the paper's "from scratch" baseline), on `task`, configured by `cfg`.
+    pub fn without_parent(
+        selection: Option<Selection>,
+        task: String,
+        cfg: TrainConfig,
+        settings: FinetuneSettings,
+    ) -> Self {
+        FinetuneJob {
+            name: settings.name,
+            out: settings.out,
+            task,
+            variant: settings.variant,
+            selection,
+            eval_episodes: settings
+                .eval_episodes
+                .unwrap_or(cfg.train.eval_episodes),
+            cfg,
+            device: settings.device,
+            resume: settings.resume,
+            buffer: settings.buffer,
+            quiet: settings.quiet,
+            trials: settings.trials,
+            eval_every: settings.eval_every,
+            from: None,
+            learn_while_acting: settings.learn_while_acting,
+        }
+    }
 }

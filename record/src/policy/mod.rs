@@ -63,6 +63,11 @@ pub trait Policy: Send {
     fn verdict(&mut self) -> Option<OperatorVerdict> {
         None
     }
+    /// Waits until the next episode may start; `false` ends the recording session. A
+    /// teleoperator presses Enter (or q to quit); every other policy is always ready.
+    fn ready(&mut self) -> bool {
+        true
+    }
 }
 
 /// Builds a policy from its description: `scripted[:noise=N]` or `explore`.

@@ -8,6 +8,10 @@ use crate::observation::Observation;
 use crate::policy::{OperatorVerdict, Policy, PolicyError};
 use fowm_sim::task::TaskSpec;
 
+/// An episode's time limit under teleoperation, in control steps, when `--max-steps` is not
+/// given: longer than the scripted tasks' limits, since a person moves the arm more slowly.
+pub const TELEOP_MAX_STEPS: u64 = 300;
+
 /// A key the teleoperator pressed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Key {
@@ -112,6 +116,9 @@ impl Policy for Teleop {
 
     fn verdict(&mut self) -> Option<OperatorVerdict> {
         self.verdict.take()
+    }
+    fn ready(&mut self) -> bool {
+        self.wait_for_start()
     }
 }
 

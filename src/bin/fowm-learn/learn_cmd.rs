@@ -13,6 +13,7 @@ use fowm_learn::config::TrainConfig;
 use fowm_learn::runs::actor::Actor;
 use fowm_learn::runs::checkpoint;
 use fowm_learn::runs::evaluate::{evaluate, EvalOptions};
+use fowm_learn::runs::finetune::{FinetuneJob, FinetuneSettings, OfflineData};
 use fowm_learn::runs::pretrain::{pretrain, Evaluation, PretrainJob};
 use fowm_learn::{DeviceChoice, DeviceReport};
 use fowm_record::cli::RigArgs;
@@ -109,7 +110,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let catalog = Catalog::open(&home).with_context(|| {
                 format!("opening the catalog at {}", home.catalog_path().display())
             })?;
-            let path = checkpoint_path(&catalog, run, *step)?;
+            let path = checkpoint::lookup(&catalog, run, *step)?;
             let device = device(dev)?;
             let mut actor = Actor::from_checkpoint_acting(&path, device, *lambda, plan, true)?;
             let l = checkpoint::load(&path)?;
@@ -187,57 +188,54 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let mut catalog = Catalog::open(&home).with_context(|| {
                 format!("opening the catalog at {}", home.catalog_path().display())
             })?;
-            // The parent run gives defaults for the data, task and configuration.
-            let parent = match from {
-                Some(run) => Some(
-                    fowm_learn::runs::finetune::from_run(&catalog, run)
-                        .with_context(|| format!("finetuning from run {run}"))?,
-                ),
-                None => None,
-            };
-            let selection = match (offline_subset, offline_query, &parent) {
-                _ if *scratch => None,
-                (Some(s), _, _) => Some(Selection::Subset(s.clone())),
-                (None, Some(q), _) => Some(Selection::Query(q.clone())),
-                (None, None, Some((sel, _, _))) => Some(sel.clone()),
-                (None, None, None) => {
-                    bail!("give --from RUN, --offline-query, --offline-subset or --scratch")
-                }
-            };
-            let task = match (task, &parent) {
-                (Some(t), _) => t.clone(),
-                (None, Some((_, t, _))) => t.clone(),
-                (None, None) => bail!("--task is needed without --from"),
-            };
-            let cfg = match (config, &parent) {
-                (Some(c), _) => TrainConfig::resolve(c, set)?,
-                (None, Some((_, _, path))) => checkpoint::load(path)?.config.with_overrides(set)?,
-                (None, None) => TrainConfig::resolve("cpu", set)?,
-            };
-            let job = fowm_learn::runs::finetune::FinetuneJob {
+            let settings = FinetuneSettings {
                 name: run_name(name, out)?,
                 out: out.clone(),
-                task: task.clone(),
                 variant: variant.clone(),
-                selection,
-                eval_episodes: eval_episodes.unwrap_or(cfg.train.eval_episodes),
-                cfg,
                 device: device(dev)?,
                 resume: *resume,
                 buffer: BufferOptions::new(Some(home.root().join("cache/buffers"))),
                 quiet: cli.json,
                 trials: *trials,
                 eval_every: *eval_every,
-                from: match (from, &parent) {
-                    (Some(r), Some((_, _, p))) => Some(fowm_learn::runs::finetune::FromRun {
-                        run: r.clone(),
-                        checkpoint: p.clone(),
-                        same_data: offline_query.is_none() && offline_subset.is_none(),
-                    }),
-                    _ => None,
-                },
+                eval_episodes: *eval_episodes,
                 learn_while_acting: learn_while_acting.unwrap_or(rig.starts_with("xarm://")),
             };
+            let given = match (offline_subset, offline_query) {
+                (Some(s), _) => Some(Selection::Subset(s.clone())),
+                (None, Some(q)) => Some(Selection::Query(q.clone())),
+                (None, None) => None,
+            };
+            // The parent run gives defaults for the data, task and configuration.
+            let job = match from {
+                Some(run) => FinetuneJob::from_parent(
+                    &catalog,
+                    run,
+                    match given {
+                        _ if *scratch => OfflineData::Nothing,
+                        Some(s) => OfflineData::Other(s),
+                        None => OfflineData::Parent,
+                    },
+                    task.clone(),
+                    config.as_deref(),
+                    set,
+                    settings,
+                )
+                .with_context(|| format!("finetuning from run {run}"))?,
+                None => {
+                    let selection = match given {
+                        _ if *scratch => None,
+                        Some(s) => Some(s),
+                        None => bail!("give --from RUN, --offline-query, --offline-subset or --scratch"),
+                    };
+                    let Some(task) = task.clone() else {
+                        bail!("--task is needed without --from");
+                    };
+                    let cfg = TrainConfig::resolve(config.as_deref().unwrap_or("cpu"), set)?;
+                    FinetuneJob::without_parent(selection, task, cfg, settings)
+                }
+            };
+            let task = job.task.clone();
             if !cli.json {
                 eprintln!(
                     "finetuning {} on {rig} {task} {variant}: {} trials, offline {}, evaluating \
@@ -716,43 +714,6 @@ pub(crate) fn run_name(name: &Option<String>, out: &Path) -> anyhow::Result<Stri
                     out.display()
                 )
             }),
-    }
-}
-
-/// A checkpoint named by a run (catalog name or directory) and an optional step.
-pub(crate) fn checkpoint_path(
-    catalog: &Catalog,
-    run: &str,
-    step: Option<u64>,
-) -> anyhow::Result<PathBuf> {
-    if Path::new(run).is_dir() || Path::new(run).is_file() {
-        let spec = match step {
-            Some(s) => format!("{run}@{s}"),
-            None => run.to_string(),
-        };
-        return Ok(checkpoint::resolve(&spec)?);
-    }
-    let cks = catalog
-        .checkpoints(run)
-        .with_context(|| format!("looking up run {run}"))?;
-    let ck = match step {
-        Some(s) => cks.iter().find(|c| c.step == s),
-        None => cks.last(),
-    };
-    match ck {
-        Some(c) => Ok(PathBuf::from(&c.path)),
-        None if cks.is_empty() => bail!(
-            "run {run} has no checkpoints in the catalog (give its directory instead, or check \
-             `fowm catalog runs`)"
-        ),
-        None => bail!(
-            "run {run} has no checkpoint at step {}; it has {}",
-            step.unwrap_or(0),
-            cks.iter()
-                .map(|c| c.step.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
     }
 }
 
