@@ -1,17 +1,13 @@
 //! `fowm catalog ...`: calls `fowm_catalog` and prints what it returns.
 
-use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 
 use fowm_catalog::cli::{CatalogArgs, CatalogCommand, SubsetCommand};
-use fowm_catalog::home::normalize;
 use fowm_catalog::{
-    bench, demo, Catalog, EpisodeRow, GroupKey, Home, IngestItem, IngestOptions, MissingFiles,
-    Query,
+    bench, demo, Catalog, EpisodeRow, GroupKey, Home, IngestOptions, MissingFiles, Query,
 };
-use fowm_schemas::EpisodeMeta;
 
 use crate::cli::Globals;
 use crate::output::{json, num, yes_no, Table};

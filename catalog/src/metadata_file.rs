@@ -48,8 +48,8 @@ pub fn read_metadata_files(files: &[PathBuf]) -> Result<Vec<IngestItem>, Catalog
                 push(origin, v)?;
             }
         } else {
-            let v = serde_json::from_str(&text)
-                .map_err(|e| not_json(f.display().to_string(), e))?;
+            let v =
+                serde_json::from_str(&text).map_err(|e| not_json(f.display().to_string(), e))?;
             match v {
                 serde_json::Value::Array(list) => {
                     for (n, v) in list.into_iter().enumerate() {
@@ -77,7 +77,11 @@ mod tests {
         let arr = dir.path().join("two.json");
         std::fs::write(&arr, format!("[{one}, {one}]")).unwrap();
         let lines = dir.path().join("three.jsonl");
-        std::fs::write(&lines, format!("{}\n\n{}\n", one.replace('\n', ""), one.replace('\n', ""))).unwrap();
+        std::fs::write(
+            &lines,
+            format!("{}\n\n{}\n", one.replace('\n', ""), one.replace('\n', "")),
+        )
+        .unwrap();
         let items = read_metadata_files(&[obj.clone(), arr.clone(), lines.clone()]).unwrap();
         let origins: Vec<&str> = items.iter().map(|i| i.origin.as_str()).collect();
         let d = dir.path().display();
@@ -91,13 +95,25 @@ mod tests {
                 format!("{d}/three.jsonl:3"),
             ]
         );
-        assert_eq!(items[0].meta.file, format!("{d}/a.mcap"), "relative to the file");
+        assert_eq!(
+            items[0].meta.file,
+            format!("{d}/a.mcap"),
+            "relative to the file"
+        );
 
         std::fs::write(&lines, "{\"task\": 1}\nnot json\n").unwrap();
-        let e = read_metadata_files(&[lines.clone()]).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{d}/three.jsonl:1: not valid episode metadata")), "{e}");
+        let e = read_metadata_files(std::slice::from_ref(&lines))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(&format!("{d}/three.jsonl:1: not valid episode metadata")),
+            "{e}"
+        );
         std::fs::write(&lines, "\nnot json\n").unwrap();
         let e = read_metadata_files(&[lines]).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{d}/three.jsonl:2: not JSON")), "{e}");
+        assert!(
+            e.starts_with(&format!("{d}/three.jsonl:2: not JSON")),
+            "{e}"
+        );
     }
 }

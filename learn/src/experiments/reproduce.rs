@@ -283,14 +283,7 @@ fn run_step(
                 }
             };
             let mut rig = sim_rig(job, task, variant, job.profile.time_scale)?;
-            let r = finetune(
-                &ft,
-                catalog,
-                recorder,
-                &mut rig,
-                None,
-                stop,
-            )?;
+            let r = finetune(&ft, catalog, recorder, &mut rig, None, stop)?;
             Ok(r.stopped)
         }
     }

@@ -6,7 +6,7 @@
 //! discussion, `results-discussion.md` beside the report, is included as it is.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use fowm_catalog::{Catalog, Query};
 
@@ -276,13 +276,9 @@ struct Page<'a> {
 
 /// The page's title, how it was made, and the settings every number was measured with.
 fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
-    let (job, catalog, n, last, paper_shaped) =
-        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let (job, catalog) = (page.job, page.catalog);
     let p = &job.profile;
-    let at = page.at.clone();
-    let plots = page.plots.clone();
     let md = &mut page.md;
-    let findings = &mut page.findings;
     let seeds: Vec<String> = p.seeds.iter().map(|s| s.to_string()).collect();
     let _ = writeln!(
         md,
@@ -349,13 +345,8 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
 
 /// The offline data each task recorded, as the catalog holds it.
 fn data_section(page: &mut Page<'_>) -> Result<(), LearnError> {
-    let (job, catalog, n, last, paper_shaped) =
-        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
-    let p = &job.profile;
-    let at = page.at.clone();
-    let plots = page.plots.clone();
+    let (job, catalog) = (page.job, page.catalog);
     let md = &mut page.md;
-    let findings = &mut page.findings;
     let _ = writeln!(md, "## Offline data\n");
     let _ = writeln!(md, "Recorded on the sim rig with `fowm record policy --policy scripted` (the noisy expert, about half successful, standing in for the paper's behaviour-cloning data) and `--policy explore` (random exploration, the paper's \"diverse\" trajectories), tagged, and frozen as subsets with `fowm catalog subset create NAME --query \"task=T status=complete tag=...\"`.\n");
     let _ = writeln!(
@@ -474,11 +465,9 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
 
 /// Table 3 (reach): which offline data the pretraining used.
 fn table3(page: &mut Page<'_>) -> Result<(), LearnError> {
-    let (job, catalog, n, last, paper_shaped) =
-        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let (job, catalog, n, paper_shaped) = (page.job, page.catalog, page.n, page.paper_shaped);
     let p = &job.profile;
     let at = page.at.clone();
-    let plots = page.plots.clone();
     let md = &mut page.md;
     let findings = &mut page.findings;
     let _ = writeln!(
@@ -529,7 +518,6 @@ fn table2(page: &mut Page<'_>) -> Result<(), LearnError> {
         (page.job, page.catalog, page.n, page.last, page.paper_shaped);
     let p = &job.profile;
     let at = page.at.clone();
-    let plots = page.plots.clone();
     let md = &mut page.md;
     let findings = &mut page.findings;
     let _ = writeln!(md, "## Table 2: finetuning to unseen variants (ours)\n");
@@ -587,8 +575,7 @@ fn table2(page: &mut Page<'_>) -> Result<(), LearnError> {
 
 /// The test-time uncertainty coefficient λ.
 fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
-    let (job, catalog, n, last, paper_shaped) =
-        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let (job, catalog, n, last) = (page.job, page.catalog, page.n, page.last);
     let p = &job.profile;
     let at = page.at.clone();
     let plots = page.plots.clone();
@@ -672,11 +659,8 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
 /// The paper's findings, each checked against the measured gaps and their noise, then the
 /// discussion kept beside the page.
 fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
-    let (job, catalog, n, last, paper_shaped) =
-        (page.job, page.catalog, page.n, page.last, page.paper_shaped);
+    let job = page.job;
     let p = &job.profile;
-    let at = page.at.clone();
-    let plots = page.plots.clone();
     let md = &mut page.md;
     let findings = &mut page.findings;
     let _ = writeln!(md, "## The paper's findings, checked\n");

@@ -77,8 +77,8 @@ pub enum CheckpointError {
     Catalog {
         /// The run.
         run: String,
-        /// Why.
-        source: fowm_catalog::CatalogError,
+        /// Why (boxed: a catalog error is large, and this one is rare).
+        source: Box<fowm_catalog::CatalogError>,
     },
 }
 
@@ -290,7 +290,7 @@ pub fn lookup(
         .checkpoints(run)
         .map_err(|source| CheckpointError::Catalog {
             run: run.to_string(),
-            source,
+            source: Box::new(source),
         })?;
     let ck = match step {
         Some(s) => cks.iter().find(|c| c.step == s),

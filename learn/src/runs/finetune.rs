@@ -26,6 +26,7 @@ use fowm_record::policy::Policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{Rig, Start};
 use fowm_schemas::Source;
+use fowm_sim::task::TaskSpec;
 
 use crate::config::TrainConfig;
 use crate::data::inputs::Layout;
@@ -376,13 +377,13 @@ fn offline_buffer(
     rig: &dyn Rig,
 ) -> Result<(ReplayBuffer, Option<String>), LearnError> {
     Ok(match &job.selection {
-    Some(sel) => {
-        let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.buffer)?;
-        let h = b.content_hash.clone().unwrap_or_default();
-        (b, Some(h))
-    }
-    None => (scratch_buffer(rig, &job.cfg), None),
-})
+        Some(sel) => {
+            let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.buffer)?;
+            let h = b.content_hash.clone().unwrap_or_default();
+            (b, Some(h))
+        }
+        None => (scratch_buffer(rig, &job.cfg), None),
+    })
 }
 
 /// The parent run's checkpoint, refused when the parent's own data now selects other episodes.
@@ -393,28 +394,28 @@ fn parent_checkpoint(
 ) -> Result<Option<Parent>, LearnError> {
     // A pretrained model keeps the inputs it learned on (its state statistics above all).
     Ok(match &job.from {
-    Some(f) => {
-        let hash = subset_hash.unwrap_or_default();
-        let trained_on = catalog.run(&f.run)?.subset_hash;
-        if f.same_data && trained_on.as_deref().is_some_and(|h| h != hash) {
-            return Err(LearnError::Data(format!(
-                "run {} trained on {} when it hashed to {}; it now selects other episodes \
+        Some(f) => {
+            let hash = subset_hash.unwrap_or_default();
+            let trained_on = catalog.run(&f.run)?.subset_hash;
+            if f.same_data && trained_on.as_deref().is_some_and(|h| h != hash) {
+                return Err(LearnError::Data(format!(
+                    "run {} trained on {} when it hashed to {}; it now selects other episodes \
                  (hash {hash}). Freeze the data as a subset, or pass \
                  --offline-query or --offline-subset",
-                f.run,
-                data_name(job),
-                trained_on.unwrap_or_default()
-            )));
+                    f.run,
+                    data_name(job),
+                    trained_on.unwrap_or_default()
+                )));
+            }
+            Some(Parent {
+                run: f.run.clone(),
+                path: f.checkpoint.clone(),
+                loaded: checkpoint::load(&f.checkpoint)?,
+                same_data: trained_on.as_deref() == Some(hash),
+            })
         }
-        Some(Parent {
-            run: f.run.clone(),
-            path: f.checkpoint.clone(),
-            loaded: checkpoint::load(&f.checkpoint)?,
-            same_data: trained_on.as_deref() == Some(hash),
-        })
-    }
-    None => None,
-})
+        None => None,
+    })
 }
 
 /// The model's inputs: a parent's (checked against the offline data), a resumed run's, or the
@@ -426,35 +427,41 @@ fn model_inputs(
     last_ckpt: Option<&(PathBuf, checkpoint::Loaded)>,
 ) -> Result<Layout, LearnError> {
     Ok(match (parent, last_ckpt, &job.selection) {
-    (Some(Parent { path, loaded: l, .. }), _, _) => {
-        let fresh = Layout::of_buffer(buffer, job.cfg.model.use_images, false);
-        let p = &l.meta.layout;
-        if (p.cameras.clone(), p.state_dim, p.action_dim)
-            != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
-        {
-            return Err(LearnError::Data(format!(
-                "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
+        (
+            Some(Parent {
+                path, loaded: l, ..
+            }),
+            _,
+            _,
+        ) => {
+            let fresh = Layout::of_buffer(buffer, job.cfg.model.use_images, false);
+            let p = &l.meta.layout;
+            if (p.cameras.clone(), p.state_dim, p.action_dim)
+                != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
+            {
+                return Err(LearnError::Data(format!(
+                    "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
                  cameras {:?}, state {}, actions {}",
-                path.display(),
-                p.cameras,
-                p.state_dim,
-                p.action_dim,
-                fresh.cameras,
-                fresh.state_dim,
-                fresh.action_dim
-            )));
+                    path.display(),
+                    p.cameras,
+                    p.state_dim,
+                    p.action_dim,
+                    fresh.cameras,
+                    fresh.state_dim,
+                    fresh.action_dim
+                )));
+            }
+            p.clone()
         }
-        p.clone()
-    }
-    // From scratch the state statistics come from the first trial; a resumed run keeps
-    // the ones its checkpoint was trained with.
-    (None, Some((_, l)), None) => l.meta.layout.clone(),
-    _ => Layout::of_buffer(
-        buffer,
-        job.cfg.model.use_images,
-        job.cfg.model.normalize_state,
-    ),
-})
+        // From scratch the state statistics come from the first trial; a resumed run keeps
+        // the ones its checkpoint was trained with.
+        (None, Some((_, l)), None) => l.meta.layout.clone(),
+        _ => Layout::of_buffer(
+            buffer,
+            job.cfg.model.use_images,
+            job.cfg.model.normalize_state,
+        ),
+    })
 }
 
 /// Opens (or, resuming, reopens) the run's catalog record: its data, its hash and its parent.
@@ -526,15 +533,7 @@ fn restore(
             let seen = l.meta.trials as u32;
             // The online buffer as it was at the checkpoint, then the weights and priorities.
             for (t, id) in catalogued.iter().filter(|(t, _)| *t < seen) {
-                let (_, ok) = push_trial(
-                    catalog,
-                    id,
-                    *t,
-                    step_opts,
-                    layout,
-                    false,
-                    trainer,
-                )?;
+                let (_, ok) = push_trial(catalog, id, *t, step_opts, layout, false, trainer)?;
                 successes_before += u32::from(ok);
             }
             let have = catalogued.iter().filter(|(t, _)| *t < seen).count() as u32;
@@ -571,17 +570,17 @@ fn restore(
 /// The recorder's options for trial `t`, acted by checkpoint `ckpt_id`.
 fn trial_options(job: &FinetuneJob, spec: TaskSpec, t: u32, ckpt_id: &str) -> EpisodeOptions {
     EpisodeOptions {
-    source: Source::Online,
-    operator: None,
-    start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
-    seed: trial_seed(job.cfg.train.seed, t),
-    max_steps: spec.episode_steps(),
-    end_on_success: true,
-    run: Some(job.name.clone()),
-    checkpoint: Some(ckpt_id.to_string()),
-    trial: Some(t),
-    extra: serde_json::Map::new(),
-}
+        source: Source::Online,
+        operator: None,
+        start: Start::Seed(trial_seed(job.cfg.train.seed, t)),
+        seed: trial_seed(job.cfg.train.seed, t),
+        max_steps: spec.episode_steps(),
+        end_on_success: true,
+        run: Some(job.name.clone()),
+        checkpoint: Some(ckpt_id.to_string()),
+        trial: Some(t),
+        extra: serde_json::Map::new(),
+    }
 }
 
 /// The start seed of training trial `t` (distinct from evaluation starts, the same on a rerun).
@@ -948,12 +947,7 @@ impl FinetuneJob {
             OfflineData::Other(s) => Some(s),
             OfflineData::Nothing => None,
         };
-        let mut job = Self::without_parent(
-            selection,
-            task.unwrap_or(parent_task),
-            cfg,
-            settings,
-        );
+        let mut job = Self::without_parent(selection, task.unwrap_or(parent_task), cfg, settings);
         job.from = Some(from);
         Ok(job)
     }
@@ -972,9 +966,7 @@ impl FinetuneJob {
             task,
             variant: settings.variant,
             selection,
-            eval_episodes: settings
-                .eval_episodes
-                .unwrap_or(cfg.train.eval_episodes),
+            eval_episodes: settings.eval_episodes.unwrap_or(cfg.train.eval_episodes),
             cfg,
             device: settings.device,
             resume: settings.resume,

@@ -1,7 +1,7 @@
 //! `fowm learn ...`
 
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
@@ -226,7 +226,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     let selection = match given {
                         _ if *scratch => None,
                         Some(s) => Some(s),
-                        None => bail!("give --from RUN, --offline-query, --offline-subset or --scratch"),
+                        None => {
+                            bail!("give --from RUN, --offline-query, --offline-subset or --scratch")
+                        }
                     };
                     let Some(task) = task.clone() else {
                         bail!("--task is needed without --from");
