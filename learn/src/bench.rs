@@ -17,7 +17,7 @@ use crate::error::LearnError;
 use crate::model::agent::{fuse_state, Agent};
 use crate::model::losses::Batch;
 use crate::model::planner::Planner;
-use crate::model::told::ModelConfig;
+use crate::model::told::{Architecture, ModelConfig};
 
 /// The PyTorch eager side and the model it imports, written beside the saved weights at run time.
 const BENCH_EAGER: &str = include_str!("../python/bench_eager.py");
@@ -232,7 +232,7 @@ pub fn bench_config(
         .map(|(n, t)| (n, t.to_device(Device::Cpu).contiguous()))
         .collect();
     Tensor::write_safetensors(&cpu, d.join("batch.safetensors"))?;
-    let pc = cfg.planner_config();
+    let pc = cfg.planner;
     let l = &cfg.loss;
     let json = serde_json::json!({
         "threads": crate::runtime::ThreadSplit::current().map_or(tch::get_num_threads(), |s| s.encoder),
@@ -242,7 +242,7 @@ pub fn bench_config(
         "awr_beta": l.awr_beta, "consistency_coef": l.consistency_coef,
         "reward_coef": l.reward_coef, "value_coef": l.value_coef, "iters": iters,
         "planner": {"horizon": pc.horizon, "iterations": pc.iterations, "samples": pc.samples,
-            "pi_trajectories": pc.pi_trajectories, "elites": pc.elites,
+            "pi_trajectories": pc.pi_trajectories(), "elites": pc.elites,
             "temperature": pc.temperature, "momentum": pc.momentum, "min_std": pc.min_std,
             "max_std": pc.max_std, "lambda": pc.lambda},
     });
@@ -257,7 +257,10 @@ pub fn bench_config(
         .collect();
     let mut fused = Agent::new(
         ModelConfig {
-            fused_q: true,
+            arch: Architecture {
+                fused_q: true,
+                ..mc.arch.clone()
+            },
             ..mc.clone()
         },
         cfg.agent_config(),
@@ -272,7 +275,7 @@ pub fn bench_config(
             agent.update(&b);
         });
         let z = tch::no_grad(|| agent.model.encode(&plan_image, plan_state.as_ref()));
-        let mut planner = Planner::new(pc);
+        let mut planner = Planner::new(pc, cfg.loss.discount);
         let plan_ms = time(iters, device, || {
             let p = planner.plan(&agent.model, &z, true, true);
             let _ = p.action.to_device(Device::Cpu);

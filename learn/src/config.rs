@@ -8,9 +8,10 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::model::agent::AgentConfig;
-use crate::model::losses::{LossConfig, PolicyObjective, ValueTarget};
+use crate::model::losses::{LossConfig, Objectives, PolicyObjective, ValueTarget};
+use crate::model::optim::OptimConfig;
 use crate::model::planner::PlannerConfig;
-use crate::model::told::ModelConfig;
+use crate::model::told::{Architecture, ModelConfig};
 
 /// What can be wrong with a configuration.
 #[derive(Debug, thiserror::Error)]
@@ -109,77 +110,10 @@ fn apply_overrides(
     Ok(())
 }
 
-/// Model sizes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelSection {
-    /// Square image side fed to the encoders.
-    pub image_size: i64,
-    /// Latent size L.
-    pub latent_dim: i64,
-    /// MLP hidden size M.
-    pub mlp_dim: i64,
-    /// State-encoder hidden size E.
-    pub enc_dim: i64,
-    /// Convolution channels.
-    pub num_channels: i64,
-    /// Q ensemble members.
-    pub num_q: usize,
-    /// Evaluate the Q ensemble as one batched matmul per layer, and score all planning steps in
-    /// one call (a speed option, tested equal to the reference's member-by-member order; a
-    /// checkpoint keeps the layout it was trained with).
-    #[serde(default)]
-    pub fused_q: bool,
-    /// Feed images to the model (false: state only).
-    pub use_images: bool,
-    /// Standardise each state value by the offline data's mean and std (a std under 1 counts as
-    /// 1). The reference feeds its sim state (metres) raw; ours is in millimetres, which would
-    /// swamp the state encoder, so our configs turn this on. Off is the reference's behaviour.
-    pub normalize_state: bool,
-}
-
-/// Loss constants.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LossSection {
-    /// γ.
-    pub discount: f64,
-    /// ρ.
-    pub rho: f64,
-    /// τ of the expectile regression.
-    pub expectile: f64,
-    /// AWR β.
-    pub awr_beta: f64,
-    /// Consistency weight.
-    pub consistency_coef: f64,
-    /// Reward weight.
-    pub reward_coef: f64,
-    /// Q and V weight.
-    pub value_coef: f64,
-}
-
-/// Optimisation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OptimSection {
-    /// Adam learning rate.
-    pub lr: f64,
-    /// Global gradient-norm clip.
-    pub grad_clip: f64,
-    /// Target EMA rate (1 − Polyak).
-    pub tau: f64,
-    /// Target update every this many updates.
-    pub target_every: u64,
-    /// Batch size.
-    pub batch_size: usize,
-    /// Rollout horizon H of the losses.
-    pub horizon: i64,
-}
-
 /// Replay.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ReplaySection {
+pub struct ReplayConfig {
     /// PER α.
     pub per_alpha: f64,
     /// PER β.
@@ -201,36 +135,10 @@ fn default_max_buffer_size() -> usize {
     10_000
 }
 
-/// Planning.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PlannerSection {
-    /// Horizon.
-    pub horizon: i64,
-    /// CEM iterations.
-    pub iterations: usize,
-    /// Gaussian samples.
-    pub samples: i64,
-    /// Policy trajectories as a share of the samples.
-    pub policy_fraction: f64,
-    /// Elites.
-    pub elites: i64,
-    /// Temperature.
-    pub temperature: f64,
-    /// Momentum.
-    pub momentum: f64,
-    /// Std floor.
-    pub min_std: f64,
-    /// Std ceiling.
-    pub max_std: f64,
-    /// The uncertainty coefficient λ (changeable at test time).
-    pub lambda: f64,
-}
-
 /// The training schedule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct TrainSection {
+pub struct Training {
     /// Which learner.
     pub algorithm: Algorithm,
     /// Offline updates.
@@ -253,18 +161,18 @@ pub struct TrainSection {
 pub struct TrainConfig {
     /// What this configuration is for.
     pub description: String,
-    /// Model sizes.
-    pub model: ModelSection,
+    /// Model sizes and inputs.
+    pub model: Architecture,
     /// Loss constants.
-    pub loss: LossSection,
+    pub loss: LossConfig,
     /// Optimisation.
-    pub optim: OptimSection,
+    pub optim: OptimConfig,
     /// Replay.
-    pub replay: ReplaySection,
-    /// Planning.
-    pub planner: PlannerSection,
+    pub replay: ReplayConfig,
+    /// Planning (its discount is the losses' γ).
+    pub planner: PlannerConfig,
     /// Schedule.
-    pub train: TrainSection,
+    pub train: Training,
 }
 
 /// The configurations shipped with fowm, by name: (name, TOML).
@@ -379,66 +287,31 @@ impl TrainConfig {
         state_dim: Option<i64>,
         action_dim: i64,
     ) -> ModelConfig {
-        let m = &self.model;
-        ModelConfig {
-            cameras: if m.use_images { cameras } else { 0 },
-            image_size: m.image_size,
-            state_dim,
-            action_dim,
-            latent_dim: m.latent_dim,
-            mlp_dim: m.mlp_dim,
-            enc_dim: m.enc_dim,
-            num_channels: m.num_channels,
-            num_q: m.num_q,
-            fused_q: m.fused_q,
+        ModelConfig::new(&self.model, cameras, state_dim, action_dim)
+    }
+
+    /// The learner `train.in_sample` and `train.algorithm` choose.
+    pub fn objectives(&self) -> Objectives {
+        Objectives {
+            value_target: if self.train.in_sample {
+                ValueTarget::InSample
+            } else {
+                ValueTarget::PolicyQ
+            },
+            policy_objective: if self.train.algorithm == Algorithm::Tdmpc {
+                PolicyObjective::MaxQ
+            } else {
+                PolicyObjective::Awr
+            },
         }
     }
 
     /// The update's settings.
     pub fn agent_config(&self) -> AgentConfig {
-        let l = &self.loss;
         AgentConfig {
-            loss: LossConfig {
-                discount: l.discount,
-                rho: l.rho,
-                expectile: l.expectile,
-                awr_beta: l.awr_beta,
-                consistency_coef: l.consistency_coef,
-                reward_coef: l.reward_coef,
-                value_coef: l.value_coef,
-                value_target: if self.train.in_sample {
-                    ValueTarget::InSample
-                } else {
-                    ValueTarget::PolicyQ
-                },
-                policy_objective: if self.train.algorithm == Algorithm::Tdmpc {
-                    PolicyObjective::MaxQ
-                } else {
-                    PolicyObjective::Awr
-                },
-            },
-            lr: self.optim.lr,
-            grad_clip: self.optim.grad_clip,
-            tau: self.optim.tau,
-            target_every: self.optim.target_every,
-        }
-    }
-
-    /// The planner's settings.
-    pub fn planner_config(&self) -> PlannerConfig {
-        let p = &self.planner;
-        PlannerConfig {
-            horizon: p.horizon,
-            iterations: p.iterations,
-            samples: p.samples,
-            pi_trajectories: (p.policy_fraction * p.samples as f64) as i64,
-            elites: p.elites,
-            temperature: p.temperature,
-            momentum: p.momentum,
-            min_std: p.min_std,
-            max_std: p.max_std,
-            discount: self.loss.discount,
-            lambda: p.lambda,
+            loss: self.loss,
+            objectives: self.objectives(),
+            optim: self.optim,
         }
     }
 }
@@ -454,7 +327,7 @@ mod tests {
         }
         let real = TrainConfig::resolve("xarm-real", &[]).unwrap();
         assert_eq!(real.agent_config(), AgentConfig::paper());
-        assert_eq!(real.planner_config(), PlannerConfig::paper());
+        assert_eq!(real.planner, PlannerConfig::paper());
         assert_eq!(
             real.model_config(1, Some(8), 4),
             ModelConfig {

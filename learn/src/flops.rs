@@ -67,8 +67,8 @@ pub fn plan_flops(cfg: &ModelConfig, pc: &PlannerConfig) -> f64 {
     let k = cfg.num_q as f64;
     let h = pc.horizon as f64;
     let dynamics = mlp(l + a, m, l);
-    let pi_trajectories = pc.pi_trajectories as f64 * h * (mlp(l, m, a) + dynamics);
-    let candidates = (pc.samples + pc.pi_trajectories) as f64;
+    let pi_trajectories = pc.pi_trajectories() as f64 * h * (mlp(l, m, a) + dynamics);
+    let candidates = (pc.samples + pc.pi_trajectories()) as f64;
     let q = if pc.lambda > 0.0 { k } else { 2.0 };
     let per_candidate =
         h * (dynamics + mlp(l + a, m, 1) + q * qnet(l + a, m)) + mlp(l, m, a) + k * qnet(l + a, m);

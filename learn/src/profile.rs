@@ -225,7 +225,7 @@ pub fn profile(
             }
         }
         What::Plan => {
-            let pc = cfg.planner_config();
+            let pc = cfg.planner;
             flop = flops::plan_flops(&mc, &pc);
             let mut rng = ChaCha12Rng::seed_from_u64(1);
             let d = trainer.offline.draw(1, &mut rng);
@@ -239,7 +239,7 @@ pub fn profile(
             );
             let model = &trainer.agent.model;
             let z = tch::no_grad(|| model.encode(&one.images, one.state.as_ref()));
-            let mut planner = Planner::new(pc);
+            let mut planner = Planner::new(pc, cfg.loss.discount);
             for i in 0..iters + 3 {
                 let t = Instant::now();
                 let p = planner.plan(model, &z, i == 0, true);

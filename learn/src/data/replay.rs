@@ -51,7 +51,7 @@ impl Prioritized {
 
     /// An offline dataset as the reference loads one: actions clipped to ±(1 − 1e-5)
     /// ([`clip_dataset_actions`]), every priority 1, full at max(|data|, `max_buffer_size`).
-    pub fn offline(mut buffer: ReplayBuffer, cfg: &crate::config::ReplaySection) -> Self {
+    pub fn offline(mut buffer: ReplayBuffer, cfg: &crate::config::ReplayConfig) -> Self {
         clip_dataset_actions(&mut buffer);
         let n = buffer.transitions();
         Prioritized::new(buffer, cfg.per_alpha, cfg.per_beta)
@@ -59,7 +59,7 @@ impl Prioritized {
     }
 
     /// An online buffer as the reference's: full at `max_buffer_size` transitions.
-    pub fn online(buffer: ReplayBuffer, cfg: &crate::config::ReplaySection) -> Self {
+    pub fn online(buffer: ReplayBuffer, cfg: &crate::config::ReplayConfig) -> Self {
         Prioritized::new(buffer, cfg.per_alpha, cfg.per_beta).with_capacity(cfg.max_buffer_size)
     }
 

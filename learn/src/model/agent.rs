@@ -12,36 +12,31 @@ use tch::{Device, Kind, Tensor};
 
 use crate::model::laps::{Laps, Part};
 use crate::model::losses::{
-    model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective,
+    model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, Objectives, PolicyObjective,
 };
-use crate::model::optim::Adam;
+use crate::model::optim::{Adam, OptimConfig};
 use crate::model::planner::random_pair;
 use crate::model::told::{fuse_q_variables, ModelConfig, Target, Told};
 
-/// The update's settings (the paper's in [`AgentConfig::paper`]).
+/// The update's settings (the paper's in [`AgentConfig::paper`]): a configuration's `[loss]` and
+/// `[optim]` sections as written, and the learner its `[train]` section chooses.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AgentConfig {
     /// Loss constants.
     pub loss: LossConfig,
-    /// Adam's learning rate, both optimisers (3e-4).
-    pub lr: f64,
-    /// Global gradient-norm clip, both steps (10).
-    pub grad_clip: f64,
-    /// EMA rate of the target (0.01).
-    pub tau: f64,
-    /// The target is updated when `step % target_every == 0` (2).
-    pub target_every: u64,
+    /// Which learner: value target and policy objective.
+    pub objectives: Objectives,
+    /// Optimisation.
+    pub optim: OptimConfig,
 }
 
 impl AgentConfig {
-    /// The xArm values.
+    /// The xArm values, FOWM's learner.
     pub fn paper() -> Self {
         AgentConfig {
             loss: LossConfig::paper(),
-            lr: 3e-4,
-            grad_clip: 10.0,
-            tau: 0.01,
-            target_every: 2,
+            objectives: Objectives::fowm(),
+            optim: OptimConfig::paper(),
         }
     }
 }
@@ -219,8 +214,8 @@ impl Agent {
     ) -> Result<Self, tch::TchError> {
         let model = Told::new(model, device);
         let target = Target::of(&model);
-        let opt = Adam::new(named(&model.vars), cfg.lr);
-        let pi_opt = Adam::new(named(&model.pi_vars), cfg.lr);
+        let opt = Adam::new(named(&model.vars), cfg.optim.lr);
+        let pi_opt = Adam::new(named(&model.pi_vars), cfg.optim.lr);
         Ok(Agent {
             model,
             target,
@@ -257,17 +252,18 @@ impl Agent {
             &self.target,
             batch,
             &self.cfg.loss,
+            self.cfg.objectives,
             v_pair,
             laps,
         );
         self.opt.zero_grad();
         l.backward(laps);
-        let norm = clip_grad_norm(self.opt.params(), self.cfg.grad_clip);
+        let norm = clip_grad_norm(self.opt.params(), self.cfg.optim.grad_clip);
         laps.lap(Part::Clip);
         self.opt.step();
         laps.lap(Part::Adam);
 
-        let p = match self.cfg.loss.policy_objective {
+        let p = match self.cfg.objectives.policy_objective {
             PolicyObjective::Awr => policy_loss(
                 &self.model,
                 &self.target,
@@ -282,12 +278,12 @@ impl Agent {
         };
         self.pi_opt.zero_grad();
         p.backward();
-        clip_grad_norm(self.pi_opt.params(), self.cfg.grad_clip);
+        clip_grad_norm(self.pi_opt.params(), self.cfg.optim.grad_clip);
         self.pi_opt.step();
         laps.lap(Part::Policy);
 
-        if counter % self.cfg.target_every == 0 {
-            self.target.copy_from(&self.model, self.cfg.tau);
+        if counter % self.cfg.optim.target_every == 0 {
+            self.target.copy_from(&self.model, self.cfg.optim.tau);
         }
         laps.lap(Part::TargetEma);
         self.step += 1;
@@ -444,6 +440,7 @@ mod tests {
             &agent.target,
             &b,
             &agent.cfg.loss,
+            agent.cfg.objectives,
             (0, 1),
             &mut Laps::off(),
         );
@@ -503,6 +500,7 @@ mod tests {
                 &agent.target,
                 &b,
                 &agent.cfg.loss,
+                agent.cfg.objectives,
                 pair,
                 &mut Laps::off(),
             )

@@ -9,8 +9,10 @@ use tch::{Kind, Tensor};
 use crate::model::laps::{Laps, Part};
 use crate::model::told::{Target, Told};
 
-/// The coefficients and constants of the losses (the paper's values in [`LossConfig::paper`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The coefficients and constants of the losses, the `[loss]` section of a configuration as it
+/// is written (the paper's values in [`LossConfig::paper`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LossConfig {
     /// Discount γ (0.9 for the xArm tasks).
     pub discount: f64,
@@ -26,6 +28,13 @@ pub struct LossConfig {
     pub reward_coef: f64,
     /// Weight of the Q and V terms (0.1).
     pub value_coef: f64,
+}
+
+/// Which learner an update is: what Q regresses towards and what the policy step optimises. A
+/// configuration sets them through `train.in_sample` and `train.algorithm` ([`Objectives::fowm`]
+/// is the paper's method).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Objectives {
     /// What Q regresses towards.
     pub value_target: ValueTarget,
     /// What the policy step optimises.
@@ -51,7 +60,15 @@ pub enum PolicyObjective {
     MaxQ,
 }
 
-impl LossConfig {
+impl Objectives {
+    /// FOWM's: in-sample value learning and advantage-weighted regression.
+    pub fn fowm() -> Self {
+        Objectives {
+            value_target: ValueTarget::InSample,
+            policy_objective: PolicyObjective::Awr,
+        }
+    }
+
     /// Whether V is learned: it is the TD target in-sample, and AWR's baseline.
     pub fn learns_v(&self) -> bool {
         self.value_target == ValueTarget::InSample || self.policy_objective == PolicyObjective::Awr
@@ -69,8 +86,6 @@ impl LossConfig {
             consistency_coef: 20.0,
             reward_coef: 0.5,
             value_coef: 0.1,
-            value_target: ValueTarget::InSample,
-            policy_objective: PolicyObjective::Awr,
         }
     }
 }
@@ -215,6 +230,7 @@ pub fn model_losses(
     target: &Target,
     batch: &Batch,
     cfg: &LossConfig,
+    objectives: Objectives,
     v_pair: (usize, usize),
     laps: &mut Laps,
 ) -> ModelLosses {
@@ -226,7 +242,7 @@ pub fn model_losses(
         laps.lap(Part::TargetEncoder);
         let zo = DistinctFrames::encode(&next, model.encoder(), batch);
         laps.lap(Part::EncoderNoGrad);
-        let next_value = match cfg.value_target {
+        let next_value = match objectives.value_target {
             ValueTarget::InSample => model.v(&zo),
             ValueTarget::PolicyQ => {
                 let (hh, b, l) = (zo.size()[0], zo.size()[1], zo.size()[2]);
@@ -266,7 +282,7 @@ pub fn model_losses(
     let k = model.qs().len() as i64;
     let qs = model.qs().all(&flat_z, &flat_a).reshape([k, h, b, 1]);
     laps.lap(Part::QEnsemble);
-    let learns_v = cfg.learns_v();
+    let learns_v = objectives.learns_v();
     let (v, v_target) = if learns_v {
         let v = model.v(&flat_z).reshape([h, b, 1]);
         let vt = tch::no_grad(|| {

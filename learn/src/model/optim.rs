@@ -5,6 +5,39 @@
 
 use tch::{Kind, Tensor};
 
+/// Optimisation settings, the `[optim]` section of a configuration as it is written (the
+/// paper's values in [`OptimConfig::paper`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimConfig {
+    /// Adam's learning rate, both optimisers (3e-4).
+    pub lr: f64,
+    /// Global gradient-norm clip, both steps (10).
+    pub grad_clip: f64,
+    /// EMA rate of the target, 1 − Polyak (0.01).
+    pub tau: f64,
+    /// The target is updated when `step % target_every == 0` (2).
+    pub target_every: u64,
+    /// Batch size (256).
+    pub batch_size: usize,
+    /// Rollout horizon H of the losses (5).
+    pub horizon: i64,
+}
+
+impl OptimConfig {
+    /// The xArm values.
+    pub fn paper() -> Self {
+        OptimConfig {
+            lr: 3e-4,
+            grad_clip: 10.0,
+            tau: 0.01,
+            target_every: 2,
+            batch_size: 256,
+            horizon: 5,
+        }
+    }
+}
+
 /// Adam over a fixed list of parameters.
 #[derive(Debug)]
 pub struct Adam {

@@ -58,8 +58,11 @@ impl LatentModel for Told {
     }
 }
 
-/// The planner's settings (the paper's xArm values in [`PlannerConfig::paper`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The planner's settings, the `[planner]` section of a configuration as it is written (the
+/// paper's xArm values in [`PlannerConfig::paper`]). The discount γ is the losses' one, so it is
+/// given to the planner beside these, not repeated here.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PlannerConfig {
     /// Steps planned, H (5).
     pub horizon: i64,
@@ -67,8 +70,8 @@ pub struct PlannerConfig {
     pub iterations: usize,
     /// Gaussian samples (512).
     pub samples: i64,
-    /// Policy trajectories (51 = 0.1 × 512).
-    pub pi_trajectories: i64,
+    /// Policy trajectories as a share of the samples (0.1: 51 of 512).
+    pub policy_fraction: f64,
     /// Elites (50).
     pub elites: i64,
     /// Multiplies the scores in the elite weights exp(temperature·(G − max G)) (0.5).
@@ -79,8 +82,6 @@ pub struct PlannerConfig {
     pub min_std: f64,
     /// The std's ceiling and starting value (2).
     pub max_std: f64,
-    /// Discount γ.
-    pub discount: f64,
     /// The uncertainty penalty λ (1 for xArm); 0 turns it off.
     pub lambda: f64,
 }
@@ -92,15 +93,19 @@ impl PlannerConfig {
             horizon: 5,
             iterations: 6,
             samples: 512,
-            pi_trajectories: 51,
+            policy_fraction: 0.1,
             elites: 50,
             temperature: 0.5,
             momentum: 0.1,
             min_std: 0.05,
             max_std: 2.0,
-            discount: 0.9,
             lambda: 1.0,
         }
+    }
+
+    /// Policy trajectories per call: ⌊policy_fraction × samples⌋ (51 for the paper's 0.1 × 512).
+    pub fn pi_trajectories(&self) -> i64 {
+        (self.policy_fraction * self.samples as f64) as i64
     }
 }
 
@@ -125,10 +130,11 @@ pub fn trajectory_value(
     terminal_eps: &Tensor,
     pair: (usize, usize),
     cfg: &PlannerConfig,
+    gamma: f64,
 ) -> Tensor {
     tch::no_grad(|| {
         if model.batched_scoring() {
-            return batched_value(model, z, actions, terminal_eps, pair, cfg);
+            return batched_value(model, z, actions, terminal_eps, pair, cfg, gamma);
         }
         let (h, n) = (actions.size()[0], actions.size()[1]);
         let mut z = z.expand([n, z.size()[1]], false).contiguous();
@@ -142,7 +148,7 @@ pub fn trajectory_value(
             }
             g += step * discount;
             z = model.next(&z, &a);
-            discount *= cfg.discount;
+            discount *= gamma;
         }
         let a = pi_sample(&model.pi(&z), cfg.min_std, terminal_eps);
         let q = model.q_all(&z, &a);
@@ -164,6 +170,7 @@ fn batched_value(
     terminal_eps: &Tensor,
     pair: (usize, usize),
     cfg: &PlannerConfig,
+    gamma: f64,
 ) -> Tensor {
     let (h, n, a_dim) = (actions.size()[0], actions.size()[1], actions.size()[2]);
     let mut z = z.expand([n, z.size()[1]], false).contiguous();
@@ -189,7 +196,7 @@ fn batched_value(
         value -= spread(&q) * cfg.lambda;
     }
     let discounts: Vec<f32> = (0..=h)
-        .map(|t| cfg.discount.powi(t as i32) as f32)
+        .map(|t| gamma.powi(t as i32) as f32)
         .collect();
     let discounts = Tensor::from_slice(&discounts)
         .to_device(value.device())
@@ -208,6 +215,8 @@ pub fn random_pair(k: usize) -> (usize, usize) {
 pub struct Planner {
     /// Settings.
     pub cfg: PlannerConfig,
+    /// The discount γ its returns are summed with (the losses' one).
+    pub discount: f64,
     prev_mean: Option<Tensor>,
 }
 
@@ -223,10 +232,11 @@ pub struct Plan {
 }
 
 impl Planner {
-    /// A planner with no previous plan.
-    pub fn new(cfg: PlannerConfig) -> Self {
+    /// A planner with no previous plan, summing returns with `discount`.
+    pub fn new(cfg: PlannerConfig, discount: f64) -> Self {
         Planner {
             cfg,
+            discount,
             prev_mean: None,
         }
     }
@@ -235,21 +245,22 @@ impl Planner {
     /// step (no warm start); outside `eval` the action gets exploration noise std[0]·N(0, 1).
     /// Randomness comes from libtorch's generator.
     pub fn plan(&mut self, model: &dyn LatentModel, z: &Tensor, t0: bool, eval: bool) -> Plan {
-        let rows = self.cfg.samples + self.cfg.pi_trajectories;
+        let rows = self.cfg.samples + self.cfg.pi_trajectories();
         let _threads = crate::runtime::AllThreads::for_work(rows, model.width());
         tch::no_grad(|| {
-            let c = self.cfg;
+            let (c, gamma) = (self.cfg, self.discount);
+            let n_pi = c.pi_trajectories();
             let (h, dev) = (c.horizon, z.device());
             let a_dim = model.pi(z).size()[1];
             let f = (Kind::Float, dev);
             // Policy trajectories, sampled once per call.
-            let pi_actions = (c.pi_trajectories > 0).then(|| {
+            let pi_actions = (n_pi > 0).then(|| {
                 let mut zp = z
-                    .expand([c.pi_trajectories, z.size()[1]], false)
+                    .expand([n_pi, z.size()[1]], false)
                     .contiguous();
                 let mut acts = Vec::new();
                 for _ in 0..h {
-                    let eps = Tensor::randn([c.pi_trajectories, a_dim], f);
+                    let eps = Tensor::randn([n_pi, a_dim], f);
                     let a = pi_sample(&model.pi(&zp), c.min_std, &eps);
                     zp = model.next(&zp, &a);
                     acts.push(a);
@@ -272,7 +283,7 @@ impl Planner {
                 let n = actions.size()[1];
                 let terminal_eps = Tensor::randn([n, a_dim], f);
                 let pair = random_pair(model.ensemble_size());
-                let g = trajectory_value(model, z, &actions, &terminal_eps, pair, &c)
+                let g = trajectory_value(model, z, &actions, &terminal_eps, pair, &c, gamma)
                     .nan_to_num(0.0, None, None);
                 let (elite_g, idx) = g.squeeze_dim(1).topk(c.elites, 0, true, true);
                 let elite_a = actions.index_select(1, &idx);
@@ -313,6 +324,9 @@ impl Planner {
 mod tests {
     use super::*;
     use tch::Device;
+
+    /// The paper's discount for the xArm tasks.
+    const GAMMA: f64 = 0.9;
 
     /// A toy world: the latent is ignored, the reward is −‖a − a*‖², and the ensemble's members
     /// disagree in proportion to how far a is from the "data" action a_data (so the spread is an
@@ -366,7 +380,7 @@ mod tests {
         let mut p = Planner::new(PlannerConfig {
             lambda: 0.0,
             ..PlannerConfig::paper()
-        });
+        }, GAMMA);
         let plan = p.plan(&m, &z, true, true);
         let mu: Vec<f32> = Vec::try_from(plan.mean.get(0)).unwrap();
         assert!(dist(&mu) < 0.5 * dist(&[0.0, 0.0]), "{mu:?}");
@@ -374,7 +388,7 @@ mod tests {
             lambda: 0.0,
             iterations: 30,
             ..PlannerConfig::paper()
-        });
+        }, GAMMA);
         let plan = p.plan(&m, &z, true, true);
         let mu: Vec<f32> = Vec::try_from(plan.mean.get(0)).unwrap();
         assert!(dist(&mu) < 0.1, "{mu:?}");
@@ -399,6 +413,7 @@ mod tests {
             &Tensor::zeros([2, 2], (Kind::Float, Device::Cpu)),
             (0, 1),
             &PlannerConfig::paper(),
+            GAMMA,
         );
         let g: Vec<f32> = Vec::try_from(g.squeeze_dim(1)).unwrap();
         assert!(g[0] > g[1], "{g:?}");
@@ -420,7 +435,7 @@ mod tests {
                 lambda,
                 ..PlannerConfig::paper()
             };
-            Vec::try_from(trajectory_value(&m, &z, &seqs, &eps, (1, 3), &cfg).squeeze_dim(1))
+            Vec::try_from(trajectory_value(&m, &z, &seqs, &eps, (1, 3), &cfg, GAMMA).squeeze_dim(1))
                 .unwrap()
         };
         let (g0, g1) = (score(0.0), score(1.0));
@@ -437,13 +452,13 @@ mod tests {
         let mut p = Planner::new(PlannerConfig {
             lambda: 20.0,
             ..PlannerConfig::paper()
-        });
+        }, GAMMA);
         let a: Vec<f32> = Vec::try_from(p.plan(&m, &z, true, true).action).unwrap();
         assert!(a[0].abs() < 0.3 && a[1].abs() < 0.3, "{a:?}");
         let mut p = Planner::new(PlannerConfig {
             lambda: 0.0,
             ..PlannerConfig::paper()
-        });
+        }, GAMMA);
         let a: Vec<f32> = Vec::try_from(p.plan(&m, &z, true, true).action).unwrap();
         assert!(a[0] > 0.6 && a[1] > 0.6, "{a:?}");
     }
@@ -463,8 +478,8 @@ mod tests {
                 lambda,
                 ..PlannerConfig::paper()
             };
-            let g = trajectory_value(&sep, &z, &actions, &eps, (4, 2), &c);
-            let h = trajectory_value(&fus, &z, &actions, &eps, (4, 2), &c);
+            let g = trajectory_value(&sep, &z, &actions, &eps, (4, 2), &c, GAMMA);
+            let h = trajectory_value(&fus, &z, &actions, &eps, (4, 2), &c, GAMMA);
             assert_eq!(h.size(), [64, 1]);
             let d = (&g - &h).abs().max().double_value(&[]);
             let spread = (g.max() - g.min()).double_value(&[]);
@@ -483,7 +498,7 @@ mod tests {
             lambda: 0.0,
             momentum: 1.0,
             ..PlannerConfig::paper()
-        });
+        }, GAMMA);
         let first = p.plan(&m, &z, true, true).mean;
         // Momentum 1 keeps the initial mean, which for a warm start is the shifted previous one.
         let prev = Tensor::from_slice(&[0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])

@@ -13,17 +13,13 @@ use std::collections::HashMap;
 use tch::nn::{self, Init, Module};
 use tch::{Device, Kind, Tensor};
 
-/// Sizes of the model.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ModelConfig {
-    /// Cameras (each gets its own image encoder); 0 for a state-only model.
-    pub cameras: usize,
-    /// Square image side (84 in the paper).
+/// The networks' sizes and the inputs they take: the `[model]` section of a configuration as it
+/// is written (the paper's in [`Architecture::paper`]).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Architecture {
+    /// Square image side fed to the encoders (84 in the paper).
     pub image_size: i64,
-    /// State length; `None` for an image-only model.
-    pub state_dim: Option<i64>,
-    /// Action length.
-    pub action_dim: i64,
     /// Latent size L (50).
     pub latent_dim: i64,
     /// Hidden size M of the MLPs (512).
@@ -35,24 +31,67 @@ pub struct ModelConfig {
     /// Members of the Q ensemble (5; TD-MPC uses 2).
     pub num_q: usize,
     /// Evaluate the ensemble's members together, one batched matmul per layer, and let the
-    /// planner score all steps in one call (`model.fused_q`; off is the reference's order).
+    /// planner score all steps in one call (a speed option, tested equal to the reference's
+    /// member-by-member order; a checkpoint keeps the layout it was trained with).
+    #[serde(default)]
     pub fused_q: bool,
+    /// Feed images to the model (false: state only).
+    pub use_images: bool,
+    /// Standardise each state value by the offline data's mean and std (a std under 1 counts as
+    /// 1). The reference feeds its sim state (metres) raw; ours is in millimetres, which would
+    /// swamp the state encoder, so our configs turn this on. Off is the reference's behaviour.
+    pub normalize_state: bool,
 }
 
-impl ModelConfig {
-    /// The paper's sizes for `cameras` 84-pixel cameras, an optional state and `action_dim`.
-    pub fn paper(cameras: usize, state_dim: Option<i64>, action_dim: i64) -> Self {
-        ModelConfig {
-            cameras,
+impl Architecture {
+    /// The paper's sizes, with images and the state standardised.
+    pub fn paper() -> Self {
+        Architecture {
             image_size: 84,
-            state_dim,
-            action_dim,
             latent_dim: 50,
             mlp_dim: 512,
             enc_dim: 256,
             num_channels: 32,
             num_q: 5,
             fused_q: false,
+            use_images: true,
+            normalize_state: true,
+        }
+    }
+}
+
+/// One model: its architecture and the data's shapes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelConfig {
+    /// Sizes and inputs.
+    pub arch: Architecture,
+    /// Cameras (each gets its own image encoder); 0 for a state-only model.
+    pub cameras: usize,
+    /// State length; `None` for an image-only model.
+    pub state_dim: Option<i64>,
+    /// Action length.
+    pub action_dim: i64,
+}
+
+impl ModelConfig {
+    /// `arch` for `cameras` cameras (none unless it uses images), an optional state and
+    /// `action_dim`.
+    pub fn new(arch: &Architecture, cameras: usize, state_dim: Option<i64>, action_dim: i64) -> Self {
+        ModelConfig {
+            cameras: if arch.use_images { cameras } else { 0 },
+            arch: arch.clone(),
+            state_dim,
+            action_dim,
+        }
+    }
+
+    /// The paper's sizes for `cameras` 84-pixel cameras, an optional state and `action_dim`.
+    pub fn paper(cameras: usize, state_dim: Option<i64>, action_dim: i64) -> Self {
+        ModelConfig {
+            arch: Architecture::paper(),
+            cameras,
+            state_dim,
+            action_dim,
         }
     }
 
@@ -61,7 +100,7 @@ impl ModelConfig {
     pub fn conv_out(&self) -> i64 {
         [7, 5, 3, 3]
             .iter()
-            .fold(self.image_size, |n, k| (n - k) / 2 + 1)
+            .fold(self.arch.image_size, |n, k| (n - k) / 2 + 1)
     }
 }
 

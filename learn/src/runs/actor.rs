@@ -48,7 +48,7 @@ impl Actor {
         let device = agent.model.vars.device();
         Actor {
             planner: match acting {
-                Acting::Plan(c) => Some(Planner::new(c)),
+                Acting::Plan(c) => Some(Planner::new(c, agent.cfg.loss.discount)),
                 Acting::Policy => None,
             },
             agent,
@@ -83,7 +83,7 @@ impl Actor {
     ) -> Result<Self, CheckpointError> {
         let l = checkpoint::load(path)?;
         let agent = agent_of(&l, device)?;
-        let mut planner = l.config.planner_config();
+        let mut planner = l.config.planner;
         if let Some(x) = lambda {
             planner.lambda = x;
         }

@@ -97,7 +97,7 @@ pub fn new_agent(cfg: &TrainConfig, layout: &Layout, device: Device) -> Result<A
 /// How the configuration acts.
 pub fn acting_of(cfg: &TrainConfig) -> Acting {
     if cfg.train.algorithm.plans() {
-        Acting::Plan(cfg.planner_config())
+        Acting::Plan(cfg.planner)
     } else {
         Acting::Policy
     }
