@@ -17,7 +17,6 @@ use crate::error::LearnError;
 use crate::model::agent::{fuse_state, Agent};
 use crate::model::losses::Batch;
 use crate::model::planner::Planner;
-use crate::model::told::{Architecture, ModelConfig};
 
 /// The PyTorch eager side and the model it imports, written beside the saved weights at run time.
 const BENCH_EAGER: &str = include_str!("../python/bench_eager.py");
@@ -255,17 +254,7 @@ pub fn bench_config(
         .into_iter()
         .map(|(n, t)| (n, t.copy()))
         .collect();
-    let mut fused = Agent::new(
-        ModelConfig {
-            arch: Architecture {
-                fused_q: true,
-                ..mc.arch.clone()
-            },
-            ..mc.clone()
-        },
-        cfg.agent_config(),
-        device,
-    )?;
+    let mut fused = Agent::new(mc.fused(), cfg.agent_config(), device)?;
     fused
         .load_state(&fuse_state(&start), false)
         .map_err(LearnError::Options)?;

@@ -331,7 +331,10 @@ mod tests {
         assert_eq!(
             real.model_config(1, Some(8), 4),
             ModelConfig {
-                image_size: 224,
+                arch: Architecture {
+                    image_size: 224,
+                    ..Architecture::paper()
+                },
                 ..ModelConfig::paper(1, Some(8), 4)
             }
         );
@@ -361,7 +364,7 @@ mod tests {
         // The TD-MPC preset: 2 Qs, λ 0, TD-MPC's value target and policy loss, unless overridden.
         let t = TrainConfig::resolve("cpu", &["train.algorithm=tdmpc".into()]).unwrap();
         assert_eq!((t.model.num_q, t.planner.lambda), (2, 0.0));
-        let a = t.agent_config().loss;
+        let a = t.objectives();
         assert_eq!(
             (a.value_target, a.policy_objective, a.learns_v()),
             (ValueTarget::PolicyQ, PolicyObjective::MaxQ, false)
@@ -370,7 +373,7 @@ mod tests {
         assert_eq!((i.optim.horizon, i.loss.consistency_coef), (1, 0.0));
         assert!(!i.train.algorithm.plans());
         let f = TrainConfig::resolve("cpu", &["train.in_sample=false".into()]).unwrap();
-        let a = f.agent_config().loss;
+        let a = f.objectives();
         assert_eq!((a.value_target, a.learns_v()), (ValueTarget::PolicyQ, true));
         let e = TrainConfig::resolve("cpu", &["planner.lamda=3".into()])
             .unwrap_err()

@@ -14,8 +14,8 @@ use crate::model::told::ModelConfig;
 
 /// Multiply-accumulates of one image through one camera's encoder.
 pub fn image_encoder_macs(cfg: &ModelConfig) -> f64 {
-    let c = cfg.num_channels as f64;
-    let mut n = cfg.image_size;
+    let c = cfg.arch.num_channels as f64;
+    let mut n = cfg.arch.image_size;
     let mut c_in = 3.0;
     let mut macs = 0.0;
     for k in [7i64, 5, 3, 3] {
@@ -23,7 +23,7 @@ pub fn image_encoder_macs(cfg: &ModelConfig) -> f64 {
         macs += (n * n) as f64 * c * c_in * (k * k) as f64;
         c_in = c;
     }
-    macs + c * (n * n) as f64 * cfg.latent_dim as f64
+    macs + c * (n * n) as f64 * cfg.arch.latent_dim as f64
 }
 
 /// MACs of `mlp(in, M, out)` (two hidden layers) per row.
@@ -39,13 +39,13 @@ fn qnet(i: i64, m: i64) -> f64 {
 /// FLOP of one update at batch `b` and horizon `h` (encoders online with and without gradient
 /// and target, the rollout, the ensemble, V, the targets, and the policy step).
 pub fn update_flops(cfg: &ModelConfig, b: i64, h: i64) -> f64 {
-    let (l, a, m) = (cfg.latent_dim, cfg.action_dim, cfg.mlp_dim);
-    let k = cfg.num_q as f64;
+    let (l, a, m) = (cfg.arch.latent_dim, cfg.action_dim, cfg.arch.mlp_dim);
+    let k = cfg.arch.num_q as f64;
     let (bf, hf) = (b as f64, h as f64);
     let per_image = image_encoder_macs(cfg) * cfg.cameras as f64
-        + cfg
-            .state_dim
-            .map_or(0.0, |s| (s * cfg.enc_dim + cfg.enc_dim * l) as f64);
+        + cfg.state_dim.map_or(0.0, |s| {
+            (s * cfg.arch.enc_dim + cfg.arch.enc_dim * l) as f64
+        });
     // o_0 forward and backward; o_1..o_H through the online (no grad) and target encoders.
     let encoders = per_image * bf * 3.0 + per_image * bf * hf * 2.0;
     let rows = bf * hf;
@@ -63,8 +63,8 @@ pub fn update_flops(cfg: &ModelConfig, b: i64, h: i64) -> f64 {
 /// FLOP of one planning call (policy trajectories, then per CEM iteration every candidate's
 /// H-step rollout with rewards and all K Qs, and the terminal policy action and Qs).
 pub fn plan_flops(cfg: &ModelConfig, pc: &PlannerConfig) -> f64 {
-    let (l, a, m) = (cfg.latent_dim, cfg.action_dim, cfg.mlp_dim);
-    let k = cfg.num_q as f64;
+    let (l, a, m) = (cfg.arch.latent_dim, cfg.action_dim, cfg.arch.mlp_dim);
+    let k = cfg.arch.num_q as f64;
     let h = pc.horizon as f64;
     let dynamics = mlp(l + a, m, l);
     let pi_trajectories = pc.pi_trajectories() as f64 * h * (mlp(l, m, a) + dynamics);

@@ -9,10 +9,11 @@ use tch::{Device, Kind, Tensor};
 
 use fowm_learn::model::laps::Laps;
 use fowm_learn::model::losses::{
-    model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, PolicyObjective, ValueTarget,
+    model_losses, policy_loss, policy_loss_max_q, Batch, LossConfig, Objectives, PolicyObjective,
+    ValueTarget,
 };
 use fowm_learn::model::planner::{trajectory_value, PlannerConfig};
-use fowm_learn::model::told::{ModelConfig, Target, Told};
+use fowm_learn::model::told::{Architecture, ModelConfig, Target, Told};
 
 fn perturb(vars: &tch::nn::VarStore, scale: f64) {
     tch::no_grad(|| {
@@ -37,16 +38,20 @@ fn close(name: &str, ours: &Tensor, theirs: &Tensor, tol: f64) {
 fn losses_and_gradients_match_an_independent_pytorch_computation() {
     tch::manual_seed(7);
     let cfg = ModelConfig {
+        arch: Architecture {
+            image_size: 84,
+            latent_dim: 16,
+            mlp_dim: 64,
+            enc_dim: 32,
+            num_channels: 8,
+            num_q: 5,
+            fused_q: false,
+            use_images: true,
+            normalize_state: false,
+        },
         cameras: 1,
-        image_size: 84,
         state_dim: Some(4),
         action_dim: 3,
-        latent_dim: 16,
-        mlp_dim: 64,
-        enc_dim: 32,
-        num_channels: 8,
-        num_q: 5,
-        fused_q: false,
     };
     let model = Told::new(cfg.clone(), Device::Cpu);
     let target = Target::of(&model);
@@ -138,7 +143,15 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
     std::fs::write(dir.path().join("config.json"), config.to_string()).unwrap();
 
     // Ours.
-    let l = model_losses(&model, &target, &batch, &lc, v_pair, &mut Laps::off());
+    let l = model_losses(
+        &model,
+        &target,
+        &batch,
+        &lc,
+        Objectives::fowm(),
+        v_pair,
+        &mut Laps::off(),
+    );
     l.backward(&mut Laps::off());
     let p = policy_loss(&model, &target, &l.latents, &batch.action, &lc, pi_pair);
     p.backward();
@@ -193,12 +206,12 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         );
     }
     // TD-MPC's value target and policy loss (the baseline, and the no-in-sample ablation).
-    let td = LossConfig {
+    let td = Objectives {
         value_target: ValueTarget::PolicyQ,
         policy_objective: PolicyObjective::MaxQ,
-        ..lc
     };
-    let l2 = tch::no_grad(|| model_losses(&model, &target, &batch, &td, v_pair, &mut Laps::off()));
+    let l2 =
+        tch::no_grad(|| model_losses(&model, &target, &batch, &lc, td, v_pair, &mut Laps::off()));
     for (name, ours) in [
         ("tdmpc:q_value", &l2.q_value),
         ("tdmpc:total", &l2.total),
@@ -207,7 +220,7 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
         close(name, ours, &theirs[name], 1e-4);
     }
     assert_eq!(l2.v_value.abs().sum(Kind::Float).double_value(&[]), 0.0);
-    let p2 = tch::no_grad(|| policy_loss_max_q(&model, &l.latents, &td, pi_pair));
+    let p2 = tch::no_grad(|| policy_loss_max_q(&model, &l.latents, &lc, pi_pair));
     close(
         "tdmpc:policy",
         &p2.reshape([1]),
@@ -222,7 +235,15 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
             lambda,
             ..PlannerConfig::paper()
         };
-        let g = trajectory_value(&model, &z0, &plan_actions, &plan_eps, (4, 2), &pc);
+        let g = trajectory_value(
+            &model,
+            &z0,
+            &plan_actions,
+            &plan_eps,
+            (4, 2),
+            &pc,
+            lc.discount,
+        );
         close(
             &format!("planner G at lambda {lambda}"),
             &g,

@@ -9,21 +9,25 @@ use tch::{Device, Kind, Tensor};
 
 use fowm_learn::model::agent::{Agent, AgentConfig};
 use fowm_learn::model::losses::Batch;
-use fowm_learn::model::told::ModelConfig;
+use fowm_learn::model::told::{Architecture, ModelConfig};
 use fowm_learn::runtime::ThreadSplit;
 
 fn cfg() -> ModelConfig {
     ModelConfig {
+        arch: Architecture {
+            image_size: 64,
+            latent_dim: 32,
+            mlp_dim: 128,
+            enc_dim: 64,
+            num_channels: 16,
+            num_q: 5,
+            fused_q: false,
+            use_images: true,
+            normalize_state: false,
+        },
         cameras: 1,
-        image_size: 64,
         state_dim: Some(4),
         action_dim: 4,
-        latent_dim: 32,
-        mlp_dim: 128,
-        enc_dim: 64,
-        num_channels: 16,
-        num_q: 5,
-        fused_q: false,
     }
 }
 
@@ -163,6 +167,7 @@ fn encoding_each_distinct_frame_once_gives_every_slots_values() {
                 &target,
                 b,
                 &agent.cfg.loss,
+                agent.cfg.objectives,
                 (1, 3),
                 &mut Laps::off(),
             )

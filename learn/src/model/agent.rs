@@ -241,9 +241,9 @@ impl Agent {
     /// after a trial, so at utd > 1 the EMA runs on utd consecutive updates, then skips as many.
     /// `laps` times each part of it.
     pub fn update_counted(&mut self, batch: &Batch, counter: u64, laps: &mut Laps) -> UpdateStats {
-        let k = self.model.cfg.num_q;
+        let k = self.model.cfg.arch.num_q;
         let rows = batch.action.size()[0] * batch.action.size()[1];
-        let _threads = crate::runtime::AllThreads::for_work(rows, self.model.cfg.mlp_dim);
+        let _threads = crate::runtime::AllThreads::for_work(rows, self.model.cfg.arch.mlp_dim);
         // One pair per "min of two" call, as the reference: its calls cover all H steps.
         let (v_pair, pi_pair) = (random_pair(k), random_pair(k));
 
@@ -311,20 +311,25 @@ impl Agent {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::told::Architecture;
     use tch::Tensor;
 
     fn small() -> ModelConfig {
         ModelConfig {
+            arch: Architecture {
+                image_size: 84,
+                latent_dim: 16,
+                mlp_dim: 64,
+                enc_dim: 32,
+                num_channels: 8,
+                num_q: 5,
+                fused_q: false,
+                use_images: true,
+                normalize_state: false,
+            },
             cameras: 0,
-            image_size: 84,
             state_dim: Some(6),
             action_dim: 2,
-            latent_dim: 16,
-            mlp_dim: 64,
-            enc_dim: 32,
-            num_channels: 8,
-            num_q: 5,
-            fused_q: false,
         }
     }
 
@@ -352,10 +357,7 @@ mod tests {
     fn a_fused_ensemble_trains_to_the_faithful_numbers() {
         tch::manual_seed(3);
         let mut faithful = Agent::new(small(), AgentConfig::paper(), Device::Cpu).unwrap();
-        let fused_cfg = ModelConfig {
-            fused_q: true,
-            ..small()
-        };
+        let fused_cfg = small().fused();
         let mut fused = Agent::new(fused_cfg, AgentConfig::paper(), Device::Cpu).unwrap();
         assert!(fused.model.qs().is_fused() && !faithful.model.qs().is_fused());
         fused.load_state(&fused_state(&faithful), false).unwrap();

@@ -54,7 +54,7 @@ impl LatentModel for Told {
         self.qs().is_fused()
     }
     fn width(&self) -> i64 {
-        self.cfg.mlp_dim
+        self.cfg.arch.mlp_dim
     }
 }
 
@@ -195,9 +195,7 @@ fn batched_value(
     if cfg.lambda > 0.0 {
         value -= spread(&q) * cfg.lambda;
     }
-    let discounts: Vec<f32> = (0..=h)
-        .map(|t| gamma.powi(t as i32) as f32)
-        .collect();
+    let discounts: Vec<f32> = (0..=h).map(|t| gamma.powi(t as i32) as f32).collect();
     let discounts = Tensor::from_slice(&discounts)
         .to_device(value.device())
         .view([h + 1, 1, 1]);
@@ -255,9 +253,7 @@ impl Planner {
             let f = (Kind::Float, dev);
             // Policy trajectories, sampled once per call.
             let pi_actions = (n_pi > 0).then(|| {
-                let mut zp = z
-                    .expand([n_pi, z.size()[1]], false)
-                    .contiguous();
+                let mut zp = z.expand([n_pi, z.size()[1]], false).contiguous();
                 let mut acts = Vec::new();
                 for _ in 0..h {
                     let eps = Tensor::randn([n_pi, a_dim], f);
@@ -377,18 +373,24 @@ mod tests {
         let dist = |v: &[f32]| ((v[0] - 0.6).powi(2) + (v[1] + 0.4).powi(2)).sqrt();
         // Six iterations (the paper's) move the mean most of the way from 0 towards a*; the
         // policy trajectories (here all near 0) compete as elites, so it takes more to settle.
-        let mut p = Planner::new(PlannerConfig {
-            lambda: 0.0,
-            ..PlannerConfig::paper()
-        }, GAMMA);
+        let mut p = Planner::new(
+            PlannerConfig {
+                lambda: 0.0,
+                ..PlannerConfig::paper()
+            },
+            GAMMA,
+        );
         let plan = p.plan(&m, &z, true, true);
         let mu: Vec<f32> = Vec::try_from(plan.mean.get(0)).unwrap();
         assert!(dist(&mu) < 0.5 * dist(&[0.0, 0.0]), "{mu:?}");
-        let mut p = Planner::new(PlannerConfig {
-            lambda: 0.0,
-            iterations: 30,
-            ..PlannerConfig::paper()
-        }, GAMMA);
+        let mut p = Planner::new(
+            PlannerConfig {
+                lambda: 0.0,
+                iterations: 30,
+                ..PlannerConfig::paper()
+            },
+            GAMMA,
+        );
         let plan = p.plan(&m, &z, true, true);
         let mu: Vec<f32> = Vec::try_from(plan.mean.get(0)).unwrap();
         assert!(dist(&mu) < 0.1, "{mu:?}");
@@ -449,16 +451,22 @@ mod tests {
 
         // And the planner follows: with λ large it stays near the data.
         tch::manual_seed(5);
-        let mut p = Planner::new(PlannerConfig {
-            lambda: 20.0,
-            ..PlannerConfig::paper()
-        }, GAMMA);
+        let mut p = Planner::new(
+            PlannerConfig {
+                lambda: 20.0,
+                ..PlannerConfig::paper()
+            },
+            GAMMA,
+        );
         let a: Vec<f32> = Vec::try_from(p.plan(&m, &z, true, true).action).unwrap();
         assert!(a[0].abs() < 0.3 && a[1].abs() < 0.3, "{a:?}");
-        let mut p = Planner::new(PlannerConfig {
-            lambda: 0.0,
-            ..PlannerConfig::paper()
-        }, GAMMA);
+        let mut p = Planner::new(
+            PlannerConfig {
+                lambda: 0.0,
+                ..PlannerConfig::paper()
+            },
+            GAMMA,
+        );
         let a: Vec<f32> = Vec::try_from(p.plan(&m, &z, true, true).action).unwrap();
         assert!(a[0] > 0.6 && a[1] > 0.6, "{a:?}");
     }
@@ -493,12 +501,15 @@ mod tests {
         tch::manual_seed(9);
         let m = toy([0.5, 0.5], [0.5, 0.5]);
         let z = Tensor::zeros([1, 4], (Kind::Float, Device::Cpu));
-        let mut p = Planner::new(PlannerConfig {
-            iterations: 1,
-            lambda: 0.0,
-            momentum: 1.0,
-            ..PlannerConfig::paper()
-        }, GAMMA);
+        let mut p = Planner::new(
+            PlannerConfig {
+                iterations: 1,
+                lambda: 0.0,
+                momentum: 1.0,
+                ..PlannerConfig::paper()
+            },
+            GAMMA,
+        );
         let first = p.plan(&m, &z, true, true).mean;
         // Momentum 1 keeps the initial mean, which for a warm start is the shifted previous one.
         let prev = Tensor::from_slice(&[0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])

@@ -76,7 +76,12 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// `arch` for `cameras` cameras (none unless it uses images), an optional state and
     /// `action_dim`.
-    pub fn new(arch: &Architecture, cameras: usize, state_dim: Option<i64>, action_dim: i64) -> Self {
+    pub fn new(
+        arch: &Architecture,
+        cameras: usize,
+        state_dim: Option<i64>,
+        action_dim: i64,
+    ) -> Self {
         ModelConfig {
             cameras: if arch.use_images { cameras } else { 0 },
             arch: arch.clone(),
@@ -93,6 +98,13 @@ impl ModelConfig {
             state_dim,
             action_dim,
         }
+    }
+
+    /// The same model with its Q ensemble evaluated fused (`model.fused_q`).
+    pub fn fused(&self) -> Self {
+        let mut c = self.clone();
+        c.arch.fused_q = true;
+        c
     }
 
     /// Side of the image encoder's last feature map: each convolution (kernels 7, 5, 3, 3,
@@ -179,7 +191,7 @@ pub struct Encoder {
 impl Encoder {
     /// Builds the encoders under `p`.
     pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
-        let c = cfg.num_channels;
+        let c = cfg.arch.num_channels;
         let conv = |p: nn::Path, i: i64, k: i64| {
             let mut conv = nn::conv2d(
                 p,
@@ -199,7 +211,7 @@ impl Encoder {
             conv
         };
         let flat = c * cfg.conv_out() * cfg.conv_out();
-        let l = cfg.latent_dim;
+        let l = cfg.arch.latent_dim;
         let images = (0..cfg.cameras)
             .map(|i| {
                 let p = p / format!("image{i}");
@@ -223,9 +235,9 @@ impl Encoder {
         let state = cfg.state_dim.map(|s| {
             let p = p / "state";
             nn::seq()
-                .add(linear(&p / "0", s, cfg.enc_dim))
+                .add(linear(&p / "0", s, cfg.arch.enc_dim))
                 .add_fn(|x| x.elu())
-                .add(linear(&p / "1", cfg.enc_dim, l))
+                .add(linear(&p / "1", cfg.arch.enc_dim, l))
                 .add(layer_norm(&p / "ln", l))
                 .add_fn(|x| x.sigmoid())
         });
@@ -422,18 +434,18 @@ pub fn fuse_q_variables(vars: &HashMap<String, Tensor>, prefix: &str) -> HashMap
 impl QEnsemble {
     /// Builds `cfg.num_q` members under `p`, separate or fused as `cfg.fused_q` says.
     pub fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
-        let i = cfg.latent_dim + cfg.action_dim;
-        let members = if cfg.fused_q {
+        let i = cfg.arch.latent_dim + cfg.action_dim;
+        let members = if cfg.arch.fused_q {
             Members::Fused(FusedQs::new(
                 &(p / "fused"),
-                cfg.num_q as i64,
+                cfg.arch.num_q as i64,
                 i,
-                cfg.mlp_dim,
+                cfg.arch.mlp_dim,
             ))
         } else {
             Members::Separate(
-                (0..cfg.num_q)
-                    .map(|k| q_net(&(p / format!("q{k}")), i, cfg.mlp_dim, true))
+                (0..cfg.arch.num_q)
+                    .map(|k| q_net(&(p / format!("q{k}")), i, cfg.arch.mlp_dim, true))
                     .collect(),
             )
         };
@@ -485,7 +497,7 @@ impl QEnsemble {
 
 impl Heads {
     fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
-        let (l, a, m) = (cfg.latent_dim, cfg.action_dim, cfg.mlp_dim);
+        let (l, a, m) = (cfg.arch.latent_dim, cfg.action_dim, cfg.arch.mlp_dim);
         let dyn_p = p / "dynamics";
         let dynamics = mlp(&dyn_p, l + a, m, l, false)
             .add(layer_norm(&dyn_p / "ln_out", l))
@@ -532,8 +544,8 @@ impl Told {
         let root = pi_vars.root();
         let pi = mlp(
             &(&root / "pi"),
-            cfg.latent_dim,
-            cfg.mlp_dim,
+            cfg.arch.latent_dim,
+            cfg.arch.mlp_dim,
             cfg.action_dim,
             false,
         )
@@ -713,13 +725,7 @@ pub(crate) mod tests {
     /// and a fused one holding the same weights.
     pub(crate) fn faithful_and_fused(cfg: ModelConfig) -> (Told, Told) {
         let sep = Told::new(cfg.clone(), Device::Cpu);
-        let fus = Told::new(
-            ModelConfig {
-                fused_q: true,
-                ..cfg
-            },
-            Device::Cpu,
-        );
+        let fus = Told::new(cfg.fused(), Device::Cpu);
         tch::no_grad(|| {
             for (_, mut t) in sep.vars.variables() {
                 t.copy_(&(t.randn_like() * 0.2));
@@ -745,10 +751,7 @@ pub(crate) mod tests {
         // A fresh fused ensemble is initialised as the separate one: orthogonal, zero last layer.
         let fresh = QEnsemble::new(
             &nn::VarStore::new(Device::Cpu).root(),
-            &ModelConfig {
-                fused_q: true,
-                ..ModelConfig::paper(0, Some(6), 3)
-            },
+            &ModelConfig::paper(0, Some(6), 3).fused(),
         );
         let Members::Fused(f) = &fresh.members else {
             panic!("fused")
