@@ -804,7 +804,7 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
     use std::sync::atomic::AtomicBool;
     use std::sync::Mutex;
 
-    use fowm_learn::runs::finetune::{finetune, from_run, FinetuneJob, FromRun};
+    use fowm_learn::runs::finetune::{finetune, FinetuneJob, FinetuneSettings, OfflineData};
     use fowm_record::policy::teleop::{Key, KeySource, ScriptedKeys};
     use fowm_record::recorder::Recorder;
     use fowm_record::rig::{SimRig, SimRigConfig};
@@ -815,33 +815,28 @@ fn an_operator_paces_finetuning_aborts_a_trial_and_stops() {
     pretrained(h);
     let fhome = fowm_catalog::Home::new(h);
     let mut catalog = fowm_catalog::Catalog::open(&fhome).unwrap();
-    let (selection, task, checkpoint) = from_run(&catalog, "p").unwrap();
-    let cfg = fowm_learn::runs::checkpoint::load(&checkpoint)
-        .unwrap()
-        .config
-        .with_overrides(&["optim.batch_size=16".into()])
-        .unwrap();
-    let job = FinetuneJob {
-        name: "op".into(),
-        out: h.join("runs/op"),
-        task,
-        variant: "base".into(),
-        selection: Some(selection),
-        cfg,
-        device: tch::Device::Cpu,
-        resume: false,
-        buffer: fowm_convert::BufferOptions::new(None),
-        quiet: true,
-        trials: 5,
-        eval_every: 100,
-        eval_episodes: 0,
-        from: Some(FromRun {
-            run: "p".into(),
-            checkpoint,
-            same_data: true,
-        }),
-        learn_while_acting: false,
-    };
+    let job = FinetuneJob::from_parent(
+        &catalog,
+        "p",
+        OfflineData::Parent,
+        None,
+        None,
+        &["optim.batch_size=16".into()],
+        FinetuneSettings {
+            name: "op".into(),
+            out: h.join("runs/op"),
+            variant: "base".into(),
+            device: tch::Device::Cpu,
+            resume: false,
+            buffer: fowm_convert::BufferOptions::new(None),
+            quiet: true,
+            trials: 5,
+            eval_every: 100,
+            eval_episodes: Some(0),
+            learn_while_acting: false,
+        },
+    )
+    .unwrap();
     let spec = TaskSpec::parse("reach", "base").unwrap();
     let mut rig = SimRig::start(SimRigConfig {
         image_size: 64,

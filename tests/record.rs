@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fowm_testkit::mounts::in_private_mounts;
-use fowm_testkit::python::test_python;
+use fowm_testkit::python::check_episodes;
 use serde_json::Value;
 
 fn now_ns() -> u64 {
@@ -96,17 +96,7 @@ fn a_recorder_killed_mid_episode_is_recovered_and_the_rest_is_intact() {
 
     // The independent reader streams the recovered file (no summary to lean on).
     let recovered = r["path"].as_str().unwrap();
-    let out = Command::new(test_python())
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("record/tests/python/check_episode.py"))
-        .args(["stream", recovered])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let found: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let found = check_episodes("stream", &[Path::new(recovered)]);
     let found = &found[0];
     assert_eq!(found["problems"], serde_json::json!([]));
     assert!(found["topics"]["/front/image"].as_u64().unwrap() > 0);

@@ -39,15 +39,12 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
     tch::manual_seed(7);
     let cfg = ModelConfig {
         arch: Architecture {
-            image_size: 84,
             latent_dim: 16,
             mlp_dim: 64,
             enc_dim: 32,
             num_channels: 8,
-            num_q: 5,
-            fused_q: false,
-            use_images: true,
             normalize_state: false,
+            ..Architecture::paper()
         },
         cameras: 1,
         state_dim: Some(4),

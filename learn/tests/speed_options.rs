@@ -20,10 +20,8 @@ fn cfg() -> ModelConfig {
             mlp_dim: 128,
             enc_dim: 64,
             num_channels: 16,
-            num_q: 5,
-            fused_q: false,
-            use_images: true,
             normalize_state: false,
+            ..Architecture::paper()
         },
         cameras: 1,
         state_dim: Some(4),

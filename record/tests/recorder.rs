@@ -2,8 +2,7 @@
 //! complete, hashed files that the Python `mcap` reader (an independent implementation) reads
 //! channel by channel; faults end episodes as aborted with valid files.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use fowm_catalog::{Home, Query};
@@ -12,27 +11,7 @@ use fowm_record::recorder::{EpisodeOptions, EpisodeOutcome, Recorder};
 use fowm_record::rig::{Rig, SimRig, SimRigConfig};
 use fowm_schemas::{EpisodeStatus, Source};
 use fowm_sim::task::TaskSpec;
-use fowm_testkit::python::test_python;
-
-/// What the independent reader found in each file.
-fn python_check(mode: &str, files: &[PathBuf]) -> Vec<serde_json::Value> {
-    let out = Command::new(test_python())
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_episode.py"))
-        .arg(mode)
-        .args(files)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice::<serde_json::Value>(&out.stdout)
-        .unwrap()
-        .as_array()
-        .unwrap()
-        .clone()
-}
+use fowm_testkit::python::check_episodes;
 
 fn rig(task: &str) -> SimRig {
     SimRig::start(SimRigConfig {
@@ -139,7 +118,10 @@ fn twenty_episodes_land_complete_and_readable() {
         );
         assert!(o.save_s < 1.0, "finishing took {} s", o.save_s);
     }
-    for (o, found) in outcomes.iter().zip(python_check("seekable", &files)) {
+    for (o, found) in outcomes.iter().zip(check_episodes(
+        "seekable",
+        &files.iter().map(PathBuf::as_path).collect::<Vec<_>>(),
+    )) {
         let m = &o.meta;
         assert_eq!(found["problems"], serde_json::json!([]), "{found}");
         let t = &found["topics"];
@@ -245,7 +227,10 @@ fn faults_abort_the_episode_and_keep_a_valid_file() {
         .iter()
         .map(|o| cat.resolve_path(&o.meta.file))
         .collect();
-    for found in python_check("seekable", &files) {
+    for found in check_episodes(
+        "seekable",
+        &files.iter().map(PathBuf::as_path).collect::<Vec<_>>(),
+    ) {
         assert_eq!(found["problems"], serde_json::json!([]));
         let last = found["metadata"]
             .as_array()

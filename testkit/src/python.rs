@@ -2,7 +2,7 @@
 //! `mcap`, pyarrow, jsonschema, the vendor's xArm SDK) and LeRobot 0.6's.
 
 use std::ffi::OsStr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The test readers' Python: `FOWM_TEST_PYTHON`, or `.venv/bin/python` in the workspace.
@@ -45,4 +45,25 @@ pub fn run_lerobot_python(args: &[&OsStr]) -> Output {
         .env_remove("LEROBOT_HOME")
         .output()
         .expect("LeRobot's Python runs")
+}
+
+/// What the independent MCAP reader (`record/tests/python/check_episode.py`, on Python's `mcap`)
+/// finds in each of `files`, read in `mode` (`seekable`: through the summary, or `stream`: in file order): one JSON object per file.
+/// Panics with the reader's message when it fails.
+pub fn check_episodes(mode: &str, files: &[&Path]) -> Vec<serde_json::Value> {
+    let out = Command::new(test_python())
+        .arg(crate::workspace_root().join("record/tests/python/check_episode.py"))
+        .arg(mode)
+        .args(files)
+        .output()
+        .expect("the test Python runs");
+    assert!(
+        out.status.success(),
+        "check_episode.py {mode}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    match serde_json::from_slice(&out.stdout) {
+        Ok(serde_json::Value::Array(found)) => found,
+        other => panic!("check_episode.py {mode}: not a JSON list: {other:?}"),
+    }
 }

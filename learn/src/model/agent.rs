@@ -317,15 +317,12 @@ mod tests {
     fn small() -> ModelConfig {
         ModelConfig {
             arch: Architecture {
-                image_size: 84,
                 latent_dim: 16,
                 mlp_dim: 64,
                 enc_dim: 32,
                 num_channels: 8,
-                num_q: 5,
-                fused_q: false,
-                use_images: true,
                 normalize_state: false,
+                ..Architecture::paper()
             },
             cameras: 0,
             state_dim: Some(6),

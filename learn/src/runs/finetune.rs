@@ -43,42 +43,23 @@ use crate::runs::scaffold::{
     offline_notes, offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
 };
 
-/// What to finetune.
+/// What to finetune: what the user set, and the data, task and configuration resolved from it
+/// (by [`FinetuneJob::from_parent`] or [`FinetuneJob::without_parent`]).
 #[derive(Debug, Clone)]
 pub struct FinetuneJob {
-    /// The run's name in the catalog.
-    pub name: String,
-    /// The run directory.
-    pub out: PathBuf,
+    /// Name, directory, variant, device, trials and schedule.
+    pub settings: FinetuneSettings,
     /// The task.
     pub task: String,
-    /// The variant trials and evaluations run on (recorded in every episode).
-    pub variant: String,
     /// The offline data (the pretraining run's, or a query); `None` learns from scratch on
     /// online trials alone (the paper's "TD-MPC from scratch" baseline).
     pub selection: Option<Selection>,
     /// The configuration.
     pub cfg: TrainConfig,
-    /// Where the tensors live.
-    pub device: tch::Device,
-    /// Continue the run in `out`.
-    pub resume: bool,
-    /// How the offline buffer is built.
-    pub buffer: BufferOptions,
-    /// No progress output.
-    pub quiet: bool,
-    /// Training trials to run in all.
-    pub trials: u32,
-    /// Evaluate before trial 0 and after every this many trials.
-    pub eval_every: u32,
-    /// Episodes per evaluation.
+    /// Episodes per evaluation: the settings', else the configuration's `train.eval_episodes`.
     pub eval_episodes: usize,
     /// The pretraining run to start from.
     pub from: Option<FromRun>,
-    /// Run each trial's updates on a learner thread while the next trial acts, instead of
-    /// between the two (the paper alternates). The acting checkpoint is still recorded with each
-    /// trial; the draws of the two threads interleave, so a run is not reproducible bit for bit.
-    pub learn_while_acting: bool,
 }
 
 /// A run a finetuning job starts from.
@@ -134,8 +115,8 @@ pub fn finetune(
     operator: Option<&OperatorKeys>,
     stop: &AtomicBool,
 ) -> Result<FinetuneReport, LearnError> {
-    let dir = RunDir::new(&job.out);
-    let existing = existing_checkpoints(&dir, job.resume)?;
+    let dir = RunDir::new(&job.settings.out);
+    let existing = existing_checkpoints(&dir, job.settings.resume)?;
     let (mut buffer, subset_hash) = offline_buffer(job, catalog, rig)?;
     let parent = parent_checkpoint(job, catalog, subset_hash.as_deref())?;
     let last_ckpt = match existing.last() {
@@ -154,7 +135,7 @@ pub fn finetune(
         cameras: Some(trainer.offline.buffer.cameras.clone()),
     };
     // Trials the catalog holds for this run, by index (complete ones only).
-    let mut catalogued = run_trials(catalog, &job.name)?;
+    let mut catalogued = run_trials(catalog, &job.settings.name)?;
     let (mut trials_done, successes_before) = restore(
         job,
         catalog,
@@ -168,8 +149,8 @@ pub fn finetune(
     let metrics = dir.metrics();
     metrics.truncate_after(trainer.agent.step)?;
     let (mut ckpt_path, mut ckpt_id) = match &last_ckpt {
-        Some((p, l)) => (p.clone(), format!("{}@{}", job.name, l.meta.step)),
-        None => save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?,
+        Some((p, l)) => (p.clone(), format!("{}@{}", job.settings.name, l.meta.step)),
+        None => save_checkpoint(&trainer, &job.settings.name, &dir, &layout, 0, catalog)?,
     };
     // Evaluations logged in full. An older release logged a cut-short one with fewer episodes:
     // that one is not done, and its resume runs the rest.
@@ -180,10 +161,10 @@ pub fn finetune(
         .filter_map(|r| r.get("trials").and_then(|v| v.as_u64()))
         .map(|t| t as u32)
         .collect();
-    let every = job.eval_every.max(1);
+    let every = job.settings.eval_every.max(1);
     let start_trials = trials_done;
     let mut report = FinetuneReport {
-        run: job.name.clone(),
+        run: job.settings.name.clone(),
         trials: trials_done,
         trials_now: 0,
         trial_successes: successes_before,
@@ -192,7 +173,12 @@ pub fn finetune(
         checkpoint: ckpt_path.clone(),
         stopped: false,
     };
-    let mut bar = ProgressBar::new("finetune", trials_done as u64, job.trials as u64, job.quiet);
+    let mut bar = ProgressBar::new(
+        "finetune",
+        trials_done as u64,
+        job.settings.trials as u64,
+        job.settings.quiet,
+    );
     let started = Instant::now();
     let spec = rig.spec();
     // With `learn_while_acting`, a trial's updates run on a learner thread during the next
@@ -227,7 +213,7 @@ pub fn finetune(
         }
         let t = trials_done + u32::from(pending.is_some());
         let evaluate_here = t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0;
-        if let (Some(p), true) = (&pending, evaluate_here || t >= job.trials) {
+        if let (Some(p), true) = (&pending, evaluate_here || t >= job.settings.trials) {
             // An evaluation, and the end of the run, see every trial before them trained on.
             let loss = trainer.update_after_episode(p.steps, p.updates);
             settle!(pending.take().expect("pending"), loss);
@@ -259,7 +245,7 @@ pub fn finetune(
             report.evaluations.push((t, s));
             write_finetune_plots(&dir)?;
         }
-        if t >= job.trials {
+        if t >= job.settings.trials {
             break;
         }
         // The operator sets the pace: each trial after this process's first waits for Enter.
@@ -343,7 +329,7 @@ pub fn finetune(
             success,
             updates,
         };
-        if job.learn_while_acting {
+        if job.settings.learn_while_acting {
             pending = Some(trial);
         } else {
             // Exact alternation, as the paper: all of a trial's updates before the next acts.
@@ -378,7 +364,7 @@ fn offline_buffer(
 ) -> Result<(ReplayBuffer, Option<String>), LearnError> {
     Ok(match &job.selection {
         Some(sel) => {
-            let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.buffer)?;
+            let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.settings.buffer)?;
             let h = b.content_hash.clone().unwrap_or_default();
             (b, Some(h))
         }
@@ -476,7 +462,7 @@ fn record_run(
         catalog,
         dir,
         &Run {
-            name: job.name.clone(),
+            name: job.settings.name.clone(),
             kind: RunKind::Finetune,
             task: Some(job.task.clone()),
             config: Some(toml::to_string(&job.cfg).expect("config serialises")),
@@ -489,7 +475,7 @@ fn record_run(
                 None => Some(SCRATCH_NOTE.to_string()),
             },
         },
-        job.resume,
+        job.settings.resume,
         &data_name(job),
     )
 }
@@ -500,7 +486,7 @@ fn new_trainer(
     layout: &Layout,
     buffer: ReplayBuffer,
 ) -> Result<Trainer, LearnError> {
-    let agent = new_agent(&job.cfg, layout, job.device)?;
+    let agent = new_agent(&job.cfg, layout, job.settings.device)?;
     let online_buffer = buffer.empty_like();
     let mut trainer = Trainer::new(
         agent,
@@ -542,16 +528,16 @@ fn restore(
                     "{} has seen {seen} trials but the catalog holds {have} complete trials of \
                      run {} before it; was an episode removed?",
                     path.display(),
-                    job.name
+                    job.settings.name
                 )));
             }
             restore_loaded(trainer, l, path, true, true)?;
             catalog_checkpoint(catalog, path, &l.meta)?;
             trials_done = seen;
-            if !job.quiet {
+            if !job.settings.quiet {
                 eprintln!(
                     "resuming {} after trial {seen} from {}",
-                    job.name,
+                    job.settings.name,
                     path.display()
                 );
             }
@@ -576,7 +562,7 @@ fn trial_options(job: &FinetuneJob, spec: TaskSpec, t: u32, ckpt_id: &str) -> Ep
         seed: trial_seed(job.cfg.train.seed, t),
         max_steps: spec.episode_steps(),
         end_on_success: true,
-        run: Some(job.name.clone()),
+        run: Some(job.settings.name.clone()),
         checkpoint: Some(ckpt_id.to_string()),
         trial: Some(t),
         extra: serde_json::Map::new(),
@@ -636,7 +622,7 @@ fn settle(trial: Pending, loss: f64, c: &mut Settle) -> Result<(PathBuf, String)
     })?;
     let saved = save_checkpoint(
         c.trainer,
-        &c.job.name,
+        &c.job.settings.name,
         c.dir,
         c.layout,
         *c.trials_done as u64,
@@ -744,7 +730,7 @@ fn evaluate_now(
     rig: &mut dyn Rig,
     stop: &AtomicBool,
 ) -> Result<EvalSummary, LearnError> {
-    let earlier = earlier_evaluation(catalog, &job.name, ckpt_id, trials)?;
+    let earlier = earlier_evaluation(catalog, &job.settings.name, ckpt_id, trials)?;
     let first = earlier.len().min(job.eval_episodes);
     let mut actor = acting_copy(trainer, &job.cfg, layout, ckpt_id, true)?;
     let mut extra = serde_json::Map::new();
@@ -757,7 +743,7 @@ fn evaluate_now(
         &EvalOptions {
             episodes: job.eval_episodes,
             first,
-            run: Some(job.name.clone()),
+            run: Some(job.settings.name.clone()),
             checkpoint: Some(ckpt_id.to_string()),
             max_steps: None,
             seed: 0,
@@ -855,7 +841,7 @@ fn write_finetune_plots(dir: &RunDir) -> Result<(), LearnError> {
 
 /// The pretraining run `run`'s offline selection (its subset, else the query in its notes), its
 /// task and its latest checkpoint.
-pub fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, PathBuf), LearnError> {
+fn from_run(catalog: &Catalog, run: &str) -> Result<(Selection, String, PathBuf), LearnError> {
     let r = catalog.run(run)?;
     let selection = match (&r.offline_subset, &r.notes) {
         (Some(s), _) => Selection::Subset(s.clone()),
@@ -914,7 +900,9 @@ pub struct FinetuneSettings {
     pub eval_every: u32,
     /// Episodes per evaluation (default: the configuration's `train.eval_episodes`).
     pub eval_episodes: Option<usize>,
-    /// See [`FinetuneJob::learn_while_acting`].
+    /// Run each trial's updates on a learner thread while the next trial acts, instead of
+    /// between the two (the paper alternates). The acting checkpoint is still recorded with each
+    /// trial; the draws of the two threads interleave, so a run is not reproducible bit for bit.
     pub learn_while_acting: bool,
 }
 
@@ -961,21 +949,12 @@ impl FinetuneJob {
         settings: FinetuneSettings,
     ) -> Self {
         FinetuneJob {
-            name: settings.name,
-            out: settings.out,
-            task,
-            variant: settings.variant,
-            selection,
             eval_episodes: settings.eval_episodes.unwrap_or(cfg.train.eval_episodes),
+            settings,
+            task,
+            selection,
             cfg,
-            device: settings.device,
-            resume: settings.resume,
-            buffer: settings.buffer,
-            quiet: settings.quiet,
-            trials: settings.trials,
-            eval_every: settings.eval_every,
             from: None,
-            learn_while_acting: settings.learn_while_acting,
         }
     }
 }

@@ -242,12 +242,12 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 eprintln!(
                     "finetuning {} on {rig} {task} {variant}: {} trials, offline {}, evaluating \
                      every {} trials",
-                    job.name,
-                    job.trials,
+                    job.settings.name,
+                    job.settings.trials,
                     job.selection
                         .as_ref()
                         .map_or("none (from scratch)".to_string(), |s| s.to_string()),
-                    job.eval_every
+                    job.settings.eval_every
                 );
             }
             let spec = TaskSpec::parse(&task, variant)?;
@@ -268,7 +268,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 paced.then_some(&open_keys as &fowm_learn::runs::finetune::OperatorKeys),
                 &stop,
             )
-            .with_context(|| format!("finetuning run {}", job.name))?;
+            .with_context(|| format!("finetuning run {}", job.settings.name))?;
             if cli.json {
                 outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
