@@ -145,3 +145,29 @@ pub fn record_session(
     }
     Ok(outcomes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_and_evaluation_starts_follow_the_episode_index() {
+        let s = Session {
+            source: Source::Scripted,
+            operator: None,
+            episodes: 3,
+            seed: 17,
+            eval: true,
+            max_steps: 40,
+            end_on_success: false,
+        };
+        assert_eq!(
+            (s.start(0), s.start(1), s.start(2)),
+            (Start::Eval(17), Start::Eval(0), Start::Eval(1))
+        );
+        let o = s.options(1);
+        assert_eq!((o.seed, o.max_steps, o.end_on_success), (18, 40, false));
+        let s = Session { eval: false, ..s };
+        assert_eq!(s.start(2), Start::Seed(19));
+    }
+}

@@ -295,3 +295,77 @@ fn teleop_keys_drive_the_arm_and_the_operator_labels() {
     let quit = rec.record(&mut pick, &mut t, &o(3), &stop).unwrap();
     assert!(quit.quit);
 }
+
+#[test]
+fn a_teleop_session_waits_for_enter_between_episodes_and_ends_when_the_operator_quits() {
+    use fowm_record::policy::teleop::{Key, ScriptedKeys, Teleop};
+    use fowm_record::session::{record_session, Session, SessionEvent};
+    let dir = tempfile::tempdir().unwrap();
+    let (mut rec, _) = Recorder::open(&Home::new(dir.path())).unwrap();
+    let mut pick = rig("pick");
+    let session = Session {
+        source: Source::Teleop,
+        operator: Some("test".into()),
+        episodes: 5,
+        seed: 7,
+        eval: false,
+        max_steps: 100,
+        end_on_success: true,
+    };
+    // Enter, one step up, "success"; Enter, then Esc mid-episode: the session ends there.
+    let keys = ScriptedKeys::new(vec![
+        vec![Key::Enter],
+        vec![Key::Char('w')],
+        vec![Key::Char('y')],
+        vec![Key::Enter],
+        vec![Key::Esc],
+    ]);
+    let mut teleop = Teleop::new(pick.spec(), Box::new(keys));
+    let mut events = Vec::new();
+    let out = record_session(
+        &mut rec,
+        &mut pick,
+        &mut teleop,
+        &session,
+        &AtomicBool::new(false),
+        &mut |e| {
+            events.push(match e {
+                SessionEvent::Starting { index, .. } => format!("start {index}"),
+                SessionEvent::Finished { index, outcome, .. } => {
+                    format!("done {index} quit={}", outcome.quit)
+                }
+            })
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        events,
+        [
+            "start 0",
+            "done 0 quit=false",
+            "start 1",
+            "done 1 quit=true"
+        ]
+    );
+    assert_eq!(out.len(), 2);
+    assert_eq!(out[0].meta.success, Some(true));
+    assert_eq!(
+        out.iter().map(|o| o.meta.seed).collect::<Vec<_>>(),
+        [Some(7), Some(8)],
+        "episode i of the session starts from seed + i"
+    );
+
+    // q while waiting for Enter: nothing is recorded.
+    let keys = ScriptedKeys::new(vec![vec![Key::Char('q')]]);
+    let mut teleop = Teleop::new(pick.spec(), Box::new(keys));
+    let out = record_session(
+        &mut rec,
+        &mut pick,
+        &mut teleop,
+        &session,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(out.is_empty());
+}
