@@ -320,24 +320,29 @@ fn a_teleop_session_waits_for_enter_between_episodes_and_ends_when_the_operator_
         vec![Key::Enter],
         vec![Key::Esc],
     ]);
-    let mut teleop = Teleop::new(pick.spec(), Box::new(keys));
-    let mut events = Vec::new();
-    let out = record_session(
-        &mut rec,
-        &mut pick,
-        &mut teleop,
-        &session,
-        &AtomicBool::new(false),
-        &mut |e| {
-            events.push(match e {
-                SessionEvent::Starting { index, .. } => format!("start {index}"),
-                SessionEvent::Finished { index, outcome, .. } => {
-                    format!("done {index} quit={}", outcome.quit)
-                }
-            })
-        },
-    )
-    .unwrap();
+    // Records the session with `keys` at the terminal; returns the episodes and the events.
+    let mut run = |keys: ScriptedKeys| {
+        let mut teleop = Teleop::new(pick.spec(), Box::new(keys));
+        let mut events = Vec::new();
+        let out = record_session(
+            &mut rec,
+            &mut pick,
+            &mut teleop,
+            &session,
+            &AtomicBool::new(false),
+            &mut |e| {
+                events.push(match e {
+                    SessionEvent::Starting { index, .. } => format!("start {index}"),
+                    SessionEvent::Finished { index, outcome, .. } => {
+                        format!("done {index} quit={}", outcome.quit)
+                    }
+                })
+            },
+        )
+        .unwrap();
+        (out, events)
+    };
+    let (out, events) = run(keys);
     assert_eq!(
         events,
         [
@@ -356,16 +361,7 @@ fn a_teleop_session_waits_for_enter_between_episodes_and_ends_when_the_operator_
     );
 
     // q while waiting for Enter: nothing is recorded.
-    let keys = ScriptedKeys::new(vec![vec![Key::Char('q')]]);
-    let mut teleop = Teleop::new(pick.spec(), Box::new(keys));
-    let out = record_session(
-        &mut rec,
-        &mut pick,
-        &mut teleop,
-        &session,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    )
-    .unwrap();
+    let (out, events) = run(ScriptedKeys::new(vec![vec![Key::Char('q')]]));
     assert!(out.is_empty());
+    assert_eq!(events, ["start 0"]);
 }

@@ -35,6 +35,28 @@ pub struct EvalOptions {
     pub extra: serde_json::Map<String, serde_json::Value>,
 }
 
+impl EvalOptions {
+    /// `episodes` evaluation episodes of `run`'s checkpoint `checkpoint` (`RUN@STEP`) from
+    /// episode `first` on, at the task's time limit and seed 0, with `extra` metadata.
+    pub fn of_checkpoint(
+        run: &str,
+        checkpoint: &str,
+        episodes: usize,
+        first: usize,
+        extra: serde_json::Map<String, serde_json::Value>,
+    ) -> Self {
+        EvalOptions {
+            episodes,
+            first,
+            run: Some(run.to_string()),
+            checkpoint: Some(checkpoint.to_string()),
+            max_steps: None,
+            seed: 0,
+            extra,
+        }
+    }
+}
+
 /// What an evaluation found.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct EvalSummary {

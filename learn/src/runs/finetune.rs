@@ -740,15 +740,7 @@ fn evaluate_now(
         recorder,
         rig,
         &mut actor,
-        &EvalOptions {
-            episodes: job.eval_episodes,
-            first,
-            run: Some(job.settings.name.clone()),
-            checkpoint: Some(ckpt_id.to_string()),
-            max_steps: None,
-            seed: 0,
-            extra,
-        },
+        &EvalOptions::of_checkpoint(&job.settings.name, ckpt_id, job.eval_episodes, first, extra),
         stop,
     )?;
     if first > 0 {

@@ -186,15 +186,7 @@ pub fn pretrain(
             ev.recorder,
             ev.rig,
             &mut actor,
-            &EvalOptions {
-                episodes: ev.episodes,
-                first: 0,
-                run: Some(job.name.clone()),
-                checkpoint: Some(ckpt_id.to_string()),
-                max_steps: None,
-                seed: 0,
-                extra,
-            },
+            &EvalOptions::of_checkpoint(&job.name, ckpt_id, ev.episodes, 0, extra),
             stop,
         )?;
         if s.stopped {

@@ -138,15 +138,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 &mut recorder,
                 rig.as_mut(),
                 &mut actor,
-                &EvalOptions {
-                    episodes: *episodes,
-                    first: 0,
-                    run: Some(run_name.clone()),
-                    checkpoint: Some(ck.clone()),
-                    max_steps: None,
-                    seed: 0,
-                    extra,
-                },
+                &EvalOptions::of_checkpoint(&run_name, &ck, *episodes, 0, extra),
                 &stop,
             )?;
             if cli.json {
