@@ -1036,7 +1036,13 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             .find(|l| l.starts_with(row))
             .unwrap_or_else(|| panic!("{md}"));
         assert_eq!(line.matches(" ± ").count(), 3, "{line}");
+        // Each with the 95 % interval of its pooled episodes.
+        assert_eq!(line.matches(" [").count(), 3, "{line}");
     }
+    assert!(
+        md.contains("| finding | here | measured | Δ [95 % interval] |"),
+        "{md}"
+    );
     assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
     // The timing row counts every step that acted: evaluation (source rl) and trials (online).
     let steps = |source: &str| {

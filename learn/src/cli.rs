@@ -174,7 +174,8 @@ pub enum LearnCommand {
         /// sim or xarm://HOST.
         #[arg(long, default_value = "sim")]
         rig: String,
-        /// Episodes (position i mod 18).
+        /// Episodes: episode i starts at evaluation start i (the 18 fixed positions, then further
+        /// seeded starts, so more than 18 never repeat one).
         #[arg(long, default_value_t = 18)]
         episodes: usize,
         /// The task's variant (an unseen one tests generalisation).

@@ -365,3 +365,23 @@ fn a_teleop_session_waits_for_enter_between_episodes_and_ends_when_the_operator_
     assert!(out.is_empty());
     assert_eq!(events, ["start 0"]);
 }
+
+#[test]
+fn evaluation_starts_beyond_the_fixed_eighteen_are_the_tasks_further_seeded_ones() {
+    let mut reach = rig("reach");
+    let spec = reach.spec();
+    for i in [2usize, 7, 20, 35] {
+        reach.reset(fowm_record::rig::Start::Eval(i)).unwrap();
+        let pose: Vec<f32> = reach.controller().with_arm(|a| a.pose()).to_vec();
+        let want = spec.eval_start(i).ee;
+        assert!(
+            (0..3).all(|k| (pose[k] - want[k]).abs() < 1.0),
+            "start {i}: the arm is at {pose:?}, the start puts it at {want:?}"
+        );
+    }
+    assert_ne!(
+        spec.eval_start(20),
+        spec.eval_start(20 - 18),
+        "no start repeats"
+    );
+}

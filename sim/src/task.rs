@@ -26,6 +26,11 @@ pub const AREA_X: (f32, f32) = (220.0, 480.0);
 pub const AREA_Y: (f32, f32) = (-130.0, 130.0);
 /// Number of fixed evaluation starts per task (the paper evaluates 18 episodes).
 pub const EVAL_STARTS: usize = 18;
+/// The least distance, mm, between the end-effector and the task's object (or target) at a
+/// fixed evaluation start: nearer, the task would be (nearly) solved at reset.
+pub const EVAL_MIN_GAP_MM: f32 = 100.0;
+/// The ChaCha stream of the evaluation starts beyond the fixed grid (seeded starts use stream 0).
+const EXTRA_EVAL_STREAM: u64 = 0xE7A1;
 
 /// The pot: a slate blue-grey.
 const POT: Rgb = [95, 112, 140];
@@ -215,7 +220,10 @@ impl TaskSpec {
 
     /// A start state drawn from `seed` (the same seed gives the same scene).
     pub fn start(&self, seed: u64) -> Scene {
-        let mut rng = ChaCha12Rng::seed_from_u64(seed ^ 0x5EED_F0A1);
+        self.random_start(ChaCha12Rng::seed_from_u64(seed ^ 0x5EED_F0A1))
+    }
+
+    fn random_start(&self, mut rng: ChaCha12Rng) -> Scene {
         let main = random_xy(&mut rng);
         let ee = loop {
             let p = random_xy(&mut rng);
@@ -227,22 +235,41 @@ impl TaskSpec {
     }
 
     /// The fixed evaluation starts: the task's object (or target) on a 6 × 3 grid, the
-    /// end-effector mirrored across the workspace centre, extra objects placed from a fixed seed.
+    /// end-effector mirrored across the workspace centre (or, where that leaves it nearer the
+    /// object than [`EVAL_MIN_GAP_MM`], at the far edge of the workspace), extra objects placed
+    /// from a fixed seed.
     pub fn eval_starts(&self) -> Vec<Scene> {
-        let xs: Vec<f32> = (0..6)
-            .map(|i| AREA_X.0 + 10.0 + i as f32 * (AREA_X.1 - AREA_X.0 - 20.0) / 5.0)
-            .collect();
-        let ys = [-100.0f32, 0.0, 100.0];
-        let mut out = Vec::with_capacity(EVAL_STARTS);
-        for (i, &x) in xs.iter().enumerate() {
-            for (j, &y) in ys.iter().enumerate() {
-                let main = [x, y];
-                let ee = [AREA_X.0 + AREA_X.1 - x, -y];
-                let mut rng = ChaCha12Rng::seed_from_u64(1000 + (i * 3 + j) as u64);
-                out.push(self.build(main, ee, &mut rng));
-            }
+        (0..EVAL_STARTS).map(|i| self.eval_start(i)).collect()
+    }
+
+    /// Evaluation start `i`: the fixed grid of [`TaskSpec::eval_starts`] for the first
+    /// [`EVAL_STARTS`], then further starts drawn as seeded starts are, from a stream of their
+    /// own (no recording seed gives the same scenes), so an evaluation of more than 18 episodes
+    /// does not repeat a start.
+    pub fn eval_start(&self, i: usize) -> Scene {
+        if i >= EVAL_STARTS {
+            let mut rng = ChaCha12Rng::seed_from_u64(i as u64);
+            rng.set_stream(EXTRA_EVAL_STREAM);
+            return self.random_start(rng);
         }
-        out
+        let (col, row) = (i / 3, i % 3);
+        let x = AREA_X.0 + 10.0 + col as f32 * (AREA_X.1 - AREA_X.0 - 20.0) / 5.0;
+        let y = [-100.0f32, 0.0, 100.0][row];
+        let main = [x, y];
+        let mut ee = [AREA_X.0 + AREA_X.1 - x, -y];
+        if dist(ee, main) < EVAL_MIN_GAP_MM {
+            // Mirroring a point near the centre lands next to it: such a start would be solved
+            // at reset (reach's held object over its target), so the arm starts across the
+            // workspace instead.
+            let far = if x < (AREA_X.0 + AREA_X.1) / 2.0 {
+                AREA_X.1 - 10.0
+            } else {
+                AREA_X.0 + 10.0
+            };
+            ee = [far, -y];
+        }
+        let mut rng = ChaCha12Rng::seed_from_u64(1000 + i as u64);
+        self.build(main, ee, &mut rng)
     }
 
     fn build(&self, main: [f32; 2], ee: [f32; 2], rng: &mut ChaCha12Rng) -> Scene {
@@ -530,6 +557,38 @@ mod tests {
     }
 
     #[test]
+    fn no_fixed_evaluation_start_is_solved_at_reset_and_further_ones_are_new() {
+        for (task, v) in [("reach", "base"), ("pick", "base"), ("kitchen", "base")] {
+            let t = spec(task, v);
+            let fixed = t.eval_starts();
+            for (i, s) in fixed.iter().enumerate() {
+                // Where the arm must get to first: the reach target, the object to pick. (The
+                // kitchen's pot is only the first half of its task.)
+                let goal = match (&s.target, task) {
+                    (Some(a), _) => Some(a.centre),
+                    (None, "pick") => Some([s.objects[0].position[0], s.objects[0].position[1]]),
+                    _ => None,
+                };
+                if let Some(goal) = goal {
+                    let gap = dist([s.ee[0], s.ee[1]], goal);
+                    assert!(gap >= EVAL_MIN_GAP_MM, "{task} start {i}: {gap} mm");
+                }
+                assert_eq!(t.reward(s), 0.0, "{task} start {i}");
+                assert_eq!(&t.eval_start(i), s);
+            }
+            // Beyond the grid: seeded, repeatable, and none of the fixed or seeded starts.
+            let extra: Vec<Scene> = (EVAL_STARTS..EVAL_STARTS + 18)
+                .map(|i| t.eval_start(i))
+                .collect();
+            assert_eq!(extra[3], t.eval_start(EVAL_STARTS + 3));
+            for (k, e) in extra.iter().enumerate() {
+                assert!(!fixed.contains(e), "{task} start {}", EVAL_STARTS + k);
+                assert!((0..100).all(|seed| t.start(seed) != *e));
+            }
+        }
+    }
+
+    #[test]
     fn seeded_starts_do_not_move_between_releases() {
         // Results and their evaluation starts are compared across versions of fowm, so the
         // scenes a seed gives are pinned here: a change of generator (or of how its output
@@ -538,6 +597,10 @@ mod tests {
         let t = spec("pick", "distractor");
         let e5 = &t.eval_starts()[5];
         let s3 = t.start(3);
+        let e20 = t.eval_start(20);
+        assert!(near(e20.ee, [226.82532, -46.481705, 250.0]), "{:?}", e20.ee);
+        // Start 7 mirrored its arm onto the object; it starts across the workspace instead.
+        assert!(near(t.eval_start(7).ee, [470.0, 0.0, 250.0]));
         for (scene, want) in [
             (
                 e5,
@@ -553,6 +616,14 @@ mod tests {
                     [280.6196, -129.7042, 100.0],
                     [414.5239, 44.327225, 100.0],
                     [400.49326, -67.176674, 100.0],
+                ],
+            ),
+            (
+                &e20,
+                [
+                    [427.338, -76.13059, 100.0],
+                    [341.23645, -46.181526, 100.0],
+                    [315.56042, 34.380646, 100.0],
                 ],
             ),
         ] {

@@ -1,7 +1,8 @@
 //! The paper's experiments: the plan of runs ([`plan`]), its resumable execution
-//! ([`reproduce`]), success tables from the catalog ([`table`]) and the report with its plots
-//! and findings ([`results`]).
+//! ([`reproduce`]), success tables from the catalog ([`table`]) with 95 % intervals
+//! ([`interval`]), and the report with its plots and findings ([`results`]).
 
+pub mod interval;
 pub mod plan;
 pub mod reproduce;
 pub mod results;

@@ -39,7 +39,7 @@ pub fn is_done(job: &ReproduceJob, catalog: &Catalog, step: &Step) -> Result<boo
         Step::Finetune { name, .. } => {
             catalog.run(name).is_ok()
                 && run_success(catalog, name, job.profile.trials)?
-                    .is_some_and(|(_, n)| n >= job.profile.eval_episodes)
+                    .is_some_and(|r| r.episodes >= job.profile.eval_episodes)
         }
     })
 }

@@ -11,11 +11,12 @@ use std::path::{Path, PathBuf};
 use fowm_catalog::{Catalog, Query};
 
 use crate::error::LearnError;
+use crate::experiments::interval::{Difference, Rate};
 use crate::experiments::plan::{
     datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
     Part, ReproduceJob, Step, LAMBDAS,
 };
-use crate::experiments::table::run_success;
+use crate::experiments::table::{run_success, Cell};
 use crate::runs::plot::{Chart, Series};
 
 /// The columns of every table: online trials seen (0, 10, 20 for the paper's 20 trials
@@ -25,7 +26,8 @@ fn columns(job: &ReproduceJob) -> Vec<u32> {
     (0..=job.profile.trials).step_by(every).collect()
 }
 
-/// A measured cell: mean and std (population) of the seeds' success rates, and how many seeds.
+/// A measured cell: mean and std (population) of the seeds' success rates, how many seeds, and
+/// their episodes pooled with the 95 % interval of the pooled rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measured {
     /// Mean success, %.
@@ -34,6 +36,8 @@ pub struct Measured {
     pub std: f64,
     /// Seeds behind it.
     pub seeds: usize,
+    /// Every seed's episodes together.
+    pub pooled: Rate,
 }
 
 /// The success of `runs` after `trials` trials, over those evaluated there in full (at least
@@ -49,22 +53,17 @@ pub fn measure(
         if catalog.run(r).is_err() {
             continue;
         }
-        if let Some((rate, n)) = run_success(catalog, r, trials)? {
-            if n >= episodes {
+        if let Some(rate) = run_success(catalog, r, trials)? {
+            if rate.episodes >= episodes {
                 rates.push(rate);
             }
         }
     }
-    if rates.is_empty() {
-        return Ok(None);
-    }
-    let k = rates.len() as f64;
-    let mean = rates.iter().sum::<f64>() / k;
-    let std = (rates.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / k).sqrt();
-    Ok(Some(Measured {
-        mean,
-        std,
-        seeds: rates.len(),
+    Ok(Cell::of(&rates).map(|c| Measured {
+        mean: c.mean,
+        std: c.std,
+        seeds: c.runs,
+        pooled: c.pooled,
     }))
 }
 
@@ -132,8 +131,18 @@ const PAPER_TABLE2: [(&str, &str, PublishedRow); 5] = [
 fn cell(m: Option<Measured>, planned: usize) -> String {
     match m {
         None => "—".into(),
-        Some(m) if m.seeds < planned => format!("{:.0} ± {:.0} ({} seed)", m.mean, m.std, m.seeds),
-        Some(m) => format!("{:.0} ± {:.0}", m.mean, m.std),
+        Some(m) => format!(
+            "{:.0} ± {:.0} [{:.0}–{:.0}]{}",
+            m.mean,
+            m.std,
+            m.pooled.lo,
+            m.pooled.hi,
+            if m.seeds < planned {
+                format!(" ({} seed)", m.seeds)
+            } else {
+                String::new()
+            }
+        ),
     }
 }
 
@@ -172,22 +181,9 @@ struct Finding {
     gaps: Vec<(Measured, Measured)>,
 }
 
-/// How a difference of success rates compares with its binomial noise: Δ = a − b in points,
-/// and twice the standard error of that difference with `episodes` evaluation episodes behind
-/// each seed of each side. Each rate's variance uses (successes + 1) / (episodes + 2), so that
-/// 0 of 36 is not read as a rate known to be exactly 0 (the plain estimate has no error there).
-fn noise(a: Measured, b: Measured, episodes: usize) -> (f64, f64) {
-    let se = |m: Measured| {
-        let n = (m.seeds * episodes).max(1) as f64;
-        let successes = (m.mean / 100.0).clamp(0.0, 1.0) * n;
-        let p = (successes + 1.0) / (n + 2.0);
-        p * (1.0 - p) / n
-    };
-    let two_sigma = 2.0 * 100.0 * (se(a) + se(b)).sqrt();
-    (a.mean - b.mean, two_sigma)
-}
-
-fn noise_text(f: &Finding, episodes: usize) -> String {
+/// The gaps a finding rests on, each as Δ with its 95 % interval (Newcombe's, from the pooled
+/// episodes of each side), and whether it clears the interval.
+fn noise_text(f: &Finding) -> String {
     if f.gaps.is_empty() {
         return "—".into();
     }
@@ -195,21 +191,31 @@ fn noise_text(f: &Finding, episodes: usize) -> String {
         .gaps
         .iter()
         .map(|&(a, b)| {
-            let (d, two) = noise(a, b, episodes);
+            let d = Difference::of(a.pooled, b.pooled);
             // A difference that rounds to 0 reads +0, not -0.
-            let shown = if d.abs() < 0.5 { 0.0 } else { d };
+            let shown = |x: f64| if x.abs() < 0.5 { 0.0 } else { x };
             format!(
-                "Δ {shown:+.0} against 2σ {two:.0}{}",
-                if d.abs() < two { " (within noise)" } else { "" }
+                "Δ {:+.0} [{:+.0}, {:+.0}]{}",
+                shown(d.delta),
+                shown(d.lo),
+                shown(d.hi),
+                if d.clears() { "" } else { " (within noise)" }
             )
         })
         .collect();
     parts.join("; ")
 }
 
+/// A finding holds only where its claim is true of the measured rates and every gap it rests on
+/// clears its 95 % interval; a true claim whose gaps do not is within noise, evidence either way.
 fn verdict(f: &Finding) -> &'static str {
+    let clear = f
+        .gaps
+        .iter()
+        .all(|&(a, b)| Difference::of(a.pooled, b.pooled).clears());
     match f.verdict {
-        Some(true) => "holds",
+        Some(true) if clear => "holds",
+        Some(true) => "within noise",
         Some(false) => "does not hold",
         None => "not measured yet",
     }
@@ -666,15 +672,17 @@ fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     let _ = writeln!(md, "## The paper's findings, checked\n");
     let _ = writeln!(
         md,
-        "Δ is the measured difference behind a finding in points; 2σ twice its binomial \
-         standard error over all the evaluation episodes behind each side ({} per seed), each \
-         rate taken as (successes + 1) / (episodes + 2) so that no success at all still has \
-         an error. A finding that holds within noise is not evidence either way.\n",
+        "Δ is the measured difference behind a finding in points, with its 95 % interval \
+         (Newcombe's, from the Wilson intervals of all the evaluation episodes behind each \
+         side: {} per seed). A finding holds only when its claim is true and every gap it rests \
+         on clears its interval; a true claim whose gaps do not is within noise, evidence \
+         neither way. Cells show mean ± std over seeds and, in brackets, the 95 % Wilson \
+         interval of the pooled episodes.\n",
         p.eval_episodes
     );
     let _ = writeln!(
         md,
-        "| finding | here | measured | Δ against noise |\n|---|---|---|---|"
+        "| finding | here | measured | Δ [95 % interval] |\n|---|---|---|---|"
     );
     for f in findings.iter() {
         let _ = writeln!(
@@ -683,7 +691,7 @@ fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
             f.claim,
             verdict(f),
             f.evidence,
-            noise_text(f, p.eval_episodes)
+            noise_text(f)
         );
     }
     let _ = writeln!(md);
@@ -842,28 +850,48 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
 mod tests {
     use super::*;
 
-    fn m(mean: f64, seeds: usize) -> Measured {
+    /// `seeds` seeds of 18 episodes each with `successes` successes in all.
+    fn m(successes: usize, seeds: usize) -> Measured {
+        let pooled = Rate::of(successes, 18 * seeds).unwrap();
         Measured {
-            mean,
+            mean: pooled.percent,
             std: 0.0,
             seeds,
+            pooled,
+        }
+    }
+
+    fn finding(verdict: Option<bool>, gaps: Vec<(Measured, Measured)>) -> Finding {
+        Finding {
+            claim: String::new(),
+            verdict,
+            evidence: String::new(),
+            gaps,
         }
     }
 
     #[test]
-    fn noise_is_the_binomial_error_of_the_difference() {
-        // 50 % against 50 % on 18 episodes each: 2·100·sqrt(2·0.25/18) = 33.3 points.
-        let (d, two) = noise(m(50.0, 1), m(50.0, 1), 18);
-        assert_eq!(d, 0.0);
-        assert!((two - 33.333).abs() < 0.01, "{two}");
-        // Twice the seeds, twice the episodes: the error shrinks by √2.
-        let (_, two2) = noise(m(50.0, 2), m(50.0, 2), 18);
-        assert!((two / two2 - 2f64.sqrt()).abs() < 1e-9);
-        // No success in 2 × 18 episodes on either side is no proof of equal rates: about
-        // 2·100·sqrt(2·(1/38)(37/38)/36) = 7.5 points.
-        let (d, two) = noise(m(0.0, 2), m(0.0, 2), 18);
-        assert_eq!(d, 0.0);
-        assert!((two - 7.546).abs() < 0.01, "{two}");
+    fn a_finding_holds_only_when_its_gaps_clear_their_intervals() {
+        // 27 of 36 against 9 of 36 clears (Δ 50, interval [+27, +66]).
+        let f = finding(Some(true), vec![(m(27, 2), m(9, 2))]);
+        assert_eq!(verdict(&f), "holds");
+        assert_eq!(noise_text(&f), "Δ +50 [+27, +66]");
+        // 10 of 18 against 8 of 18 is true of the rates but within noise.
+        let f = finding(Some(true), vec![(m(10, 1), m(8, 1))]);
+        assert_eq!(verdict(&f), "within noise");
+        assert!(
+            noise_text(&f).ends_with("(within noise)"),
+            "{}",
+            noise_text(&f)
+        );
+        // A claim the rates contradict does not hold, whatever the noise.
+        assert_eq!(
+            verdict(&finding(Some(false), vec![(m(8, 1), m(10, 1))])),
+            "does not hold"
+        );
+        // A claim with no gap to check (a rate that stays at 0) holds when true.
+        assert_eq!(verdict(&finding(Some(true), Vec::new())), "holds");
+        assert_eq!(verdict(&finding(None, Vec::new())), "not measured yet");
     }
 
     #[test]
@@ -875,7 +903,8 @@ mod tests {
     #[test]
     fn cells_say_what_is_missing_and_how_many_seeds_are_behind_them() {
         assert_eq!(cell(None, 2), "—");
-        assert_eq!(cell(Some(m(22.2, 2)), 2), "22 ± 0");
-        assert_eq!(cell(Some(m(22.2, 1)), 2), "22 ± 0 (1 seed)");
+        // 8 of 36: 22 %, Wilson [12, 38].
+        assert_eq!(cell(Some(m(8, 2)), 2), "22 ± 0 [12–38]");
+        assert_eq!(cell(Some(m(4, 1)), 2), "22 ± 0 [9–45] (1 seed)");
     }
 }

@@ -1,11 +1,12 @@
 //! Success tables shaped like the paper's: one row per method (runs over seeds), one column per
 //! number of online trials, each cell the mean ± std over the runs of the evaluation success
-//! rate, read from the catalog's evaluation episodes of finetuning runs (tagged `eval`, linked to
+//! rate and the 95 % Wilson interval of all their episodes pooled, read from the catalog's evaluation episodes of finetuning runs (tagged `eval`, linked to
 //! the run, with the trials seen in `extra.trials`: 0 is the model it started from).
 
 use fowm_catalog::{Catalog, Query};
 
 use crate::error::LearnError;
+use crate::experiments::interval::Rate;
 use crate::runs::evaluate::EVAL_TAG;
 
 /// One cell: the mean and (population) std of the runs' success rates, in percent.
@@ -19,6 +20,32 @@ pub struct Cell {
     pub runs: usize,
     /// Evaluation episodes behind it, all runs.
     pub episodes: usize,
+    /// All the runs' episodes pooled, with the 95 % interval of their success rate.
+    pub pooled: Rate,
+}
+
+impl Cell {
+    /// The cell of runs whose rates are `rates` (`None` for none).
+    pub fn of(rates: &[Rate]) -> Option<Cell> {
+        let k = rates.len() as f64;
+        let mean = rates.iter().map(|r| r.percent).sum::<f64>() / k;
+        let var = rates
+            .iter()
+            .map(|r| (r.percent - mean).powi(2))
+            .sum::<f64>()
+            / k;
+        let pooled = Rate::of(
+            rates.iter().map(|r| r.successes).sum(),
+            rates.iter().map(|r| r.episodes).sum(),
+        )?;
+        Some(Cell {
+            mean,
+            std: var.sqrt(),
+            runs: rates.len(),
+            episodes: pooled.episodes,
+            pooled,
+        })
+    }
 }
 
 /// One row of the table.
@@ -32,13 +59,9 @@ pub struct TableRow {
     pub cells: Vec<Option<Cell>>,
 }
 
-/// A run's evaluation success rate (%) after `trials` online trials and its episode count,
-/// if it was evaluated there.
-pub fn run_success(
-    catalog: &Catalog,
-    run: &str,
-    trials: u32,
-) -> Result<Option<(f64, usize)>, LearnError> {
+/// A run's evaluation successes of its episodes after `trials` online trials, if it was
+/// evaluated there.
+pub fn run_success(catalog: &Catalog, run: &str, trials: u32) -> Result<Option<Rate>, LearnError> {
     catalog.run(run)?;
     // Only episodes that ran to their end: one cut short by a stop is no trial of the model.
     let q = Query::parse(&format!("run={run} tag={EVAL_TAG} status=complete"))?;
@@ -51,7 +74,7 @@ pub fn run_success(
             ok += usize::from(meta.success == Some(true));
         }
     }
-    Ok((n > 0).then(|| (100.0 * ok as f64 / n as f64, n)))
+    Ok(Rate::of(ok, n))
 }
 
 /// The table for `rows` (label, runs) at `at` trials.
@@ -65,24 +88,10 @@ pub fn success_table(
         let mut cells = Vec::with_capacity(at.len());
         for &t in at {
             let mut rates = Vec::new();
-            let mut episodes = 0;
             for r in runs {
-                if let Some((rate, n)) = run_success(catalog, r, t)? {
-                    rates.push(rate);
-                    episodes += n;
-                }
+                rates.extend(run_success(catalog, r, t)?);
             }
-            cells.push((!rates.is_empty()).then(|| {
-                let k = rates.len() as f64;
-                let mean = rates.iter().sum::<f64>() / k;
-                let var = rates.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / k;
-                Cell {
-                    mean,
-                    std: var.sqrt(),
-                    runs: rates.len(),
-                    episodes,
-                }
-            }));
+            cells.push(Cell::of(&rates));
         }
         out.push(TableRow {
             label: label.clone(),
@@ -93,7 +102,8 @@ pub fn success_table(
     Ok(out)
 }
 
-/// The table as text: a header of trial counts, then `mean ± std` per cell (`-` where none).
+/// The table as text: a header of trial counts, then `mean ± std [lo–hi]` per cell, the
+/// bracket the pooled 95 % interval (`-` where none).
 pub fn render(rows: &[TableRow], at: &[u32]) -> String {
     let width = rows
         .iter()
@@ -103,17 +113,20 @@ pub fn render(rows: &[TableRow], at: &[u32]) -> String {
         .max("success (%) / trials".len());
     let mut s = format!("{:<width$}", "success (%) / trials");
     for t in at {
-        s.push_str(&format!(" {t:>11}"));
+        s.push_str(&format!(" {t:>19}"));
     }
     s.push('\n');
     for r in rows {
         s.push_str(&format!("{:<width$}", r.label));
         for c in &r.cells {
             let text = match c {
-                Some(c) => format!("{:.0} ± {:.0}", c.mean, c.std),
+                Some(c) => format!(
+                    "{:.0} ± {:.0} [{:.0}–{:.0}]",
+                    c.mean, c.std, c.pooled.lo, c.pooled.hi
+                ),
                 None => "-".to_string(),
             };
-            s.push_str(&format!(" {text:>11}"));
+            s.push_str(&format!(" {text:>19}"));
         }
         s.push('\n');
     }
@@ -130,12 +143,7 @@ mod tests {
             label: "ours".into(),
             runs: vec!["a".into(), "b".into()],
             cells: vec![
-                Some(Cell {
-                    mean: 50.0,
-                    std: 5.5,
-                    runs: 2,
-                    episodes: 36,
-                }),
+                Cell::of(&[Rate::of(8, 18).unwrap(), Rate::of(10, 18).unwrap()]),
                 None,
             ],
         }];
@@ -143,7 +151,7 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert!(lines[0].starts_with("success (%) / trials") && lines[0].ends_with("10"));
         assert!(
-            lines[1].starts_with("ours") && lines[1].contains("50 ± 6"),
+            lines[1].starts_with("ours") && lines[1].contains("50 ± 6 [34–66]"),
             "{text}"
         );
         assert!(lines[1].trim_end().ends_with('-'), "{text}");

@@ -18,7 +18,8 @@ pub const EVAL_TAG: &str = "eval";
 /// How an evaluation runs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalOptions {
-    /// Episodes; episode i starts at fixed position i mod 18.
+    /// Episodes; episode i starts at evaluation start i (the task's 18 fixed positions, then
+    /// further seeded ones: `fowm_sim::task::TaskSpec::eval_start`).
     pub episodes: usize,
     /// The first episode to run: 0, or how many a cut-short evaluation of the same checkpoint
     /// already recorded, so that resuming it runs only the rest, each as it would have run.
@@ -74,10 +75,7 @@ pub struct EvalSummary {
     pub stopped: bool,
 }
 
-/// Number of fixed evaluation starts per task.
-pub const EVAL_STARTS: usize = 18;
-
-/// Runs `actor` on `rig` for episodes `opts.first..opts.episodes` at the fixed starts, recording
+/// Runs `actor` on `rig` for episodes `opts.first..opts.episodes` at the evaluation starts, recording
 /// each; the summary covers the episodes this call ran.
 pub fn evaluate(
     recorder: &mut Recorder,
@@ -108,7 +106,7 @@ pub fn evaluate(
         let eo = EpisodeOptions {
             source: Source::Rl,
             operator: None,
-            start: Start::Eval(i % EVAL_STARTS),
+            start: Start::Eval(i),
             seed: opts.seed + i as u64,
             max_steps: opts.max_steps.unwrap_or_else(|| spec.episode_steps()),
             end_on_success: true,

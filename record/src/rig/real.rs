@@ -175,9 +175,7 @@ impl Rig for RealRig {
     fn reset(&mut self, start: Start) -> Result<Transition, RigError> {
         let spec = self.cfg.spec;
         let ee = match start {
-            Start::Eval(i) => spec.eval_starts().get(i).map(|s| s.ee).ok_or_else(|| {
-                RigError::BadStart(format!("evaluation start {i} (there are 18)"))
-            })?,
+            Start::Eval(i) => spec.eval_start(i).ee,
             Start::Seed(_) => [START_POSE[0], START_POSE[1], START_POSE[2]],
         };
         let c = self.rig.client();

@@ -136,9 +136,7 @@ impl Rig for SimRig {
         let spec = self.cfg.spec;
         let scene = match start {
             Start::Seed(seed) => spec.start(seed),
-            Start::Eval(i) => spec.eval_starts().get(i).cloned().ok_or_else(|| {
-                RigError::BadStart(format!("evaluation start {i} (there are 18)"))
-            })?,
+            Start::Eval(i) => spec.eval_start(i),
         };
         // Holding something (reach starts so) means fingers commanded shut and stopped on it.
         let pulses = if scene.held.is_some() {
