@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use fowm_catalog::{Catalog, Query};
 
 use crate::error::LearnError;
-use crate::experiments::interval::{Difference, Rate};
+use crate::experiments::interval::Difference;
 use crate::experiments::plan::{
     datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
     Part, ReproduceJob, Step, LAMBDAS,
@@ -19,25 +19,14 @@ use crate::experiments::plan::{
 use crate::experiments::table::{run_success, Cell};
 use crate::runs::plot::{Chart, Series};
 
+/// A measured cell of the page: one method's runs over the seeds (see [`Cell`]).
+pub type Measured = Cell;
+
 /// The columns of every table: online trials seen (0, 10, 20 for the paper's 20 trials
 /// evaluated every 10).
 fn columns(job: &ReproduceJob) -> Vec<u32> {
     let every = job.profile.eval_every.max(1) as usize;
     (0..=job.profile.trials).step_by(every).collect()
-}
-
-/// A measured cell: mean and std (population) of the seeds' success rates, how many seeds, and
-/// their episodes pooled with the 95 % interval of the pooled rate.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Measured {
-    /// Mean success, %.
-    pub mean: f64,
-    /// Std over seeds, %.
-    pub std: f64,
-    /// Seeds behind it.
-    pub seeds: usize,
-    /// Every seed's episodes together.
-    pub pooled: Rate,
 }
 
 /// The success of `runs` after `trials` trials, over those evaluated there in full (at least
@@ -59,12 +48,7 @@ pub fn measure(
             }
         }
     }
-    Ok(Cell::of(&rates).map(|c| Measured {
-        mean: c.mean,
-        std: c.std,
-        seeds: c.runs,
-        pooled: c.pooled,
-    }))
+    Ok(Cell::of(&rates))
 }
 
 /// A published cell: (mean, std) in percent.
@@ -137,8 +121,8 @@ fn cell(m: Option<Measured>, planned: usize) -> String {
             m.std,
             m.pooled.lo,
             m.pooled.hi,
-            if m.seeds < planned {
-                format!(" ({} seed)", m.seeds)
+            if m.runs < planned {
+                format!(" ({} seed)", m.runs)
             } else {
                 String::new()
             }
@@ -849,6 +833,7 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiments::interval::Rate;
 
     /// `seeds` seeds of 18 episodes each with `successes` successes in all.
     fn m(successes: usize, seeds: usize) -> Measured {
@@ -856,7 +841,8 @@ mod tests {
         Measured {
             mean: pooled.percent,
             std: 0.0,
-            seeds,
+            runs: seeds,
+            episodes: pooled.episodes,
             pooled,
         }
     }

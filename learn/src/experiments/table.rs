@@ -27,6 +27,10 @@ pub struct Cell {
 impl Cell {
     /// The cell of runs whose rates are `rates` (`None` for none).
     pub fn of(rates: &[Rate]) -> Option<Cell> {
+        let pooled = Rate::of(
+            rates.iter().map(|r| r.successes).sum(),
+            rates.iter().map(|r| r.episodes).sum(),
+        )?;
         let k = rates.len() as f64;
         let mean = rates.iter().map(|r| r.percent).sum::<f64>() / k;
         let var = rates
@@ -34,10 +38,6 @@ impl Cell {
             .map(|r| (r.percent - mean).powi(2))
             .sum::<f64>()
             / k;
-        let pooled = Rate::of(
-            rates.iter().map(|r| r.successes).sum(),
-            rates.iter().map(|r| r.episodes).sum(),
-        )?;
         Some(Cell {
             mean,
             std: var.sqrt(),

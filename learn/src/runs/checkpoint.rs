@@ -180,8 +180,9 @@ pub struct Loaded {
     pub path: PathBuf,
 }
 
-/// Reads the checkpoint whose sidecar is `path`, checking the tensor file's hash.
-pub fn load(path: &Path) -> Result<Loaded, CheckpointError> {
+/// The sidecar at `path` and the configuration it records, without reading the weights (what a
+/// finetuning job or an evaluation needs to know of a checkpoint before loading it).
+pub fn sidecar(path: &Path) -> Result<(CheckpointMeta, TrainConfig), CheckpointError> {
     let text = std::fs::read(path).map_err(io(path))?;
     let meta: CheckpointMeta = serde_json::from_slice(&text)
         .map_err(|e| bad(path, format!("not a checkpoint sidecar ({e})")))?;
@@ -193,6 +194,12 @@ pub fn load(path: &Path) -> Result<Loaded, CheckpointError> {
     }
     let config: TrainConfig = toml::from_str(&meta.config)
         .map_err(|e| bad(path, format!("its configuration does not parse: {e}")))?;
+    Ok((meta, config))
+}
+
+/// Reads the checkpoint whose sidecar is `path`, checking the tensor file's hash.
+pub fn load(path: &Path) -> Result<Loaded, CheckpointError> {
+    let (meta, config) = sidecar(path)?;
     let file = path.parent().unwrap_or(Path::new(".")).join(&meta.tensors);
     let bytes = std::fs::read(&file).map_err(io(&file))?;
     let hash = fowm_catalog::hash::bytes_hash(&bytes);

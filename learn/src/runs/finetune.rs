@@ -56,8 +56,6 @@ pub struct FinetuneJob {
     pub selection: Option<Selection>,
     /// The configuration.
     pub cfg: TrainConfig,
-    /// Episodes per evaluation: the settings', else the configuration's `train.eval_episodes`.
-    pub eval_episodes: usize,
     /// The pretraining run to start from.
     pub from: Option<FromRun>,
 }
@@ -157,7 +155,7 @@ pub fn finetune(
     let evaluated: Vec<u32> = metrics
         .rows("eval")?
         .iter()
-        .filter(|r| r.get("episodes").and_then(|v| v.as_u64()) >= Some(job.eval_episodes as u64))
+        .filter(|r| r.get("episodes").and_then(|v| v.as_u64()) >= Some(job.eval_episodes() as u64))
         .filter_map(|r| r.get("trials").and_then(|v| v.as_u64()))
         .map(|t| t as u32)
         .collect();
@@ -212,7 +210,7 @@ pub fn finetune(
             break;
         }
         let t = trials_done + u32::from(pending.is_some());
-        let evaluate_here = t % every == 0 && !evaluated.contains(&t) && job.eval_episodes > 0;
+        let evaluate_here = t % every == 0 && !evaluated.contains(&t) && job.eval_episodes() > 0;
         if let (Some(p), true) = (&pending, evaluate_here || t >= job.settings.trials) {
             // An evaluation, and the end of the run, see every trial before them trained on.
             let loss = trainer.update_after_episode(p.steps, p.updates);
@@ -226,7 +224,8 @@ pub fn finetune(
                 // Cut short: no row, so that a resume runs the rest of it (and only the rest).
                 bar.note(&format!(
                     "eval after {t} trials stopped after {} of {} episodes",
-                    s.episodes, job.eval_episodes
+                    s.episodes,
+                    job.eval_episodes()
                 ));
                 report.stopped = true;
                 break;
@@ -731,7 +730,7 @@ fn evaluate_now(
     stop: &AtomicBool,
 ) -> Result<EvalSummary, LearnError> {
     let earlier = earlier_evaluation(catalog, &job.settings.name, ckpt_id, trials)?;
-    let first = earlier.len().min(job.eval_episodes);
+    let first = earlier.len().min(job.eval_episodes());
     let mut actor = acting_copy(trainer, &job.cfg, layout, ckpt_id, true)?;
     let mut extra = serde_json::Map::new();
     extra.insert("lambda".into(), job.cfg.planner.lambda.into());
@@ -740,7 +739,13 @@ fn evaluate_now(
         recorder,
         rig,
         &mut actor,
-        &EvalOptions::of_checkpoint(&job.settings.name, ckpt_id, job.eval_episodes, first, extra),
+        &EvalOptions::of_checkpoint(
+            &job.settings.name,
+            ckpt_id,
+            job.eval_episodes(),
+            first,
+            extra,
+        ),
         stop,
     )?;
     if first > 0 {
@@ -899,6 +904,13 @@ pub struct FinetuneSettings {
 }
 
 impl FinetuneJob {
+    /// Episodes per evaluation: the settings', else the configuration's `train.eval_episodes`.
+    pub fn eval_episodes(&self) -> usize {
+        self.settings
+            .eval_episodes
+            .unwrap_or(self.cfg.train.eval_episodes)
+    }
+
     /// A job that starts from the pretraining run `parent` in `catalog`: from its latest
     /// checkpoint (weights, optimiser moments, update count), with `offline` data, on `task`
     /// (default: the parent's), configured by `config` (default: the configuration the parent's
@@ -915,7 +927,7 @@ impl FinetuneJob {
         let (parent_data, parent_task, checkpoint) = from_run(catalog, parent)?;
         let cfg = match config {
             Some(c) => TrainConfig::resolve(c, set)?,
-            None => checkpoint::load(&checkpoint)?.config.with_overrides(set)?,
+            None => checkpoint::sidecar(&checkpoint)?.1.with_overrides(set)?,
         };
         let from = FromRun {
             run: parent.to_string(),
@@ -941,7 +953,6 @@ impl FinetuneJob {
         settings: FinetuneSettings,
     ) -> Self {
         FinetuneJob {
-            eval_episodes: settings.eval_episodes.unwrap_or(cfg.train.eval_episodes),
             settings,
             task,
             selection,

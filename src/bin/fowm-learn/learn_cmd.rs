@@ -113,8 +113,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let path = checkpoint::lookup(&catalog, run, *step)?;
             let device = device(dev)?;
             let mut actor = Actor::from_checkpoint_acting(&path, device, *lambda, plan, true)?;
-            let l = checkpoint::load(&path)?;
-            let run_name = l.meta.run.clone();
+            // The actor has the weights; the run, step and λ are in the sidecar.
+            let (meta, config) = checkpoint::sidecar(&path)?;
+            let run_name = meta.run.clone();
             let task = catalog
                 .run(&run_name)
                 .ok()
@@ -126,9 +127,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let (mut recorder, _) = Recorder::open(&home)?;
             let stop = fowm_cli::stop_flag()?;
             let mut extra = serde_json::Map::new();
-            let lam = lambda.unwrap_or(l.config.planner.lambda);
+            let lam = lambda.unwrap_or(config.planner.lambda);
             extra.insert("lambda".into(), lam.into());
-            let ck = format!("{run_name}@{}", l.meta.step);
+            let ck = format!("{run_name}@{}", meta.step);
             if !cli.json {
                 eprintln!(
                     "evaluating {ck} on {rig_name} {task} {variant}, {episodes} episodes, λ {lam}"
