@@ -617,6 +617,19 @@ fn print_lineage(l: &fowm_catalog::Lineage) {
             r.trials,
             r.evaluations
         );
+        if let Some(h) = &r.holdout {
+            outln!(
+                "{:<11} {} episodes ({:.0} % by id hash), never trained on: {}",
+                "  held out",
+                h.episodes.len(),
+                100.0 * h.share,
+                if h.episodes.is_empty() {
+                    "-".to_string()
+                } else {
+                    h.episodes.join(" ")
+                }
+            );
+        }
     }
 }
 

@@ -10,6 +10,7 @@ pub mod cli;
 pub mod demo;
 pub mod error;
 pub mod hash;
+pub mod holdout;
 pub mod home;
 pub mod ingest;
 pub mod lineage;
@@ -28,6 +29,7 @@ pub mod tag;
 pub mod verify;
 
 pub use error::CatalogError;
+pub use holdout::Holdout;
 pub use home::Home;
 pub use ingest::{AddReport, IngestItem, IngestOptions, MissingFiles};
 pub use lineage::{EpisodeLink, Lineage, RunLink};

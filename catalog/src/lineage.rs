@@ -41,6 +41,8 @@ pub struct RunLink {
     pub trials: usize,
     /// Its evaluation episodes (tagged `eval`).
     pub evaluations: usize,
+    /// The episodes of its offline data it held out of training, when it kept any back.
+    pub holdout: Option<crate::Holdout>,
 }
 
 impl RunLink {
@@ -160,6 +162,7 @@ impl Catalog {
                 "SELECT count(*) FROM episodes e JOIN tags t ON t.seq = e.seq \
                  WHERE e.run = ?1 AND t.tag = 'eval'",
             )?,
+            holdout: self.holdout(&run.name)?,
             run,
         })
     }

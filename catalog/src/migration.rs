@@ -113,6 +113,18 @@ CREATE TABLE checkpoints (
 );
 "#,
     },
+    Step {
+        version: 3,
+        summary: "each run's held-out episodes, kept out of its training for its model report",
+        sql: r#"
+ALTER TABLE runs ADD COLUMN holdout_share REAL;
+CREATE TABLE run_holdout (
+    run         TEXT NOT NULL REFERENCES runs (name),
+    episode_id  TEXT NOT NULL,
+    PRIMARY KEY (run, episode_id)
+) WITHOUT ROWID;
+"#,
+    },
 ];
 
 /// The schema version this build writes.

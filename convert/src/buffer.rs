@@ -288,6 +288,47 @@ impl ReplayBuffer {
         Ok(steps < ep.steps())
     }
 
+    /// Moves the episodes whose id `held` picks into a buffer of their own, which it returns;
+    /// this one keeps the rest in their order. Both recompute their statistics (so a model
+    /// normalised by this one's never sees the others'), and both keep the content hash of the
+    /// data loaded: the split is a function of the ids, so that hash still names both.
+    pub fn split_off(&mut self, held: impl Fn(&str) -> bool) -> ReplayBuffer {
+        let mut kept = self.empty_like();
+        let mut out = self.empty_like();
+        let n = self.image_bytes();
+        for span in &self.episodes {
+            let into = if held(&span.id) { &mut out } else { &mut kept };
+            let obs = span.steps + 1;
+            into.images.resize(self.cameras.len(), Vec::new());
+            for (c, imgs) in self.images.iter().enumerate() {
+                into.images[c]
+                    .extend_from_slice(&imgs[span.obs_start * n..(span.obs_start + obs) * n]);
+            }
+            into.episodes.push(EpisodeSpan {
+                id: span.id.clone(),
+                obs_start: into.observations(),
+                step_start: into.transitions(),
+                steps: span.steps,
+            });
+            let d = self.state_dim;
+            into.states
+                .extend_from_slice(&self.states[span.obs_start * d..(span.obs_start + obs) * d]);
+            let a = self.action_dim;
+            let steps = span.step_start..span.step_start + span.steps;
+            into.actions
+                .extend_from_slice(&self.actions[steps.start * a..steps.end * a]);
+            into.rewards.extend_from_slice(&self.rewards[steps.clone()]);
+            into.dones.extend_from_slice(&self.dones[steps.clone()]);
+            into.masks.extend_from_slice(&self.masks[steps]);
+        }
+        for b in [&mut kept, &mut out] {
+            b.content_hash = self.content_hash.clone();
+            b.compute_stats();
+        }
+        *self = kept;
+        out
+    }
+
     /// Computes [`ReplayBuffer::stats`] from the contents.
     pub fn compute_stats(&mut self) {
         if self.transitions() == 0 {

@@ -228,3 +228,32 @@ fn assert_same(a: &ReplayBuffer, b: &ReplayBuffer) {
         (&b.cameras, b.image_size, b.state_dim, b.action_dim, b.fps)
     );
 }
+
+#[test]
+fn splitting_off_episodes_gives_the_buffers_of_each_part() {
+    let tmp = tempfile::tempdir().unwrap();
+    let home = Home::new(tmp.path().join("home"));
+    let ids = crate::common::record(&home, "pick", "base", 3, 6, 0, false);
+    let catalog = Catalog::open(&home).unwrap();
+    let opts = BufferOptions::new(None);
+    let load = |q: &str| {
+        ReplayBuffer::from_selection(&catalog, &Selection::Query(q.into()), &opts)
+            .unwrap()
+            .0
+    };
+    let mut all = load("task=pick");
+    let hash = all.content_hash.clone();
+    let held = all.split_off(|id| id == ids[1]);
+    let mut one = load(&format!("id={}", ids[1]));
+    let mut rest = load(&format!("task=pick -id={}", ids[1]));
+    // Each part keeps the hash of the data loaded (the split is a function of the ids).
+    one.content_hash = hash.clone();
+    rest.content_hash = hash;
+    assert_same(&held, &one);
+    assert_same(&all, &rest);
+    assert_eq!(
+        all.episodes.iter().map(|e| &e.id).collect::<Vec<_>>(),
+        [&ids[0], &ids[2]],
+        "the rest keeps its order"
+    );
+}

@@ -195,6 +195,20 @@ pub enum LearnCommand {
         #[command(flatten)]
         rig_args: ActRigArgs,
     },
+    /// The model report of a run's checkpoint: its reward head, values, dynamics and Q spread
+    /// against the truth on the episodes the run held out of training, and its planner's
+    /// expected return against what its evaluation episodes obtained. Written under the run as
+    /// reports/STEP/report.md, report.json and PNG plots.
+    Diagnose {
+        /// RUN or RUN@STEP (the run's catalog name or its directory; default step: the latest).
+        target: String,
+        /// The planner's uncertainty coefficient λ for the planning figure (default: the run's).
+        #[arg(long)]
+        lambda: Option<f64>,
+        /// cpu, cuda or auto.
+        #[arg(long, default_value = "auto")]
+        device: String,
+    },
     /// A behaviour-cloning policy from a subset or query (for `fowm record policy --policy
     /// checkpoint:DIR`).
     Bc {

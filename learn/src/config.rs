@@ -153,6 +153,12 @@ pub struct Training {
     pub in_sample: bool,
     /// Seed.
     pub seed: u64,
+    /// The share of the offline selection's episodes held out of training, chosen by hashing
+    /// their ids (docs/model-report.md); the model report is measured on them. Configurations
+    /// written before splits existed read as 0 (nothing held out), so their runs resume as they
+    /// ran.
+    #[serde(default)]
+    pub holdout: f64,
 }
 
 /// A whole configuration.
@@ -276,6 +282,12 @@ impl TrainConfig {
         }
         if self.optim.batch_size == 0 || self.optim.horizon < 1 {
             return Err("optim.batch_size and optim.horizon must be positive".into());
+        }
+        if !(0.0..0.5).contains(&self.train.holdout) {
+            return Err(format!(
+                "train.holdout is {}; it is the share of episodes kept out of training, in [0, 0.5)",
+                self.train.holdout
+            ));
         }
         Ok(())
     }

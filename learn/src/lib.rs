@@ -3,7 +3,8 @@
 //! offline/online sampling, and the pretraining, finetuning, evaluation and cloning loops, on
 //! libtorch through `tch`. This crate owns everything that touches tensors, in four groups that
 //! import only downwards: [`model`] (the networks, losses, update step, optimiser, planner),
-//! [`data`] (replay, batches, model inputs), [`runs`] (pretraining, finetuning, cloning,
+//! [`data`] (the held-out split, replay, batches, model inputs), [`diagnosis`] (the model report's
+//! measurements), [`runs`] (pretraining, finetuning, cloning,
 //! checkpoints, acting and evaluation, metrics) and [`experiments`] (the paper's reproduction,
 //! its tables and report). Beside them: configurations ([`config`]), devices ([`device`]), the
 //! process-wide runtime settings ([`runtime`]), the benchmark against PyTorch eager ([`bench`]),
@@ -14,6 +15,7 @@ pub mod cli;
 pub mod config;
 pub mod data;
 pub mod device;
+pub mod diagnosis;
 pub mod error;
 pub mod experiments;
 pub mod flops;

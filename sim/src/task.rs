@@ -176,6 +176,15 @@ impl TaskSpec {
         }
     }
 
+    /// The levels [`TaskSpec::reward`] takes, lowest first: what a learned reward head is
+    /// checked against (the detectors on a real rig give the same levels).
+    pub fn reward_levels(&self) -> &'static [f32] {
+        match self.kind {
+            TaskKind::Reach => &[0.0, 1.0],
+            TaskKind::Pick | TaskKind::Kitchen => &[0.0, 0.5, 1.0],
+        }
+    }
+
     /// The reward level of a scene: 0, 0.5 or 1 (reach: 0 or 1).
     pub fn reward(&self, s: &Scene) -> f32 {
         let held = s.held == Some(0);
@@ -502,6 +511,11 @@ mod tests {
             s.update([o[0], o[1], o[2] + 60.0], 0.0);
             assert_eq!(t.reward(&s), 1.0, "{v}: lifted");
             assert!(t.success(&s));
+            assert_eq!(
+                t.reward_levels(),
+                [0.0, 0.5, 1.0],
+                "the levels seen, in order"
+            );
         }
         assert_eq!(spec("pick", "colour").start(1).objects[0].colour, GREEN);
         assert_eq!(spec("pick", "distractor").start(1).objects.len(), 3);

@@ -227,6 +227,10 @@ pub struct Plan {
     pub mean: Tensor,
     /// The final std: [H, A].
     pub std: Tensor,
+    /// What the planner expects of the sequence it took the action from: its score G (predicted
+    /// discounted rewards and terminal value, less λ times the ensemble's spread), which the
+    /// model report sets against the return the episode obtained.
+    pub expected: f64,
 }
 
 impl Planner {
@@ -284,7 +288,7 @@ impl Planner {
                 let (elite_g, idx) = g.squeeze_dim(1).topk(c.elites, 0, true, true);
                 let elite_a = actions.index_select(1, &idx);
                 let max = elite_g.max();
-                let s = ((elite_g - max) * c.temperature).exp();
+                let s = ((&elite_g - max) * c.temperature).exp();
                 let s = &s / s.sum(Kind::Float);
                 let w = s.view([1, -1, 1]);
                 let new_mean = (&w * &elite_a).sum_dim_intlist(1, false, Kind::Float)
@@ -298,10 +302,11 @@ impl Planner {
                     .clamp(c.min_std, c.max_std);
                 mean = &mean * c.momentum + new_mean * (1.0 - c.momentum);
                 std = new_std;
-                last = Some((elite_a, s));
+                last = Some((elite_a, s, elite_g));
             }
-            let (elite_a, s) = last.expect("at least one iteration");
+            let (elite_a, s, elite_g) = last.expect("at least one iteration");
             let pick = s.multinomial(1, true).int64_value(&[0]);
+            let expected = elite_g.double_value(&[pick]);
             let mut action = elite_a.get(0).get(pick);
             if !eval {
                 action += std.get(0) * Tensor::randn([a_dim], f);
@@ -311,6 +316,7 @@ impl Planner {
                 action: action.clamp(-1.0, 1.0),
                 mean,
                 std,
+                expected,
             }
         })
     }

@@ -54,7 +54,8 @@ pub fn clone_policy(
             job.out.display()
         )));
     }
-    let (mut buffer, _) = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let loaded = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let mut buffer = loaded.train;
     let layout = Layout::of_buffer(
         &buffer,
         job.cfg.model.use_images,
@@ -77,6 +78,7 @@ pub fn clone_policy(
         created_at: String::new(),
         notes: Some(format!("behaviour cloning of {}", job.selection)),
     })?;
+    catalog.set_holdout(&job.name, &loaded.holdout)?;
     std::fs::create_dir_all(&dir.root).map_err(LearnError::io(&dir.root))?;
     std::fs::write(dir.config(), &config_text).map_err(LearnError::io(&dir.config()))?;
     let mut agent = new_agent(&job.cfg, &layout, job.device)?;

@@ -34,6 +34,7 @@ use crate::data::replay::Prioritized;
 use crate::data::trainer::Trainer;
 use crate::error::LearnError;
 use crate::runs::checkpoint;
+use crate::runs::diagnose::{report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
 use crate::runs::metrics::Row;
 use crate::runs::plot::{Chart, Series};
@@ -115,7 +116,7 @@ pub fn finetune(
 ) -> Result<FinetuneReport, LearnError> {
     let dir = RunDir::new(&job.settings.out);
     let existing = existing_checkpoints(&dir, job.settings.resume)?;
-    let (mut buffer, subset_hash) = offline_buffer(job, catalog, rig)?;
+    let (mut buffer, mut held, subset_hash) = offline_buffer(job, catalog, rig)?;
     let parent = parent_checkpoint(job, catalog, subset_hash.as_deref())?;
     let last_ckpt = match existing.last() {
         Some((_, p)) => Some((p.clone(), checkpoint::load(p)?)),
@@ -123,7 +124,17 @@ pub fn finetune(
     };
     let mut layout = model_inputs(job, &buffer, parent.as_ref(), last_ckpt.as_ref())?;
     layout.normalize_states(&mut buffer.states);
-    record_run(job, catalog, &dir, subset_hash, parent.as_ref())?;
+    if let Some(h) = held.as_mut() {
+        layout.normalize_states(&mut h.buffer.states);
+    }
+    record_run(
+        job,
+        catalog,
+        &dir,
+        subset_hash,
+        held.as_ref().map(|h| &h.split),
+        parent.as_ref(),
+    )?;
 
     let mut trainer = new_trainer(job, &layout, buffer)?;
     // Trials are read as the offline episodes were: the same cameras (none for a state-only
@@ -241,6 +252,26 @@ pub fn finetune(
                 job.cfg.planner.lambda,
                 &ckpt_id,
             ))?;
+            let in_run = InRun {
+                cfg: &job.cfg,
+                task: &job.task,
+                layout: &layout,
+                held: held.as_ref().map(|h| &h.buffer),
+                dir: &dir,
+            };
+            let step = trainer.agent.step;
+            // A report that cannot be made is said, not fatal: the run and its evaluation stand.
+            match report_now(
+                catalog,
+                &in_run,
+                &trainer.agent.model,
+                &ckpt_id,
+                step,
+                &s.ids,
+            ) {
+                Ok(r) => bar.note(&r.summary()),
+                Err(e) => bar.note(&format!("no model report after {t} trials: {e}")),
+            }
             report.evaluations.push((t, s));
             write_finetune_plots(&dir)?;
         }
@@ -360,15 +391,28 @@ fn offline_buffer(
     job: &FinetuneJob,
     catalog: &Catalog,
     rig: &dyn Rig,
-) -> Result<(ReplayBuffer, Option<String>), LearnError> {
+) -> Result<(ReplayBuffer, Option<Held>, Option<String>), LearnError> {
     Ok(match &job.selection {
         Some(sel) => {
-            let (b, _) = load_buffer(catalog, sel, &job.task, &job.cfg, &job.settings.buffer)?;
-            let h = b.content_hash.clone().unwrap_or_default();
-            (b, Some(h))
+            let l = load_buffer(catalog, sel, &job.task, &job.cfg, &job.settings.buffer)?;
+            let h = l.train.content_hash.clone().unwrap_or_default();
+            (
+                l.train,
+                Some(Held {
+                    buffer: l.held_out,
+                    split: l.holdout,
+                }),
+                Some(h),
+            )
         }
-        None => (scratch_buffer(rig, &job.cfg), None),
+        None => (scratch_buffer(rig, &job.cfg), None, None),
     })
+}
+
+/// The offline episodes a run holds out, and the split the catalog records.
+struct Held {
+    buffer: ReplayBuffer,
+    split: fowm_catalog::Holdout,
 }
 
 /// The parent run's checkpoint, refused when the parent's own data now selects other episodes.
@@ -455,6 +499,7 @@ fn record_run(
     catalog: &mut Catalog,
     dir: &RunDir,
     subset_hash: Option<String>,
+    holdout: Option<&fowm_catalog::Holdout>,
     parent: Option<&Parent>,
 ) -> Result<(), LearnError> {
     open_run(
@@ -474,6 +519,7 @@ fn record_run(
                 None => Some(SCRATCH_NOTE.to_string()),
             },
         },
+        holdout,
         job.settings.resume,
         &data_name(job),
     )

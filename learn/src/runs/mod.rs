@@ -8,6 +8,7 @@
 pub mod actor;
 pub mod bc;
 pub mod checkpoint;
+pub mod diagnose;
 pub mod evaluate;
 pub mod finetune;
 pub mod metrics;

@@ -22,6 +22,7 @@ use crate::data::replay::Prioritized;
 use crate::data::trainer::Trainer;
 use crate::error::LearnError;
 use crate::runs::checkpoint::{self};
+use crate::runs::diagnose::{report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary};
 use crate::runs::metrics::Row;
 use crate::runs::progress::ProgressBar;
@@ -95,8 +96,8 @@ pub fn pretrain(
 ) -> Result<PretrainReport, LearnError> {
     let dir = RunDir::new(&job.out);
     let existing = existing_checkpoints(&dir, job.resume)?;
-    let (mut buffer, info) =
-        load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let loaded = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let (mut buffer, info, mut held_out) = (loaded.train, loaded.info, loaded.held_out);
     let subset_hash = buffer.content_hash.clone().unwrap_or_default();
     let layout = Layout::of_buffer(
         &buffer,
@@ -104,11 +105,13 @@ pub fn pretrain(
         job.cfg.model.normalize_state,
     );
     layout.normalize_states(&mut buffer.states);
+    layout.normalize_states(&mut held_out.states);
     if !job.quiet {
         eprintln!(
-            "data: {} ({} episodes, {} transitions, {}{}), hash {}",
+            "data: {} ({} episodes, {} held out, {} transitions, {}{}), hash {}",
             job.selection,
             buffer.episodes.len(),
+            held_out.episodes.len(),
             buffer.transitions(),
             if layout.cameras.is_empty() {
                 "state only".to_string()
@@ -141,6 +144,7 @@ pub fn pretrain(
             created_at: String::new(),
             notes: offline_notes(&job.selection),
         },
+        Some(&loaded.holdout),
         job.resume,
         &job.selection,
     )?;
@@ -208,6 +212,26 @@ pub fn pretrain(
             job.cfg.planner.lambda,
             ckpt_id,
         ))?;
+        let in_run = InRun {
+            cfg: &job.cfg,
+            task: &job.task,
+            layout: &layout,
+            held: Some(&held_out),
+            dir: &dir,
+        };
+        let step = trainer.agent.step;
+        // A report that cannot be made is said, not fatal: the run and its evaluation stand.
+        match report_now(
+            ev.recorder.catalog(),
+            &in_run,
+            &trainer.agent.model,
+            ckpt_id,
+            step,
+            &s.ids,
+        ) {
+            Ok(r) => bar.note(&r.summary()),
+            Err(e) => bar.note(&format!("no model report at {step} updates: {e}")),
+        }
         Ok(Some(s))
     };
     while trainer.agent.step < total {

@@ -8,10 +8,11 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 use fowm_catalog::lineage::OFFLINE_QUERY;
-use fowm_catalog::{Catalog, Run};
+use fowm_catalog::{Catalog, Holdout, Run};
 use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
 
 use crate::config::TrainConfig;
+use crate::data::holdout;
 use crate::data::inputs::Layout;
 use crate::data::trainer::Trainer;
 use crate::error::LearnError;
@@ -54,14 +55,29 @@ impl RunDir {
     }
 }
 
-/// Loads the buffer of `selection` for `cfg`'s inputs, checking every episode is of `task`.
+/// A run's offline data: the episodes it trains on and those it holds out.
+#[derive(Debug)]
+pub struct LoadedData {
+    /// The episodes to train on.
+    pub train: ReplayBuffer,
+    /// The held-out episodes (`train.holdout` of them by id hash), for the model report.
+    pub held_out: ReplayBuffer,
+    /// The split as the catalog records it.
+    pub holdout: Holdout,
+    /// How the load went.
+    pub info: fowm_convert::LoadInfo,
+}
+
+/// Loads the buffer of `selection` for `cfg`'s inputs, checking every episode is of `task`, and
+/// splits off its held-out episodes. A selection whose every episode would be held out is
+/// refused, naming it.
 pub fn load_buffer(
     catalog: &Catalog,
     selection: &Selection,
     task: &str,
     cfg: &TrainConfig,
     opts: &BufferOptions,
-) -> Result<(ReplayBuffer, fowm_convert::LoadInfo), LearnError> {
+) -> Result<LoadedData, LearnError> {
     let resolved = selection.resolve(catalog)?;
     let other: Vec<String> = resolved
         .members
@@ -80,7 +96,22 @@ pub fn load_buffer(
         cameras: (!cfg.model.use_images).then(Vec::new),
         ..opts.clone()
     };
-    Ok(ReplayBuffer::from_selection(catalog, selection, &opts)?)
+    let (mut train, info) = ReplayBuffer::from_selection(catalog, selection, &opts)?;
+    let (held_out, holdout) = holdout::split(&mut train, cfg.train.holdout);
+    if train.episodes.is_empty() {
+        return Err(LearnError::Data(format!(
+            "every episode of {selection} ({}) falls in the held-out share train.holdout = {}; \
+             select more episodes or lower it",
+            holdout.episodes.len(),
+            cfg.train.holdout
+        )));
+    }
+    Ok(LoadedData {
+        train,
+        held_out,
+        holdout,
+        info,
+    })
 }
 
 /// A fresh agent for `layout` under `cfg`, seeded by the configuration.
@@ -277,13 +308,15 @@ pub fn existing_checkpoints(dir: &RunDir, resume: bool) -> Result<Vec<(u64, Path
     Ok(existing)
 }
 
-/// Records `run` in the catalog, or when resuming checks that the catalogued run of that name
-/// used offline data with the same hash; then creates the run directory with its
+/// Records `run` in the catalog with its held-out split, or when resuming checks that the
+/// catalogued run of that name used offline data with the same hash and held out the same
+/// episodes; then creates the run directory with its
 /// `config.toml`. A name already taken is refused unless resuming.
 pub fn open_run(
     catalog: &mut Catalog,
     dir: &RunDir,
     run: &Run,
+    holdout: Option<&Holdout>,
     resume: bool,
     data: &dyn std::fmt::Display,
 ) -> Result<(), LearnError> {
@@ -307,8 +340,29 @@ pub fn open_run(
         }
         Err(fowm_catalog::CatalogError::NoSuchRun(_)) => {
             catalog.create_run(run)?;
+            if let Some(h) = holdout {
+                catalog.set_holdout(&run.name, h)?;
+            }
         }
         Err(e) => return Err(e.into()),
+    }
+    if let (true, Some(now)) = (resume, holdout) {
+        match catalog.holdout(&run.name)? {
+            Some(was) if was.episodes != now.episodes => {
+                return Err(LearnError::Run(format!(
+                    "run {} held out {} episodes (train.holdout = {}), but now {} \
+                     (train.holdout = {}): resuming would train on episodes its report is \
+                     measured on; start a new run",
+                    run.name,
+                    was.episodes.len(),
+                    was.share,
+                    now.episodes.len(),
+                    now.share
+                )))
+            }
+            Some(_) => {}
+            None => catalog.set_holdout(&run.name, now)?,
+        }
     }
     std::fs::create_dir_all(&dir.root).map_err(LearnError::io(&dir.root))?;
     let text = run.config.clone().unwrap_or_default();

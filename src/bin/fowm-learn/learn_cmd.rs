@@ -12,6 +12,7 @@ use fowm_learn::cli::{ActRigArgs, LearnArgs, LearnCommand, RunArgs};
 use fowm_learn::config::TrainConfig;
 use fowm_learn::runs::actor::Actor;
 use fowm_learn::runs::checkpoint;
+use fowm_learn::runs::diagnose;
 use fowm_learn::runs::evaluate::{evaluate, EvalOptions};
 use fowm_learn::runs::finetune::{FinetuneJob, FinetuneSettings, OfflineData};
 use fowm_learn::runs::pretrain::{pretrain, Evaluation, PretrainJob};
@@ -142,8 +143,19 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 &EvalOptions::of_checkpoint(&run_name, &ck, *episodes, 0, extra),
                 &stop,
             )?;
+            // The model report on this evaluation's episodes; a report that cannot be made is
+            // said, and the evaluation stands.
+            let report =
+                diagnose::diagnose_checkpoint(&catalog, &path, device, Some(&s.ids), Some(lam))
+                    .and_then(|(r, dir)| {
+                        diagnose::write_report(&r, &dir, meta.step).map(|out| (r, out))
+                    });
             if cli.json {
-                outln!("{}", serde_json::to_string_pretty(&s)?);
+                let mut v = serde_json::to_value(&s)?;
+                if let Ok((r, _)) = &report {
+                    v["report"] = serde_json::to_value(r)?;
+                }
+                outln!("{}", serde_json::to_string_pretty(&v)?);
             } else {
                 outln!(
                     "{ck} on {task} {variant}: {}/{} successful ({:.1} %), mean return {:.2}; \
@@ -153,6 +165,10 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     s.success_rate,
                     s.mean_return
                 );
+                match &report {
+                    Ok((r, out)) => outln!("{} ({})", r.summary(), out.join("report.md").display()),
+                    Err(e) => outln!("no model report: {e}"),
+                }
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -409,6 +425,37 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     r.already_done,
                     r.results.display()
                 );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        LearnCommand::Diagnose {
+            target,
+            lambda,
+            device: dev,
+        } => {
+            let home = cli.home();
+            let catalog = Catalog::open(&home).with_context(|| {
+                format!("opening the catalog at {}", home.catalog_path().display())
+            })?;
+            let (run, step) = match target.rsplit_once('@') {
+                Some((r, s)) => (
+                    r,
+                    Some(s.parse::<u64>().with_context(|| {
+                        format!("{target}: expected RUN or RUN@STEP, STEP a number of updates")
+                    })?),
+                ),
+                None => (target.as_str(), None),
+            };
+            let path = checkpoint::lookup(&catalog, run, step)?;
+            let (report, dir) =
+                diagnose::diagnose_checkpoint(&catalog, &path, device(dev)?, None, *lambda)?;
+            let step = checkpoint::sidecar(&path)?.0.step;
+            let out = diagnose::write_report(&report, &dir, step)?;
+            if cli.json {
+                outln!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                outln!("{}", report.summary());
+                outln!("report in {}", out.join("report.md").display());
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -1,0 +1,9 @@
+//! The model report (docs/model-report.md): a model measured part by part against the truth
+//! on episodes it never trained on. [`probe`] runs the model over recorded episodes, [`figures`]
+//! turns predictions and outcomes into the report's statistics, and [`report`] assembles and
+//! renders them. It sits above `model` and `data` and below `runs`, which writes it at each
+//! evaluation and for `learn diagnose`.
+
+pub mod figures;
+pub mod probe;
+pub mod report;

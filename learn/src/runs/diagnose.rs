@@ -1,0 +1,287 @@
+//! A run's model report on disk: measured for a checkpoint from the catalog (`fowm learn
+//! diagnose RUN[@STEP]`, and the summary line of `learn eval`) or for the model in memory at each
+//! evaluation of pretraining and finetuning, and written under the run as `reports/STEP/`
+//! (`report.md`, `report.json` and PNG plots). The held-out episodes are those the catalog
+//! recorded with the run; the evaluation episodes are the checkpoint's (tagged `eval`).
+
+use std::path::{Path, PathBuf};
+
+use tch::Device;
+
+use fowm_catalog::Catalog;
+use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
+use fowm_sim::task::TaskSpec;
+
+use crate::config::TrainConfig;
+use crate::data::inputs::Layout;
+use crate::diagnosis::report::{ModelReport, ReportSettings};
+use crate::error::LearnError;
+use crate::model::told::Told;
+use crate::runs::actor::{agent_of, Acting};
+use crate::runs::checkpoint;
+use crate::runs::plot::{Chart, Series};
+use crate::runs::scaffold::{acting_of, RunDir};
+
+/// Replan every this many steps of an evaluation episode by default.
+pub const PLAN_STRIDE: usize = 5;
+
+/// The settings a run's configuration implies for its report, acting as `acting`.
+pub fn settings_of(
+    cfg: &TrainConfig,
+    task: &str,
+    acting: Acting,
+) -> Result<ReportSettings, LearnError> {
+    let spec = TaskSpec::parse(task, "base")?;
+    Ok(ReportSettings {
+        levels: spec.reward_levels().to_vec(),
+        discount: cfg.loss.discount,
+        rollout_steps: (cfg.optim.horizon as usize).max(PLAN_STRIDE),
+        planner: match acting {
+            Acting::Plan(p) => Some(p),
+            Acting::Policy => None,
+        },
+        plan_stride: PLAN_STRIDE,
+        seed: 0,
+        learns_v: cfg.objectives().learns_v(),
+    })
+}
+
+/// The buffer of the episodes `ids` laid out and normalised as `layout` (`None` for no ids).
+pub fn episodes_buffer(
+    catalog: &Catalog,
+    ids: &[String],
+    layout: &Layout,
+) -> Result<Option<ReplayBuffer>, LearnError> {
+    if ids.is_empty() {
+        return Ok(None);
+    }
+    let opts = BufferOptions {
+        image_size: layout.image_size,
+        cameras: Some(layout.cameras.clone()),
+        skip_bad: false,
+        cache_dir: None,
+        threads: BufferOptions::new(None).threads,
+    };
+    let sel = Selection::Query(format!("id={}", ids.join(",")));
+    let (mut b, _) = ReplayBuffer::from_selection(catalog, &sel, &opts)?;
+    layout.normalize_states(&mut b.states);
+    Ok(Some(b))
+}
+
+/// The complete evaluation episodes of checkpoint `ckpt_id` (`RUN@STEP`) in the catalog.
+pub fn evaluation_ids(catalog: &Catalog, ckpt_id: &str) -> Result<Vec<String>, LearnError> {
+    let q = fowm_catalog::Query::parse(&format!("checkpoint={ckpt_id} tag=eval status=complete"))?;
+    Ok(catalog.query(&q, None)?.into_iter().map(|r| r.id).collect())
+}
+
+/// The report of the checkpoint at `path` (a sidecar): on the held-out episodes its run
+/// recorded, and on evaluation episodes `evals` (default: every evaluation episode of the
+/// checkpoint in the catalog), planning with λ `lambda` when given. Returns the report and the
+/// run directory it belongs under.
+pub fn diagnose_checkpoint(
+    catalog: &Catalog,
+    path: &Path,
+    device: Device,
+    evals: Option<&[String]>,
+    lambda: Option<f64>,
+) -> Result<(ModelReport, RunDir), LearnError> {
+    let l = checkpoint::load(path)?;
+    let agent = agent_of(&l, device)?;
+    let run = catalog.run(&l.meta.run)?;
+    let task = run
+        .task
+        .clone()
+        .ok_or_else(|| LearnError::Run(format!("run {} names no task to report on", run.name)))?;
+    let mut acting = acting_of(&l.config);
+    if l.tensors.contains_key(checkpoint::BC_MARKER) {
+        acting = Acting::Policy;
+    }
+    if let (Acting::Plan(p), Some(x)) = (&mut acting, lambda) {
+        p.lambda = x;
+    }
+    let settings = settings_of(&l.config, &task, acting)?;
+    let held_ids = catalog
+        .holdout(&run.name)?
+        .map(|h| h.episodes)
+        .unwrap_or_default();
+    let held = episodes_buffer(catalog, &held_ids, &l.meta.layout)?;
+    let ckpt_id = format!("{}@{}", l.meta.run, l.meta.step);
+    let eval_ids = match evals {
+        Some(ids) => ids.to_vec(),
+        None => evaluation_ids(catalog, &ckpt_id)?,
+    };
+    let ev = episodes_buffer(catalog, &eval_ids, &l.meta.layout)?;
+    let report = ModelReport::measure(
+        &agent.model,
+        &ckpt_id,
+        &task,
+        held.as_ref(),
+        ev.as_ref(),
+        &settings,
+        device,
+    );
+    let root = path
+        .parent()
+        .and_then(Path::parent)
+        .unwrap_or(Path::new("."));
+    Ok((report, RunDir::new(root)))
+}
+
+/// What a run measures its model in memory with, at each evaluation.
+#[derive(Debug, Clone, Copy)]
+pub struct InRun<'a> {
+    /// The run's configuration.
+    pub cfg: &'a TrainConfig,
+    /// Its task.
+    pub task: &'a str,
+    /// The model's inputs.
+    pub layout: &'a Layout,
+    /// Its held-out episodes, laid out as `layout` (`None`: it holds none out).
+    pub held: Option<&'a ReplayBuffer>,
+    /// Its run directory.
+    pub dir: &'a RunDir,
+}
+
+/// Measures `model` (checkpoint `ckpt_id`, after `step` updates) on the run's held-out episodes
+/// and the evaluation episodes `eval_ids`, and writes the report under the run; returns it.
+pub fn report_now(
+    catalog: &Catalog,
+    run: &InRun<'_>,
+    model: &Told,
+    ckpt_id: &str,
+    step: u64,
+    eval_ids: &[String],
+) -> Result<ModelReport, LearnError> {
+    let settings = settings_of(run.cfg, run.task, acting_of(run.cfg))?;
+    let ev = episodes_buffer(catalog, eval_ids, run.layout)?;
+    let report = ModelReport::measure(
+        model,
+        ckpt_id,
+        run.task,
+        run.held,
+        ev.as_ref(),
+        &settings,
+        model.vars.device(),
+    );
+    write_report(&report, run.dir, step)?;
+    Ok(report)
+}
+
+/// The report's folder under `dir`: `reports/STEP`.
+pub fn report_dir(dir: &RunDir, step: u64) -> PathBuf {
+    dir.root.join("reports").join(step.to_string())
+}
+
+/// Writes `report` as `report.json`, `report.md` and its plots into `reports/STEP` under `dir`;
+/// returns the folder.
+pub fn write_report(report: &ModelReport, dir: &RunDir, step: u64) -> Result<PathBuf, LearnError> {
+    let out = report_dir(dir, step);
+    std::fs::create_dir_all(&out).map_err(LearnError::io(&out))?;
+    let mut plots: Vec<(&str, &str)> = Vec::new();
+    let diagonal = |lo: f64, hi: f64| Series {
+        name: "ideal".into(),
+        points: vec![(lo, lo), (hi, hi)],
+    };
+    let range = |pts: &[(f64, f64)]| {
+        let lo = pts
+            .iter()
+            .flat_map(|p| [p.0, p.1])
+            .fold(f64::INFINITY, f64::min);
+        let hi = pts
+            .iter()
+            .flat_map(|p| [p.0, p.1])
+            .fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
+    let bins = |c: &crate::diagnosis::figures::Calibration| -> Vec<(f64, f64)> {
+        c.bins.iter().map(|b| (b.predicted, b.obtained)).collect()
+    };
+    let mut values = Vec::new();
+    if let Some(q) = &report.q {
+        values.push(Series {
+            name: "mean Q".into(),
+            points: bins(q),
+        });
+    }
+    if let Some(v) = &report.v {
+        values.push(Series {
+            name: "V".into(),
+            points: bins(v),
+        });
+    }
+    if !values.is_empty() {
+        let all: Vec<(f64, f64)> = values.iter().flat_map(|s| s.points.clone()).collect();
+        let (lo, hi) = range(&all);
+        values.push(diagonal(lo, hi));
+        write_chart(
+            &out,
+            "values.png",
+            "values against the return obtained",
+            "predicted (bin mean)",
+            "obtained (bin mean)",
+            values,
+        )?;
+        plots.push(("values", "values.png"));
+    }
+    if !report.dynamics.is_empty() {
+        let s = Series {
+            name: "latent MSE / variance".into(),
+            points: report
+                .dynamics
+                .iter()
+                .map(|c| (c.steps as f64, c.relative))
+                .collect(),
+        };
+        write_chart(
+            &out,
+            "dynamics.png",
+            "latent consistency error",
+            "steps predicted",
+            "relative error",
+            vec![s],
+        )?;
+        plots.push(("dynamics", "dynamics.png"));
+    }
+    if let Some(p) = &report.planning {
+        let pts = bins(&p.calibration);
+        let (lo, hi) = range(&pts);
+        let s = Series {
+            name: "expected G".into(),
+            points: pts,
+        };
+        write_chart(
+            &out,
+            "planning.png",
+            "plans: expected against obtained",
+            "expected (bin mean)",
+            "obtained (bin mean)",
+            vec![s, diagonal(lo, hi)],
+        )?;
+        plots.push(("planning", "planning.png"));
+    }
+    let md = out.join("report.md");
+    std::fs::write(&md, report.markdown(&plots)).map_err(LearnError::io(&md))?;
+    let js = out.join("report.json");
+    let text = serde_json::to_string_pretty(report).expect("a report serialises");
+    std::fs::write(&js, text).map_err(LearnError::io(&js))?;
+    Ok(out)
+}
+
+fn write_chart(
+    out: &Path,
+    file: &str,
+    title: &str,
+    x: &str,
+    y: &str,
+    series: Vec<Series>,
+) -> Result<(), LearnError> {
+    Chart {
+        title: title.into(),
+        x_label: x.into(),
+        y_label: y.into(),
+        log_y: false,
+        y_range: None,
+        series,
+    }
+    .write_png(&out.join(file))
+}
