@@ -8,6 +8,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::common::{fowm, json_of, ok};
+use fowm_testkit::python::test_python;
 use fowm_testkit::sqlite::sqlite3;
 
 /// Records `n` scripted episodes of `task` at 64 px (the cpu configs' size) into `home`.
@@ -1108,4 +1109,112 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("moon"));
+}
+
+#[test]
+fn a_run_holds_out_episodes_by_id_hash_and_reports_its_model_on_them() {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    record(h, "reach", "scripted", 12, 0, false);
+    let db = h.join("catalog.sqlite");
+    let run = h.join("runs/p");
+    let args = [
+        "--set",
+        "train.offline_steps=20",
+        "--set",
+        "train.eval_every=20",
+        "--set",
+        "train.holdout=0.45",
+        "--set",
+        "optim.batch_size=16",
+        "--eval-rig",
+        "sim",
+        "--eval-episodes",
+        "2",
+        "--size",
+        "64",
+    ];
+    let r = json_of(&mut pretrain(h, &run, &args));
+
+    // The split, as Python's hashlib computes it from the ids alone, is what the catalog holds.
+    let ids = sqlite3(
+        &db,
+        "SELECT id FROM episodes WHERE source = 'bc' ORDER BY id",
+    );
+    let out = Command::new(test_python())
+        .args([
+            "-c",
+            "import hashlib, sys\n\
+             for i in sys.argv[1:]:\n\
+             \x20   d = hashlib.sha256(b'fowm holdout v1\\0' + i.encode()).digest()\n\
+             \x20   if int.from_bytes(d[:8], 'big') / 2**64 < 0.45: print(i)",
+        ])
+        .args(&ids)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let expected: Vec<String> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    let held = sqlite3(
+        &db,
+        "SELECT episode_id FROM run_holdout WHERE run = 'p' ORDER BY episode_id",
+    );
+    assert_eq!(held, expected);
+    assert!(
+        !held.is_empty() && held.len() < ids.len(),
+        "{held:?} of {ids:?}"
+    );
+    // 12 episodes at 0.45: none held out has odds 0.55¹² ≈ 0.08 %.
+    assert_eq!(
+        sqlite3(&db, "SELECT holdout_share FROM runs WHERE name = 'p'"),
+        ["0.45"]
+    );
+
+    // Training saw exactly the other episodes' transitions.
+    let trained = sqlite3(
+        &db,
+        "SELECT sum(length) FROM episodes WHERE source = 'bc' AND id NOT IN \
+         (SELECT episode_id FROM run_holdout WHERE run = 'p')",
+    );
+    assert_eq!(r["transitions"].to_string(), trained[0]);
+
+    // Lineage names them.
+    let lineage = ok(fowm(h).args(["catalog", "lineage", "p"]));
+    assert!(lineage.contains("held out"), "{lineage}");
+    assert!(
+        held.iter().all(|i| lineage.contains(i.as_str())),
+        "{lineage}"
+    );
+
+    // The evaluation wrote a report on them, and `learn diagnose` writes the same one.
+    let dir = run.join("reports/20");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["held_out_episodes"], held.len());
+    assert_eq!(report["checkpoint"], "p@20");
+    assert_eq!(report["planning"]["episodes"], 2);
+    for f in ["report.md", "values.png", "dynamics.png", "planning.png"] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    let d = json_of(fowm(h).args(["learn", "diagnose", "p@20", "--device", "cpu"]));
+    assert_eq!(d["reward"], report["reward"]);
+    assert_eq!(d["dynamics"], report["dynamics"]);
+
+    // Resuming with another share would train on what the report was measured on: refused.
+    let mut more = args.to_vec();
+    more[5] = "train.holdout=0.1";
+    more.push("--resume");
+    let out = pretrain(h, &run, &more).output().unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("held out"),
+        "{out:?}"
+    );
 }

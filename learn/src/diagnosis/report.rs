@@ -308,3 +308,265 @@ impl ModelReport {
 fn rho(r: Option<f64>) -> String {
     r.map_or("n/a".into(), |r| format!("{r:+.2}"))
 }
+
+#[cfg(test)]
+mod tests {
+    //! Every figure on toy models whose answers are known by construction: one world (a point
+    //! moving +1 per step, rewarded 1 from position 5 on, four episodes of 6 steps), and models
+    //! that are right or wrong about it in chosen ways.
+
+    use super::*;
+    use crate::model::planner::LatentModel;
+    use fowm_convert::buffer::EpisodeSpan;
+    use tch::{Kind, Tensor};
+
+    const GAMMA: f64 = 0.9;
+    const STEPS: usize = 6;
+
+    /// Four episodes of positions 0..=6, action +1, reward 1 when the next position is ≥ 5.
+    fn world() -> ReplayBuffer {
+        let mut b = ReplayBuffer::empty(Vec::new(), 0, 1, 1, 5.0);
+        for e in 0..4 {
+            b.episodes.push(EpisodeSpan {
+                id: format!("toy-{e}"),
+                obs_start: e * (STEPS + 1),
+                step_start: e * STEPS,
+                steps: STEPS,
+            });
+            b.states.extend((0..=STEPS).map(|t| t as f32));
+            for t in 0..STEPS {
+                b.actions.push(1.0);
+                b.rewards.push(if t + 1 >= 5 { 1.0 } else { 0.0 });
+                b.dones.push(t + 1 == STEPS);
+                b.masks.push(1.0);
+            }
+        }
+        b
+    }
+
+    /// The true return from position z: Σ_k γ^k r over the rest of a 6-step episode.
+    fn true_return(z: f64) -> f64 {
+        let t = z.round() as usize;
+        (t..STEPS)
+            .map(|k| GAMMA.powi((k - t) as i32) * if k + 1 >= 5 { 1.0 } else { 0.0 })
+            .sum()
+    }
+
+    fn map(z: &Tensor, f: impl Fn(f64) -> f64) -> Tensor {
+        let v: Vec<f64> = Vec::try_from(z.to_kind(Kind::Double).flatten(0, -1)).unwrap();
+        let out: Vec<f32> = v.into_iter().map(|x| f(x) as f32).collect();
+        Tensor::from_slice(&out).view([-1, 1])
+    }
+
+    /// A toy model: the latent is the position.
+    struct Toy {
+        /// Whether d(z, a) = z + a (true) or ignores the action (wrong by 1 per step).
+        moves: bool,
+        /// Whether R is the true reward (true) or always 0.
+        rewards: bool,
+        /// Q_k = G(z) + bias(z) + bias(z)·d_k with d = (−1, +1) when the spread follows the
+        /// error, or + (6 − z)·0.05·d_k when it does not.
+        spread_follows: bool,
+        /// Constant rewards and Q, for the planning figure: R = 1 and Q_k = 2 everywhere.
+        flat: bool,
+    }
+
+    fn bias(z: f64) -> f64 {
+        0.1 * (z + 1.0)
+    }
+
+    impl LatentModel for Toy {
+        fn next(&self, z: &Tensor, a: &Tensor) -> Tensor {
+            if self.moves {
+                z + a
+            } else {
+                z.shallow_clone()
+            }
+        }
+        fn reward(&self, z: &Tensor, a: &Tensor) -> Tensor {
+            if self.flat {
+                return Tensor::ones([z.size()[0], 1], (Kind::Float, z.device()));
+            }
+            let next = z + a;
+            map(&next, |p| if self.rewards && p >= 4.5 { 1.0 } else { 0.0 })
+        }
+        fn q_all(&self, z: &Tensor, _a: &Tensor) -> Tensor {
+            if self.flat {
+                return Tensor::full([2, z.size()[0], 1], 2.0, (Kind::Float, z.device()));
+            }
+            let members: Vec<Tensor> = [-1.0, 1.0]
+                .iter()
+                .map(|d| {
+                    map(z, |p| {
+                        let width = if self.spread_follows {
+                            bias(p)
+                        } else {
+                            (6.0 - p) * 0.05
+                        };
+                        true_return(p) + bias(p) + width * d
+                    })
+                })
+                .collect();
+            Tensor::stack(&members, 0)
+        }
+        fn ensemble_size(&self) -> usize {
+            2
+        }
+        fn pi(&self, z: &Tensor) -> Tensor {
+            Tensor::ones([z.size()[0], 1], (Kind::Float, z.device()))
+        }
+    }
+
+    impl Inspected for Toy {
+        fn encode(&self, _images: &[Tensor], state: Option<&Tensor>) -> Tensor {
+            state.expect("a state").shallow_clone()
+        }
+        fn v(&self, z: &Tensor) -> Tensor {
+            map(z, |p| true_return(p) + 1.0)
+        }
+    }
+
+    fn settings() -> ReportSettings {
+        ReportSettings {
+            levels: vec![0.0, 1.0],
+            discount: GAMMA,
+            rollout_steps: 4,
+            planner: None,
+            plan_stride: 2,
+            seed: 0,
+            learns_v: true,
+        }
+    }
+
+    fn measure(toy: &Toy, s: &ReportSettings) -> ModelReport {
+        let b = world();
+        ModelReport::measure(
+            toy,
+            "toy@0",
+            "reach",
+            Some(&b),
+            Some(&b),
+            s,
+            tch::Device::Cpu,
+        )
+    }
+
+    const RIGHT: Toy = Toy {
+        moves: true,
+        rewards: true,
+        spread_follows: true,
+        flat: false,
+    };
+
+    #[test]
+    fn a_right_reward_head_fills_the_diagonal_a_wrong_one_misses_every_reward() {
+        let r = measure(&RIGHT, &settings());
+        let f = r.reward.unwrap();
+        // Per episode, steps 0–3 are rewarded 0 and steps 4–5 are rewarded 1.
+        assert_eq!(f.confusion, vec![vec![16, 0], vec![0, 8]]);
+        assert_eq!((f.accuracy, f.mean_abs_error), (1.0, 0.0));
+        let wrong = Toy {
+            rewards: false,
+            ..RIGHT
+        };
+        let f = measure(&wrong, &settings()).reward.unwrap();
+        assert_eq!(f.confusion, vec![vec![16, 0], vec![8, 0]]);
+        assert_eq!(f.per_level[1].mean_abs_error, 1.0);
+    }
+
+    #[test]
+    fn values_are_calibrated_against_the_return_obtained() {
+        let r = measure(&RIGHT, &settings());
+        // mean Q = G + bias(z): optimistic by the mean of 0.1·(t + 1) over t = 0..5, 0.35.
+        let q = r.q.unwrap();
+        assert_eq!(q.n, 24);
+        assert!((q.bias - 0.35).abs() < 1e-5, "{}", q.bias);
+        // V = G + 1 exactly: bias 1, RMSE 1, and it orders the returns as they are.
+        let v = r.v.unwrap();
+        assert!((v.bias - 1.0).abs() < 1e-5 && (v.rmse - 1.0).abs() < 1e-5);
+        assert!(v.spearman.unwrap() > 0.999);
+        assert_eq!(v.bins.iter().map(|b| b.n).sum::<usize>(), 24);
+    }
+
+    #[test]
+    fn a_right_dynamics_model_rolls_out_exactly_a_wrong_one_drifts_a_step_a_step() {
+        let r = measure(&RIGHT, &settings());
+        assert_eq!(r.dynamics.len(), 4);
+        assert!(r.dynamics.iter().all(|c| c.mse < 1e-10));
+        // Rollouts need k steps left: 24, 20, 16, 12 of them.
+        assert_eq!(
+            r.dynamics.iter().map(|c| c.n).collect::<Vec<_>>(),
+            [24, 20, 16, 12]
+        );
+        let frozen = Toy {
+            moves: false,
+            ..RIGHT
+        };
+        let r = measure(&frozen, &settings());
+        for c in &r.dynamics {
+            // Off by k after k steps: squared error k².
+            assert!((c.mse - (c.steps * c.steps) as f64).abs() < 1e-4, "{c:?}");
+        }
+        // Positions 0..6 repeated: variance 4, so the relative error is k²/4.
+        assert!((r.dynamics[1].relative - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_spread_that_follows_the_error_ranks_with_it_and_one_that_does_not_against_it() {
+        let u = measure(&RIGHT, &settings()).uncertainty.unwrap();
+        assert!(u.spearman.unwrap() > 0.999, "{u:?}");
+        let against = Toy {
+            spread_follows: false,
+            ..RIGHT
+        };
+        let u = measure(&against, &settings()).uncertainty.unwrap();
+        assert!(u.spearman.unwrap() < -0.999, "{u:?}");
+    }
+
+    #[test]
+    fn the_planner_expects_what_its_scores_say() {
+        // R = 1 and Q = 2 everywhere, no spread: every sequence scores Σ_{t<H} γ^t + γ^H·2.
+        let flat = Toy {
+            flat: true,
+            ..RIGHT
+        };
+        let mut cfg = PlannerConfig::paper();
+        cfg.samples = 32;
+        cfg.elites = 4;
+        cfg.iterations = 2;
+        let s = ReportSettings {
+            planner: Some(cfg),
+            ..settings()
+        };
+        let r = measure(&flat, &s);
+        let p = r.planning.unwrap();
+        let h = cfg.horizon as i32;
+        let g: f64 = (0..h).map(|t| GAMMA.powi(t)).sum::<f64>() + GAMMA.powi(h) * 2.0;
+        // Steps 0, 2, 4 of each of 4 episodes.
+        assert_eq!((p.episodes, p.calibration.n), (4, 12));
+        let obtained: f64 = [0.0, 2.0, 4.0].iter().map(|&t| true_return(t)).sum::<f64>() / 3.0;
+        assert!((p.calibration.bias - (g - obtained)).abs() < 1e-4, "{p:?}");
+        // Without a planner there is no planning figure, and the report says why.
+        let r = measure(&RIGHT, &settings());
+        assert!(r.planning.is_none() && r.notes.iter().any(|n| n.contains("policy")));
+    }
+
+    #[test]
+    fn without_held_out_episodes_the_report_says_so() {
+        let r = ModelReport::measure(
+            &RIGHT,
+            "toy@0",
+            "reach",
+            None,
+            None,
+            &settings(),
+            tch::Device::Cpu,
+        );
+        assert!(r.reward.is_none() && r.dynamics.is_empty());
+        assert!(
+            r.summary().contains("no held-out episodes"),
+            "{}",
+            r.summary()
+        );
+    }
+}
