@@ -686,7 +686,7 @@ fn independent_readers_accept_what_we_write() {
          \x20     c.execute(\"SELECT count(*) FROM subset_members WHERE subset = 'base'\").fetchone()[0])\n",
         &[&home.join("catalog.sqlite")],
     );
-    assert_eq!(out, "2\nwal\n40\nTrue\n");
+    assert_eq!(out, "3\nwal\n40\nTrue\n");
 
     // jsonschema validates our metadata against our generated schema, and rejects a broken one.
     let schema = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["episode", "schema"]));

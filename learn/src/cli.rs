@@ -255,8 +255,9 @@ pub enum LearnCommand {
         /// Offline pretraining updates.
         #[arg(long, default_value_t = 3000)]
         updates: u64,
-        /// Seeds (train.seed), comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        /// Seeds (train.seed), comma-separated: three, so that a cell pools enough episodes
+        /// for its interval to separate the paper's effects.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
         seeds: Vec<u64>,
         /// Online trials per finetuning run.
         #[arg(long, default_value_t = 20)]
@@ -264,8 +265,9 @@ pub enum LearnCommand {
         /// Evaluate before the first trial and after every K trials.
         #[arg(long, value_name = "K", default_value_t = 10)]
         eval_every: u32,
-        /// Episodes per evaluation.
-        #[arg(long, default_value_t = 18)]
+        /// Episodes per evaluation: the 18 fixed starts, then seeded ones (36 × 3 seeds pools
+        /// 108 episodes per cell, a 95 % interval of about ±9 points at 50 %).
+        #[arg(long, default_value_t = 36)]
         eval_episodes: usize,
         /// Simulated seconds per wall second while a model acts (planning must keep up with
         /// the 5 Hz control rate).

@@ -1,7 +1,7 @@
 //! The learner of "Finetuning Offline World Models in the Real World": the TD-MPC world model with
 //! IQL-style value learning, the uncertainty-regularised planner, replay with balanced
 //! offline/online sampling, and the pretraining, finetuning, evaluation and cloning loops, on
-//! libtorch through `tch`. This crate owns everything that touches tensors, in four groups that
+//! libtorch through `tch`. This crate owns everything that touches tensors, in five groups that
 //! import only downwards: [`model`] (the networks, losses, update step, optimiser, planner),
 //! [`data`] (the held-out split, replay, batches, model inputs), [`diagnosis`] (the model report's
 //! measurements), [`runs`] (pretraining, finetuning, cloning,

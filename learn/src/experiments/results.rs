@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use fowm_catalog::{Catalog, Query};
 
+use crate::config::TrainConfig;
 use crate::error::LearnError;
 use crate::experiments::interval::Difference;
 use crate::experiments::plan::{
@@ -276,8 +277,9 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
          Generated from the catalog by\n\n```\n{command}\n```\n\n\
          Rerun it to continue the plan where it stopped and to regenerate this page \
          (`--report-only` rewrites the page without running anything, `--plan` lists the steps, \
-         each done or to do). Every number is the success rate (%) at the task's first {eval} \
-         fixed evaluation positions, mean ± std over seeds; \"—\" is a cell not run yet, and \
+         each done or to do). Every number is the success rate (%) over {eval} evaluation \
+         episodes per run (the task's 18 fixed positions, then seeded ones), mean ± std over \
+         seeds with the 95 % interval of the pooled episodes; \"—\" is a cell not run yet, and \
          \"(1 seed)\" one with fewer seeds than planned. The paper's real-robot figures stand \
          beside ours for shape; our rig is the simulated one, our models the `{config}` \
          configuration.\n",
@@ -318,6 +320,13 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         share(t.trials)
     );
     let _ = writeln!(md, "| data scale | {} |", p.data_scale);
+    let holdout = TrainConfig::resolve(&p.config, &p.set)?.train.holdout;
+    let _ = writeln!(
+        md,
+        "| offline episodes held out of training | {:.0} % by id hash (`train.holdout`), for the \
+         model report (docs/model-report.md); the paper trains on all of them |",
+        100.0 * holdout
+    );
     let _ = writeln!(md, "| machine | {} |", machine(job.device));
     let _ = writeln!(md);
     let _ = writeln!(

@@ -2,8 +2,9 @@
 //! The offline loop ([`pretrain`]), the online one ([`finetune`]), behaviour cloning ([`bc`]),
 //! what all three are made of ([`scaffold`]: run directory, buffer, agent, checkpoints, the
 //! catalog run), checkpoints on disk ([`checkpoint`]), a trained model acting on a rig
-//! ([`actor`]) and evaluated at the fixed starts ([`evaluate`]), and the run's metrics, plots and
-//! progress line ([`metrics`], [`plot`], [`progress`]).
+//! ([`actor`]) and evaluated at the fixed starts ([`evaluate`]), its model report on disk
+//! ([`diagnose`]), and the run's metrics, plots and progress line ([`metrics`], [`plot`],
+//! [`progress`]).
 
 pub mod actor;
 pub mod bc;
