@@ -170,3 +170,61 @@ fn runs_record_the_subset_hash() {
     ));
     assert_eq!(f.cat.runs().unwrap().len(), 2);
 }
+
+#[test]
+fn a_runs_held_out_split_is_recorded_replaced_and_shown_by_lineage() {
+    let mut f = Fixture::new();
+    let items = vec![f.episode("a", json!({}))];
+    f.add(items);
+    let run = fowm_catalog::Run {
+        name: "pre-h".into(),
+        kind: fowm_catalog::RunKind::Pretrain,
+        task: Some("reach".into()),
+        config: None,
+        offline_subset: None,
+        subset_hash: None,
+        parent_run: None,
+        created_at: String::new(),
+        notes: None,
+    };
+    f.cat.create_run(&run).unwrap();
+    // A run recorded without a split has none (not an empty one).
+    assert_eq!(f.cat.holdout("pre-h").unwrap(), None);
+    let h = fowm_catalog::Holdout {
+        share: 0.1,
+        episodes: vec!["b".into(), "a".into(), "a".into()],
+    };
+    f.cat.set_holdout("pre-h", &h).unwrap();
+    let got = f.cat.holdout("pre-h").unwrap().unwrap();
+    assert_eq!(
+        (got.share, got.episodes),
+        (0.1, vec!["a".to_string(), "b".into()])
+    );
+    // Replaced whole, in one transaction.
+    f.cat
+        .set_holdout(
+            "pre-h",
+            &fowm_catalog::Holdout {
+                share: 0.2,
+                episodes: vec!["c".into()],
+            },
+        )
+        .unwrap();
+    let l = f.cat.lineage("pre-h").unwrap();
+    let shown = l.runs[0].holdout.clone().unwrap();
+    assert_eq!((shown.share, shown.episodes), (0.2, vec!["c".to_string()]));
+    // An unknown run and a share outside [0, 1) are refused.
+    assert!(matches!(
+        f.cat.holdout("nope"),
+        Err(CatalogError::NoSuchRun(_))
+    ));
+    let bad = fowm_catalog::Holdout {
+        share: 1.5,
+        episodes: Vec::new(),
+    };
+    assert!(f.cat.set_holdout("pre-h", &bad).is_err());
+    assert!(matches!(
+        f.cat.set_holdout("nope", &bad),
+        Err(CatalogError::NoSuchRun(_))
+    ));
+}
