@@ -33,6 +33,9 @@ pub struct BufferOptions {
     pub cache_dir: Option<PathBuf>,
     /// Episodes decoded at once.
     pub threads: usize,
+    /// Append each observation's environment state (where the detector found the task's
+    /// objects) to its state vector; every episode must then have one.
+    pub env_state: bool,
 }
 
 impl BufferOptions {
@@ -44,6 +47,7 @@ impl BufferOptions {
             skip_bad: false,
             cache_dir,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            env_state: false,
         }
     }
 }
@@ -81,8 +85,11 @@ pub struct ReplayBuffer {
     pub cameras: Vec<String>,
     /// Square image side.
     pub image_size: usize,
-    /// State length.
+    /// State length, the environment state's included.
     pub state_dim: usize,
+    /// How many of each state's values, at its end, are the environment state (0: none).
+    #[serde(default)]
+    pub env_dim: usize,
     /// Action length.
     pub action_dim: usize,
     /// Control rate of the episodes, Hz.
@@ -146,6 +153,7 @@ impl ReplayBuffer {
             cameras,
             image_size,
             state_dim,
+            env_dim: 0,
             action_dim,
             fps,
             images: Vec::new(),
@@ -169,6 +177,14 @@ impl ReplayBuffer {
             self.action_dim,
             self.fps,
         )
+        .with_env_dim(self.env_dim)
+    }
+
+    /// This (empty) buffer with its states' last `env_dim` values taken from each episode's
+    /// environment state.
+    pub fn with_env_dim(mut self, env_dim: usize) -> Self {
+        self.env_dim = env_dim;
+        self
     }
 
     /// Transitions held.
@@ -222,11 +238,21 @@ impl ReplayBuffer {
                 ep.image_size, self.image_size
             ));
         }
-        if ep.state_dim != self.state_dim {
-            diffs.push(format!(
-                "a state of {} values, not {}",
-                ep.state_dim, self.state_dim
-            ));
+        let proprio = self.state_dim - self.env_dim;
+        if ep.state_dim != proprio {
+            diffs.push(format!("a state of {} values, not {proprio}", ep.state_dim));
+        }
+        if self.env_dim > 0 && ep.env_dim() != self.env_dim {
+            diffs.push(if ep.env_dim() == 0 {
+                "no environment state (recorded before they were, or imported without one)"
+                    .to_string()
+            } else {
+                format!(
+                    "an environment state of {} values, not {}",
+                    ep.env_dim(),
+                    self.env_dim
+                )
+            });
         }
         if ep.action_dim != self.action_dim {
             diffs.push(format!(
@@ -267,8 +293,15 @@ impl ReplayBuffer {
             step_start: self.transitions(),
             steps,
         });
-        self.states
-            .extend_from_slice(&ep.states[..obs * ep.state_dim]);
+        if self.env_dim > 0 {
+            for o in 0..obs {
+                self.states.extend_from_slice(ep.state(o));
+                self.states.extend_from_slice(ep.env_state(o));
+            }
+        } else {
+            self.states
+                .extend_from_slice(&ep.states[..obs * ep.state_dim]);
+        }
         self.actions
             .extend_from_slice(&ep.actions[..steps * ep.action_dim]);
         self.rewards.extend_from_slice(&ep.rewards[..steps]);
@@ -382,14 +415,23 @@ impl ReplayBuffer {
                 Err(e) => return Err(e),
             };
             let b = buffer.get_or_insert_with(|| {
+                let env = if opts.env_state { ep.env_dim() } else { 0 };
                 ReplayBuffer::empty(
                     ep.cameras.clone(),
                     opts.image_size,
-                    ep.state_dim,
+                    ep.state_dim + env,
                     ep.action_dim,
                     ep.fps,
                 )
+                .with_env_dim(env)
             });
+            if opts.env_state && ep.env_dim() == 0 {
+                return Err(ConvertError::Mismatch(format!(
+                    "episode {} has no environment state (recorded before they were, or \
+                     imported without one), and the model takes one (model.use_env_state)",
+                    ep.id
+                )));
+            }
             if (b.fps - ep.fps).abs() > 1e-9 {
                 return Err(ConvertError::Mismatch(format!(
                     "episode {} runs at {} Hz, the others at {} Hz",
@@ -478,11 +520,36 @@ impl ReplayBuffer {
             };
             let (states, sd) = get("observation.state")?;
             let (actions, ad) = get("action")?;
+            let (env_states, env_dim) = if opts.env_state {
+                get(crate::lerobot::export::ENV_KEY).map_err(|_| {
+                    ConvertError::dataset(
+                        dir,
+                        format!(
+                            "episode {}: no {}, and the model takes the environment state",
+                            ep.index,
+                            crate::lerobot::export::ENV_KEY
+                        ),
+                    )
+                })?
+            } else {
+                (Vec::new(), 0)
+            };
+            let env_names: Vec<String> = match ds
+                .feature(crate::lerobot::export::ENV_KEY)
+                .and_then(|f| f.names.clone())
+            {
+                Some(n) if n.len() == env_dim => n,
+                _ => (0..env_dim).map(|i| format!("env_{i}")).collect(),
+            };
             let rewards = match ep.columns.get("next.reward") {
                 Some(Column::Float { values, .. }) => values.iter().map(|&v| v as f32).collect(),
                 _ => vec![0.0; ep.rows],
             };
-            for (what, v, dim) in [("observation.state", &states, sd), ("action", &actions, ad)] {
+            for (what, v, dim) in [
+                ("observation.state", &states, sd),
+                ("action", &actions, ad),
+                (crate::lerobot::export::ENV_KEY, &env_states, env_dim.max(1)),
+            ] {
                 if let Some(i) = v.iter().position(|x| !x.is_finite()) {
                     return Err(ConvertError::NonFinite {
                         id: id.clone(),
@@ -517,6 +584,8 @@ impl ReplayBuffer {
                 images.push(px);
             }
             let steps = EpisodeSteps {
+                env_names,
+                env_states,
                 id: id.clone(),
                 path: dir.to_path_buf(),
                 fps: ds.fps as f64,
@@ -534,7 +603,14 @@ impl ReplayBuffer {
                 worst_alignment_ns: 0,
             };
             let b = buffer.get_or_insert_with(|| {
-                ReplayBuffer::empty(steps.cameras.clone(), opts.image_size, sd, ad, steps.fps)
+                ReplayBuffer::empty(
+                    steps.cameras.clone(),
+                    opts.image_size,
+                    sd + env_dim,
+                    ad,
+                    steps.fps,
+                )
+                .with_env_dim(env_dim)
             });
             if b.push_episode(&steps)? {
                 truncated.push(id);
@@ -632,8 +708,8 @@ fn cache_key(content_hash: &str, opts: &BufferOptions) -> String {
     h.update(b"\n");
     h.update(content_hash);
     h.update(format!(
-        "\nsize={}\ncameras={:?}\nskip_bad={}\n",
-        opts.image_size, opts.cameras, opts.skip_bad
+        "\nsize={}\ncameras={:?}\nskip_bad={}\nenv_state={}\n",
+        opts.image_size, opts.cameras, opts.skip_bad, opts.env_state
     ));
     hex::encode(h.finalize())
 }

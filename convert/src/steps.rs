@@ -48,6 +48,11 @@ pub struct EpisodeSteps {
     pub images: Vec<Vec<u8>>,
     /// `observations × state_dim` values.
     pub states: Vec<f32>,
+    /// What each environment-state value is (empty when the file has none: recorded before
+    /// environment states, or imported without one).
+    pub env_names: Vec<String>,
+    /// `observations × env_names.len()` values: where the detector found the task's objects.
+    pub env_states: Vec<f32>,
     /// `steps × action_dim` values.
     pub actions: Vec<f32>,
     /// Reward of the observation each action led to.
@@ -85,6 +90,17 @@ impl EpisodeSteps {
     /// The state of observation `obs`.
     pub fn state(&self, obs: usize) -> &[f32] {
         &self.states[obs * self.state_dim..(obs + 1) * self.state_dim]
+    }
+
+    /// Length of the environment state (0: none).
+    pub fn env_dim(&self) -> usize {
+        self.env_names.len()
+    }
+
+    /// The environment state of observation `obs` (empty when there is none).
+    pub fn env_state(&self, obs: usize) -> &[f32] {
+        let n = self.env_dim();
+        &self.env_states[obs * n..(obs + 1) * n]
     }
 
     /// Action `k`.
@@ -140,6 +156,7 @@ pub fn steps_from_bytes(
     let mut states: Vec<Stamped<Vec<f32>>> = Vec::new();
     let mut actions: BTreeMap<u64, Stamped<Vec<f32>>> = BTreeMap::new();
     let mut detections: BTreeMap<u64, Stamped<(f32, bool)>> = BTreeMap::new();
+    let mut environment: BTreeMap<u64, (Vec<String>, Vec<f32>, u64)> = BTreeMap::new();
     let mut footer = false;
     for rec in reader {
         let rec = rec.map_err(|e| {
@@ -187,6 +204,28 @@ pub fn steps_from_bytes(
                             damaged("a proprio state is not a list of numbers".into())
                         })?;
                         states.push(Stamped { t, v: s });
+                    }
+                    "/observation/environment" => {
+                        let v = json("environment state")?;
+                        let step = v["step"]
+                            .as_u64()
+                            .ok_or_else(|| damaged("an environment state has no step".into()))?;
+                        let names: Option<Vec<String>> = v["names"].as_array().and_then(|a| {
+                            a.iter().map(|n| n.as_str().map(str::to_string)).collect()
+                        });
+                        let (Some(names), Some(state)) = (names, floats(&v["state"])) else {
+                            return Err(damaged(format!(
+                                "the environment state at step {step} has no names or values"
+                            )));
+                        };
+                        if names.len() != state.len() {
+                            return Err(damaged(format!(
+                                "the environment state at step {step} has {} names for {} values",
+                                names.len(),
+                                state.len()
+                            )));
+                        }
+                        environment.insert(step, (names, state, t));
                     }
                     "/detection" => {
                         let v = json("detection")?;
@@ -360,6 +399,36 @@ pub fn steps_from_bytes(
         }
         out_states.extend_from_slice(&s.v);
     }
+    // The environment state of observation k is the one logged at step k: every observation
+    // has one, with the same names, or the file has none.
+    let env_names = environment
+        .values()
+        .next()
+        .map(|(n, _, _)| n.clone())
+        .unwrap_or_default();
+    let mut env_states = Vec::with_capacity(observations * env_names.len());
+    if !env_names.is_empty() {
+        for obs in 0..observations {
+            let (names, v, at) = environment
+                .get(&(obs as u64))
+                .ok_or_else(|| damaged(format!("observation {obs} has no environment state")))?;
+            if *names != env_names {
+                return Err(damaged(format!(
+                    "the environment state at step {obs} names {names:?}, step 0 {env_names:?}"
+                )));
+            }
+            if let Some(&bad) = v.iter().find(|x| !x.is_finite()) {
+                return Err(ConvertError::NonFinite {
+                    id: id.into(),
+                    what: "observation.environment_state".into(),
+                    step: obs,
+                    time_s: time_s(*at),
+                    value: bad,
+                });
+            }
+            env_states.extend_from_slice(v);
+        }
+    }
     let mut flat_actions = Vec::with_capacity(out_actions.len() * action_dim);
     for (k, a) in out_actions.iter().enumerate() {
         if a.v.len() != action_dim {
@@ -411,6 +480,8 @@ pub fn steps_from_bytes(
         observations,
         images,
         states: out_states,
+        env_names,
+        env_states,
         actions: flat_actions,
         rewards,
         successes,

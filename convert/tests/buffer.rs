@@ -257,3 +257,100 @@ fn splitting_off_episodes_gives_the_buffers_of_each_part() {
         "the rest keeps its order"
     );
 }
+
+#[test]
+fn the_environment_state_round_trips_record_catalog_lerobot_buffer() {
+    let tmp = tempfile::tempdir().unwrap();
+    let home = Home::new(tmp.path().join("home"));
+    crate::common::record(&home, "pick", "base", 2, 6, 3, false);
+    let catalog = Catalog::open(&home).unwrap();
+    let sel = Selection::Query("task=pick".into());
+    let env = BufferOptions {
+        env_state: true,
+        ..BufferOptions::new(None)
+    };
+    // Recorded: 8 proprioceptive values, then the pick detector's 4 (object x, y, z, seen).
+    let (ours, _) = ReplayBuffer::from_selection(&catalog, &sel, &env).unwrap();
+    assert_eq!((ours.state_dim, ours.env_dim), (12, 4));
+    let (plain, _) =
+        ReplayBuffer::from_selection(&catalog, &sel, &BufferOptions::new(None)).unwrap();
+    assert_eq!((plain.state_dim, plain.env_dim), (8, 0));
+    for o in 0..ours.observations() {
+        assert_eq!(&ours.state(o)[..8], plain.state(o));
+        let e = &ours.state(o)[8..];
+        assert!(e[3] == 0.0 || e[3] == 1.0, "a seen flag: {e:?}");
+        if e[3] == 1.0 {
+            // On the sim's table, within the arm's reach, at or above the table top.
+            assert!(e[0] > 100.0 && e[0] < 700.0 && e[1].abs() < 400.0, "{e:?}");
+            assert!(e[2] > fowm_sim::scene::TABLE_Z - 5.0, "{e:?}");
+        }
+    }
+    assert!(
+        (0..ours.observations()).any(|o| ours.state(o)[11] == 1.0),
+        "the object is seen somewhere"
+    );
+
+    // Exported as LeRobot's observation.environment_state, with its names.
+    let ds = tmp.path().join("ds");
+    export(&catalog, &sel, &ExportOptions::new(&ds), &mut |_, _| {}).unwrap();
+    let info: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ds.join("meta/info.json")).unwrap()).unwrap();
+    let f = &info["features"]["observation.environment_state"];
+    assert_eq!(f["shape"], serde_json::json!([4]));
+    assert_eq!(
+        f["names"],
+        serde_json::json!(["object_x_mm", "object_y_mm", "object_z_mm", "object_seen"])
+    );
+    let (theirs, _) = ReplayBuffer::from_lerobot(&ds, &env).unwrap();
+    assert_eq!((theirs.state_dim, theirs.env_dim), (12, 4));
+    for (eo, et) in ours.episodes.iter().zip(&theirs.episodes) {
+        for o in 0..=et.steps {
+            assert_eq!(ours.state(eo.obs_start + o), theirs.state(et.obs_start + o));
+        }
+    }
+
+    // Imported into another catalog, the episodes carry it again.
+    let other = Home::new(tmp.path().join("other"));
+    let mut cat2 = Catalog::create(&other).unwrap();
+    fowm_convert::lerobot::import::import(
+        &mut cat2,
+        &ds,
+        &fowm_convert::lerobot::import::ImportOptions {
+            source: fowm_schemas::Source::Bc,
+            task: "pick".into(),
+            variant: "base".into(),
+            operator: None,
+        },
+    )
+    .unwrap();
+    let (back, _) = ReplayBuffer::from_selection(&cat2, &sel, &env).unwrap();
+    assert_eq!((back.state_dim, back.env_dim), (12, 4));
+    for (eb, et) in back.episodes.iter().zip(&theirs.episodes) {
+        for o in 0..et.steps {
+            assert_eq!(back.state(eb.obs_start + o), theirs.state(et.obs_start + o));
+        }
+    }
+
+    // An episode without one (recorded before environment states were) is refused by name.
+    let id = &ours.episodes[0].id;
+    let m = catalog.get(id).unwrap();
+    let mut old = read_steps(
+        id,
+        &catalog.resolve_path(&m.meta.file),
+        5.0,
+        &StepOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(old.env_dim(), 4);
+    old.env_names.clear();
+    old.env_states.clear();
+    let e = ours
+        .empty_like()
+        .push_episode(&old)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(id.as_str()) && e.contains("no environment state"),
+        "{e}"
+    );
+}

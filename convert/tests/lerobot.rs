@@ -116,6 +116,13 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
         exp["rows"].as_array().unwrap().len() as u64,
         rep.total_frames
     );
+    assert_eq!(
+        exp["rows"][0]["observation.environment_state"]
+            .as_array()
+            .map(Vec::len),
+        Some(6),
+        "kitchen's pot and sink: LeRobot is checked on them too"
+    );
     let exp_path = tmp.path().join("expected.json");
     std::fs::write(&exp_path, serde_json::to_vec(&exp).unwrap()).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_lerobot.py");

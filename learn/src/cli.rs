@@ -17,7 +17,8 @@ pub struct LearnArgs {
 /// Configuration and device.
 #[derive(Debug, Args, Clone)]
 pub struct TrainArgs {
-    /// A built-in configuration (xarm-real, xarm-sim, state, cpu, cpu-state) or a TOML file.
+    /// A built-in configuration (xarm-real, xarm-sim, state, env, cpu, cpu-state, cpu-env) or a
+    /// TOML file.
     #[arg(long, default_value = "cpu")]
     pub config: String,
     /// Overrides, as section.key=value (repeatable), e.g. --set planner.lambda=3.

@@ -182,12 +182,14 @@ pub struct TrainConfig {
 }
 
 /// The configurations shipped with fowm, by name: (name, TOML).
-pub const BUILTIN: [(&str, &str); 5] = [
+pub const BUILTIN: [(&str, &str); 7] = [
     ("xarm-real", include_str!("../configs/xarm-real.toml")),
     ("xarm-sim", include_str!("../configs/xarm-sim.toml")),
     ("state", include_str!("../configs/state.toml")),
+    ("env", include_str!("../configs/env.toml")),
     ("cpu", include_str!("../configs/cpu.toml")),
     ("cpu-state", include_str!("../configs/cpu-state.toml")),
+    ("cpu-env", include_str!("../configs/cpu-env.toml")),
 ];
 
 fn invalid(origin: &str, why: impl std::fmt::Display) -> ConfigError {

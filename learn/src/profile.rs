@@ -121,6 +121,8 @@ pub fn synthetic_buffer(cfg: &TrainConfig, episodes: usize, steps: usize) -> Rep
     for e in 0..episodes {
         let obs = steps + 1;
         let ep = EpisodeSteps {
+            env_names: Vec::new(),
+            env_states: Vec::new(),
             id: format!("synthetic-{e}"),
             path: "synthetic".into(),
             fps: 5.0,

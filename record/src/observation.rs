@@ -78,6 +78,9 @@ pub struct Observation {
     /// The sim's ground truth, for scripted experts only: never recorded as an observation,
     /// never seen by detectors or learners, and absent on a real rig.
     pub truth: Option<Scene>,
+    /// Where the detector found the task's objects in this observation (the rig fills it in
+    /// after detection; `None` before, or without a detector).
+    pub environment: Option<crate::detect::EnvironmentState>,
 }
 
 impl Observation {
@@ -102,6 +105,7 @@ impl Observation {
             proprio,
             views,
             truth: None,
+            environment: None,
         }
     }
 

@@ -353,6 +353,9 @@ impl Run {
         self.calibrated = true;
         w.proprio(step, &obs.proprio, now)?;
         w.detection(step, &t.detection, now)?;
+        if let Some(e) = &obs.environment {
+            w.environment(step, e.names, &e.values, e.detector, e.version, now)?;
+        }
         self.detector = Some((t.detection.detector, t.detection.version));
         self.success = t.detection.success;
         Ok(())

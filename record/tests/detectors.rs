@@ -135,3 +135,57 @@ fn missing_streams_are_named() {
         })
     ));
 }
+
+/// Each detector's environment state against the sim's ground truth on random states: objects
+/// found where they are (the first object is the task's), flags saying whether they were seen.
+#[test]
+fn environment_states_put_the_objects_where_they_are() {
+    use fowm_record::detect::bench::random_state;
+    use rand::SeedableRng;
+    for spec in all_specs() {
+        let det = for_task(spec);
+        let cams = SimCameras::new(spec.cameras(), 224, true, Box::new(|| None));
+        let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(5);
+        let (mut seen, mut worst) = (0, 0.0f32);
+        let n = 30;
+        for i in 0..n {
+            let (scene, command) = random_state(spec, &mut rng, 100 + i);
+            let obs = Observation::of_scene(&scene, &cams, command);
+            let e = det.environment(&obs).unwrap();
+            assert_eq!(e.names.len(), e.values.len());
+            assert_eq!((e.detector, e.version), (det.name(), det.version()));
+            let o = &scene.objects[0];
+            let (xy, flag) = (
+                [e.values[0], e.values[1]],
+                e.values[e.names.iter().position(|n| n.ends_with("_seen")).unwrap()],
+            );
+            assert!(flag == 0.0 || flag == 1.0);
+            if flag == 1.0 {
+                seen += 1;
+                let d = (xy[0] - o.position[0]).hypot(xy[1] - o.position[1]);
+                worst = worst.max(d);
+            } else {
+                assert_eq!(xy, [0.0, 0.0], "an object not seen has no coordinates");
+            }
+            if spec.kind == fowm_sim::task::TaskKind::Reach {
+                let t = scene.target.unwrap().centre;
+                assert_eq!(e.values[5], 1.0, "the target is seen");
+                let d = (e.values[3] - t[0]).hypot(e.values[4] - t[1]);
+                assert!(d < 5.0, "{spec:?}: target off by {d} mm");
+            }
+            if spec.kind == fowm_sim::task::TaskKind::Kitchen {
+                assert_eq!([e.values[4], e.values[5]], scene.sink.unwrap().centre);
+            }
+        }
+        eprintln!(
+            "{:?} {}: seen {seen}/{n}, worst {worst:.1} mm",
+            spec.kind,
+            spec.variant.as_str()
+        );
+        assert!(
+            seen >= n * 8 / 10,
+            "{spec:?}: the object seen in {seen} of {n} states"
+        );
+        assert!(worst < 40.0, "{spec:?}: the object found {worst} mm off");
+    }
+}

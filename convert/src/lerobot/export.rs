@@ -154,6 +154,10 @@ pub(crate) struct Manifest {
     pub state_dim: usize,
     pub action_dim: usize,
     pub state_names: Option<Vec<String>>,
+    /// The environment state's names (`observation.environment_state`); empty: the dataset has
+    /// none. The first episode decides, so an export never changes its features on append.
+    #[serde(default)]
+    pub env_names: Vec<String>,
     pub action_names: Option<Vec<String>>,
     pub robot_type: Option<String>,
     pub tasks: Vec<String>,
@@ -174,13 +178,21 @@ impl Manifest {
             n.as_ref()
                 .map_or(serde_json::Value::Null, |v| serde_json::json!(v))
         };
-        let mut f = vec![
-            (
-                "observation.state".into(),
+        let mut f = vec![(
+            "observation.state".into(),
+            "float32",
+            vec![self.state_dim],
+            names(&self.state_names),
+        )];
+        if !self.env_names.is_empty() {
+            f.push((
+                ENV_KEY.into(),
                 "float32",
-                vec![self.state_dim],
-                names(&self.state_names),
-            ),
+                vec![self.env_names.len()],
+                serde_json::json!(self.env_names),
+            ));
+        }
+        f.extend([
             (
                 "action".into(),
                 "float32",
@@ -200,7 +212,7 @@ impl Manifest {
                 vec![1],
                 serde_json::Value::Null,
             ),
-        ];
+        ]);
         for c in &self.cameras {
             f.push((
                 image_key(c),
@@ -215,6 +227,9 @@ impl Manifest {
         f
     }
 }
+
+/// The feature of the detectors' environment state, as LeRobot names it.
+pub const ENV_KEY: &str = "observation.environment_state";
 
 /// `observation.images.<camera>`.
 pub fn image_key(camera: &str) -> String {
@@ -602,6 +617,7 @@ fn write_episodes(
             state_dim: p.steps.state_dim,
             action_dim: p.steps.action_dim,
             state_names: names_for(m, "state_names", p.steps.state_dim),
+            env_names: p.steps.env_names.clone(),
             action_names: names_for(m, "action_names", p.steps.action_dim),
             robot_type: m.meta.robot.clone(),
             tasks: Vec::new(),
@@ -688,6 +704,16 @@ fn check_same(man: &Manifest, s: &EpisodeSteps, reference: &str) -> Result<(), C
             s.action_dim, man.action_dim
         ));
     }
+    if !man.env_names.is_empty() && s.env_names != man.env_names {
+        diffs.push(if s.env_names.is_empty() {
+            "no environment state (recorded before they were)".to_string()
+        } else {
+            format!(
+                "an environment state of {:?}, not the {:?}",
+                s.env_names, man.env_names
+            )
+        });
+    }
     if diffs.is_empty() {
         return Ok(());
     }
@@ -748,6 +774,11 @@ fn episode_batch(
         "observation.state".into(),
         Stats::of_rows(&as64(&states), s.state_dim),
     );
+    let env_dim = man.env_names.len();
+    let env: Vec<f32> = s.env_states[..n * env_dim].to_vec();
+    if env_dim > 0 {
+        stats.insert(ENV_KEY.into(), Stats::of_rows(&as64(&env), env_dim));
+    }
     stats.insert(
         "action".into(),
         Stats::of_rows(&as64(&s.actions), s.action_dim),
@@ -782,13 +813,18 @@ fn episode_batch(
         Stats::of_rows(&vec![task_index as f64; n], 1),
     );
 
-    let mut cols: Vec<ArrayRef> = vec![
-        fixed_list(states, s.state_dim, schema.field(0)),
-        fixed_list(s.actions.clone(), s.action_dim, schema.field(1)),
-        Arc::new(Float32Array::from(s.rewards.clone())),
-        Arc::new(BooleanArray::from(done)),
-        Arc::new(BooleanArray::from(s.successes.clone())),
-    ];
+    let mut cols: Vec<ArrayRef> = vec![fixed_list(states, s.state_dim, schema.field(0))];
+    if env_dim > 0 {
+        cols.push(fixed_list(env, env_dim, schema.field(1)));
+    }
+    cols.push(fixed_list(
+        s.actions.clone(),
+        s.action_dim,
+        schema.field(cols.len()),
+    ));
+    cols.push(Arc::new(Float32Array::from(s.rewards.clone())));
+    cols.push(Arc::new(BooleanArray::from(done)));
+    cols.push(Arc::new(BooleanArray::from(s.successes.clone())));
     for pngs in &p.pngs {
         let mut b = BinaryBuilder::with_capacity(n, pngs.iter().map(|x| x.len()).sum());
         for png in pngs {

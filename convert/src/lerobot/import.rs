@@ -246,12 +246,27 @@ fn write_episode(
     let (state, sd) =
         floats(ep, "observation.state").ok_or_else(|| bad("no observation.state values".into()))?;
     let (action, ad) = floats(ep, "action").ok_or_else(|| bad("no action values".into()))?;
+    // The environment state, when the dataset has one, is kept as ours is recorded.
+    let env = floats(ep, crate::lerobot::export::ENV_KEY);
+    let env_names: Vec<String> = match (&env, ds.feature(crate::lerobot::export::ENV_KEY)) {
+        (Some((_, d)), Some(f)) if f.names.as_ref().is_some_and(|n| n.len() == *d) => {
+            f.names.clone().expect("checked")
+        }
+        (Some((_, d)), _) => (0..*d).map(|i| format!("env_{i}")).collect(),
+        (None, _) => Vec::new(),
+    };
+    let env_refs: Vec<&str> = env_names.iter().map(String::as_str).collect();
     let reward = floats(ep, "next.reward").map(|v| v.0);
     let success = floats(ep, "next.success").map(|v| v.0);
     let n = ep.rows;
-    for (what, v) in [("observation.state", &state), ("action", &action)] {
+    let no_env = Vec::new();
+    let (env_values, env_dim) = env.as_ref().map_or((&no_env, 1), |(v, d)| (v, *d));
+    for (what, v, dim) in [
+        ("observation.state", &state, sd),
+        ("action", &action, ad),
+        (crate::lerobot::export::ENV_KEY, env_values, env_dim),
+    ] {
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            let dim = if what == "action" { ad } else { sd };
             return Err(bad(format!(
                 "{what} at frame {} (t = {:.3} s) is {}",
                 i / dim,
@@ -344,6 +359,11 @@ fn write_episode(
             .map(|&v| v as f32)
             .collect();
         w.state_vector(k as u64, &s, t).map_err(werr)?;
+        if let Some((v, d)) = &env {
+            let e: Vec<f32> = v[k * d..(k + 1) * d].iter().map(|&x| x as f32).collect();
+            w.environment(k as u64, &env_refs, &e, DETECTOR, 1, t)
+                .map_err(werr)?;
+        }
         let a: Vec<f32> = action[k * ad..(k + 1) * ad]
             .iter()
             .map(|&v| v as f32)

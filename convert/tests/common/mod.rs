@@ -105,10 +105,14 @@ pub fn expected(catalog: &Catalog, sel: &Selection, size: usize) -> serde_json::
                     hex::encode(Sha256::digest(s.image(c, k))).into(),
                 );
             }
-            rows.push(serde_json::json!({
+            let mut row = serde_json::json!({
                 "observation.state": s.state(k), "action": s.action(k), "next.reward": s.rewards[k],
                 "next.done": k + 1 == s.steps(), "next.success": s.successes[k], "images": images,
-            }));
+            });
+            if s.env_dim() > 0 {
+                row["observation.environment_state"] = serde_json::json!(s.env_state(k));
+            }
+            rows.push(row);
         }
     }
     serde_json::json!({"fps": fps as u32, "image_size": size, "cameras": cameras, "tasks": tasks, "episodes": episodes, "rows": rows})

@@ -70,7 +70,10 @@ def compare(item, i, where):
         fail(f"{where}: task {item['task']!r}, expected {e['task']!r}")
     if abs(float(item["timestamp"]) - k / fps) > 1e-5:
         fail(f"{where}: timestamp {float(item['timestamp'])}, expected {k / fps}")
-    for key in ["observation.state", "action"]:
+    # The detectors' environment state, when fowm recorded one.
+    for key in ["observation.state", "action"] + [k for k in ["observation.environment_state"] if k in r]:
+        if key not in item:
+            fail(f"{where}: LeRobot returns no {key}")
         got = item[key].numpy()
         want = np.array(r[key], dtype=np.float32)
         if got.dtype != np.float32 or not np.array_equal(got, want):

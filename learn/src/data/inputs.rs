@@ -18,8 +18,12 @@ pub struct Layout {
     pub cameras: Vec<String>,
     /// Square image side.
     pub image_size: usize,
-    /// State length (0: no state).
+    /// State length (0: no state), the environment state's included.
     pub state_dim: usize,
+    /// How many of the state's values, at its end, are the detector's environment state (0:
+    /// proprioception only).
+    #[serde(default)]
+    pub env_dim: usize,
     /// Action length.
     pub action_dim: usize,
     /// Subtracted from each state value before the model sees it (empty: nothing).
@@ -48,6 +52,7 @@ impl Layout {
             },
             image_size: buffer.image_size,
             state_dim: buffer.state_dim,
+            env_dim: buffer.env_dim,
             action_dim: buffer.action_dim,
         }
     }
@@ -155,7 +160,26 @@ impl Inputs {
         }
         let state = (layout.state_dim > 0)
             .then(|| {
-                let mut v = obs.proprio.vector();
+                let mut v = obs.proprio.vector().to_vec();
+                if layout.env_dim > 0 {
+                    let env = obs.environment.as_ref().ok_or_else(|| {
+                        InputError(
+                            "the model takes the environment state, and the rig's detector \
+                             gave none"
+                                .into(),
+                        )
+                    })?;
+                    if env.values.len() != layout.env_dim {
+                        return Err(InputError(format!(
+                            "the detector {} gives an environment state of {} values, the \
+                             model was trained on {}",
+                            env.detector,
+                            env.values.len(),
+                            layout.env_dim
+                        )));
+                    }
+                    v.extend_from_slice(&env.values);
+                }
                 if v.len() != layout.state_dim {
                     return Err(InputError(format!(
                         "the rig reports a state of {} values, the model was trained on {}",

@@ -431,6 +431,8 @@ mod tests {
     /// (from `obs`) and whose actions and rewards carry the transition number (from `tr`).
     fn episode(len: usize, obs: usize, tr: usize) -> EpisodeSteps {
         EpisodeSteps {
+            env_names: Vec::new(),
+            env_states: Vec::new(),
             id: format!("e{obs}"),
             path: "x".into(),
             fps: 5.0,

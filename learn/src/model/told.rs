@@ -37,6 +37,11 @@ pub struct Architecture {
     pub fused_q: bool,
     /// Feed images to the model (false: state only).
     pub use_images: bool,
+    /// Append the detectors' environment state (where the task's objects are, docs/model-report.md
+    /// and docs/episode-files.md) to the proprioceptive state the model takes. Every episode it
+    /// learns from must have one; a rig provides it live.
+    #[serde(default)]
+    pub use_env_state: bool,
     /// Standardise each state value by the offline data's mean and std (a std under 1 counts as
     /// 1). The reference feeds its sim state (metres) raw; ours is in millimetres, which would
     /// swamp the state encoder, so our configs turn this on. Off is the reference's behaviour.
@@ -55,6 +60,7 @@ impl Architecture {
             num_q: 5,
             fused_q: false,
             use_images: true,
+            use_env_state: false,
             normalize_state: true,
         }
     }

@@ -326,6 +326,7 @@ mod tests {
                 cameras: vec![],
                 image_size: 64,
                 state_dim: 8,
+                env_dim: 0,
                 action_dim: 2,
                 state_shift: vec![],
                 state_scale: vec![],

@@ -61,6 +61,7 @@ pub fn episodes_buffer(
         skip_bad: false,
         cache_dir: None,
         threads: BufferOptions::new(None).threads,
+        env_state: layout.env_dim > 0,
     };
     let sel = Selection::Query(format!("id={}", ids.join(",")));
     let (mut b, _) = ReplayBuffer::from_selection(catalog, &sel, &opts)?;

@@ -743,13 +743,19 @@ fn scratch_buffer(rig: &dyn Rig, cfg: &TrainConfig) -> ReplayBuffer {
     } else {
         Vec::new()
     };
+    let env = if cfg.model.use_env_state {
+        fowm_record::detect::environment::names(rig.spec().kind).len()
+    } else {
+        0
+    };
     ReplayBuffer::empty(
         cameras,
         cfg.model.image_size as usize,
-        STATE_DIM,
+        STATE_DIM + env,
         rig.spec().action_dim(),
         rig.fps(),
     )
+    .with_env_dim(env)
 }
 
 /// How the job's offline data reads in messages.

@@ -94,6 +94,7 @@ pub fn load_buffer(
     let opts = BufferOptions {
         image_size: cfg.model.image_size as usize,
         cameras: (!cfg.model.use_images).then(Vec::new),
+        env_state: cfg.model.use_env_state,
         ..opts.clone()
     };
     let (mut train, info) = ReplayBuffer::from_selection(catalog, selection, &opts)?;

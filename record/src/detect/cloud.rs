@@ -85,6 +85,24 @@ pub fn fit_axis(pts: &[[f32; 3]], r: f32, start: [f32; 2]) -> [f32; 2] {
     [c[0] as f32, c[1] as f32]
 }
 
+/// Points fewer than this are noise, not an object.
+pub const MIN_OBJECT_POINTS: usize = 10;
+
+/// The mean of `pts`, when there are enough of them to be an object.
+pub fn centroid(pts: &[[f32; 3]]) -> Option<[f32; 3]> {
+    if pts.len() < MIN_OBJECT_POINTS {
+        return None;
+    }
+    let n = pts.len() as f32;
+    let mut c = [0.0f32; 3];
+    for p in pts {
+        for (a, b) in c.iter_mut().zip(p) {
+            *a += b;
+        }
+    }
+    Some(c.map(|x| x / n))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

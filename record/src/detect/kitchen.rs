@@ -6,8 +6,10 @@
 
 use crate::detect::cloud::points;
 use crate::detect::colour::ColourClass;
+use crate::detect::environment::{self, seen};
 use crate::detect::{
     holding, margin_confidence, rgbd_view, DetectError, Detection, Detector, DetectorConfig,
+    EnvironmentState,
 };
 use crate::observation::Observation;
 
@@ -59,6 +61,13 @@ impl Detector for KitchenDetector {
 
     fn version(&self) -> u32 {
         1
+    }
+
+    fn environment(&self, obs: &Observation) -> Result<EnvironmentState, DetectError> {
+        let pot = self.pot(obs)?.map(|(c, top)| [c[0], c[1], top]);
+        let sink = self.cfg.sink.map_or([0.0; 2], |a| a.centre);
+        let values = seen(pot).chain(sink).collect();
+        Ok(EnvironmentState::of(self, environment::KITCHEN, values))
     }
 
     fn detect(&self, obs: &Observation) -> Result<Detection, DetectError> {

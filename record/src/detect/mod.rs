@@ -12,15 +12,21 @@
 //!   depth: in the sink when its centre is over the sink and it sits below the table top; grasped
 //!   when the gripper holds something and the pot hangs where its handle puts it.
 //!
+//! Each also estimates the environment state, where the task's objects are
+//! ([`environment::EnvironmentState`]), which is recorded beside the verdict.
+//!
 //! Geometry the detectors are configured with (the table height, the sink's place, object sizes)
 //! is what a person measures once on the real rig; [`DetectorConfig::for_task`] gives the sim's.
 
 pub mod bench;
 pub mod cloud;
 pub mod colour;
+pub mod environment;
 pub mod kitchen;
 pub mod pick;
 pub mod reach;
+
+pub use environment::EnvironmentState;
 
 use crate::observation::Observation;
 use fowm_sim::scene::Area;
@@ -65,6 +71,8 @@ pub trait Detector: Send + Sync {
     fn version(&self) -> u32;
     /// Its verdict on `obs`.
     fn detect(&self, obs: &Observation) -> Result<Detection, DetectError>;
+    /// Where the task's objects are in `obs` ([`EnvironmentState`]).
+    fn environment(&self, obs: &Observation) -> Result<EnvironmentState, DetectError>;
 }
 
 /// The measured geometry of a rig that detectors rely on.
@@ -133,6 +141,19 @@ pub fn for_task(spec: TaskSpec) -> Box<dyn Detector> {
         TaskKind::Reach => Box::new(reach::ReachDetector::new(cfg)),
         TaskKind::Pick => Box::new(pick::PickDetector::new(cfg)),
         TaskKind::Kitchen => Box::new(kitchen::KitchenDetector::new(cfg)),
+    }
+}
+
+impl EnvironmentState {
+    /// `detector`'s estimate: `values` for the task's `names`.
+    pub fn of(detector: &dyn Detector, names: &'static [&'static str], values: Vec<f32>) -> Self {
+        debug_assert_eq!(names.len(), values.len());
+        EnvironmentState {
+            detector: detector.name(),
+            version: detector.version(),
+            names,
+            values,
+        }
     }
 }
 

@@ -3,9 +3,11 @@
 //! depth below the gripper, is above the lift threshold. The end-effector height alone cannot say
 //! this: the grasp height on the object varies from grasp to grasp.
 
-use crate::detect::cloud::points;
+use crate::detect::cloud::{centroid, points};
+use crate::detect::environment::{self, seen};
 use crate::detect::{
     holding, margin_confidence, rgbd_view, DetectError, Detection, Detector, DetectorConfig,
+    EnvironmentState,
 };
 use crate::observation::Observation;
 
@@ -40,6 +42,17 @@ impl Detector for PickDetector {
 
     fn version(&self) -> u32 {
         1
+    }
+
+    fn environment(&self, obs: &Observation) -> Result<EnvironmentState, DetectError> {
+        let view = rgbd_view(obs, self.name(), "front")?;
+        // The task object's colour only: distractors are other colours.
+        let object = centroid(&points(view, self.cfg.object_colour, |_| true));
+        Ok(EnvironmentState::of(
+            self,
+            environment::PICK,
+            seen(object).collect(),
+        ))
     }
 
     fn detect(&self, obs: &Observation) -> Result<Detection, DetectError> {

@@ -7,10 +7,12 @@
 //! fitted to the lower half of those points, so an object held off its axis (the bottle, held by
 //! its neck) is judged by where its bottom is, not where the gripper is.
 
-use crate::detect::cloud::{fit_axis, on_plane, points};
+use crate::detect::cloud::{centroid, fit_axis, on_plane, points};
 use crate::detect::colour::ColourClass;
+use crate::detect::environment::{self, seen};
 use crate::detect::{
     holding, margin_confidence, rgbd_view, DetectError, Detection, Detector, DetectorConfig,
+    EnvironmentState,
 };
 use crate::observation::{CameraView, Observation};
 
@@ -127,6 +129,17 @@ impl Detector for ReachDetector {
 
     fn version(&self) -> u32 {
         1
+    }
+
+    fn environment(&self, obs: &Observation) -> Result<EnvironmentState, DetectError> {
+        let axis = self.held_axis(obs)?;
+        let view = rgbd_view(obs, self.name(), "front")?;
+        // Not held (or hidden under the gripper): where the red body is, seen at all.
+        let object = axis
+            .or_else(|| centroid(&points(view, ColourClass::Red, |_| true)).map(|c| [c[0], c[1]]));
+        let target = self.target(view).map(|(c, _)| c);
+        let values = seen(object).chain(seen(target)).collect();
+        Ok(EnvironmentState::of(self, environment::REACH, values))
     }
 
     fn detect(&self, obs: &Observation) -> Result<Detection, DetectError> {

@@ -210,6 +210,20 @@ pub fn json_channels() -> Vec<(&'static str, &'static str, serde_json::Value)> {
             }),
         ),
         (
+            "/observation/environment",
+            "fowm.EnvironmentState",
+            serde_json::json!({
+                "title": "fowm.EnvironmentState",
+                "description": "Where the detector found the task's objects in each observation (mm in the robot's frame; a *_seen flag is 0 when the object was not seen, its coordinates then 0), with the detector's name and version. The names are fixed per task.",
+                "type": "object",
+                "properties": {"timestamp": t, "step": {"type": "integer", "minimum": 0},
+                    "names": {"type": "array", "items": {"type": "string"}, "minItems": 1},
+                    "state": {"type": "array", "items": {"type": "number"}, "minItems": 1},
+                    "detector": {"type": "string"}, "version": {"type": "integer"}},
+                "required": ["timestamp", "step", "names", "state", "detector", "version"]
+            }),
+        ),
+        (
             "/events",
             "fowm.Event",
             serde_json::json!({

@@ -382,6 +382,25 @@ impl EpisodeWriter {
         )
     }
 
+    /// The environment state at step `step`: `names` and `state` of one length, estimated by
+    /// `detector` (version `version`), or carried over from an imported dataset.
+    pub fn environment(
+        &mut self,
+        step: u64,
+        names: &[&str],
+        state: &[f32],
+        detector: &str,
+        version: u32,
+        log_time: u64,
+    ) -> Result<(), EpisodeError> {
+        self.json(
+            "observation/environment",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time), "step": step, "names": names,
+                "state": state, "detector": detector, "version": version}),
+        )
+    }
+
     /// A reward and success at step `step` that no detector of ours computed (imported
     /// episodes): `detector` names where they came from.
     pub fn given_reward(

@@ -109,6 +109,7 @@ mod tests {
             },
             views: vec![],
             truth: None,
+            environment: None,
         };
         assert_eq!(s.name(), "constant");
         assert_eq!(s.act(&obs).unwrap(), [0.5, -0.5]);

@@ -120,8 +120,9 @@ impl ArmRig {
             gripper_opening: Millimetres(opening),
             gripper_command: Millimetres(self.gripper_cmd * MM_PER_PULSE),
         };
-        let observation = Observation::new(proprio, frames, &self.poses);
+        let mut observation = Observation::new(proprio, frames, &self.poses);
         let detection = self.detector.detect(&observation)?;
+        observation.environment = Some(self.detector.environment(&observation)?);
         Ok(Transition {
             observation,
             detection,
