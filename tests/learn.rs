@@ -909,10 +909,11 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let mut c = fowm(home);
     args(&mut c, "10");
     let r = json_of(&mut c);
-    // 3 recordings, 1 subset, 2 pretraining runs, 3 Table 1 finetunings, 3 more λ.
+    // 3 recordings, 1 subset, 3 pretraining runs (TD-MPC, ours, ours on the environment
+    // state), 4 Table 1 finetunings, 3 more λ.
     assert_eq!(
         (r["planned"].as_u64(), r["ran"].as_u64()),
-        (Some(12), Some(12)),
+        (Some(14), Some(14)),
         "{r}"
     );
     assert_eq!(r["stopped"], false);
@@ -923,9 +924,9 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             &home.join("catalog.sqlite"),
             "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY tag"
         ),
-        // Two evaluations (before and after the trial) of one episode for each of 6 runs.
+        // Two evaluations (before and after the trial) of one episode for each of 7 runs.
         [
-            "eval|12",
+            "eval|14",
             "repro-reach-bc-a|2",
             "repro-reach-bc-b|2",
             "repro-reach-explore|1"
@@ -946,6 +947,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     assert_eq!(
         runs,
         [
+            "repro-reach-diverse120-ours-env-s1|pretrain|-|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-env-s1-ft|finetune|repro-reach-diverse120-ours-env-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1|pretrain|-|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft-lambda0|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
@@ -1007,6 +1010,18 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         ("repro-reach-diverse120-tdmpc-s1", "model", "num_q", "2"),
         ("repro-reach-diverse120-ours-s1", "model", "num_q", "5"),
         (
+            "repro-reach-diverse120-ours-env-s1",
+            "model",
+            "use_env_state",
+            "true",
+        ),
+        (
+            "repro-reach-diverse120-ours-env-s1-ft",
+            "model",
+            "use_env_state",
+            "true",
+        ),
+        (
             "repro-reach-diverse120-ours-s1-ft-lambda20",
             "planner",
             "lambda",
@@ -1025,7 +1040,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "SELECT run, count(*) FROM episodes WHERE source = 'online' GROUP BY run ORDER BY run"
         )
         .len(),
-        6,
+        7,
         "one trial per finetuning run"
     );
 
@@ -1036,9 +1051,9 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             .lines()
             .find(|l| l.starts_with(row))
             .unwrap_or_else(|| panic!("{md}"));
-        assert_eq!(line.matches(" ± ").count(), 3, "{line}");
+        assert_eq!(line.matches(" ± ").count(), 4, "{line}");
         // Each with the 95 % interval of its pooled episodes.
-        assert_eq!(line.matches(" [").count(), 3, "{line}");
+        assert_eq!(line.matches(" [").count(), 4, "{line}");
     }
     assert!(
         md.contains("| finding | here | measured | Δ [95 % interval] |"),
@@ -1081,7 +1096,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let r = json_of(&mut c);
     assert_eq!(
         (r["ran"].as_u64(), r["already_done"].as_u64()),
-        (Some(0), Some(12)),
+        (Some(0), Some(14)),
         "{r}"
     );
     // Other settings in the same home would mix models of another size into the tables.
@@ -1216,5 +1231,58 @@ fn a_run_holds_out_episodes_by_id_hash_and_reports_its_model_on_them() {
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("held out"),
         "{out:?}"
+    );
+}
+
+#[test]
+fn a_model_of_proprioception_and_environment_state_learns_and_acts() {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    record(h, "pick", "scripted", 4, 0, false);
+    let run = h.join("runs/env");
+    let mut c = fowm(h);
+    c.args([
+        "learn",
+        "pretrain",
+        "--query",
+        "task=pick",
+        "--task",
+        "pick",
+        "--config",
+        "cpu-env",
+    ])
+    .args(["--device", "cpu", "--out"])
+    .arg(&run)
+    .args([
+        "--set",
+        "train.offline_steps=10",
+        "--set",
+        "train.eval_every=10",
+        "--set",
+        "optim.batch_size=16",
+        "--eval-rig",
+        "sim",
+        "--eval-episodes",
+        "1",
+        "--size",
+        "64",
+    ]);
+    let r = json_of(&mut c);
+    assert_eq!(r["steps"], 10);
+    // The model takes 8 proprioceptive values and the pick detector's 4 after them.
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("checkpoints/step-00000010.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["layout"]["state_dim"], 12);
+    assert_eq!(meta["layout"]["env_dim"], 4);
+    assert_eq!(meta["layout"]["cameras"], serde_json::json!([]));
+    // It acted on the rig from the detector's live estimate: the evaluation episode is there.
+    let db = h.join("catalog.sqlite");
+    assert_eq!(
+        sqlite3(
+            &db,
+            "SELECT count(*) FROM episodes WHERE run = 'env' AND source = 'rl'"
+        ),
+        ["1"]
     );
 }

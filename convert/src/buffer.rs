@@ -800,13 +800,7 @@ impl ReplayBuffer {
             episodes: self.episodes.clone(),
             stats: self.stats.clone(),
             content_hash: self.content_hash.clone(),
-            ..ReplayBuffer::empty(
-                self.cameras.clone(),
-                self.image_size,
-                self.state_dim,
-                self.action_dim,
-                self.fps,
-            )
+            ..self.empty_like()
         }
     }
 }

@@ -221,6 +221,7 @@ fn assert_same(a: &ReplayBuffer, b: &ReplayBuffer) {
         "rewards, dones or masks differ"
     );
     assert_eq!(a.episodes, b.episodes);
+    assert_eq!((a.state_dim, a.env_dim), (b.state_dim, b.env_dim));
     assert_eq!(a.stats, b.stats);
     assert_eq!(a.content_hash, b.content_hash);
     assert_eq!(
@@ -267,11 +268,16 @@ fn the_environment_state_round_trips_record_catalog_lerobot_buffer() {
     let sel = Selection::Query("task=pick".into());
     let env = BufferOptions {
         env_state: true,
-        ..BufferOptions::new(None)
+        ..BufferOptions::new(Some(tmp.path().join("cache")))
     };
     // Recorded: 8 proprioceptive values, then the pick detector's 4 (object x, y, z, seen).
     let (ours, _) = ReplayBuffer::from_selection(&catalog, &sel, &env).unwrap();
     assert_eq!((ours.state_dim, ours.env_dim), (12, 4));
+    // The cache keeps the layout, and a load without the environment state is another entry.
+    let (again, info) = ReplayBuffer::from_selection(&catalog, &sel, &env).unwrap();
+    assert!(info.cache_hit);
+    assert_same(&again, &ours);
+    assert_eq!(again.env_dim, 4);
     let (plain, _) =
         ReplayBuffer::from_selection(&catalog, &sel, &BufferOptions::new(None)).unwrap();
     assert_eq!((plain.state_dim, plain.env_dim), (8, 0));

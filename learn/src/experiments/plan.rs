@@ -58,6 +58,9 @@ pub enum Method {
     Tdmpc,
     /// The paper's method.
     Ours,
+    /// The paper's method on proprioception plus the detectors' environment state, no images:
+    /// not in the paper, a separate row beside its image rows.
+    OursEnv,
 }
 
 impl Method {
@@ -67,6 +70,7 @@ impl Method {
             Method::Scratch => "TD-MPC (scratch)",
             Method::Tdmpc => "TD-MPC (+offline)",
             Method::Ours => "ours",
+            Method::OursEnv => "ours (env. state)",
         }
     }
 
@@ -76,6 +80,7 @@ impl Method {
             Method::Scratch => "scratch",
             Method::Tdmpc => "tdmpc",
             Method::Ours => "ours",
+            Method::OursEnv => "ours-env",
         }
     }
 
@@ -83,7 +88,16 @@ impl Method {
     pub fn algorithm(self) -> &'static str {
         match self {
             Method::Scratch | Method::Tdmpc => "tdmpc",
-            Method::Ours => "fowm",
+            Method::Ours | Method::OursEnv => "fowm",
+        }
+    }
+
+    /// The settings besides `train.algorithm` that define the method (they go after the
+    /// profile's own, so they win).
+    pub fn overrides(self) -> &'static [&'static str] {
+        match self {
+            Method::OursEnv => &["model.use_images=false", "model.use_env_state=true"],
+            _ => &[],
         }
     }
 }
@@ -369,7 +383,7 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
         let main = main_dataset(task);
         data(task, &main, steps);
         for &seed in seeds {
-            for m in [Method::Ours, Method::Tdmpc] {
+            for m in [Method::Ours, Method::Tdmpc, Method::OursEnv] {
                 let p = pre(task, &main, m, seed);
                 let name = pretrain_name(task, &main, m, seed);
                 push(p, steps);
@@ -492,14 +506,15 @@ mod tests {
             }
         }
         let count = |f: fn(&Step) -> bool| steps.iter().filter(|s| f(s)).count();
-        // Pretraining: Table 1's 3 tasks × 2 learners × 2 seeds, and Table 3's 4 more cells
-        // (its TD-MPC and ours on diverse120 are Table 1's) × 2 seeds.
-        assert_eq!(count(|s| matches!(s, Step::Pretrain { .. })), 12 + 8);
-        // Finetuning: Table 1 3 × 3 × 2, λ 3 × 2 (λ 1 is Table 1's), Table 3 4 × 2, Table 2
+        // Pretraining: Table 1's 3 tasks × 3 learners (TD-MPC, ours, ours on the environment
+        // state) × 2 seeds, and Table 3's 4 more cells (its TD-MPC and ours on diverse120 are
+        // Table 1's) × 2 seeds.
+        assert_eq!(count(|s| matches!(s, Step::Pretrain { .. })), 18 + 8);
+        // Finetuning: Table 1 3 × 4 × 2, λ 3 × 2 (λ 1 is Table 1's), Table 3 4 × 2, Table 2
         // 5 variants × 2.
         assert_eq!(
             count(|s| matches!(s, Step::Finetune { .. })),
-            18 + 6 + 8 + 10
+            24 + 6 + 8 + 10
         );
         assert_eq!(
             count(|s| matches!(s, Step::Finetune { from: None, .. })),
@@ -516,7 +531,7 @@ mod tests {
             Step::Pretrain { task, .. } | Step::Finetune { task, .. } => task == "pick",
             Step::Subset { name, .. } => name == "repro-pick-data",
         }));
-        assert_eq!(steps.len(), 1 + 1 + 4 + 6);
+        assert_eq!(steps.len(), 1 + 1 + 6 + 8);
         // Table 3 and λ are reach experiments: without reach they plan nothing.
         assert!(plan(&job(&[Part::Table3, Part::Lambda], &["pick"])).is_empty());
     }

@@ -217,6 +217,7 @@ fn run_step(
                 format!("train.eval_every={}", job.profile.updates),
             ];
             set.extend(job.profile.set.iter().cloned());
+            set.extend(method.overrides().iter().map(|s| s.to_string()));
             let out = job.runs.join(name);
             let resume = catalog.run(name).is_ok() || out.exists();
             let r = pretrain(

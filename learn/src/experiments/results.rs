@@ -389,9 +389,24 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
     let plots = page.plots.clone();
     let md = &mut page.md;
     let findings = &mut page.findings;
-    let methods = [Method::Scratch, Method::Tdmpc, Method::Ours];
+    let methods = [
+        Method::Scratch,
+        Method::Tdmpc,
+        Method::Ours,
+        Method::OursEnv,
+    ];
     let _ = writeln!(md, "## Table 1: offline-to-online\n");
-    let mut h = "| task | trials | TD-MPC (scratch) | TD-MPC (+offline) | ours |".to_string();
+    let _ = writeln!(
+        md,
+        "\"ours (env. state)\" is not in the paper: the same method on proprioception plus the \
+         detectors' environment state (where the task's objects are), no images \
+         (`model.use_env_state`, docs/model-report.md). The other columns are the paper's \
+         image setting.\n"
+    );
+    let mut h = "| task | trials |".to_string();
+    for m in methods {
+        let _ = write!(h, " {} |", m.label());
+    }
     if paper_shaped {
         h.push_str(" paper: scratch | paper: +offline | paper: ours |");
     }

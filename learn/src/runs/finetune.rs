@@ -465,8 +465,13 @@ fn model_inputs(
         ) => {
             let fresh = Layout::of_buffer(buffer, job.cfg.model.use_images, false);
             let p = &l.meta.layout;
-            if (p.cameras.clone(), p.state_dim, p.action_dim)
-                != (fresh.cameras.clone(), fresh.state_dim, fresh.action_dim)
+            if (p.cameras.clone(), p.state_dim, p.env_dim, p.action_dim)
+                != (
+                    fresh.cameras.clone(),
+                    fresh.state_dim,
+                    fresh.env_dim,
+                    fresh.action_dim,
+                )
             {
                 return Err(LearnError::Data(format!(
                     "{} was trained on cameras {:?}, state {}, actions {}; the offline data has \
