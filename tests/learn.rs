@@ -1059,6 +1059,15 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         md.contains("| finding | here | measured | Δ [95 % interval] |"),
         "{md}"
     );
+    // Each Table 1 method's model report, before the first trial and after the last.
+    assert!(md.contains("## Model reports"), "{md}");
+    for row in [
+        "| reach | ours | pretraining |",
+        "| reach | ours | the last trial |",
+        "| reach | ours (env. state) | pretraining |",
+    ] {
+        assert!(md.contains(row), "{row}: {md}");
+    }
     assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
     // The timing row counts every step that acted: evaluation (source rl) and trials (online).
     let steps = |source: &str| {

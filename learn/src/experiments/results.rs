@@ -231,6 +231,7 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
     let reach = job.tasks.iter().any(|t| t == "reach");
     if job.parts.contains(&Part::Table1) {
         table1(&mut page)?;
+        crate::experiments::reports::section(&mut page.md, job);
     }
     if job.parts.contains(&Part::Table3) && reach {
         table3(&mut page)?;
