@@ -77,14 +77,17 @@ pub fn evaluation_ids(catalog: &Catalog, ckpt_id: &str) -> Result<Vec<String>, L
 
 /// The report of the checkpoint at `path` (a sidecar): on the held-out episodes its run
 /// recorded, and on evaluation episodes `evals` (default: every evaluation episode of the
-/// checkpoint in the catalog), planning with λ `lambda` when given. Returns the report and the
-/// run directory it belongs under.
+/// checkpoint in the catalog), planning with λ `lambda` when given. `plan` says how those
+/// episodes were acted (as `learn eval --act` does; default: as the run's algorithm acts), so a
+/// policy's episodes get no planning figure. Returns the report and the run directory it belongs
+/// under.
 pub fn diagnose_checkpoint(
     catalog: &Catalog,
     path: &Path,
     device: Device,
     evals: Option<&[String]>,
     lambda: Option<f64>,
+    plan: Option<bool>,
 ) -> Result<(ModelReport, RunDir), LearnError> {
     let l = checkpoint::load(path)?;
     let agent = agent_of(&l, device)?;
@@ -93,10 +96,14 @@ pub fn diagnose_checkpoint(
         .task
         .clone()
         .ok_or_else(|| LearnError::Run(format!("run {} names no task to report on", run.name)))?;
-    let mut acting = acting_of(&l.config);
-    if l.tensors.contains_key(checkpoint::BC_MARKER) {
-        acting = Acting::Policy;
-    }
+    let plans = plan.unwrap_or(
+        l.config.train.algorithm.plans() && !l.tensors.contains_key(checkpoint::BC_MARKER),
+    );
+    let mut acting = if plans {
+        Acting::Plan(l.config.planner)
+    } else {
+        Acting::Policy
+    };
     if let (Acting::Plan(p), Some(x)) = (&mut acting, lambda) {
         p.lambda = x;
     }

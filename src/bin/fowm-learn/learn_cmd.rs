@@ -145,11 +145,15 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             )?;
             // The model report on this evaluation's episodes; a report that cannot be made is
             // said, and the evaluation stands.
-            let report =
-                diagnose::diagnose_checkpoint(&catalog, &path, device, Some(&s.ids), Some(lam))
-                    .and_then(|(r, dir)| {
-                        diagnose::write_report(&r, &dir, meta.step).map(|out| (r, out))
-                    });
+            let report = diagnose::diagnose_checkpoint(
+                &catalog,
+                &path,
+                device,
+                Some(&s.ids),
+                Some(lam),
+                plan,
+            )
+            .and_then(|(r, dir)| diagnose::write_report(&r, &dir, meta.step).map(|out| (r, out)));
             if cli.json {
                 let mut v = serde_json::to_value(&s)?;
                 if let Ok((r, _)) = &report {
@@ -448,7 +452,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             };
             let path = checkpoint::lookup(&catalog, run, step)?;
             let (report, dir) =
-                diagnose::diagnose_checkpoint(&catalog, &path, device(dev)?, None, *lambda)?;
+                diagnose::diagnose_checkpoint(&catalog, &path, device(dev)?, None, *lambda, None)?;
             let step = checkpoint::sidecar(&path)?.0.step;
             let out = diagnose::write_report(&report, &dir, step)?;
             if cli.json {
