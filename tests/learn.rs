@@ -198,6 +198,11 @@ fn a_killed_run_resumes_to_the_weights_of_an_uninterrupted_one_and_not_another_s
         "3",
     ]));
     assert_eq!(e["episodes"], 3);
+    // With its model report: the planner replayed on these 3 episodes at the λ they were run at.
+    assert_eq!(e["report"]["checkpoint"], "a@60");
+    assert_eq!(e["report"]["planning"]["episodes"], 3);
+    assert_eq!(e["report"]["planning"]["lambda"], 3.0);
+    assert!(a.join("reports/60/report.md").is_file());
     let q = json_of(fowm(home.path()).args(["catalog", "query", "run=a tag=eval source=rl"]));
     let eps = q.as_array().unwrap();
     assert_eq!(eps.len(), 3, "{q}");
