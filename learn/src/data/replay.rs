@@ -267,6 +267,28 @@ pub fn random_shift(images: &Tensor, pad: i64, rng: &mut ChaCha12Rng) -> Tensor 
     Tensor::stack(&crops, 0)
 }
 
+/// Camera `cam`'s images of observations `obs` of `buf`: [len, 3, S, S] floats in 0..255, on
+/// the CPU.
+pub fn obs_images(buf: &ReplayBuffer, cam: usize, obs: &[usize]) -> Tensor {
+    let size = buf.image_size as i64;
+    let mut bytes = Vec::with_capacity(obs.len() * buf.image_bytes());
+    for &o in obs {
+        bytes.extend_from_slice(buf.image(cam, o));
+    }
+    Tensor::from_slice(&bytes)
+        .reshape([obs.len() as i64, 3, size, size])
+        .to_kind(Kind::Float)
+}
+
+/// The states of observations `obs` of `buf`: [len, D], on the CPU.
+pub fn obs_states(buf: &ReplayBuffer, obs: &[usize]) -> Tensor {
+    let mut v = Vec::with_capacity(obs.len() * buf.state_dim);
+    for &o in obs {
+        v.extend_from_slice(buf.state(o));
+    }
+    Tensor::from_slice(&v).reshape([obs.len() as i64, buf.state_dim as i64])
+}
+
 /// The H-step windows starting at `draw`'s indices, as a batch on `device`: o_0, o_1..o_H, a, r,
 /// mask, done and the IS weights. Steps past the end of the buffer repeat its last transition;
 /// the done flag at every episode's end masks them (and any step past a boundary) out of the
@@ -284,15 +306,7 @@ pub fn window_batch(
     let h = horizon as usize;
     let step = |i: usize, t: usize| (i + t).min(n_tr - 1);
     let size = buf.image_size as i64;
-    let img = |cam: usize, obs: &[usize]| -> Tensor {
-        let mut bytes = Vec::with_capacity(obs.len() * buf.image_bytes());
-        for &o in obs {
-            bytes.extend_from_slice(buf.image(cam, o));
-        }
-        Tensor::from_slice(&bytes)
-            .reshape([obs.len() as i64, 3, size, size])
-            .to_kind(Kind::Float)
-    };
+    let img = |cam: usize, obs: &[usize]| obs_images(buf, cam, obs);
     let first: Vec<usize> = draw.indices.iter().map(|&i| buf.obs_of(i)).collect();
     let next: Vec<Vec<usize>> = (0..h)
         .map(|t| {
@@ -323,13 +337,7 @@ pub fn window_batch(
             .collect();
         next_images.push(Tensor::stack(&slices, 0).to_device(device));
     }
-    let states = |obs: &[usize]| -> Tensor {
-        let mut v = Vec::with_capacity(obs.len() * buf.state_dim);
-        for &o in obs {
-            v.extend_from_slice(buf.state(o));
-        }
-        Tensor::from_slice(&v).reshape([obs.len() as i64, buf.state_dim as i64])
-    };
+    let states = |obs: &[usize]| obs_states(buf, obs);
     let (state, next_state) = if buf.state_dim > 0 {
         let ns: Vec<Tensor> = next.iter().map(|o| states(o)).collect();
         (

@@ -9,6 +9,7 @@ use tch::{Device, Kind, Tensor};
 
 use fowm_convert::ReplayBuffer;
 
+use crate::data::replay::{obs_images, obs_states};
 use crate::model::planner::{LatentModel, Planner, PlannerConfig};
 use crate::model::told::Told;
 
@@ -35,28 +36,10 @@ const CHUNK: usize = 256;
 
 /// Observations `obs` of `buf` as model inputs on `device`.
 fn inputs(buf: &ReplayBuffer, obs: &[usize], device: Device) -> (Vec<Tensor>, Option<Tensor>) {
-    let size = buf.image_size as i64;
     let images = (0..buf.cameras.len())
-        .map(|cam| {
-            let mut bytes = Vec::with_capacity(obs.len() * buf.image_bytes());
-            for &o in obs {
-                bytes.extend_from_slice(buf.image(cam, o));
-            }
-            Tensor::from_slice(&bytes)
-                .reshape([obs.len() as i64, 3, size, size])
-                .to_kind(Kind::Float)
-                .to_device(device)
-        })
+        .map(|cam| obs_images(buf, cam, obs).to_device(device))
         .collect();
-    let state = (buf.state_dim > 0).then(|| {
-        let mut v = Vec::with_capacity(obs.len() * buf.state_dim);
-        for &o in obs {
-            v.extend_from_slice(buf.state(o));
-        }
-        Tensor::from_slice(&v)
-            .reshape([obs.len() as i64, buf.state_dim as i64])
-            .to_device(device)
-    });
+    let state = (buf.state_dim > 0).then(|| obs_states(buf, obs).to_device(device));
     (images, state)
 }
 

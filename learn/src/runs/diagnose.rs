@@ -17,7 +17,7 @@ use crate::data::inputs::Layout;
 use crate::diagnosis::report::{ModelReport, ReportSettings};
 use crate::error::LearnError;
 use crate::model::told::Told;
-use crate::runs::actor::{agent_of, Acting};
+use crate::runs::actor::{Acting, Actor};
 use crate::runs::checkpoint;
 use crate::runs::plot::{Chart, Series};
 use crate::runs::scaffold::{acting_of, RunDir};
@@ -75,64 +75,64 @@ pub fn evaluation_ids(catalog: &Catalog, ckpt_id: &str) -> Result<Vec<String>, L
     Ok(catalog.query(&q, None)?.into_iter().map(|r| r.id).collect())
 }
 
-/// The report of the checkpoint at `path` (a sidecar): on the held-out episodes its run
-/// recorded, and on evaluation episodes `evals` (default: every evaluation episode of the
-/// checkpoint in the catalog), planning with λ `lambda` when given. `plan` says how those
-/// episodes were acted (as `learn eval --act` does; default: as the run's algorithm acts), so a
-/// policy's episodes get no planning figure. Returns the report and the run directory it belongs
-/// under.
+/// The report of the checkpoint at `path` (a sidecar) on the held-out episodes its run
+/// recorded and on every evaluation episode of it in the catalog, planning with λ `lambda` when
+/// given, written under its run. Returns the report and its folder.
 pub fn diagnose_checkpoint(
     catalog: &Catalog,
     path: &Path,
     device: Device,
-    evals: Option<&[String]>,
     lambda: Option<f64>,
-    plan: Option<bool>,
-) -> Result<(ModelReport, RunDir), LearnError> {
-    let l = checkpoint::load(path)?;
-    let agent = agent_of(&l, device)?;
-    let run = catalog.run(&l.meta.run)?;
+) -> Result<(ModelReport, PathBuf), LearnError> {
+    let actor = Actor::from_checkpoint(path, device, lambda, true)?;
+    report_on(catalog, &actor, path, None)
+}
+
+/// The report of `actor`, the checkpoint at `path` acting as it did, on the held-out episodes
+/// its run recorded and on evaluation episodes `evals` (default: every evaluation episode of the
+/// checkpoint in the catalog), written under its run. A policy's episodes get no planning
+/// figure. Returns the report and its folder.
+pub fn report_on(
+    catalog: &Catalog,
+    actor: &Actor,
+    path: &Path,
+    evals: Option<&[String]>,
+) -> Result<(ModelReport, PathBuf), LearnError> {
+    // The weights are in the actor; the run, step and configuration in the sidecar.
+    let (meta, config) = checkpoint::sidecar(path)?;
+    let run = catalog.run(&meta.run)?;
     let task = run
         .task
         .clone()
         .ok_or_else(|| LearnError::Run(format!("run {} names no task to report on", run.name)))?;
-    let plans = plan.unwrap_or(
-        l.config.train.algorithm.plans() && !l.tensors.contains_key(checkpoint::BC_MARKER),
-    );
-    let mut acting = if plans {
-        Acting::Plan(l.config.planner)
-    } else {
-        Acting::Policy
-    };
-    if let (Acting::Plan(p), Some(x)) = (&mut acting, lambda) {
-        p.lambda = x;
-    }
-    let settings = settings_of(&l.config, &task, acting)?;
+    let settings = settings_of(&config, &task, actor.acting())?;
     let held_ids = catalog
         .holdout(&run.name)?
         .map(|h| h.episodes)
         .unwrap_or_default();
-    let held = episodes_buffer(catalog, &held_ids, &l.meta.layout)?;
-    let ckpt_id = format!("{}@{}", l.meta.run, l.meta.step);
+    let held = episodes_buffer(catalog, &held_ids, &meta.layout)?;
+    let ckpt_id = format!("{}@{}", meta.run, meta.step);
     let eval_ids = match evals {
         Some(ids) => ids.to_vec(),
         None => evaluation_ids(catalog, &ckpt_id)?,
     };
-    let ev = episodes_buffer(catalog, &eval_ids, &l.meta.layout)?;
+    let ev = episodes_buffer(catalog, &eval_ids, &meta.layout)?;
+    let model = &actor.agent().model;
     let report = ModelReport::measure(
-        &agent.model,
+        model,
         &ckpt_id,
         &task,
         held.as_ref(),
         ev.as_ref(),
         &settings,
-        device,
+        model.vars.device(),
     );
     let root = path
         .parent()
         .and_then(Path::parent)
         .unwrap_or(Path::new("."));
-    Ok((report, RunDir::new(root)))
+    let out = write_report(&report, &RunDir::new(root), meta.step)?;
+    Ok((report, out))
 }
 
 /// What a run measures its model in memory with, at each evaluation.

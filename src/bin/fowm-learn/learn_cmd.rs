@@ -145,15 +145,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             )?;
             // The model report on this evaluation's episodes; a report that cannot be made is
             // said, and the evaluation stands.
-            let report = diagnose::diagnose_checkpoint(
-                &catalog,
-                &path,
-                device,
-                Some(&s.ids),
-                Some(lam),
-                plan,
-            )
-            .and_then(|(r, dir)| diagnose::write_report(&r, &dir, meta.step).map(|out| (r, out)));
+            let report = diagnose::report_on(&catalog, &actor, &path, Some(&s.ids));
             if cli.json {
                 let mut v = serde_json::to_value(&s)?;
                 if let Ok((r, _)) = &report {
@@ -451,10 +443,8 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 None => (target.as_str(), None),
             };
             let path = checkpoint::lookup(&catalog, run, step)?;
-            let (report, dir) =
-                diagnose::diagnose_checkpoint(&catalog, &path, device(dev)?, None, *lambda, None)?;
-            let step = checkpoint::sidecar(&path)?.0.step;
-            let out = diagnose::write_report(&report, &dir, step)?;
+            let (report, out) =
+                diagnose::diagnose_checkpoint(&catalog, &path, device(dev)?, *lambda)?;
             if cli.json {
                 outln!("{}", serde_json::to_string_pretty(&report)?);
             } else {
