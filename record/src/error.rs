@@ -24,6 +24,9 @@ pub enum RecordError {
     /// The policy.
     #[error(transparent)]
     Policy(#[from] PolicyError),
+    /// The id asked for names an episode the catalog already holds.
+    #[error("episode {0} is already in the catalog: an id names one episode")]
+    IdTaken(String),
 }
 
 impl RecordError {

@@ -7,7 +7,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use fowm_catalog::{Catalog, Home, IngestItem, IngestOptions};
+use fowm_catalog::{Catalog, CatalogError, Home, IngestItem, IngestOptions};
 use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, LabelProvenance, Source, Timestamp};
 
 use crate::episode::{now_ns, EpisodeError, EpisodeWriter};
@@ -40,6 +40,10 @@ pub struct EpisodeOptions {
     pub trial: Option<u32>,
     /// Free-form metadata additions.
     pub extra: serde_json::Map<String, serde_json::Value>,
+    /// The episode's id; `None` (the default) generates a fresh one. A plan that records the
+    /// same episodes again elsewhere names them with [`EpisodeId::derived`]; an id the catalog
+    /// already holds is refused.
+    pub id: Option<EpisodeId>,
 }
 
 impl EpisodeOptions {
@@ -57,6 +61,7 @@ impl EpisodeOptions {
             checkpoint: None,
             trial: None,
             extra: serde_json::Map::new(),
+            id: None,
         }
     }
 }
@@ -153,7 +158,12 @@ impl Recorder {
         stop: &AtomicBool,
     ) -> Result<EpisodeOutcome, RecordError> {
         let spec = rig.spec();
-        let id = EpisodeId::generate();
+        let id = opts.id.clone().unwrap_or_else(EpisodeId::generate);
+        match self.catalog.get(id.as_str()) {
+            Err(CatalogError::NoSuchEpisode(_)) => {}
+            Err(e) => return Err(e.into()),
+            Ok(_) => return Err(RecordError::IdTaken(id.to_string())),
+        }
         let file = format!("{id}.mcap");
         let path = self.home.episodes_dir().join(&file);
         policy.reset(opts.seed);

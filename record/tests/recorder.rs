@@ -385,3 +385,36 @@ fn evaluation_starts_beyond_the_fixed_eighteen_are_the_tasks_further_seeded_ones
         "no start repeats"
     );
 }
+
+#[test]
+fn a_derived_id_names_the_same_episode_in_every_home_and_only_once_in_each() {
+    use fowm_schemas::EpisodeId;
+    let id = EpisodeId::derived("repro-reach-bc-a/3");
+    let in_fresh_home = || {
+        let dir = tempfile::tempdir().unwrap();
+        let home = Home::new(dir.path());
+        let (mut rec, _) = Recorder::open(&home).unwrap();
+        let mut r = rig("reach");
+        let mut p = policy::parse("scripted", r.spec()).unwrap();
+        let o = EpisodeOptions {
+            id: Some(id.clone()),
+            ..opts(Source::Scripted, 3, 20)
+        };
+        let stop = AtomicBool::new(false);
+        let out = rec.record(&mut r, p.as_mut(), &o, &stop).unwrap();
+        assert_eq!(out.id, id.to_string());
+        // The catalog holds it already: a second episode under its id is refused, and nothing
+        // is added.
+        let again = rec.record(&mut r, p.as_mut(), &o, &stop).unwrap_err();
+        assert!(again.to_string().contains(id.as_str()), "{again}");
+        let cat = rec.catalog_mut();
+        assert_eq!(cat.count(&Query::all()).unwrap(), 1);
+        let m = cat.get(id.as_str()).unwrap().meta;
+        (dir, m.length, m.return_, m.success)
+    };
+    // The sim is deterministic: the same start seed gives the same episode, which is what lets a
+    // reproduction ledger restore a run onto data recorded again elsewhere.
+    let (_a, la, ra, sa) = in_fresh_home();
+    let (_b, lb, rb, sb) = in_fresh_home();
+    assert_eq!((la, ra, sa), (lb, rb, sb));
+}

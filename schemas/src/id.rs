@@ -27,6 +27,22 @@ impl EpisodeId {
         EpisodeId(ulid::Ulid::new().to_string())
     }
 
+    /// A name-based id (a version 8 UUID from SHA-256 of the name): the same name always gives
+    /// the same id. For episodes that a plan records again from the same seeds on another
+    /// machine (`fowm learn reproduce`), so that what is keyed by id — subsets, the held-out
+    /// split, a carried run's record — names the same episodes there.
+    pub fn derived(name: &str) -> Self {
+        use sha2::Digest;
+        let digest = sha2::Sha256::new()
+            .chain_update(b"fowm episode id v1\0")
+            .chain_update(name.as_bytes())
+            .finalize();
+        let mut bytes = [0u8; 16];
+        bytes.copy_from_slice(&digest[..16]);
+        let u = uuid::Builder::from_custom_bytes(bytes).into_uuid();
+        EpisodeId(u.hyphenated().to_string())
+    }
+
     /// The canonical text form.
     pub fn as_str(&self) -> &str {
         &self.0
@@ -95,6 +111,16 @@ mod tests {
         ] {
             assert!(bad.parse::<EpisodeId>().is_err(), "{bad:?} accepted");
         }
+    }
+
+    #[test]
+    fn derived_ids_are_stable_distinct_and_canonical() {
+        let a = EpisodeId::derived("repro-reach-bc-a/10000");
+        assert_eq!(a, EpisodeId::derived("repro-reach-bc-a/10000"));
+        assert_ne!(a, EpisodeId::derived("repro-reach-bc-a/10001"));
+        // A version 8 UUID that parses back to itself.
+        assert_eq!(a.as_str().as_bytes()[14], b'8');
+        assert_eq!(a.as_str().parse::<EpisodeId>().unwrap(), a);
     }
 
     #[test]

@@ -114,6 +114,7 @@ pub fn evaluate(
             checkpoint: opts.checkpoint.clone(),
             trial: None,
             extra,
+            id: None,
         };
         let out = recorder.record(rig, actor, &eo, stop)?;
         recorder

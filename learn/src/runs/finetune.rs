@@ -616,6 +616,7 @@ fn trial_options(job: &FinetuneJob, spec: TaskSpec, t: u32, ckpt_id: &str) -> Ep
         checkpoint: Some(ckpt_id.to_string()),
         trial: Some(t),
         extra: serde_json::Map::new(),
+        id: None,
     }
 }
 
