@@ -889,6 +889,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let dir = tempfile::tempdir().unwrap();
     let home = dir.path();
     let docs = home.join("docs");
+    let kept = tempfile::tempdir().unwrap();
+    let ledger = kept.path().join("ledger");
     let args = |c: &mut Command, updates: &str| {
         c.args([
             "learn",
@@ -909,7 +911,9 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "0.04",
         ])
         .args(["--time-scale", "50", "--device", "cpu", "--docs"])
-        .arg(&docs);
+        .arg(&docs)
+        .arg("--ledger")
+        .arg(&ledger);
     };
     let mut c = fowm(home);
     args(&mut c, "10");
@@ -1113,6 +1117,77 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         (Some(0), Some(14)),
         "{r}"
     );
+
+    // A fresh home (another machine, a fresh clone) records the same episodes under the same
+    // ids, takes every run from the ledger, and rebuilds the same page from its own catalog.
+    let other = tempfile::tempdir().unwrap();
+    let mut c = fowm(other.path());
+    args(&mut c, "10");
+    let r = json_of(c.arg("--report-only"));
+    assert_eq!(
+        (
+            r["ran"].as_u64(),
+            r["restored"].as_u64(),
+            r["left"].as_u64()
+        ),
+        (Some(4), Some(10), Some(0)),
+        "the data is recorded again, the 10 runs restored: {r}"
+    );
+    let ids = |h: &std::path::Path| {
+        sqlite3(
+            &h.join("catalog.sqlite"),
+            "SELECT id, length, return, success FROM episodes WHERE source = 'scripted' \
+             ORDER BY id",
+        )
+    };
+    assert_eq!(ids(home), ids(other.path()));
+    let tables = |md: &str| -> Vec<String> {
+        md.lines()
+            .filter(|l| l.starts_with("| reach |"))
+            .map(str::to_string)
+            .collect()
+    };
+    let again = std::fs::read_to_string(docs.join("results.md")).unwrap();
+    assert!(!tables(&md).is_empty());
+    assert_eq!(tables(&md), tables(&again));
+    let notes = sqlite3(
+        &other.path().join("catalog.sqlite"),
+        "SELECT count(*) FROM runs WHERE notes LIKE '%restored from the ledger%'",
+    );
+    assert_eq!(notes, ["10"]);
+    // A restored pretraining run starts a finetuning run as one trained here would.
+    let out = fowm(other.path())
+        .args([
+            "learn",
+            "diagnose",
+            "repro-reach-diverse120-ours-s1",
+            "--device",
+            "cpu",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A ledger whose run trained on other episodes than this home records is refused, by name.
+    let entry = ledger.join("runs/repro-reach-diverse120-ours-s1/run.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&entry).unwrap()).unwrap();
+    v["data"][0]["length"] = 999.into();
+    std::fs::write(&entry, v.to_string()).unwrap();
+    let third = tempfile::tempdir().unwrap();
+    let mut c = fowm(third.path());
+    args(&mut c, "10");
+    let out = c.arg("--report-only").output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("repro-reach-diverse120-ours-s1") && err.contains("999 steps"),
+        "{err}"
+    );
+
     // Other settings in the same home would mix models of another size into the tables.
     let mut c = fowm(home);
     args(&mut c, "20");
@@ -1299,4 +1374,95 @@ fn a_model_of_proprioception_and_environment_state_learns_and_acts() {
         ),
         ["1"]
     );
+}
+
+#[test]
+fn a_pretraining_run_cut_short_goes_on_in_a_fresh_home_from_the_ledger() {
+    let kept = tempfile::tempdir().unwrap();
+    let ledger = kept.path().join("ledger");
+    let spawn = |home: &Path| {
+        let mut c = fowm(home);
+        c.args([
+            "learn",
+            "reproduce",
+            "--tasks",
+            "reach",
+            "--parts",
+            "table1",
+        ])
+        .args(["--config", "cpu-state", "--set", "optim.batch_size=16"])
+        .args([
+            "--updates",
+            "1000000",
+            "--seeds",
+            "1",
+            "--eval-episodes",
+            "1",
+        ])
+        .args(["--data-scale", "0.04", "--device", "cpu", "--docs"])
+        .arg(home.join("docs"))
+        .arg("--ledger")
+        .arg(&ledger)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+        c.spawn().unwrap()
+    };
+    let run = "repro-reach-diverse120-ours-s1";
+    let entry = ledger.join("runs").join(run).join("run.json");
+    let stop_when = |home: &Path, what: &dyn Fn() -> bool| {
+        let mut child = spawn(home);
+        let started = Instant::now();
+        while !what() {
+            assert!(child.try_wait().unwrap().is_none(), "it ended by itself");
+            assert!(
+                started.elapsed() < Duration::from_secs(300),
+                "never got there"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        // Some updates past that point, then Ctrl-C.
+        std::thread::sleep(Duration::from_secs(2));
+        let sent = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        assert!(child.wait().unwrap().success(), "a stop is a clean exit");
+    };
+    let kept_step = || -> u64 {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&entry).unwrap()).unwrap();
+        assert_eq!(v["partial"], true, "{v}");
+        let side = v["checkpoint"].as_str().unwrap();
+        side.strip_prefix("step-").unwrap()[..8].parse().unwrap()
+    };
+
+    let a = tempfile::tempdir().unwrap();
+    let a_run = a.path().join("runs").join(run);
+    stop_when(a.path(), &|| a_run.join("train.csv").exists());
+    let first = kept_step();
+    assert!(first > 0, "the stop saved where it got to");
+
+    // A fresh home takes the run up from that checkpoint and gets further.
+    let b = tempfile::tempdir().unwrap();
+    let db = b.path().join("catalog.sqlite");
+    let b_ckpt = b
+        .path()
+        .join("runs")
+        .join(run)
+        .join(format!("checkpoints/step-{first:08}.json"));
+    stop_when(b.path(), &|| b_ckpt.exists() && db.exists());
+    let second = kept_step();
+    assert!(second > first, "resumed at {first}, stopped at {second}");
+    let notes = sqlite3(&db, &format!("SELECT notes FROM runs WHERE name = '{run}'"));
+    assert!(
+        notes[0].contains("trained in part (resumed here)"),
+        "{notes:?}"
+    );
+    // Its checkpoints in that home start where the first home stopped.
+    let steps = sqlite3(
+        &db,
+        &format!("SELECT step FROM checkpoints WHERE run = '{run}' ORDER BY step"),
+    );
+    assert_eq!(steps, [first.to_string(), second.to_string()]);
 }

@@ -286,7 +286,14 @@ pub enum LearnCommand {
         /// cpu, cuda or auto.
         #[arg(long, default_value = "auto")]
         device: String,
-        /// Only rewrite the report from the catalog; run nothing.
+        /// Keep every finished run in this folder (its record, episodes' metadata, model
+        /// reports, and a pretraining run's checkpoint), and take the runs it holds from it
+        /// instead of training them again: how the plan carries from one machine or fresh
+        /// clone to the next. This repository keeps its own in results/ledger.
+        #[arg(long, value_name = "DIR")]
+        ledger: Option<PathBuf>,
+        /// Only rewrite the report from the catalog; train nothing. With --ledger, first record
+        /// the data and restore the ledger's runs into this home.
         #[arg(long)]
         report_only: bool,
         /// Only print the plan, each step marked done or to do.

@@ -164,6 +164,11 @@ pub struct ReproduceJob {
     pub device: tch::Device,
     /// No progress output.
     pub quiet: bool,
+    /// The ledger finished runs are kept in and restored from (see [`crate::experiments::ledger`]).
+    pub ledger: Option<PathBuf>,
+    /// Record the data and restore what the ledger holds, but train nothing (to rebuild the
+    /// results page in a fresh home).
+    pub restore_only: bool,
 }
 
 /// One group of recorded episodes: a tag on `count` episodes of `policy` from `seed` on.
@@ -465,6 +470,8 @@ mod tests {
             tasks: tasks.iter().map(|t| t.to_string()).collect(),
             device: tch::Device::Cpu,
             quiet: true,
+            ledger: None,
+            restore_only: false,
         }
     }
 

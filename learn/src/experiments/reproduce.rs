@@ -9,16 +9,17 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use fowm_catalog::{Catalog, Query};
+use fowm_catalog::{Catalog, CatalogError, Query};
 use fowm_convert::{BufferOptions, Selection};
 use fowm_record::policy;
 use fowm_record::recorder::{EpisodeOptions, Recorder};
 use fowm_record::rig::{SimRig, SimRigConfig};
-use fowm_schemas::Source;
+use fowm_schemas::{EpisodeId, EpisodeStatus, Source};
 use fowm_sim::task::TaskSpec;
 
 use crate::config::TrainConfig;
 use crate::error::LearnError;
+use crate::experiments::ledger::{run_of, Ledger};
 use crate::experiments::plan::{plan, Profile, ReproduceJob, Step};
 use crate::experiments::table::run_success;
 use crate::runs::checkpoint;
@@ -44,6 +45,27 @@ pub fn is_done(job: &ReproduceJob, catalog: &Catalog, step: &Step) -> Result<boo
     })
 }
 
+/// The id the episode of `tag` from start `seed` is recorded under, or `None` when it is
+/// already recorded. The id is derived from the tag and seed, so every home that runs the plan
+/// names the same episodes the same (the held-out split and a carried run's subset depend on
+/// it); an attempt a stop cut short keeps its id, and the next attempt takes the next one.
+fn recording_id(catalog: &Catalog, tag: &str, seed: u64) -> Result<Option<EpisodeId>, LearnError> {
+    for attempt in 0u32.. {
+        let name = match attempt {
+            0 => format!("{tag}/{seed}"),
+            n => format!("{tag}/{seed}/{n}"),
+        };
+        let id = EpisodeId::derived(&name);
+        match catalog.get(id.as_str()) {
+            Err(CatalogError::NoSuchEpisode(_)) => return Ok(Some(id)),
+            Err(e) => return Err(e.into()),
+            Ok(r) if r.meta.status == EpisodeStatus::Complete => return Ok(None),
+            Ok(_) => continue,
+        }
+    }
+    unreachable!("some attempt is free")
+}
+
 fn recorded(catalog: &Catalog, tag: &str) -> Result<u64, LearnError> {
     Ok(catalog.count(&Query::parse(&format!("tag={tag} status=complete"))?)?)
 }
@@ -55,6 +77,10 @@ pub struct ReproduceReport {
     pub planned: usize,
     /// Of which already done before this call.
     pub already_done: usize,
+    /// Of which taken from the ledger.
+    pub restored: usize,
+    /// Of which left to do (a restore-only call runs no training).
+    pub left: usize,
     /// Of which run now.
     pub ran: usize,
     /// Whether a stop request ended it early.
@@ -69,9 +95,16 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
     let steps = plan(job);
     let (mut recorder, _) = Recorder::open(&job.home)?;
     let mut catalog = Catalog::open(&job.home)?;
+    let ledger = job
+        .ledger
+        .as_deref()
+        .map(|d| Ledger::open(d, &job.profile))
+        .transpose()?;
     let mut report = ReproduceReport {
         planned: steps.len(),
         already_done: 0,
+        restored: 0,
+        left: 0,
         ran: 0,
         stopped: false,
         results: job.docs.join("results.md"),
@@ -81,9 +114,41 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
             report.stopped = true;
             break;
         }
+        let run = run_of(step);
         if is_done(job, &catalog, step)? {
             report.already_done += 1;
+            // A run finished before the ledger was named goes into it too.
+            if let (Some(l), Some(run)) = (&ledger, run) {
+                if !l.has(run) {
+                    l.keep(&catalog, run, &job.runs.join(run), false)?;
+                }
+            }
             continue;
+        }
+        if let Some(run) = run {
+            if let Some(l) = ledger.as_ref().filter(|l| l.has(run)) {
+                l.restore(&mut catalog, run, &job.runs.join(run))?;
+                report.restored += 1;
+                if !job.quiet {
+                    eprintln!(
+                        "[{}/{}] {} restored from the ledger",
+                        i + 1,
+                        steps.len(),
+                        step.describe()
+                    );
+                }
+                continue;
+            }
+            if job.restore_only {
+                report.left += 1;
+                continue;
+            }
+            // A pretraining run cut short elsewhere resumes from where it got to.
+            if let Some(l) = ledger.as_ref().filter(|l| l.has_partial(run)) {
+                if catalog.run(run).is_err() {
+                    l.restore(&mut catalog, run, &job.runs.join(run))?;
+                }
+            }
         }
         if !job.quiet {
             eprintln!("[{}/{}] {}", i + 1, steps.len(), step.describe());
@@ -100,6 +165,20 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
                 if stopped { "stopped" } else { "done" },
                 started.elapsed().as_secs_f64()
             );
+        }
+        if let (Some(l), Some(run)) = (&ledger, run) {
+            match step {
+                // Where a stopped pretraining run got to is kept, to resume elsewhere; a stopped
+                // finetuning run starts again (its trials' files would not travel).
+                Step::Pretrain { .. } if stopped => {
+                    let dir = job.runs.join(run);
+                    if !checkpoint::list(&dir.join("checkpoints"))?.is_empty() {
+                        l.keep(&catalog, run, &dir, true)?;
+                    }
+                }
+                _ if stopped => {}
+                _ => l.keep(&catalog, run, &job.runs.join(run), false)?,
+            }
         }
         if stopped {
             report.stopped = true;
@@ -184,13 +263,18 @@ fn run_step(
             // Scripted policies need no time to think: the sim runs 50 times faster than real.
             let mut rig = sim_rig(job, &r.task, "base", 50.0)?;
             let mut pol = policy::parse(&r.policy, spec)?;
-            let have = recorded(catalog, &r.tag)?;
-            for i in have..r.count {
+            for i in 0..r.count {
                 if stop.load(Ordering::SeqCst) {
                     return Ok(true);
                 }
                 let seed = r.seed + i;
-                let opts = EpisodeOptions::seeded(Source::Scripted, seed, spec.episode_steps());
+                let Some(id) = recording_id(catalog, &r.tag, seed)? else {
+                    continue;
+                };
+                let opts = EpisodeOptions {
+                    id: Some(id),
+                    ..EpisodeOptions::seeded(Source::Scripted, seed, spec.episode_steps())
+                };
                 let out = recorder.record(&mut rig, pol.as_mut(), &opts, stop)?;
                 if out.aborted.is_some() {
                     return Ok(true);

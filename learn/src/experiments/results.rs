@@ -288,6 +288,27 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         eval = p.eval_episodes,
         config = p.config,
     );
+    if let Some(l) = &job.ledger {
+        let restored = catalog
+            .runs()?
+            .iter()
+            .filter(|r| {
+                r.notes
+                    .as_deref()
+                    .is_some_and(|n| n.contains("restored from the ledger"))
+            })
+            .count();
+        let _ = writeln!(
+            md,
+            "The plan runs over many sessions, each in a fresh home: every finished run is kept \
+             in the ledger `{}` (its record, its episodes' metadata, its model reports, a \
+             pretraining run's checkpoint), and each session records the offline data again \
+             (the same episodes under the same ids) and restores the runs kept before it. \
+             {restored} of the runs behind this page were restored that way (their catalog notes \
+             say so; `results/README.md` says what the ledger holds).\n",
+            l.display()
+        );
+    }
     let _ = writeln!(md, "## Setup\n");
     let _ = writeln!(md, "| setting | value |\n|---|---|");
     let _ = writeln!(
@@ -770,6 +791,9 @@ fn command_line(job: &ReproduceJob) -> String {
         job.runs.display(),
         job.docs.display()
     ));
+    if let Some(l) = &job.ledger {
+        c.push_str(&format!(" --ledger {}", l.display()));
+    }
     c
 }
 

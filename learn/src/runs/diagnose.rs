@@ -69,10 +69,19 @@ pub fn episodes_buffer(
     Ok(Some(b))
 }
 
-/// The complete evaluation episodes of checkpoint `ckpt_id` (`RUN@STEP`) in the catalog.
+/// The complete evaluation episodes of checkpoint `ckpt_id` (`RUN@STEP`) in the catalog whose
+/// files are in this home (a run restored from a reproduction ledger has its episodes'
+/// metadata here, but their files stayed in the home that recorded them).
 pub fn evaluation_ids(catalog: &Catalog, ckpt_id: &str) -> Result<Vec<String>, LearnError> {
     let q = fowm_catalog::Query::parse(&format!("checkpoint={ckpt_id} tag=eval status=complete"))?;
-    Ok(catalog.query(&q, None)?.into_iter().map(|r| r.id).collect())
+    let mut ids = Vec::new();
+    for r in catalog.query(&q, None)? {
+        let file = catalog.get(&r.id)?.meta.file;
+        if catalog.resolve_path(&file).is_file() {
+            ids.push(r.id);
+        }
+    }
+    Ok(ids)
 }
 
 /// The report of the checkpoint at `path` (a sidecar) on the held-out episodes its run

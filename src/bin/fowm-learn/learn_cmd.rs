@@ -346,6 +346,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             runs,
             docs,
             device: dev,
+            ledger,
             report_only,
             plan,
         } => {
@@ -383,10 +384,12 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 device: device(dev)?,
                 quiet: cli.json,
                 home: home.clone(),
+                ledger: ledger.clone(),
+                restore_only: *report_only,
             };
             // The configuration and overrides must parse before hours of work start.
             TrainConfig::resolve(config, set)?;
-            if *plan || *report_only {
+            if *plan || (*report_only && ledger.is_none()) {
                 reproduce::check_profile(&job, false)?;
                 let catalog = Catalog::open(&home).with_context(|| {
                     format!("opening the catalog at {}", home.catalog_path().display())
@@ -414,11 +417,14 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
                 outln!(
-                    "{} {} of {} steps ({} were done before); report in {}",
+                    "{} {} of {} steps ({} were done before, {} restored from the ledger, {} \
+                     left); report in {}",
                     if r.stopped { "stopped after" } else { "ran" },
                     r.ran,
                     r.planned,
                     r.already_done,
+                    r.restored,
+                    r.left,
                     r.results.display()
                 );
             }
