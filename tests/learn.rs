@@ -1123,6 +1123,11 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let other = tempfile::tempdir().unwrap();
     let mut c = fowm(other.path());
     args(&mut c, "10");
+    let plan = ok(c.arg("--plan"));
+    assert_eq!(plan.matches(" kept ").count(), 10, "{plan}");
+    assert_eq!(plan.matches(" to do ").count(), 4, "the data: {plan}");
+    let mut c = fowm(other.path());
+    args(&mut c, "10");
     let r = json_of(c.arg("--report-only"));
     assert_eq!(
         (

@@ -296,7 +296,8 @@ pub enum LearnCommand {
         /// the data and restore the ledger's runs into this home.
         #[arg(long)]
         report_only: bool,
-        /// Only print the plan, each step marked done or to do.
+        /// Only print the plan, each step marked done, kept (in the ledger, to restore), begun
+        /// (cut short, in the ledger, to resume) or to do.
         #[arg(long)]
         plan: bool,
     },

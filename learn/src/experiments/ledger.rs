@@ -86,6 +86,16 @@ impl Ledger {
     /// settings (seeds aside), since its runs would mix into tables with another budget.
     pub fn open(dir: &Path, profile: &Profile) -> Result<Ledger, LearnError> {
         std::fs::create_dir_all(dir.join("runs")).map_err(LearnError::io(dir))?;
+        Self::check(dir, profile, true)
+    }
+
+    /// The ledger in `dir` as it stands, written to nothing (for `--plan`); refused, as by
+    /// [`Ledger::open`], when it was kept with other settings.
+    pub fn read(dir: &Path, profile: &Profile) -> Result<Ledger, LearnError> {
+        Self::check(dir, profile, false)
+    }
+
+    fn check(dir: &Path, profile: &Profile, record: bool) -> Result<Ledger, LearnError> {
         let path = dir.join("profile.json");
         let mut now = serde_json::to_value(profile).expect("profile serialises");
         now.as_object_mut().expect("an object").remove("seeds");
@@ -102,6 +112,7 @@ impl Ledger {
                     )));
                 }
             }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && !record => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 let text = serde_json::to_string_pretty(&now).expect("json") + "\n";
                 std::fs::write(&path, text).map_err(LearnError::io(&path))?;

@@ -350,6 +350,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             report_only,
             plan,
         } => {
+            use fowm_learn::experiments::ledger::{self, Ledger};
             use fowm_learn::experiments::plan::{Part, Profile, ReproduceJob};
             use fowm_learn::experiments::{plan as reproduce_plan, reproduce};
             let home = cli.home();
@@ -391,22 +392,44 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             TrainConfig::resolve(config, set)?;
             if *plan || (*report_only && ledger.is_none()) {
                 reproduce::check_profile(&job, false)?;
-                let catalog = Catalog::open(&home).with_context(|| {
-                    format!("opening the catalog at {}", home.catalog_path().display())
-                })?;
+                // A home the plan has not started in yet has done nothing.
+                let fresh = *plan && !*report_only && !home.catalog_path().exists();
+                let catalog = if fresh {
+                    None
+                } else {
+                    Some(Catalog::open(&home).with_context(|| {
+                        format!("opening the catalog at {}", home.catalog_path().display())
+                    })?)
+                };
                 if *plan {
+                    let kept = ledger
+                        .as_deref()
+                        .map(|d| Ledger::read(d, &job.profile))
+                        .transpose()?;
                     for (i, step) in reproduce_plan::plan(&job).iter().enumerate() {
-                        let done = reproduce::is_done(&job, &catalog, step)?;
-                        outln!(
-                            "{:>3} {:<5} {}",
-                            i + 1,
-                            if done { "done" } else { "to do" },
-                            step.describe()
-                        );
+                        let run = ledger::run_of(step);
+                        let done = match &catalog {
+                            Some(c) => reproduce::is_done(&job, c, step)?,
+                            None => false,
+                        };
+                        let status = if done {
+                            "done"
+                        } else if kept.as_ref().zip(run).is_some_and(|(l, r)| l.has(r)) {
+                            "kept"
+                        } else if kept
+                            .as_ref()
+                            .zip(run)
+                            .is_some_and(|(l, r)| l.has_partial(r))
+                        {
+                            "begun"
+                        } else {
+                            "to do"
+                        };
+                        outln!("{:>3} {:<5} {}", i + 1, status, step.describe());
                     }
                 }
-                if *report_only {
-                    fowm_learn::experiments::results::write(&job, &catalog)?;
+                if let (true, Some(catalog)) = (*report_only, &catalog) {
+                    fowm_learn::experiments::results::write(&job, catalog)?;
                     outln!("wrote {}", job.docs.join("results.md").display());
                 }
                 return Ok(ExitCode::SUCCESS);
