@@ -23,6 +23,7 @@ use fowm_schemas::EpisodeMeta;
 
 use crate::error::LearnError;
 use crate::experiments::plan::{Profile, Step};
+use crate::experiments::reproduce::same_settings;
 use crate::runs::checkpoint;
 
 /// The ledger's format tag.
@@ -96,29 +97,13 @@ impl Ledger {
     }
 
     fn check(dir: &Path, profile: &Profile, record: bool) -> Result<Ledger, LearnError> {
-        let path = dir.join("profile.json");
-        let mut now = serde_json::to_value(profile).expect("profile serialises");
-        now.as_object_mut().expect("an object").remove("seeds");
-        match std::fs::read_to_string(&path) {
-            Ok(text) => {
-                let was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-                    LearnError::Run(format!("{} is not a profile: {e}", path.display()))
-                })?;
-                if was != now {
-                    return Err(LearnError::Run(format!(
-                        "the ledger {} was kept with {was}, not {now}; pass the same settings, \
-                         or use another --ledger",
-                        dir.display()
-                    )));
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound && !record => {}
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                let text = serde_json::to_string_pretty(&now).expect("json") + "\n";
-                std::fs::write(&path, text).map_err(LearnError::io(&path))?;
-            }
-            Err(e) => return Err(LearnError::io(&path)(e)),
-        }
+        same_settings(&dir.join("profile.json"), profile, record, |was, now| {
+            format!(
+                "the ledger {} was kept with {was}, not {now}; pass the same settings, or use \
+                 another --ledger",
+                dir.display()
+            )
+        })?;
         Ok(Ledger {
             dir: dir.to_path_buf(),
         })

@@ -5,7 +5,7 @@
 //! catalog and the run directories, resumes what a crash cut short, and runs only the rest. The
 //! report (`results`) is rewritten after every finished finetuning run.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
@@ -199,33 +199,45 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
 /// never states other settings than those its numbers came from.
 pub fn check_profile(job: &ReproduceJob, record: bool) -> Result<(), LearnError> {
     let path = job.home.root().join("reproduce-profile.json");
-    let shape = |p: &Profile| {
-        let mut v = serde_json::to_value(p).expect("profile serialises");
-        v.as_object_mut().expect("an object").remove("seeds");
-        v
-    };
-    match std::fs::read_to_string(&path) {
+    same_settings(&path, &job.profile, record, |was, now| {
+        format!(
+            "this home was reproduced with {was}, not {now} ({}); pass the same settings, or \
+             use another --home",
+            path.display()
+        )
+    })
+}
+
+/// Checks `profile` (seeds aside) against the one kept at `path`, refusing with `mismatch(was,
+/// now)` when they differ; when none is kept there, writes it if `record`. Shared by the home's
+/// profile and a ledger's.
+pub(crate) fn same_settings(
+    path: &Path,
+    profile: &Profile,
+    record: bool,
+    mismatch: impl FnOnce(&serde_json::Value, &serde_json::Value) -> String,
+) -> Result<(), LearnError> {
+    let mut now = serde_json::to_value(profile).expect("profile serialises");
+    now.as_object_mut().expect("an object").remove("seeds");
+    match std::fs::read_to_string(path) {
         Ok(text) => {
             let was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
                 LearnError::Run(format!("{} is not a profile: {e}", path.display()))
             })?;
-            let now = shape(&job.profile);
             if was != now {
-                return Err(LearnError::Run(format!(
-                    "this home was reproduced with {was}, not {now} ({}); pass the same \
-                     settings, or use another --home",
-                    path.display()
-                )));
+                return Err(LearnError::Run(mismatch(&was, &now)));
             }
             Ok(())
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound && !record => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            std::fs::create_dir_all(job.home.root()).map_err(LearnError::io(job.home.root()))?;
-            let text = serde_json::to_string_pretty(&shape(&job.profile)).expect("json");
-            std::fs::write(&path, text).map_err(LearnError::io(&path))
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir).map_err(LearnError::io(dir))?;
+            }
+            let text = serde_json::to_string_pretty(&now).expect("json") + "\n";
+            std::fs::write(path, text).map_err(LearnError::io(path))
         }
-        Err(e) => Err(LearnError::io(&path)(e)),
+        Err(e) => Err(LearnError::io(path)(e)),
     }
 }
 
