@@ -1200,7 +1200,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("reproduce-profile.json") && err.contains("\"updates\":10"),
+        err.contains("reproduce-profile.json") && err.contains("updates: 10 there, 20 here"),
         "{err}"
     );
     // Nor may a report state other settings than its numbers came from.

@@ -97,10 +97,10 @@ impl Ledger {
     }
 
     fn check(dir: &Path, profile: &Profile, record: bool) -> Result<Ledger, LearnError> {
-        same_settings(&dir.join("profile.json"), profile, record, |was, now| {
+        same_settings(&dir.join("profile.json"), profile, record, |d| {
             format!(
-                "the ledger {} was kept with {was}, not {now}; pass the same settings, or use \
-                 another --ledger",
+                "the ledger {} was kept with other settings ({d}); pass the same settings, or \
+                 use another --ledger",
                 dir.display()
             )
         })?;
@@ -468,6 +468,23 @@ mod tests {
             ..p
         };
         let e = Ledger::open(dir.path(), &other).unwrap_err().to_string();
-        assert!(e.contains("kept with") && e.contains("--ledger"), "{e}");
+        assert!(
+            e.contains("kept with")
+                && e.contains("--ledger")
+                && e.contains("updates: 3000 there, 6000 here"),
+            "{e}"
+        );
+        // A different configuration behind the same name is caught by the setting it changes.
+        let augmented = Profile {
+            set: vec!["replay.augment=true".into()],
+            ..Profile::cpu()
+        };
+        let e = Ledger::open(dir.path(), &augmented)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("configuration.replay.augment: false there, true here"),
+            "{e}"
+        );
     }
 }

@@ -199,33 +199,42 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
 /// never states other settings than those its numbers came from.
 pub fn check_profile(job: &ReproduceJob, record: bool) -> Result<(), LearnError> {
     let path = job.home.root().join("reproduce-profile.json");
-    same_settings(&path, &job.profile, record, |was, now| {
+    same_settings(&path, &job.profile, record, |d| {
         format!(
-            "this home was reproduced with {was}, not {now} ({}); pass the same settings, or \
-             use another --home",
+            "this home was reproduced with other settings ({d}; see {}); pass the same \
+             settings, or use another --home",
             path.display()
         )
     })
 }
 
-/// Checks `profile` (seeds aside) against the one kept at `path`, refusing with `mismatch(was,
-/// now)` when they differ; when none is kept there, writes it if `record`. Shared by the home's
-/// profile and a ledger's.
+/// Checks `profile` (seeds aside) against the one kept at `path`, refusing with
+/// `mismatch(difference)` when they differ, `difference` naming the first setting that does
+/// (`updates: 25000 there, 3000 here`); when none is kept there, writes it if `record`. Shared
+/// by the home's profile and a ledger's. The profile is kept with the configuration its runs
+/// resolve to, so an edit to a built-in configuration's file between two commits is caught as
+/// surely as a different `--config` name.
 pub(crate) fn same_settings(
     path: &Path,
     profile: &Profile,
     record: bool,
-    mismatch: impl FnOnce(&serde_json::Value, &serde_json::Value) -> String,
+    mismatch: impl FnOnce(&str) -> String,
 ) -> Result<(), LearnError> {
     let mut now = serde_json::to_value(profile).expect("profile serialises");
-    now.as_object_mut().expect("an object").remove("seeds");
+    let resolved = TrainConfig::resolve(&profile.config, &profile.set)?;
+    let obj = now.as_object_mut().expect("an object");
+    obj.remove("seeds");
+    obj.insert(
+        "configuration".into(),
+        serde_json::to_value(&resolved).expect("config serialises"),
+    );
     match std::fs::read_to_string(path) {
         Ok(text) => {
             let was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
                 LearnError::Run(format!("{} is not a profile: {e}", path.display()))
             })?;
-            if was != now {
-                return Err(LearnError::Run(mismatch(&was, &now)));
+            if let Some(d) = first_difference("", &was, &now) {
+                return Err(LearnError::Run(mismatch(&d)));
             }
             Ok(())
         }
@@ -238,6 +247,42 @@ pub(crate) fn same_settings(
             std::fs::write(path, text).map_err(LearnError::io(path))
         }
         Err(e) => Err(LearnError::io(path)(e)),
+    }
+}
+
+/// The first setting (as a dotted key path) whose value differs between `was` and `now`, as
+/// `key: WAS there, NOW here` (`absent` for a missing key); `None` when they are equal.
+fn first_difference(at: &str, was: &serde_json::Value, now: &serde_json::Value) -> Option<String> {
+    use serde_json::Value;
+    let key = |k: &str| {
+        if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        }
+    };
+    match (was, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter().find_map(|k| match (a.get(k), b.get(k)) {
+                (Some(x), Some(y)) => first_difference(&key(k), x, y),
+                (x, y) => {
+                    let show = |v: Option<&Value>| match v {
+                        None => "absent".to_string(),
+                        Some(Value::Object(_)) => "present".to_string(),
+                        Some(v) => v.to_string(),
+                    };
+                    Some(format!("{}: {} there, {} here", key(k), show(x), show(y)))
+                }
+            })
+        }
+        _ if was == now => None,
+        _ => Some(format!(
+            "{}: {was} there, {now} here",
+            if at.is_empty() { "profile" } else { at }
+        )),
     }
 }
 
