@@ -328,11 +328,16 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         "| online trials | {}, evaluated every {} |",
         p.trials, p.eval_every
     );
-    let _ = writeln!(
-        md,
-        "| evaluation | {} episodes at the fixed positions |",
-        p.eval_episodes
-    );
+    let fixed = fowm_sim::task::EVAL_STARTS;
+    let evaluation = if p.eval_episodes > fixed {
+        format!(
+            "{} episodes: the task's {fixed} fixed positions, then seeded starts",
+            p.eval_episodes
+        )
+    } else {
+        format!("{} episodes at the task's fixed positions", p.eval_episodes)
+    };
+    let _ = writeln!(md, "| evaluation | {evaluation} |");
     let _ = writeln!(md, "| sim time scale while acting | {} |", p.time_scale);
     let t = acting_timing(job, catalog)?;
     let _ = writeln!(
