@@ -254,36 +254,29 @@ pub(crate) fn same_settings(
 /// `key: WAS there, NOW here` (`absent` for a missing key); `None` when they are equal.
 fn first_difference(at: &str, was: &serde_json::Value, now: &serde_json::Value) -> Option<String> {
     use serde_json::Value;
-    let key = |k: &str| {
-        if at.is_empty() {
-            k.to_string()
+    let show = |v: Option<&Value>| match v {
+        None => "absent".to_string(),
+        Some(Value::Object(_)) => "present".to_string(),
+        Some(v) => v.to_string(),
+    };
+    let (Value::Object(a), Value::Object(b)) = (was, now) else {
+        let name = if at.is_empty() { "profile" } else { at };
+        return (was != now).then(|| format!("{name}: {was} there, {now} here"));
+    };
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter().find_map(|k| {
+        let path = if at.is_empty() {
+            k.clone()
         } else {
             format!("{at}.{k}")
+        };
+        match (a.get(k), b.get(k)) {
+            (Some(x), Some(y)) => first_difference(&path, x, y),
+            (x, y) => Some(format!("{path}: {} there, {} here", show(x), show(y))),
         }
-    };
-    match (was, now) {
-        (Value::Object(a), Value::Object(b)) => {
-            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
-            keys.sort();
-            keys.dedup();
-            keys.into_iter().find_map(|k| match (a.get(k), b.get(k)) {
-                (Some(x), Some(y)) => first_difference(&key(k), x, y),
-                (x, y) => {
-                    let show = |v: Option<&Value>| match v {
-                        None => "absent".to_string(),
-                        Some(Value::Object(_)) => "present".to_string(),
-                        Some(v) => v.to_string(),
-                    };
-                    Some(format!("{}: {} there, {} here", key(k), show(x), show(y)))
-                }
-            })
-        }
-        _ if was == now => None,
-        _ => Some(format!(
-            "{}: {was} there, {now} here",
-            if at.is_empty() { "profile" } else { at }
-        )),
-    }
+    })
 }
 
 fn sim_rig(
