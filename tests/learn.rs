@@ -1315,6 +1315,48 @@ fn a_run_holds_out_episodes_by_id_hash_and_reports_its_model_on_them() {
     let d = json_of(fowm(h).args(["learn", "diagnose", "p@20", "--device", "cpu"]));
     assert_eq!(d["reward"], report["reward"]);
     assert_eq!(d["dynamics"], report["dynamics"]);
+    assert_eq!(d["starts"], report["starts"]);
+
+    // The starts figure: one band per evaluation episode here, at the held object's distance to
+    // the target in the first environment state, as Python's mcap reads it from each file.
+    let files = sqlite3(
+        &db,
+        "SELECT file FROM episodes WHERE checkpoint = 'p@20' ORDER BY seq",
+    );
+    assert_eq!(files.len(), 2);
+    let out = Command::new(test_python())
+        .args([
+            "-c",
+            "import json, math, sys\n\
+             from mcap.reader import make_reader\n\
+             for f in sys.argv[1:]:\n\
+             \x20   r = make_reader(open(f, 'rb'))\n\
+             \x20   m = next(r.iter_messages(topics=['/observation/environment']))[2]\n\
+             \x20   s = dict(zip(*(json.loads(m.data)[k] for k in ('names', 'state'))))\n\
+             \x20   print(math.hypot(s['object_x_mm'] - s['target_x_mm'], s['object_y_mm'] - s['target_y_mm']))",
+        ])
+        .args(files.iter().map(|f| h.join("episodes").join(f)))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut starts: Vec<f64> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| l.parse().unwrap())
+        .collect();
+    starts.sort_by(f64::total_cmp);
+    let bands = report["starts"]["bands"].as_array().unwrap();
+    assert_eq!(bands.len(), 2, "{bands:?}");
+    for (b, want) in bands.iter().zip(&starts) {
+        let got = b["nearest_mm"].as_f64().unwrap();
+        assert!((got - want).abs() < 1e-3, "{got} against {want}");
+        assert_eq!(b["episodes"], 1);
+    }
+    assert_eq!(report["starts"]["step_limit"], 15);
 
     // Resuming with another share would train on what the report was measured on: refused.
     let mut more = args.to_vec();

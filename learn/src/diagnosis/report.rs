@@ -15,6 +15,7 @@ use crate::diagnosis::figures::{
 use crate::diagnosis::probe::{
     consistency, encode_all, predictions, replay_planner, ConsistencyAt, Inspected,
 };
+use crate::diagnosis::starts::StartsFigure;
 use crate::model::planner::PlannerConfig;
 
 /// Bins of a calibration plot.
@@ -73,6 +74,8 @@ pub struct ModelReport {
     pub uncertainty: Option<UncertaintyFigure>,
     /// The planner on the evaluation episodes (`None` without them, or for a policy).
     pub planning: Option<PlanningFigure>,
+    /// The evaluation episodes by start distance (`None` until [`ModelReport::with_starts`]).
+    pub starts: Option<StartsFigure>,
     /// What could not be measured, and why.
     pub notes: Vec<String>,
 }
@@ -100,6 +103,7 @@ impl ModelReport {
             dynamics: Vec::new(),
             uncertainty: None,
             planning: None,
+            starts: None,
             notes: Vec::new(),
         };
         match held.filter(|b| b.transitions() > 0) {
@@ -150,6 +154,23 @@ impl ModelReport {
         r
     }
 
+    /// This report with the evaluation episodes' starts figure (kept out only when no episode
+    /// has a distance, with a note saying so).
+    pub fn with_starts(mut self, starts: StartsFigure) -> Self {
+        if starts.bands.is_empty() {
+            if starts.unmeasured > 0 {
+                self.notes.push(format!(
+                    "no start distances: none of the {} evaluation episodes recorded an \
+                     environment state with the task's objects seen",
+                    starts.unmeasured
+                ));
+            }
+        } else {
+            self.starts = Some(starts);
+        }
+        self
+    }
+
     /// One line for `learn eval` and training logs.
     pub fn summary(&self) -> String {
         let mut parts = Vec::new();
@@ -177,6 +198,14 @@ impl ModelReport {
                 "plans expect {:+.2} over what they got",
                 p.calibration.bias
             ));
+        }
+        if let Some(f) = &self.starts {
+            let thirds: Vec<String> = f
+                .bands
+                .iter()
+                .map(|b| format!("{}/{}", b.successes, b.episodes))
+                .collect();
+            parts.push(format!("successes near to far {}", thirds.join(" ")));
         }
         if parts.is_empty() {
             return format!(
@@ -289,6 +318,37 @@ impl ModelReport {
                 p.episodes, p.lambda
             );
             md += &cal("expected G", &p.calibration);
+        }
+        if let Some(f) = &self.starts {
+            md += &format!(
+                "## Evaluation starts\n\nThe evaluation episodes in thirds by the distance the arm \
+                 had to cover from the start (reach: the held object to the target; pick: the \
+                 gripper to the object; kitchen: the gripper to the pot and the pot to the sink), \
+                 from the detectors' environment state. Progress is the distance closed per \
+                 step. Failures only in the far third, with less progress than before, mean a \
+                 model too slow for the limit of {} steps rather than one that is lost.\n\n\
+                 | start distance (mm) | episodes | successes | mean steps | progress (mm/step) \
+                 |\n|---|---|---|---|---|\n",
+                f.step_limit
+            );
+            for b in &f.bands {
+                md += &format!(
+                    "| {:.0}–{:.0} | {} | {} | {:.1} | {:.1} |\n",
+                    b.nearest_mm,
+                    b.farthest_mm,
+                    b.episodes,
+                    b.successes,
+                    b.mean_steps,
+                    b.mean_progress_mm
+                );
+            }
+            if f.unmeasured > 0 {
+                md += &format!(
+                    "\n{} more had no distance (an object not seen).\n",
+                    f.unmeasured
+                );
+            }
+            md += "\n";
         }
         if !self.notes.is_empty() {
             md += "## Not measured\n\n";
@@ -568,5 +628,46 @@ mod tests {
             "{}",
             r.summary()
         );
+    }
+
+    #[test]
+    fn the_starts_figure_shows_in_the_summary_and_the_page_and_its_absence_is_said() {
+        use crate::diagnosis::starts::{starts_figure, StartOutcome};
+        let ep = |start_mm, success| {
+            Some(StartOutcome {
+                start_mm,
+                end_mm: 20.0,
+                success,
+                steps: 10,
+            })
+        };
+        let f = starts_figure(
+            &[
+                ep(100.0, true),
+                ep(200.0, true),
+                ep(300.0, false),
+                ep(310.0, true),
+                None,
+            ],
+            15,
+        );
+        let r = measure(&RIGHT, &settings()).with_starts(f);
+        // Thirds of 4: the nearer takes the remainder (2, 1, 1).
+        assert!(
+            r.summary().ends_with("successes near to far 2/2 0/1 1/1"),
+            "{}",
+            r.summary()
+        );
+        let md = r.markdown(&[]);
+        // (300 − 20) / 10 steps.
+        assert!(md.contains("| 300–300 | 1 | 0 | 10.0 | 28.0 |"), "{md}");
+        assert!(md.contains("1 more had no distance"), "{md}");
+        // Episodes without any distance: no figure, and a note that says why.
+        let r = measure(&RIGHT, &settings()).with_starts(starts_figure(&[None, None], 15));
+        assert!(r.starts.is_none());
+        assert!(r
+            .notes
+            .iter()
+            .any(|n| n.contains("none of the 2 evaluation episodes")));
     }
 }

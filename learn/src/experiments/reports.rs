@@ -26,6 +26,10 @@ pub struct Figures {
     pub spread_rho: Option<f64>,
     /// The planner's expected score − the return obtained.
     pub plan_bias: Option<f64>,
+    /// Share of the far third of the evaluation starts that succeeded.
+    pub far_success: Option<f64>,
+    /// Distance the far third's episodes closed per step, mm.
+    pub far_progress: Option<f64>,
 }
 
 impl Figures {
@@ -33,6 +37,13 @@ impl Figures {
     pub fn of(v: &serde_json::Value) -> Self {
         let f = |p: &str| v.pointer(p).and_then(serde_json::Value::as_f64);
         let last = v["dynamics"].as_array().and_then(|d| d.last());
+        // The far third is the last band; a report with fewer than 3 bands has no third.
+        let far = v
+            .pointer("/starts/bands")
+            .and_then(serde_json::Value::as_array)
+            .filter(|b| b.len() == 3)
+            .and_then(|b| b.last());
+        let far_f = |k: &str| far.and_then(|b| b[k].as_f64());
         Figures {
             held_out: f("/held_out_episodes").filter(|&n| n > 0.0),
             reward_right: f("/reward/accuracy"),
@@ -41,6 +52,10 @@ impl Figures {
             latent: last.and_then(|c| c["relative"].as_f64()),
             spread_rho: f("/uncertainty/spearman"),
             plan_bias: f("/planning/calibration/bias"),
+            far_success: far_f("successes")
+                .zip(far_f("episodes").filter(|&n| n > 0.0))
+                .map(|(s, n)| s / n),
+            far_progress: far_f("mean_progress_mm"),
         }
     }
 
@@ -58,6 +73,8 @@ impl Figures {
             latent: m(|f| f.latent),
             spread_rho: m(|f| f.spread_rho),
             plan_bias: m(|f| f.plan_bias),
+            far_success: m(|f| f.far_success),
+            far_progress: m(|f| f.far_progress),
         }
     }
 }
@@ -97,11 +114,12 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
          against the Q error, which λ·std(Q) relies on); \"latent\" is the rollout error at the \
          planning horizon over the latents' variance (1: no better than their mean); \"plan \
          bias\" is the planner's expected return less the return its evaluation episodes \
-         obtained.\n"
+         obtained. \"far third\" is the evaluation episodes whose start was farthest from the \
+         goal (a third of them): their success and the distance they closed per step.\n"
     );
     let _ = writeln!(
         md,
-        "| task | method | after | held out | reward right | Q ρ | Q bias | latent | spread~error ρ | plan bias |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| task | method | after | held out | reward right | Q ρ | Q bias | latent | spread~error ρ | plan bias | far third: success | far third: mm/step |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for task in &job.tasks {
         let main = main_dataset(task);
@@ -122,7 +140,7 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
                 let f = Figures::mean(&all);
                 let _ = writeln!(
                     md,
-                    "| {task} | {} | {after} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {task} | {} | {after} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     m.label(),
                     f.held_out.map_or("—".into(), |n| format!("{n:.0}")),
                     num(f.reward_right, true),
@@ -131,6 +149,8 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
                     f.latent.map_or("—".into(), |x| format!("{x:.2}")),
                     num(f.spread_rho, false),
                     num(f.plan_bias, false),
+                    num(f.far_success, true),
+                    f.far_progress.map_or("—".into(), |x| format!("{x:.1}")),
                 );
             }
         }
@@ -147,7 +167,12 @@ mod tests {
         let a = serde_json::json!({
             "held_out_episodes": 5, "reward": {"accuracy": 0.9}, "q": {"spearman": 0.5, "bias": 0.2},
             "dynamics": [{"relative": 0.1}, {"relative": 0.4}],
-            "uncertainty": {"spearman": null}, "planning": {"calibration": {"bias": 1.0}}
+            "uncertainty": {"spearman": null}, "planning": {"calibration": {"bias": 1.0}},
+            "starts": {"bands": [
+                {"successes": 4, "episodes": 4, "mean_progress_mm": 20.0},
+                {"successes": 4, "episodes": 4, "mean_progress_mm": 18.0},
+                {"successes": 1, "episodes": 4, "mean_progress_mm": 9.5}
+            ]}
         });
         let b = serde_json::json!({
             "held_out_episodes": 0, "reward": null, "q": {"spearman": 0.1, "bias": -0.2},
@@ -155,6 +180,9 @@ mod tests {
         });
         let (fa, fb) = (Figures::of(&a), Figures::of(&b));
         assert_eq!(fa.latent, Some(0.4), "the longest rollout");
+        assert_eq!((fa.far_success, fa.far_progress), (Some(0.25), Some(9.5)));
+        // A report from before the starts figure has no far third.
+        assert_eq!((fb.far_success, fb.far_progress), (None, None));
         assert_eq!(
             (fa.spread_rho, fb.held_out, fb.reward_right),
             (None, None, None)

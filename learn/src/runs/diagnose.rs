@@ -9,12 +9,14 @@ use std::path::{Path, PathBuf};
 use tch::Device;
 
 use fowm_catalog::Catalog;
-use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
+use fowm_convert::{BufferOptions, ReplayBuffer, Selection, StepOptions};
+use fowm_record::detect::environment::distance_to_go;
 use fowm_sim::task::TaskSpec;
 
 use crate::config::TrainConfig;
 use crate::data::inputs::Layout;
 use crate::diagnosis::report::{ModelReport, ReportSettings};
+use crate::diagnosis::starts::{starts_figure, StartOutcome, StartsFigure};
 use crate::error::LearnError;
 use crate::model::told::Told;
 use crate::runs::actor::{Acting, Actor};
@@ -67,6 +69,47 @@ pub fn episodes_buffer(
     let (mut b, _) = ReplayBuffer::from_selection(catalog, &sel, &opts)?;
     layout.normalize_states(&mut b.states);
     Ok(Some(b))
+}
+
+/// The starts figure of `task`'s evaluation episodes `ids`: each one's distance to go at its
+/// first and last observation, read from its file's environment state (no images decoded).
+pub fn starts_of(
+    catalog: &Catalog,
+    task: &str,
+    ids: &[String],
+) -> Result<StartsFigure, LearnError> {
+    let spec = TaskSpec::parse(task, "base")?;
+    let opts = StepOptions {
+        image_size: None,
+        cameras: Some(Vec::new()),
+    };
+    let mut outcomes = Vec::with_capacity(ids.len());
+    if !ids.is_empty() {
+        let sel = Selection::Query(format!("id={}", ids.join(",")));
+        for m in sel.resolve(catalog)?.members {
+            let steps = m.read_steps(&opts)?;
+            let to_go = |obs: usize| {
+                let s = steps.state(obs);
+                distance_to_go(
+                    spec.kind,
+                    &steps.env_names,
+                    [s[0], s[1]],
+                    steps.env_state(obs),
+                )
+            };
+            let last = steps.observations.saturating_sub(1);
+            outcomes.push(match (steps.observations, steps.env_dim()) {
+                (0, _) | (_, 0) => None,
+                _ => to_go(0).zip(to_go(last)).map(|(start, end)| StartOutcome {
+                    start_mm: start.get().into(),
+                    end_mm: end.get().into(),
+                    success: m.meta.success == Some(true),
+                    steps: steps.steps(),
+                }),
+            });
+        }
+    }
+    Ok(starts_figure(&outcomes, spec.episode_steps()))
 }
 
 /// The complete evaluation episodes of checkpoint `ckpt_id` (`RUN@STEP`) in the catalog whose
@@ -135,7 +178,8 @@ pub fn report_on(
         ev.as_ref(),
         &settings,
         model.vars.device(),
-    );
+    )
+    .with_starts(starts_of(catalog, &task, &eval_ids)?);
     let root = path
         .parent()
         .and_then(Path::parent)
@@ -179,7 +223,8 @@ pub fn report_now(
         ev.as_ref(),
         &settings,
         model.vars.device(),
-    );
+    )
+    .with_starts(starts_of(catalog, run.task, eval_ids)?);
     write_report(&report, run.dir, step)?;
     Ok(report)
 }
