@@ -123,7 +123,7 @@ fn cell(m: Option<Measured>, planned: usize) -> String {
             m.pooled.lo,
             m.pooled.hi,
             if m.runs < planned {
-                format!(" ({} seed)", m.runs)
+                format!(" ({} seed{})", m.runs, if m.runs == 1 { "" } else { "s" })
             } else {
                 String::new()
             }
@@ -281,7 +281,7 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
          each done or to do). Every number is the success rate (%) over {eval} evaluation \
          episodes per run (the task's 18 fixed positions, then seeded ones), mean ± std over \
          seeds with the 95 % interval of the pooled episodes; \"—\" is a cell not run yet, and \
-         \"(1 seed)\" one with fewer seeds than planned. The paper's real-robot figures stand \
+         \"(1 seed)\" or \"(2 seeds)\" one with fewer seeds than planned. The paper's real-robot figures stand \
          beside ours for shape; our rig is the simulated one, our models the `{config}` \
          configuration.\n",
         command = command_line(job),
@@ -946,5 +946,7 @@ mod tests {
         // 8 of 36: 22 %, Wilson [12, 38].
         assert_eq!(cell(Some(m(8, 2)), 2), "22 ± 0 [12–38]");
         assert_eq!(cell(Some(m(4, 1)), 2), "22 ± 0 [9–45] (1 seed)");
+        // The same 8 of 36 from 2 of 3 planned seeds.
+        assert_eq!(cell(Some(m(8, 2)), 3), "22 ± 0 [12–38] (2 seeds)");
     }
 }
