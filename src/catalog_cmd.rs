@@ -13,18 +13,20 @@ use crate::cli::Globals;
 use crate::output::{json, num, yes_no, Table};
 
 pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
-    let home = cli.home();
+    let home = cli.home()?;
     let open = || Catalog::open(&home);
     match &args.command {
         CatalogCommand::Init => {
             let cat = Catalog::create(&home)?;
             let v = cat.schema_version()?;
             if cli.json {
-                json(&serde_json::json!({"catalog": cat.path(), "schema_version": v}))?;
+                json(
+                    &serde_json::json!({"catalog": cat.location().to_string(), "schema_version": v}),
+                )?;
             } else {
                 outln!(
                     "catalog {} ready (schema version {v}); episodes under {}",
-                    cat.path().display(),
+                    cat.location(),
                     cat.episodes_dir().display()
                 );
             }
@@ -282,10 +284,40 @@ pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                 return Ok(ExitCode::from(crate::cli::EXIT_PROBLEMS));
             }
         }
+        CatalogCommand::Push {
+            to,
+            files,
+            station,
+            batch_size,
+        } => push(cli, &home, to, files, station.as_deref(), *batch_size)?,
+        CatalogCommand::Pull { subset, files } => {
+            let cat = open()?;
+            let report = cat
+                .pull_subset(subset, files, &mut |done, total| {
+                    if !cli.json && total >= 100 && done % 100 == 0 {
+                        eprint!("\rpulling {done}/{total}");
+                    }
+                })
+                .with_context(|| format!("pulling subset {subset} into {}", files.display()))?;
+            if cli.json {
+                json(&report)?;
+            } else {
+                outln!(
+                    "pulled subset {}: {} episodes, {} files copied ({} bytes), {} already there, under {}",
+                    report.subset,
+                    report.episodes,
+                    report.files_copied,
+                    report.bytes_copied,
+                    report.files_already_there,
+                    report.files.display()
+                );
+            }
+        }
         CatalogCommand::Sql { statement, timeout } => sql(cli, &home, statement, *timeout)?,
         CatalogCommand::Bench {
             episodes,
             repeats,
+            push_episodes,
             keep,
         } => {
             let tmp;
@@ -296,39 +328,32 @@ pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
                     tmp.path().to_path_buf()
                 }
             };
-            let bench_home = Home::new(&dir);
-            let report = bench::run(&bench_home, *episodes, *repeats, &mut |line| {
-                eprintln!("{line}")
-            })?;
-            if cli.json {
-                json(&report)?;
-            } else {
-                outln!(
-                    "ingest: {} episodes in {:.2} s = {:.0} episodes/s (target >= 50000); database {:.1} MB",
-                    report.episodes,
-                    report.ingest_s,
-                    report.ingest_per_s,
-                    report.db_bytes as f64 / 1e6
-                );
-                let mut t = Table::new(&[
-                    "query",
-                    "example",
-                    "rows (mean)",
-                    "p50 ms",
-                    "p99 ms",
-                    "target p50",
-                ]);
-                for q in &report.queries {
-                    t.row(vec![
-                        q.name.to_string(),
-                        q.example.clone(),
-                        format!("{:.0}", q.mean_rows),
-                        format!("{:.2}", q.p50_ms),
-                        format!("{:.2}", q.p99_ms),
-                        format!("<= {:.0} ms", q.target_ms),
-                    ]);
+            let sqlite_home = Home::new(dir.join("sqlite"));
+            let mut say = |line: &str| eprintln!("{line}");
+            let lab = match home.catalog() {
+                fowm_catalog::Location::Postgres(_) => Some(home.clone()),
+                fowm_catalog::Location::Sqlite(_) => None,
+            };
+            say("SQLite:");
+            let sqlite = bench::run(&sqlite_home, *episodes, *repeats, &mut say)?;
+            let sqlite_push = bench::push(&sqlite_home, &dir.join("sqlite-push"), *push_episodes)?;
+            let postgres = match &lab {
+                Some(lab) => {
+                    say(&format!("PostgreSQL ({}):", lab.catalog()));
+                    let r = bench::run(lab, *episodes, *repeats, &mut say)
+                        .with_context(|| format!("benchmarking {}", lab.catalog()))?;
+                    let p = bench::push(lab, &dir.join("postgres-push"), *push_episodes)?;
+                    Some((r, p))
                 }
-                t.print();
+                None => None,
+            };
+            if cli.json {
+                json(&serde_json::json!({
+                    "sqlite": {"catalog": sqlite, "push": sqlite_push},
+                    "postgres": postgres.as_ref().map(|(r, p)| serde_json::json!({"catalog": r, "push": p})),
+                }))?;
+            } else {
+                print_bench(&sqlite, &sqlite_push, postgres.as_ref());
             }
         }
         CatalogCommand::DemoData {
@@ -631,6 +656,157 @@ fn print_lineage(l: &fowm_catalog::Lineage) {
             );
         }
     }
+}
+
+/// `catalog push`: this home's catalog is the station's, `to` the lab's.
+fn push(
+    cli: &Globals,
+    home: &Home,
+    to: &str,
+    files: &std::path::Path,
+    station: Option<&str>,
+    batch_size: usize,
+) -> anyhow::Result<()> {
+    let station = match station {
+        Some(s) => s.to_string(),
+        None => host_name().context("naming this station (give --station NAME)")?,
+    };
+    let local = Catalog::open(home)
+        .with_context(|| format!("opening this station's catalog at {}", home.catalog()))?;
+    let lab_home = home
+        .clone()
+        .with_location(fowm_catalog::Location::parse(to)?)
+        .with_episodes(files);
+    let mut lab = Catalog::open(&lab_home)
+        .with_context(|| format!("opening the lab catalog {}", lab_home.catalog()))?;
+    let opts = fowm_catalog::PushOptions {
+        station,
+        files: files.to_path_buf(),
+        batch_size,
+    };
+    let report = local
+        .push_to(&mut lab, &opts, &mut |done, total| {
+            if !cli.json && total >= 100 && done % 100 == 0 {
+                eprint!("\rpushing {done}/{total}");
+            }
+        })
+        .with_context(|| format!("pushing to {}", lab_home.catalog()))?;
+    if cli.json {
+        json(&report)?;
+    } else {
+        outln!(
+            "pushed {} episodes from station {} ({} files, {} bytes copied; {} files were there \
+             already); {} were in the lab already",
+            report.pushed.len(),
+            report.station,
+            report.files_copied,
+            report.bytes_copied,
+            report.files_already_there,
+            report.already
+        );
+        if !report.recording.is_empty() {
+            outln!(
+                "{} still recording: they go with a later push",
+                report.recording.len()
+            );
+        }
+        if !report.unhashed.is_empty() {
+            outln!(
+                "{} left out: catalogued without a hash (missing files; see `fowm catalog verify`)",
+                report.unhashed.len()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The benchmark's figures: SQLite alone, or SQLite and PostgreSQL side by side from one run.
+fn print_bench(
+    sqlite: &bench::BenchReport,
+    sqlite_push: &bench::PushBench,
+    postgres: Option<&(bench::BenchReport, bench::PushBench)>,
+) {
+    let mut head = vec!["measure", "SQLite", "target SQLite"];
+    if postgres.is_some() {
+        head.extend(["PostgreSQL", "target PostgreSQL", "PostgreSQL / SQLite"]);
+    }
+    let mut t = Table::new(&head);
+    let mut row =
+        |name: String, s: f64, s_target: &str, p: Option<f64>, p_target: &str, unit: &str| {
+            let mut r = vec![name, format!("{s:.2} {unit}"), s_target.to_string()];
+            if let Some(p) = p {
+                r.extend([
+                    format!("{p:.2} {unit}"),
+                    p_target.to_string(),
+                    format!("{:.2}x", p / s),
+                ]);
+            }
+            t.row(r);
+        };
+    row(
+        format!("ingest of {} episodes", sqlite.episodes),
+        sqlite.ingest_per_s,
+        ">= 50000",
+        postgres.map(|(r, _)| r.ingest_per_s),
+        ">= 20000",
+        "/s",
+    );
+    for (i, q) in sqlite.queries.iter().enumerate() {
+        let pq = postgres.map(|(r, _)| &r.queries[i]);
+        row(
+            format!("{} p50 ({})", q.name, q.example),
+            q.p50_ms,
+            &format!("<= {:.0}", q.target_ms),
+            pq.map(|q| q.p50_ms),
+            &format!("<= {:.0}", q.target_ms),
+            "ms",
+        );
+        row(
+            format!("{} p99", q.name),
+            q.p99_ms,
+            "",
+            pq.map(|q| q.p99_ms),
+            "",
+            "ms",
+        );
+    }
+    row(
+        format!("push: rows of {} episodes", sqlite_push.episodes),
+        sqlite_push.rows_per_s,
+        "",
+        postgres.map(|(_, p)| p.rows_per_s),
+        ">= 5000",
+        "/s",
+    );
+    row(
+        "push: whole, file copies included".into(),
+        sqlite_push.episodes as f64 / sqlite_push.push_s,
+        "",
+        postgres.map(|(_, p)| p.episodes as f64 / p.push_s),
+        "",
+        "/s",
+    );
+    t.print();
+    outln!(
+        "SQLite database {:.1} MB; the lab catalog's push went into a catalog already holding the ingested episodes",
+        sqlite.db_bytes as f64 / 1e6
+    );
+}
+
+/// This machine's host name.
+fn host_name() -> anyhow::Result<String> {
+    let mut buf = [0u8; 256];
+    // SAFETY: gethostname writes at most buf.len() bytes into buf.
+    let rc = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
+    if rc != 0 {
+        bail!("gethostname failed: {}", std::io::Error::last_os_error());
+    }
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    let name = String::from_utf8_lossy(&buf[..end]).into_owned();
+    if name.is_empty() {
+        bail!("this machine has no host name");
+    }
+    Ok(name)
 }
 
 fn short_hash(h: String) -> String {

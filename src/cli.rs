@@ -42,9 +42,15 @@ pub struct Globals {
         value_name = "DIR"
     )]
     pub home: PathBuf,
-    /// Catalog database file (default DIR/catalog.sqlite under --home).
-    #[arg(long, global = true, env = "FOWM_CATALOG", value_name = "PATH")]
-    pub catalog: Option<PathBuf>,
+    /// Catalog: a SQLite file (default DIR/catalog.sqlite under --home), or a lab's PostgreSQL
+    /// database as postgres://USER@HOST[:PORT]/DB[?sslmode=…&service=…]. The password comes
+    /// from PGPASSWORD, ~/.pgpass or a service file, never from the URL.
+    #[arg(long, global = true, env = "FOWM_CATALOG", value_name = "PATH|URL")]
+    pub catalog: Option<String>,
+    /// Folder episode files are read and written under (default DIR/episodes under --home): a
+    /// lab's mounted storage, or the copies `catalog pull` brought here.
+    #[arg(long, global = true, env = "FOWM_EPISODES_DIR", value_name = "DIR")]
+    pub episodes_dir: Option<PathBuf>,
     /// Print machine-readable JSON instead of tables.
     #[arg(long, global = true)]
     pub json: bool,
@@ -59,13 +65,17 @@ pub struct Globals {
 }
 
 impl Globals {
-    /// The data folder layout these options name.
-    pub fn home(&self) -> Home {
-        let home = Home::new(&self.home);
-        match &self.catalog {
-            Some(c) => home.with_catalog(c),
-            None => home,
+    /// The data folder layout these options name. A catalog URL that carries a password is
+    /// refused (without repeating it).
+    pub fn home(&self) -> Result<Home, fowm_catalog::CatalogError> {
+        let mut home = Home::new(&self.home);
+        if let Some(dir) = &self.episodes_dir {
+            home = home.with_episodes(dir);
         }
+        Ok(match &self.catalog {
+            Some(c) => home.with_location(fowm_catalog::Location::parse(c)?),
+            None => home,
+        })
     }
 }
 

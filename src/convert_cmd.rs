@@ -18,7 +18,7 @@ use crate::cli::Globals;
 use crate::output::{json, Table};
 
 pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
-    let home = cli.home();
+    let home = cli.home()?;
     match &args.command {
         ConvertCommand::Lerobot {
             select,
@@ -29,9 +29,8 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             skip_bad,
             threads,
         } => {
-            let catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
+            let catalog = Catalog::open(&home)
+                .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
             let selection = select.selection();
             let mut opts = ExportOptions::new(out);
             opts.image_size = *image_size;
@@ -129,9 +128,8 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             let source: Source = source
                 .parse()
                 .with_context(|| format!("--source {source}"))?;
-            let mut catalog = Catalog::create(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
+            let mut catalog = Catalog::create(&home)
+                .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
             let rep = import(
                 &mut catalog,
                 dir,
@@ -192,9 +190,8 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                     } else {
                         Selection::Query(s.clone())
                     };
-                    let catalog = Catalog::open(&home).with_context(|| {
-                        format!("opening the catalog at {}", home.catalog_path().display())
-                    })?;
+                    let catalog = Catalog::open(&home)
+                        .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
                     ReplayBuffer::from_selection(&catalog, &sel, &opts)
                         .with_context(|| format!("loading {sel}"))?
                 }

@@ -86,7 +86,7 @@ pub fn episode_file(cli: &Globals, arg: &str) -> anyhow::Result<PathBuf> {
     if p.is_file() {
         return Ok(p.to_path_buf());
     }
-    let home = cli.home();
+    let home = cli.home()?;
     let cat = Catalog::open(&home).with_context(|| {
         format!("{arg} is not a file, and looking it up as an episode id needs the catalog")
     })?;

@@ -29,9 +29,9 @@ pub fn run(
     if let RecordCommand::Bench { seconds } = &args.command {
         return bench(cli, *seconds);
     }
-    let home = cli.home();
+    let home = cli.home()?;
     let (mut recorder, recovered) = Recorder::open(&home)
-        .with_context(|| format!("opening the catalog at {}", home.catalog_path().display()))?;
+        .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
     // `record recover` prints its outcomes itself; recorders report them on stderr and go on.
     if !matches!(args.command, RecordCommand::Recover) {
         for r in &recovered {

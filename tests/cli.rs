@@ -686,7 +686,13 @@ fn independent_readers_accept_what_we_write() {
          \x20     c.execute(\"SELECT count(*) FROM subset_members WHERE subset = 'base'\").fetchone()[0])\n",
         &[&home.join("catalog.sqlite")],
     );
-    assert_eq!(out, "3\nwal\n40\nTrue\n");
+    assert_eq!(
+        out,
+        format!(
+            "{}\nwal\n40\nTrue\n",
+            fowm_catalog::migration::CURRENT_VERSION
+        )
+    );
 
     // jsonschema validates our metadata against our generated schema, and rejects a broken one.
     let schema = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["episode", "schema"]));
@@ -705,4 +711,152 @@ fn independent_readers_accept_what_we_write() {
         &[&schema_file, &meta],
     );
     assert_eq!(out, "40 False\n");
+}
+
+/// The README's catalog commands against a lab catalog on PostgreSQL (`--catalog postgres://…`),
+/// with the password from the environment only.
+#[test]
+fn a_lab_catalog_on_postgres_takes_the_same_commands() {
+    use fowm_testkit::postgres::{server, PASSWORD_GROUP, SUPERUSER};
+    let s = server();
+    let db = s.create_database();
+    let url = s.url(SUPERUSER, &db);
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    let meta = dir.path().join("meta");
+    let lab = |args: &[&str]| {
+        let mut c = fowm(&home);
+        c.arg("--catalog").arg(&url).args(args);
+        c
+    };
+    assert!(ok(&mut lab(&["catalog", "init"])).contains("schema version"));
+    ok(fowm(&home)
+        .args(["catalog", "demo-data", "--episodes", "40", "--out"])
+        .arg(&meta));
+    let mut add = lab(&["catalog", "add", "--meta"]);
+    for e in std::fs::read_dir(&meta).unwrap() {
+        add.arg(e.unwrap().path());
+    }
+    assert!(ok(&mut add).contains("added 40 new"));
+    let listed = json_of(&mut lab(&["catalog", "ls"]));
+    assert_eq!(listed.as_array().map(Vec::len), Some(40), "{listed}");
+    let counted = json_of(&mut lab(&[
+        "catalog",
+        "sql",
+        "SELECT count(*) AS n FROM episodes",
+    ]));
+    assert_eq!(counted[0]["n"], 40, "{counted}");
+    let refused = run(&mut lab(&["catalog", "sql", "DELETE FROM episodes"]));
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("read-only"));
+
+    // A password in the URL is refused and never repeated.
+    let out = run(fowm(&home).args([
+        "--catalog",
+        "postgres://ann:hunter2@db.lab/fowm",
+        "catalog",
+        "ls",
+    ]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("PGPASSWORD") && !err.contains("hunter2"),
+        "{err}"
+    );
+
+    // A role that logs in with a password gets it from PGPASSWORD.
+    let user = format!("bob_{db}");
+    s.psql(
+        &db,
+        &format!(
+            "CREATE ROLE {user} LOGIN PASSWORD 'pa55-w0rd' IN ROLE {PASSWORD_GROUP}; \
+             GRANT USAGE ON SCHEMA fowm TO {user}; \
+             GRANT SELECT ON ALL TABLES IN SCHEMA fowm TO {user};"
+        ),
+    )
+    .unwrap();
+    let bob = s.url(&user, &db);
+    let nowhere = dir.path().join("no-pgpass");
+    let out = run(fowm(&home).env("PGPASSWORD", "pa55-w0rd").args([
+        "--json",
+        "--catalog",
+        &bob,
+        "catalog",
+        "ls",
+    ]));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = run(fowm(&home)
+        .env_remove("PGPASSWORD")
+        .env("PGPASSFILE", &nowhere)
+        .args(["--catalog", &bob, "catalog", "ls"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&user) && !err.contains("pa55"), "{err}");
+    // The reader cannot write.
+    let out = run(fowm(&home)
+        .env("PGPASSWORD", "pa55-w0rd")
+        .args(["--catalog", &bob, "catalog", "tag", "--add", "x"])
+        .arg(listed[0]["id"].as_str().unwrap()));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("permission denied"), "{err}");
+}
+
+/// `catalog bench --catalog postgres://…` measures both backends in one run and says so.
+#[test]
+fn the_catalog_benchmark_puts_sqlite_and_postgres_side_by_side() {
+    let s = fowm_testkit::postgres::server();
+    let url = s.url(fowm_testkit::postgres::SUPERUSER, &s.create_database());
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "--catalog",
+        url.as_str(),
+        "catalog",
+        "bench",
+        "--episodes",
+        "2000",
+        "--repeats",
+        "3",
+        "--push-episodes",
+        "100",
+        "--keep",
+    ];
+    let out = ok(fowm(dir.path()).args(args).arg(dir.path().join("b1")));
+    for want in [
+        "SQLite",
+        "PostgreSQL",
+        "ingest of 2000 episodes",
+        "tag p50",
+        "push: rows of 100",
+    ] {
+        assert!(out.contains(want), "{want} missing:\n{out}");
+    }
+    // The database is full now: a second run refuses rather than mixing its figures.
+    let again = run(fowm(dir.path()).args(args).arg(dir.path().join("b2")));
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("is not empty"));
+    let s2 = fowm_testkit::postgres::server();
+    let url = s2.url(fowm_testkit::postgres::SUPERUSER, &s2.create_database());
+    let j = json_of(fowm(dir.path()).args([
+        "--catalog",
+        &url,
+        "catalog",
+        "bench",
+        "--episodes",
+        "500",
+        "--repeats",
+        "2",
+        "--push-episodes",
+        "20",
+    ]));
+    assert_eq!(j["postgres"]["catalog"]["episodes"], 500);
+    assert_eq!(j["postgres"]["push"]["episodes"], 20);
+    assert_eq!(
+        j["sqlite"]["catalog"]["queries"].as_array().unwrap().len(),
+        5
+    );
 }

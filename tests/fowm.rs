@@ -6,3 +6,4 @@ mod convert;
 mod data_safety;
 mod learn;
 mod record;
+mod stations;

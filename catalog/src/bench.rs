@@ -101,6 +101,12 @@ pub fn run(
     progress: &mut dyn FnMut(&str),
 ) -> Result<BenchReport> {
     let mut cat = Catalog::create(home)?;
+    if cat.count(&Query::all())? > 0 {
+        return Err(crate::CatalogError::Value(format!(
+            "the benchmark fills its catalog with generated episodes: {} is not empty",
+            home.catalog()
+        )));
+    }
     let mut rng = StdRng::seed_from_u64(7);
     const CHUNK: u64 = 100_000;
     let mut ingest_s = 0.0;
@@ -128,7 +134,7 @@ pub fn run(
     let checked: Vec<String> = ids.iter().skip(3).step_by(20).cloned().collect();
     cat.tag(&blurry, &["blurry".into()], &[])?;
     cat.tag(&checked, &["checked".into()], &[])?;
-    cat.conn().execute_batch("ANALYZE")?;
+    crate::backend::Db::batch(cat.conn(), "ANALYZE")?;
     progress("tagged; timing queries");
 
     let mut queries = Vec::new();
@@ -216,12 +222,66 @@ pub fn run(
         },
         false,
     )?;
-    let db_bytes = std::fs::metadata(cat.path()).map(|m| m.len()).unwrap_or(0);
+    let db_bytes = cat
+        .path()
+        .and_then(|p| std::fs::metadata(p).ok())
+        .map_or(0, |m| m.len());
     Ok(BenchReport {
         episodes,
         ingest_s,
         ingest_per_s: episodes as f64 / ingest_s.max(1e-9),
         db_bytes,
         queries,
+    })
+}
+
+/// The push benchmark's figures.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PushBench {
+    /// Episodes pushed.
+    pub episodes: usize,
+    /// Wall time of the whole push (file copies included), seconds.
+    pub push_s: f64,
+    /// Seconds spent writing the lab's rows.
+    pub rows_s: f64,
+    /// Rows written per second.
+    pub rows_per_s: f64,
+}
+
+/// Pushes `episodes` generated episodes (with small real files) from a throw-away station home
+/// under `scratch` into the catalog of `lab` (after [`run`], a large one, as a lab's is), with the
+/// lab's storage under `scratch` too, and times the rows it writes.
+pub fn push(lab: &Home, scratch: &std::path::Path, episodes: usize) -> Result<PushBench> {
+    let station_home = Home::new(scratch.join("station"));
+    let mut station = Catalog::create(&station_home)?;
+    let mut rng = StdRng::seed_from_u64(11);
+    let mut items = Vec::with_capacity(episodes);
+    for i in 0..episodes as u64 {
+        let mut meta = generated_episode(&mut rng, i);
+        let bytes = format!("generated episode {i}");
+        let path = station_home.episodes_dir().join(&meta.file);
+        std::fs::create_dir_all(path.parent().expect("under episodes"))
+            .map_err(|e| crate::CatalogError::io(&path, e))?;
+        std::fs::write(&path, &bytes).map_err(|e| crate::CatalogError::io(&path, e))?;
+        meta.content_hash = Some(crate::hash::bytes_hash(bytes.as_bytes()));
+        items.push(IngestItem {
+            origin: format!("generated episode {i}"),
+            meta,
+        });
+    }
+    station.add(items, &IngestOptions::trusted())?;
+    let mut lab_cat = Catalog::create(lab)?;
+    let opts = crate::PushOptions {
+        station: "bench".into(),
+        files: scratch.join("storage"),
+        batch_size: crate::push::DEFAULT_BATCH,
+    };
+    let t = Instant::now();
+    let r = station.push_to(&mut lab_cat, &opts, &mut |_, _| {})?;
+    Ok(PushBench {
+        episodes: r.pushed.len(),
+        push_s: t.elapsed().as_secs_f64(),
+        rows_s: r.rows_s,
+        rows_per_s: r.pushed.len() as f64 / r.rows_s.max(1e-9),
     })
 }

@@ -107,6 +107,36 @@ pub enum CatalogCommand {
         #[arg(long)]
         replace: bool,
     },
+    /// Send this home's episodes that the lab catalog lacks to the lab: each file is copied,
+    /// verified, into the lab's storage under STATION/, then catalogued in the lab with its tags
+    /// and station. Episodes still recording wait for a later push. Safe to cut at any point and
+    /// run again: nothing is duplicated or lost. An id the lab holds with other bytes is refused
+    /// before anything is copied.
+    Push {
+        /// The lab catalog: postgres://USER@HOST/DB (or a SQLite file).
+        #[arg(long, value_name = "CATALOG")]
+        to: String,
+        /// The lab's storage folder (mounted here), where the files go.
+        #[arg(long, value_name = "DEST")]
+        files: PathBuf,
+        /// This station's name, recorded with its episodes (default: the host name).
+        #[arg(long)]
+        station: Option<String>,
+        /// Episodes written to the lab per transaction.
+        #[arg(long, value_name = "N", default_value_t = crate::push::DEFAULT_BATCH)]
+        batch_size: usize,
+    },
+    /// Copy a subset's episode files from the catalog's storage (--episodes-dir) to this machine,
+    /// checking every file against the hash the subset froze. Files already there are kept; run
+    /// it again to finish one that was cut. Point --episodes-dir at DIR afterwards to read the copies.
+    Pull {
+        /// The subset.
+        #[arg(long)]
+        subset: String,
+        /// Where the copies go (same relative layout as the storage).
+        #[arg(long, value_name = "DIR")]
+        files: PathBuf,
+    },
     /// Run one read-only SQL statement against the catalog.
     Sql {
         /// The statement, e.g. "SELECT task, count(*) FROM episodes GROUP BY task".
@@ -115,7 +145,9 @@ pub enum CatalogCommand {
         #[arg(long, default_value_t = crate::sql::DEFAULT_TIMEOUT.as_secs_f64())]
         timeout: f64,
     },
-    /// Measure ingest rate and query latency on a throw-away catalog of generated episodes.
+    /// Measure ingest rate, query latency and push rate on a throw-away catalog of generated
+    /// episodes. With --catalog postgres://… (an empty database) it measures SQLite and that
+    /// database side by side in one run.
     Bench {
         /// Episodes to generate.
         #[arg(long, default_value_t = 1_000_000)]
@@ -123,6 +155,9 @@ pub enum CatalogCommand {
         /// Repetitions of each query.
         #[arg(long, default_value_t = 50)]
         repeats: usize,
+        /// Episodes the push benchmark sends from a station into the filled catalog.
+        #[arg(long, default_value_t = 10_000)]
+        push_episodes: usize,
         /// Build the throw-away catalog here instead of a temporary folder (kept afterwards).
         #[arg(long)]
         keep: Option<PathBuf>,

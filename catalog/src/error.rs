@@ -8,6 +8,45 @@ pub enum CatalogError {
     /// SQLite refused an operation.
     #[error("catalog database error: {0}")]
     Sqlite(#[from] rusqlite::Error),
+    /// PostgreSQL refused an operation.
+    #[error("lab catalog {target}: {message}")]
+    Postgres {
+        /// The catalog (URL without password).
+        target: String,
+        /// The SQLSTATE code, when the server sent one (`42501`: not permitted).
+        code: Option<String>,
+        /// What the server said.
+        message: String,
+    },
+    /// The lab catalog cannot be reached, or the connection settings are wrong.
+    #[error("{0}")]
+    Connection(String),
+    /// A stored value is not of the kind the catalog expects.
+    #[error("catalog value: {0}")]
+    Value(String),
+    /// A PostgreSQL database without fowm's tables.
+    #[error("{0} holds no fowm catalog (schema fowm is missing or incomplete); create one with `fowm catalog init --catalog {0}`")]
+    NoPgCatalog(String),
+    /// Copying an episode file between a station, the lab's storage and a training machine
+    /// failed its checks; nothing wrong was left under the file's name.
+    #[error("{0}")]
+    Transfer(String),
+    /// The lab holds episodes of this station's ids with other bytes.
+    #[error("push refused, nothing was copied: {first}{}", if *count > 1 { format!(" (and {} more such episodes)", count - 1) } else { String::new() })]
+    PushConflict {
+        /// How many episodes conflict.
+        count: usize,
+        /// The first, naming both sides.
+        first: String,
+    },
+    /// An operation one backend cannot do.
+    #[error("{what} works on a SQLite catalog only, not on {location}")]
+    Unsupported {
+        /// What was asked.
+        what: &'static str,
+        /// The catalog it was asked of.
+        location: String,
+    },
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -51,7 +90,7 @@ pub enum CatalogError {
         /// Version the step aimed at.
         to: u32,
         /// Why it failed.
-        source: rusqlite::Error,
+        source: Box<CatalogError>,
     },
     /// A query term that cannot be understood.
     #[error("{0}")]

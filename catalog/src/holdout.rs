@@ -3,10 +3,10 @@
 //! on data the model has not seen. The learner chooses them by hashing episode ids; the catalog
 //! records which they were, so lineage shows them and a later report reads the same split.
 
-use rusqlite::{params, OptionalExtension};
 use serde::Serialize;
 
-use crate::{Catalog, CatalogError, Result};
+use crate::backend::Db;
+use crate::{params, Catalog, CatalogError, Result};
 
 /// The episodes a run held out of its offline data.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -37,11 +37,12 @@ impl Catalog {
                 "UPDATE runs SET holdout_share = ?2 WHERE name = ?1",
                 params![run, holdout.share],
             )?;
-            tx.execute("DELETE FROM run_holdout WHERE run = ?1", [run])?;
-            let mut stmt =
-                tx.prepare_cached("INSERT INTO run_holdout (run, episode_id) VALUES (?1, ?2)")?;
+            tx.execute("DELETE FROM run_holdout WHERE run = ?1", params![run])?;
             for id in &ids {
-                stmt.execute(params![run, id])?;
+                tx.execute(
+                    "INSERT INTO run_holdout (run, episode_id) VALUES (?1, ?2)",
+                    params![run, id],
+                )?;
             }
             Ok(())
         })
@@ -53,22 +54,20 @@ impl Catalog {
         self.run(run)?;
         let share: Option<f64> = self
             .conn()
-            .query_row(
+            .column::<Option<f64>>(
                 "SELECT holdout_share FROM runs WHERE name = ?1",
-                [run],
-                |r| r.get(0),
-            )
-            .optional()?
+                params![run],
+            )?
+            .into_iter()
+            .next()
             .flatten();
         let Some(share) = share else {
             return Ok(None);
         };
-        let mut stmt = self.conn().prepare_cached(
+        let episodes = self.conn().column(
             "SELECT episode_id FROM run_holdout WHERE run = ?1 ORDER BY episode_id",
+            params![run],
         )?;
-        let episodes = stmt
-            .query_map([run], |r| r.get::<_, String>(0))?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
         Ok(Some(Holdout { share, episodes }))
     }
 }

@@ -2,25 +2,46 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::backend::Location;
+
 /// The data folder: catalog at `DIR/catalog.sqlite`, episode files under `DIR/episodes/`. The
-/// catalog path may be overridden on its own (then episodes still live under the home).
+/// catalog may be put elsewhere on its own, as another SQLite file or a lab's PostgreSQL
+/// database (then episode files are still read under the home).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Home {
     root: PathBuf,
-    catalog: PathBuf,
+    catalog: Location,
+    episodes: Option<PathBuf>,
 }
 
 impl Home {
     /// The default layout under `root`.
     pub fn new(root: impl Into<PathBuf>) -> Self {
         let root = root.into();
-        let catalog = root.join("catalog.sqlite");
-        Home { root, catalog }
+        let catalog = Location::Sqlite(root.join("catalog.sqlite"));
+        Home {
+            root,
+            catalog,
+            episodes: None,
+        }
     }
 
-    /// The same home with the catalog file elsewhere.
+    /// The same home with the catalog in another SQLite file.
     pub fn with_catalog(mut self, catalog: impl Into<PathBuf>) -> Self {
-        self.catalog = catalog.into();
+        self.catalog = Location::Sqlite(catalog.into());
+        self
+    }
+
+    /// The same home with its catalog at `location` (a SQLite file or a PostgreSQL database).
+    pub fn with_location(mut self, location: Location) -> Self {
+        self.catalog = location;
+        self
+    }
+
+    /// The same home reading (and writing) episode files under `dir` instead of `DIR/episodes`:
+    /// a lab's mounted storage, or the copies a pull brought to a training machine.
+    pub fn with_episodes(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.episodes = Some(dir.into());
         self
     }
 
@@ -29,15 +50,22 @@ impl Home {
         &self.root
     }
 
-    /// The catalog database file.
-    pub fn catalog_path(&self) -> &Path {
+    /// Where the catalog lives.
+    pub fn catalog(&self) -> &Location {
         &self.catalog
+    }
+
+    /// The catalog's SQLite file; `None` when the catalog is on PostgreSQL.
+    pub fn catalog_path(&self) -> Option<&Path> {
+        self.catalog.sqlite_path()
     }
 
     /// The folder episode files are written under; relative file paths in the catalog are read
     /// relative to it, so a home can be moved or copied whole.
     pub fn episodes_dir(&self) -> PathBuf {
-        self.root.join("episodes")
+        self.episodes
+            .clone()
+            .unwrap_or_else(|| self.root.join("episodes"))
     }
 }
 

@@ -1,13 +1,13 @@
 //! Adding episode metadata to the catalog (insert or update).
 
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
-
-use rusqlite::{params, OptionalExtension, Transaction};
 
 use fowm_schemas::{EpisodeId, EpisodeMeta, EpisodeStatus, Timestamp};
 
+use crate::backend::{Db, Dialect, ToValue, Tx, Value};
 use crate::hash::file_hash;
-use crate::{Catalog, CatalogError, Result};
+use crate::{params, Catalog, CatalogError, Result};
 
 /// What to do when metadata names a file that is not there.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -74,10 +74,12 @@ pub struct AddReport {
     pub external: Vec<String>,
 }
 
-struct Prepared {
-    origin: String,
-    meta: EpisodeMeta,
-    stored_file: String,
+/// Metadata checked and ready to write: its origin (for messages) and the file as stored.
+#[derive(Debug, Clone)]
+pub(crate) struct Prepared {
+    pub(crate) origin: String,
+    pub(crate) meta: EpisodeMeta,
+    pub(crate) stored_file: String,
 }
 
 impl Catalog {
@@ -122,7 +124,7 @@ impl Catalog {
         };
         let now = Timestamp::now().to_string();
         for batch in prepared.chunks(opts.batch_size.max(1)) {
-            let (ins, upd, ids) = self.write(|tx| write_batch(tx, batch, &now))?;
+            let (ins, upd, ids) = self.write(|tx| write_batch(tx, batch, &now, None))?;
             report.inserted += ins;
             report.updated += upd;
             report.ids.extend(ids);
@@ -184,61 +186,54 @@ impl Catalog {
 
 // New rows and existing rows take separate plain statements: an upsert would make SQLite keep a
 // statement journal for every row, which costs bulk ingest about a tenth of its time.
+/// The columns [`row_params`] fills, in order.
+const EPISODE_COLUMNS: &str = "id, task, source, variant, status, success, return, length, fps, \
+    duration_s, operator, robot, started_at, ended_at, file, content_hash, added_at, run, \
+    checkpoint, trial, station";
+
 const INSERT: &str = "INSERT INTO episodes (id, task, source, variant, status, success, return, \
     length, fps, duration_s, operator, robot, started_at, ended_at, file, content_hash, \
-    added_at, run, checkpoint, trial) \
-    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20)";
+    added_at, run, checkpoint, trial, station) \
+    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, \
+    ?21) RETURNING seq";
 
 const UPDATE: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, status = ?5, \
     success = ?6, return = ?7, length = ?8, fps = ?9, duration_s = ?10, operator = ?11, \
     robot = ?12, started_at = ?13, ended_at = ?14, file = ?15, content_hash = ?16, \
-    added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20 WHERE id = ?1 RETURNING seq";
+    added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20, station = coalesce(?21, station) \
+    WHERE id = ?1 RETURNING seq";
 
 const INSERT_META: &str = "INSERT INTO episode_meta (seq, meta_json) VALUES (?1, ?2)";
 
 const UPDATE_META: &str = "UPDATE episode_meta SET meta_json = ?2 WHERE seq = ?1";
 
-fn write_batch(
-    tx: &Transaction,
+/// Writes one batch inside `tx`: (rows inserted, rows updated, ids in order). A `station` is
+/// recorded on each row (a row updated without one keeps the station it had).
+pub(crate) fn write_batch(
+    tx: &Tx<'_>,
     batch: &[Prepared],
     now: &str,
+    station: Option<&str>,
 ) -> Result<(usize, usize, Vec<String>)> {
-    let mut by_file = tx.prepare_cached("SELECT id FROM episodes WHERE file = ?1")?;
-    let mut exists = tx.prepare_cached("SELECT 1 FROM episodes WHERE id = ?1")?;
-    let mut insert = tx.prepare_cached(INSERT)?;
-    let mut update = tx.prepare_cached(UPDATE)?;
-    let mut insert_meta = tx.prepare_cached(INSERT_META)?;
-    let mut update_meta = tx.prepare_cached(UPDATE_META)?;
+    if tx.dialect() == Dialect::Postgres {
+        return write_batch_pg(tx, batch, now, station);
+    }
     let (mut inserted, mut updated) = (0, 0);
     let mut ids = Vec::with_capacity(batch.len());
     for p in batch {
         let mut meta = p.meta.clone();
-        let owner: Option<String> = by_file
-            .query_row([&p.stored_file], |r| r.get(0))
-            .optional()?;
-        // (id, whether a row with that id exists already)
-        let (id, existed) = match (&meta.id, owner) {
-            (Some(id), Some(owner)) if owner != id.as_str() => {
-                return Err(CatalogError::FileTaken {
-                    origin: p.origin.clone(),
-                    file: p.stored_file.clone(),
-                    existing: owner,
-                })
-            }
-            (Some(id), Some(_)) => (id.clone(), true),
-            // The episode may be catalogued with its file elsewhere (moved).
-            (Some(id), None) => (id.clone(), exists.exists([id.as_str()])?),
-            (None, Some(owner)) => {
-                let id = owner
-                    .parse::<EpisodeId>()
-                    .map_err(|source| CatalogError::Meta {
-                        origin: format!("catalogued episode {owner}"),
-                        source,
-                    })?;
-                (id, true)
-            }
-            (None, None) => (EpisodeId::generate(), false),
-        };
+        let owner: Option<String> = tx
+            .column(
+                "SELECT id FROM episodes WHERE file = ?1",
+                params![p.stored_file],
+            )?
+            .into_iter()
+            .next();
+        let (id, existed) = resolve(p, owner, |id| {
+            Ok(tx
+                .row("SELECT 1 FROM episodes WHERE id = ?1", params![id])?
+                .is_some())
+        })?;
         meta.id = Some(id.clone());
         if existed {
             updated += 1;
@@ -246,36 +241,165 @@ fn write_batch(
             inserted += 1;
         }
         let json = serde_json::to_string(&meta).expect("metadata serialises");
-        let row = params![
-            id.as_str(),
-            meta.task,
-            meta.source.as_str(),
-            meta.variant,
-            meta.status.as_str(),
-            meta.success.map(i64::from),
-            meta.return_,
-            meta.length as i64,
-            meta.fps,
-            meta.duration_s(),
-            meta.operator,
-            meta.robot,
-            meta.started_at.to_string(),
-            meta.ended_at.map(|t| t.to_string()),
-            p.stored_file,
-            meta.content_hash,
-            now,
-            meta.run,
-            meta.checkpoint,
-            meta.trial,
-        ];
-        if existed {
-            let seq: i64 = update.query_row(row, |r| r.get(0))?;
-            update_meta.execute(params![seq, json])?;
-        } else {
-            insert.execute(row)?;
-            insert_meta.execute(params![tx.last_insert_rowid(), json])?;
-        }
+        let row = row_params(&meta, p, now, station);
+        let seq: i64 = tx.scalar(if existed { UPDATE } else { INSERT }, &row)?;
+        tx.execute(
+            if existed { UPDATE_META } else { INSERT_META },
+            params![seq, json],
+        )?;
         ids.push(id.to_string());
     }
     Ok((inserted, updated, ids))
+}
+
+/// The id an item is written under and whether a row with that id exists already: its own id,
+/// else the id of the row already naming its file, else a new one. A file another episode owns
+/// is refused.
+fn resolve(
+    p: &Prepared,
+    owner: Option<String>,
+    exists: impl FnOnce(&str) -> Result<bool>,
+) -> Result<(EpisodeId, bool)> {
+    Ok(match (&p.meta.id, owner) {
+        (Some(id), Some(owner)) if owner != id.as_str() => {
+            return Err(CatalogError::FileTaken {
+                origin: p.origin.clone(),
+                file: p.stored_file.clone(),
+                existing: owner,
+            })
+        }
+        (Some(id), Some(_)) => (id.clone(), true),
+        // The episode may be catalogued with its file elsewhere (moved).
+        (Some(id), None) => (id.clone(), exists(id.as_str())?),
+        (None, Some(owner)) => {
+            let id = owner
+                .parse::<EpisodeId>()
+                .map_err(|source| CatalogError::Meta {
+                    origin: format!("catalogued episode {owner}"),
+                    source,
+                })?;
+            (id, true)
+        }
+        (None, None) => (EpisodeId::generate(), false),
+    })
+}
+
+/// The 21 parameters of [`INSERT`] and [`UPDATE`], in their order (`meta.id` assigned).
+fn row_params(meta: &EpisodeMeta, p: &Prepared, now: &str, station: Option<&str>) -> Vec<Value> {
+    params![
+        meta.id.as_ref().map(|i| i.as_str()),
+        meta.task,
+        meta.source.as_str(),
+        meta.variant,
+        meta.status.as_str(),
+        meta.success.map(i64::from),
+        meta.return_,
+        meta.length as i64,
+        meta.fps,
+        meta.duration_s(),
+        meta.operator,
+        meta.robot,
+        meta.started_at.to_string(),
+        meta.ended_at.map(|t| t.to_string()),
+        p.stored_file,
+        meta.content_hash,
+        now,
+        meta.run,
+        meta.checkpoint,
+        meta.trial,
+        station,
+    ]
+    .to_vec()
+}
+
+/// Rows per multi-row statement on PostgreSQL: 21 parameters each, well under the protocol's
+/// 65,535.
+const PG_ROWS_PER_STATEMENT: usize = 500;
+
+/// [`write_batch`] on PostgreSQL, where every statement is a round trip to the server: the
+/// existing rows of the whole batch are looked up in one query per chunk, and new rows go in as
+/// multi-row `INSERT`s, instead of several statements per row. Same checks, same outcome.
+fn write_batch_pg(
+    tx: &Tx<'_>,
+    batch: &[Prepared],
+    now: &str,
+    station: Option<&str>,
+) -> Result<(usize, usize, Vec<String>)> {
+    let mut by_file: HashMap<String, String> = HashMap::new();
+    let mut known: HashSet<String> = HashSet::new();
+    for chunk in batch.chunks(PG_ROWS_PER_STATEMENT) {
+        let files: Vec<Value> = chunk.iter().map(|p| p.stored_file.to_value()).collect();
+        let ids: Vec<Value> = chunk
+            .iter()
+            .filter_map(|p| p.meta.id.as_ref().map(|i| i.as_str().to_value()))
+            .collect();
+        let mut params = files.clone();
+        params.extend(ids.iter().cloned());
+        let sql = format!(
+            "SELECT id, file FROM episodes WHERE file IN ({}){}",
+            marks(files.len()),
+            if ids.is_empty() {
+                String::new()
+            } else {
+                format!(" OR id IN ({})", marks(ids.len()))
+            }
+        );
+        for r in tx.rows(&sql, &params)? {
+            let (id, file): (String, String) = (r.get(0)?, r.get(1)?);
+            known.insert(id.clone());
+            by_file.insert(file, id);
+        }
+    }
+    let (mut inserted, mut updated) = (0, 0);
+    let mut ids = Vec::with_capacity(batch.len());
+    let mut fresh: Vec<(EpisodeMeta, &Prepared)> = Vec::new();
+    for p in batch {
+        let mut meta = p.meta.clone();
+        let owner = by_file.get(&p.stored_file).cloned();
+        let (id, existed) = resolve(p, owner, |id| Ok(known.contains(id)))?;
+        meta.id = Some(id.clone());
+        ids.push(id.to_string());
+        if existed {
+            updated += 1;
+            let json = serde_json::to_string(&meta).expect("metadata serialises");
+            let seq: i64 = tx.scalar(UPDATE, &row_params(&meta, p, now, station))?;
+            tx.execute(UPDATE_META, params![seq, json])?;
+        } else {
+            inserted += 1;
+            fresh.push((meta, p));
+        }
+    }
+    for chunk in fresh.chunks(PG_ROWS_PER_STATEMENT) {
+        let one = format!("({})", marks(21));
+        let sql = format!(
+            "INSERT INTO episodes ({EPISODE_COLUMNS}) VALUES {} RETURNING seq, id",
+            vec![one.as_str(); chunk.len()].join(", ")
+        );
+        let mut params = Vec::with_capacity(chunk.len() * 21);
+        for (meta, p) in chunk {
+            params.extend(row_params(meta, p, now, station));
+        }
+        let mut seqs: HashMap<String, i64> = HashMap::new();
+        for r in tx.rows(&sql, &params)? {
+            seqs.insert(r.get(1)?, r.get(0)?);
+        }
+        let sql = format!(
+            "INSERT INTO episode_meta (seq, meta_json) VALUES {}",
+            vec!["(?, ?)"; chunk.len()].join(", ")
+        );
+        let mut params = Vec::with_capacity(chunk.len() * 2);
+        for (meta, _) in chunk {
+            let id = meta.id.as_ref().expect("assigned").as_str();
+            params.push(Value::Integer(seqs[id]));
+            params.push(Value::Text(
+                serde_json::to_string(meta).expect("metadata serialises"),
+            ));
+        }
+        tx.execute(&sql, &params)?;
+    }
+    Ok((inserted, updated, ids))
+}
+
+fn marks(n: usize) -> String {
+    vec!["?"; n].join(", ")
 }

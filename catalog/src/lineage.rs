@@ -5,7 +5,8 @@
 
 use serde::Serialize;
 
-use crate::{Catalog, CatalogError, Checkpoint, Result, Run};
+use crate::backend::Db;
+use crate::{params, Catalog, CatalogError, Checkpoint, Result, Run};
 
 /// The episode a lineage starts from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -137,23 +138,20 @@ impl Catalog {
 
     /// The checkpoint with this id, if catalogued.
     pub fn checkpoint(&self, id: &str) -> Result<Option<Checkpoint>> {
-        use rusqlite::OptionalExtension;
-        Ok(self
-            .conn()
-            .query_row(
+        self.conn()
+            .row(
                 "SELECT id, run, step, path, content_hash, created_at FROM checkpoints \
                  WHERE id = ?1",
-                [id],
-                crate::run::checkpoint_from_row,
-            )
-            .optional()?)
+                params![id],
+            )?
+            .as_ref()
+            .map(crate::run::checkpoint_from_row)
+            .transpose()
     }
 
     fn run_link(&self, run: Run) -> Result<RunLink> {
         let count = |sql: &str| -> Result<usize> {
-            Ok(self
-                .conn()
-                .query_row(sql, [&run.name], |r| r.get::<_, i64>(0))? as usize)
+            Ok(self.conn().scalar::<i64>(sql, params![run.name])? as usize)
         };
         Ok(RunLink {
             checkpoints: count("SELECT count(*) FROM checkpoints WHERE run = ?1")?,

@@ -7,7 +7,7 @@
 //! or `'` to hold spaces or commas. Every value is bound as an SQL parameter: a query containing
 //! quotes or `;` is data, never SQL.
 
-use rusqlite::types::Value;
+use crate::backend::Value;
 
 use fowm_schemas::{EpisodeId, EpisodeStatus, Source, Timestamp};
 
@@ -92,6 +92,11 @@ const KEYS: &[KeyDef] = &[
         column: "checkpoint",
     },
     KeyDef {
+        name: "station",
+        kind: Kind::Text,
+        column: "station",
+    },
+    KeyDef {
         name: "tag",
         kind: Kind::Tag,
         column: "id",
@@ -154,6 +159,7 @@ pub const QUERY_KEYS: &[&str] = &[
     "robot",
     "run",
     "checkpoint",
+    "station",
     "tag",
     "subset",
     "id",
@@ -224,10 +230,11 @@ impl Query {
         &self.text
     }
 
-    /// The `WHERE` condition over the `episodes` table (`1` when empty).
+    /// The `WHERE` condition over the `episodes` table (`TRUE` when empty), in SQL both
+    /// SQLite and PostgreSQL read the same way.
     pub fn where_sql(&self) -> String {
         if self.clauses.is_empty() {
-            "1".to_string()
+            "TRUE".to_string()
         } else {
             self.clauses.join(" AND ")
         }
@@ -373,7 +380,7 @@ impl Query {
         // Exclusion keeps episodes whose value is unknown: `-operator=ann` still lists episodes
         // without an operator.
         let clause = if exclude {
-            format!("NOT coalesce({positive}, 0)")
+            format!("NOT coalesce({positive}, FALSE)")
         } else {
             positive
         };

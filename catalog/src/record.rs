@@ -1,11 +1,11 @@
 //! Episodes as the catalog returns them.
 
-use rusqlite::{OptionalExtension, Row};
 use serde::Serialize;
 
 use fowm_schemas::EpisodeMeta;
 
-use crate::{CatalogError, Result};
+use crate::backend::{Db, Row};
+use crate::{params, CatalogError, Result};
 
 /// One line of a listing: the fields people filter and sort by.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -44,16 +44,16 @@ impl EpisodeRow {
     pub(crate) const COLUMNS: &'static str = "id, task, source, variant, status, success, return, \
          length, duration_s, started_at, operator, run, file";
 
-    pub(crate) fn from_row(r: &Row<'_>) -> rusqlite::Result<Self> {
+    pub(crate) fn from_row(r: &Row) -> Result<Self> {
         Ok(EpisodeRow {
             id: r.get(0)?,
             task: r.get(1)?,
             source: r.get(2)?,
             variant: r.get(3)?,
             status: r.get(4)?,
-            success: r.get::<_, Option<i64>>(5)?.map(|v| v != 0),
+            success: r.get::<Option<bool>>(5)?,
             return_: r.get(6)?,
-            length: r.get::<_, i64>(7)? as u64,
+            length: r.get(7)?,
             duration_s: r.get(8)?,
             started_at: r.get(9)?,
             operator: r.get(10)?,
@@ -74,6 +74,8 @@ pub struct EpisodeRecord {
     pub subsets: Vec<String>,
     /// When the row was last written (RFC 3339).
     pub added_at: String,
+    /// The station that pushed it, in a lab's catalog.
+    pub station: Option<String>,
 }
 
 /// Parses a stored `meta_json` column, naming the episode if it is damaged.
@@ -95,14 +97,11 @@ impl crate::Catalog {
         if let Some(n) = limit {
             sql.push_str(&format!(" LIMIT {n}"));
         }
-        let mut stmt = self.conn().prepare_cached(&sql)?;
-        let rows = stmt
-            .query_map(
-                rusqlite::params_from_iter(query.params()),
-                EpisodeRow::from_row,
-            )?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
-        Ok(rows)
+        self.conn()
+            .rows(&sql, query.params())?
+            .iter()
+            .map(EpisodeRow::from_row)
+            .collect()
     }
 
     /// Ids of the episodes matching `query`, in the same order as [`Catalog::query`]: what
@@ -112,22 +111,13 @@ impl crate::Catalog {
             "SELECT id FROM episodes WHERE {} ORDER BY started_at, id",
             query.where_sql()
         );
-        let mut stmt = self.conn().prepare_cached(&sql)?;
-        let rows = stmt
-            .query_map(rusqlite::params_from_iter(query.params()), |r| r.get(0))?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
-        Ok(rows)
+        self.conn().column(&sql, query.params())
     }
 
     /// Number of episodes matching `query`.
     pub fn count(&self, query: &crate::Query) -> Result<u64> {
         let sql = format!("SELECT count(*) FROM episodes WHERE {}", query.where_sql());
-        let n: i64 =
-            self.conn()
-                .query_row(&sql, rusqlite::params_from_iter(query.params()), |r| {
-                    r.get(0)
-                })?;
-        Ok(n as u64)
+        self.conn().scalar(&sql, query.params())
     }
 
     /// The full id of the one episode whose id is `id_or_prefix` or starts with it (case does not
@@ -138,39 +128,35 @@ impl crate::Catalog {
             return Err(CatalogError::NoSuchEpisode(id_or_prefix.to_string()));
         }
         if let Ok(id) = p.parse::<fowm_schemas::EpisodeId>() {
-            let found: Option<String> = self
-                .conn()
-                .query_row(
-                    "SELECT id FROM episodes WHERE id = ?1",
-                    [id.as_str()],
-                    |r| r.get(0),
-                )
-                .optional()?;
-            if let Some(id) = found {
+            let found: Vec<String> = self.conn().column(
+                "SELECT id FROM episodes WHERE id = ?1",
+                params![id.as_str()],
+            )?;
+            if let Some(id) = found.into_iter().next() {
                 return Ok(id);
             }
         }
+        // ULIDs are upper case, UUIDs lower: compare both folded, as SQLite's LIKE does and
+        // PostgreSQL's does not.
         let escaped: String = p
+            .to_ascii_lowercase()
             .chars()
             .flat_map(|c| match c {
                 '%' | '_' | '\\' => vec!['\\', c],
                 c => vec![c],
             })
             .collect();
-        let mut stmt = self.conn().prepare_cached(
-            "SELECT id FROM episodes WHERE id LIKE ?1 || '%' ESCAPE '\\' LIMIT 2",
+        let ids: Vec<String> = self.conn().column(
+            "SELECT id FROM episodes WHERE lower(id) LIKE ?1 || '%' ESCAPE '\\' LIMIT 2",
+            params![escaped],
         )?;
-        let ids = stmt
-            .query_map([&escaped], |r| r.get::<_, String>(0))?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
         match ids.len() {
             0 => Err(CatalogError::NoSuchEpisode(p.to_string())),
             1 => Ok(ids.into_iter().next().expect("one")),
             _ => {
-                let count: i64 = self.conn().query_row(
-                    "SELECT count(*) FROM episodes WHERE id LIKE ?1 || '%' ESCAPE '\\'",
-                    [&escaped],
-                    |r| r.get(0),
+                let count: i64 = self.conn().scalar(
+                    "SELECT count(*) FROM episodes WHERE lower(id) LIKE ?1 || '%' ESCAPE '\\'",
+                    params![escaped],
                 )?;
                 Err(CatalogError::AmbiguousId {
                     prefix: p.to_string(),
@@ -183,20 +169,18 @@ impl crate::Catalog {
     /// Everything known about one episode, by id or unique id prefix.
     pub fn get(&self, id_or_prefix: &str) -> Result<EpisodeRecord> {
         let id = self.resolve_id(id_or_prefix)?;
-        let (json, added_at): (String, String) = self.conn().query_row(
-            "SELECT m.meta_json, e.added_at FROM episodes e JOIN episode_meta m ON m.seq = e.seq \
-             WHERE e.id = ?1",
-            [&id],
-            |r| Ok((r.get(0)?, r.get(1)?)),
-        )?;
+        let row = self
+            .conn()
+            .row(
+                "SELECT m.meta_json, e.added_at, e.station FROM episodes e \
+                 JOIN episode_meta m ON m.seq = e.seq WHERE e.id = ?1",
+                params![id],
+            )?
+            .ok_or_else(|| CatalogError::NoSuchEpisode(id.clone()))?;
+        let (json, added_at, station): (String, String, Option<String>) =
+            (row.get(0)?, row.get(1)?, row.get(2)?);
         let meta = parse_meta(&id, &json)?;
-        let strings = |sql: &str| -> Result<Vec<String>> {
-            let mut stmt = self.conn().prepare_cached(sql)?;
-            let v = stmt
-                .query_map([&id], |r| r.get(0))?
-                .collect::<rusqlite::Result<Vec<String>>>()?;
-            Ok(v)
-        };
+        let strings = |sql: &str| -> Result<Vec<String>> { self.conn().column(sql, params![id]) };
         Ok(EpisodeRecord {
             meta,
             tags: strings(
@@ -206,6 +190,7 @@ impl crate::Catalog {
                 "SELECT DISTINCT subset FROM subset_members WHERE episode_id = ?1 ORDER BY subset",
             )?,
             added_at,
+            station,
         })
     }
 }
@@ -213,18 +198,15 @@ impl crate::Catalog {
 /// (id, content hash) of the episodes matching `query`, in catalog order, on any connection or
 /// transaction: what a subset freezes.
 pub(crate) fn members_matching(
-    conn: &rusqlite::Connection,
+    db: &impl Db,
     query: &crate::Query,
 ) -> Result<Vec<(String, Option<String>)>> {
     let sql = format!(
         "SELECT id, content_hash FROM episodes WHERE {} ORDER BY started_at, id",
         query.where_sql()
     );
-    let mut stmt = conn.prepare_cached(&sql)?;
-    let rows = stmt
-        .query_map(rusqlite::params_from_iter(query.params()), |r| {
-            Ok((r.get(0)?, r.get(1)?))
-        })?
-        .collect::<rusqlite::Result<Vec<_>>>()?;
-    Ok(rows)
+    db.rows(&sql, query.params())?
+        .iter()
+        .map(|r| Ok((r.get(0)?, r.get(1)?)))
+        .collect()
 }

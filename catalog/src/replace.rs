@@ -6,10 +6,21 @@
 
 use std::path::Path;
 
+use crate::backend::{Conn, Db};
 use crate::migration;
 use crate::{Catalog, CatalogError, Result};
 
 impl Catalog {
+    fn sqlite(&self, what: &'static str) -> Result<&rusqlite::Connection> {
+        match self.conn() {
+            Conn::Sqlite(c) => Ok(c),
+            Conn::Postgres(_) => Err(CatalogError::Unsupported {
+                what,
+                location: self.location().to_string(),
+            }),
+        }
+    }
+
     /// A consistent copy of the whole catalog written to `dest` (which must not exist), taken in
     /// one read transaction (`VACUUM INTO`), so concurrent writers do not tear it.
     pub fn backup_into(&self, dest: &Path) -> Result<()> {
@@ -22,7 +33,8 @@ impl Catalog {
         let text = dest
             .to_str()
             .ok_or_else(|| CatalogError::io(dest, std::io::Error::other("path is not UTF-8")))?;
-        self.conn().execute("VACUUM INTO ?1", [text])?;
+        self.sqlite("backing up the catalog")?
+            .execute("VACUUM INTO ?1", [text])?;
         Ok(())
     }
 
@@ -32,52 +44,47 @@ impl Catalog {
         let text = fresh
             .to_str()
             .ok_or_else(|| CatalogError::io(fresh, std::io::Error::other("path is not UTF-8")))?;
-        self.conn().execute("ATTACH DATABASE ?1 AS fresh", [text])?;
+        let conn = self.sqlite("replacing the catalog's contents")?;
+        conn.execute("ATTACH DATABASE ?1 AS fresh", [text])?;
         let out = self.swap_in_attached(fresh);
-        let detached = self.conn().execute("DETACH DATABASE fresh", []);
+        let detached = self
+            .sqlite("replacing the catalog's contents")?
+            .execute("DETACH DATABASE fresh", []);
         out?;
         detached?;
         Ok(())
     }
 
     fn swap_in_attached(&mut self, fresh: &Path) -> Result<()> {
-        let theirs: u32 = self
-            .conn()
-            .query_row("PRAGMA fresh.user_version", [], |r| r.get::<_, i64>(0))?
-            as u32;
+        let theirs: u32 = self.conn().scalar("PRAGMA fresh.user_version", &[])?;
         let ours = migration::version(self.conn())?;
         if theirs != ours {
             return Err(CatalogError::Migration {
                 path: fresh.to_path_buf(),
                 from: theirs,
                 to: ours,
-                source: rusqlite::Error::InvalidQuery,
+                source: Box::new(CatalogError::Value(format!(
+                    "the fresh catalog has schema version {theirs}, this one {ours}"
+                ))),
             });
         }
-        let tables: Vec<String> = {
-            let mut stmt = self.conn().prepare(
-                "SELECT name FROM main.sqlite_master WHERE type = 'table' \
-                 AND name NOT LIKE 'sqlite_%' ORDER BY name",
-            )?;
-            let v = stmt
-                .query_map([], |r| r.get(0))?
-                .collect::<rusqlite::Result<Vec<String>>>()?;
-            v
-        };
+        let tables: Vec<String> = self.conn().column(
+            "SELECT name FROM main.sqlite_master WHERE type = 'table' \
+             AND name NOT LIKE 'sqlite_%' ORDER BY name",
+            &[],
+        )?;
         self.write(|tx| {
             // Rows reference each other (tags → episodes); check the references once, at commit.
-            tx.pragma_update(None, "defer_foreign_keys", true)?;
+            tx.batch("PRAGMA defer_foreign_keys = ON")?;
             for t in &tables {
-                tx.execute(&format!("DELETE FROM main.\"{t}\""), [])?;
+                tx.execute(&format!("DELETE FROM main.\"{t}\""), &[])?;
             }
             for t in &tables {
-                let cols: Vec<String> = {
-                    let mut stmt = tx.prepare(&format!("PRAGMA main.table_info(\"{t}\")"))?;
-                    let v = stmt
-                        .query_map([], |r| r.get::<_, String>(1))?
-                        .collect::<rusqlite::Result<Vec<_>>>()?;
-                    v
-                };
+                let cols: Vec<String> = tx
+                    .rows(&format!("PRAGMA main.table_info(\"{t}\")"), &[])?
+                    .iter()
+                    .map(|r| r.get::<String>(1))
+                    .collect::<Result<_>>()?;
                 let cols = cols
                     .iter()
                     .map(|c| format!("\"{c}\""))
@@ -85,7 +92,7 @@ impl Catalog {
                     .join(", ");
                 tx.execute(
                     &format!("INSERT INTO main.\"{t}\" ({cols}) SELECT {cols} FROM fresh.\"{t}\""),
-                    [],
+                    &[],
                 )?;
             }
             Ok(())

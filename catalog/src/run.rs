@@ -4,13 +4,13 @@
 use std::fmt;
 use std::str::FromStr;
 
-use rusqlite::{params, OptionalExtension};
 use serde::{Deserialize, Serialize};
 
 use fowm_schemas::Timestamp;
 
+use crate::backend::{Db, Row};
 use crate::tag::check_name;
-use crate::{Catalog, CatalogError, Result};
+use crate::{params, Catalog, CatalogError, Result};
 
 /// What a run did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -121,8 +121,9 @@ impl Catalog {
         run.created_at = Timestamp::now().to_string();
         self.write(|tx| {
             let n = tx.execute(
-                "INSERT OR IGNORE INTO runs (name, kind, task, config, offline_subset, subset_hash, \
-                 parent_run, created_at, notes) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                "INSERT INTO runs (name, kind, task, config, offline_subset, subset_hash, \
+                 parent_run, created_at, notes) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) \
+                 ON CONFLICT DO NOTHING",
                 params![
                     run.name,
                     run.kind.as_str(),
@@ -145,29 +146,28 @@ impl Catalog {
 
     /// One run by name.
     pub fn run(&self, name: &str) -> Result<Run> {
-        self.conn()
-            .query_row(
+        let row = self
+            .conn()
+            .row(
                 "SELECT name, kind, task, config, offline_subset, subset_hash, parent_run, \
                  created_at, notes FROM runs WHERE name = ?1",
-                [name],
-                run_from_row,
-            )
-            .optional()?
-            .ok_or_else(|| CatalogError::NoSuchRun(name.to_string()))?
+                params![name],
+            )?
+            .ok_or_else(|| CatalogError::NoSuchRun(name.to_string()))?;
+        run_from_row(&row)
     }
 
     /// Every run, oldest first.
     pub fn runs(&self) -> Result<Vec<Run>> {
-        let mut stmt = self.conn().prepare_cached(
-            "SELECT name, kind, task, config, offline_subset, subset_hash, parent_run, created_at, \
-             notes FROM runs ORDER BY created_at, name",
-        )?;
-        let rows = stmt.query_map([], run_from_row)?;
-        let mut out = Vec::new();
-        for r in rows {
-            out.push(r??);
-        }
-        Ok(out)
+        self.conn()
+            .rows(
+                "SELECT name, kind, task, config, offline_subset, subset_hash, parent_run, \
+                 created_at, notes FROM runs ORDER BY created_at, name",
+                &[],
+            )?
+            .iter()
+            .map(run_from_row)
+            .collect()
     }
 
     /// Records a checkpoint of an existing run. Its id defaults to `RUN@STEP`.
@@ -208,34 +208,36 @@ impl Catalog {
 
     /// A run's checkpoints by step.
     pub fn checkpoints(&self, run: &str) -> Result<Vec<Checkpoint>> {
-        let mut stmt = self.conn().prepare_cached(
-            "SELECT id, run, step, path, content_hash, created_at FROM checkpoints \
-             WHERE run = ?1 ORDER BY step",
-        )?;
-        let v = stmt
-            .query_map([run], checkpoint_from_row)?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
-        Ok(v)
+        self.conn()
+            .rows(
+                "SELECT id, run, step, path, content_hash, created_at FROM checkpoints \
+                 WHERE run = ?1 ORDER BY step",
+                params![run],
+            )?
+            .iter()
+            .map(checkpoint_from_row)
+            .collect()
     }
 }
 
 /// A checkpoint from a row of `SELECT id, run, step, path, content_hash, created_at`.
-pub(crate) fn checkpoint_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Checkpoint> {
+pub(crate) fn checkpoint_from_row(r: &Row) -> Result<Checkpoint> {
     Ok(Checkpoint {
         id: r.get(0)?,
         run: r.get(1)?,
-        step: r.get::<_, i64>(2)? as u64,
+        step: r.get(2)?,
         path: r.get(3)?,
         content_hash: r.get(4)?,
         created_at: r.get(5)?,
     })
 }
 
-fn run_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Result<Run>> {
-    let kind: String = r.get(1)?;
-    let run = Run {
+fn run_from_row(r: &Row) -> Result<Run> {
+    // A kind written by a newer fowm is reported, not guessed.
+    let kind: RunKind = r.get::<String>(1)?.parse()?;
+    Ok(Run {
         name: r.get(0)?,
-        kind: RunKind::Pretrain,
+        kind,
         task: r.get(2)?,
         config: r.get(3)?,
         offline_subset: r.get(4)?,
@@ -243,7 +245,5 @@ fn run_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Result<Run>> {
         parent_run: r.get(6)?,
         created_at: r.get(7)?,
         notes: r.get(8)?,
-    };
-    // A kind written by a newer fowm is reported, not guessed.
-    Ok(kind.parse().map(|kind| Run { kind, ..run }))
+    })
 }

@@ -3,9 +3,9 @@
 use std::sync::mpsc;
 use std::time::Duration;
 
-use rusqlite::types::ValueRef;
 use serde::Serialize;
 
+use crate::backend::{Location, Row};
 use crate::{Catalog, CatalogError, Home, Result};
 
 /// The result of one statement: column names and rows of JSON values (blobs shown by size).
@@ -20,11 +20,33 @@ pub struct SqlResult {
 /// How long an ad-hoc statement may run by default (`fowm catalog sql --timeout`).
 pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(30);
 
-/// Runs `statement` on a read-only connection. A statement that would write is refused before it
-/// runs, and the connection could not write anyway. A statement still running after `timeout`
-/// (a runaway recursive CTE, a cross join of everything) is interrupted and is an error.
+/// Runs `statement` on a read-only connection. On SQLite a statement that would write is refused
+/// before it runs, and the connection could not write anyway; on PostgreSQL it runs in a
+/// read-only transaction (and a reader's role may not write at all). A statement still running
+/// after `timeout` (a runaway recursive query, a cross join of everything) is stopped and is an
+/// error.
 pub fn run_read_only(home: &Home, statement: &str, timeout: Duration) -> Result<SqlResult> {
-    let conn = Catalog::open_read_only(home)?;
+    let (columns, rows) = match home.catalog() {
+        Location::Sqlite(path) => sqlite_read_only(path, statement, timeout)?,
+        Location::Postgres(t) => {
+            Catalog::open_read_only_postgres(t)?.read_only_statement(statement, timeout)?
+        }
+    };
+    Ok(SqlResult {
+        columns,
+        rows: rows
+            .into_iter()
+            .map(|Row(cells)| cells.iter().map(|c| c.to_json()).collect())
+            .collect(),
+    })
+}
+
+fn sqlite_read_only(
+    path: &std::path::Path,
+    statement: &str,
+    timeout: Duration,
+) -> Result<(Vec<String>, Vec<Row>)> {
+    let conn = Catalog::open_read_only_sqlite(path)?;
     let interrupt = conn.get_interrupt_handle();
     let (done, finished) = mpsc::channel::<()>();
     let watchdog = std::thread::spawn(move || {
@@ -35,7 +57,7 @@ pub fn run_read_only(home: &Home, statement: &str, timeout: Duration) -> Result<
             false
         }
     });
-    let out = collect(&conn, statement);
+    let out = crate::backend::sqlite::read_only_statement(&conn, statement);
     let _ = done.send(());
     let fired = watchdog.join().unwrap_or(false);
     match out {
@@ -49,29 +71,4 @@ pub fn run_read_only(home: &Home, statement: &str, timeout: Duration) -> Result<
         }
         other => other,
     }
-}
-
-fn collect(conn: &rusqlite::Connection, statement: &str) -> Result<SqlResult> {
-    let mut stmt = conn.prepare(statement)?;
-    if !stmt.readonly() {
-        return Err(CatalogError::ReadOnly(statement.to_string()));
-    }
-    let columns: Vec<String> = stmt.column_names().iter().map(|s| s.to_string()).collect();
-    let n = columns.len();
-    let mut rows = stmt.query([])?;
-    let mut out = Vec::new();
-    while let Some(r) = rows.next()? {
-        let mut cells = Vec::with_capacity(n);
-        for i in 0..n {
-            cells.push(match r.get_ref(i)? {
-                ValueRef::Null => serde_json::Value::Null,
-                ValueRef::Integer(v) => v.into(),
-                ValueRef::Real(v) => v.into(),
-                ValueRef::Text(t) => String::from_utf8_lossy(t).into_owned().into(),
-                ValueRef::Blob(b) => format!("<{} bytes>", b.len()).into(),
-            });
-        }
-        out.push(cells);
-    }
-    Ok(SqlResult { columns, rows: out })
 }

@@ -4,6 +4,7 @@ use std::str::FromStr;
 
 use serde::Serialize;
 
+use crate::backend::Db;
 use crate::{Catalog, CatalogError, Query, Result};
 
 /// A field to group statistics by.
@@ -23,6 +24,8 @@ pub enum GroupKey {
     Robot,
     /// Run.
     Run,
+    /// The station that pushed it (lab catalogs).
+    Station,
     /// Success label.
     Success,
 }
@@ -31,7 +34,7 @@ impl GroupKey {
     /// The default grouping: task × source × variant.
     pub const DEFAULT: [GroupKey; 3] = [GroupKey::Task, GroupKey::Source, GroupKey::Variant];
 
-    const ALL: [(GroupKey, &'static str); 8] = [
+    const ALL: [(GroupKey, &'static str); 9] = [
         (GroupKey::Task, "task"),
         (GroupKey::Source, "source"),
         (GroupKey::Variant, "variant"),
@@ -39,6 +42,7 @@ impl GroupKey {
         (GroupKey::Operator, "operator"),
         (GroupKey::Robot, "robot"),
         (GroupKey::Run, "run"),
+        (GroupKey::Station, "station"),
         (GroupKey::Success, "success"),
     ];
 
@@ -117,24 +121,28 @@ impl Catalog {
             String::new()
         } else {
             let pos: Vec<String> = (1..=cols.len()).map(|i| i.to_string()).collect();
-            format!(" GROUP BY {0} ORDER BY {0}", pos.join(", "))
+            // Unknown values first on both databases (PostgreSQL would put them last).
+            let order: Vec<String> = pos.iter().map(|p| format!("{p} NULLS FIRST")).collect();
+            format!(" GROUP BY {} ORDER BY {}", pos.join(", "), order.join(", "))
         };
         let sql = format!(
             "SELECT {select_groups}count(*), count(success), coalesce(sum(success), 0), \
              avg(return), coalesce(sum(duration_s), 0.0) FROM episodes WHERE {}{group_by}",
             query.where_sql()
         );
-        let mut stmt = self.conn().prepare_cached(&sql)?;
         let n = by.len();
-        let rows = stmt
-            .query_map(rusqlite::params_from_iter(query.params()), |r| {
+        let rows = self
+            .conn()
+            .rows(&sql, query.params())?
+            .iter()
+            .map(|r| {
                 let mut group = Vec::with_capacity(n);
                 for (i, k) in by.iter().enumerate() {
-                    group.push((k.as_str().to_string(), r.get::<_, Option<String>>(i)?));
+                    group.push((k.as_str().to_string(), r.get::<Option<String>>(i)?));
                 }
-                let episodes = r.get::<_, i64>(n)? as u64;
-                let labelled = r.get::<_, i64>(n + 1)? as u64;
-                let successes = r.get::<_, i64>(n + 2)? as u64;
+                let episodes: u64 = r.get(n)?;
+                let labelled: u64 = r.get(n + 1)?;
+                let successes: u64 = r.get(n + 2)?;
                 Ok(StatsRow {
                     group,
                     episodes,
@@ -144,8 +152,8 @@ impl Catalog {
                     mean_return: r.get(n + 3)?,
                     total_duration_s: r.get(n + 4)?,
                 })
-            })?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
+            })
+            .collect::<Result<Vec<_>>>()?;
         // An empty catalog still has a total.
         Ok(rows
             .into_iter()

@@ -1,10 +1,12 @@
-//! Opening, creating and upgrading the catalog database.
+//! Opening, creating and upgrading the catalog database, on SQLite or PostgreSQL.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use rusqlite::{Connection, OpenFlags, Transaction, TransactionBehavior};
+use rusqlite::{Connection, OpenFlags};
 
+use crate::backend::postgres::{PgConn, SCHEMA};
+use crate::backend::{Conn, Db, Location, PgTarget, Tx};
 use crate::home::normalize;
 use crate::migration::{self, APPLICATION_ID, CURRENT_VERSION};
 use crate::{CatalogError, Home, Result};
@@ -13,41 +15,55 @@ use crate::{CatalogError, Home, Result};
 /// learners and people share one catalog; none of their transactions is long.
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(30);
 
-/// An open catalog. Every write goes through an `IMMEDIATE` transaction, so concurrent processes
-/// queue rather than fail, and a crash never leaves half a change.
+/// An open catalog. Every write goes through one transaction that other writers queue behind
+/// (SQLite `IMMEDIATE`; on PostgreSQL an advisory lock), so concurrent processes queue rather
+/// than fail, and a crash never leaves half a change.
 pub struct Catalog {
-    conn: Connection,
-    path: PathBuf,
+    conn: Conn,
+    location: Location,
     episodes_dir: PathBuf,
 }
 
 impl Catalog {
     /// Creates the catalog (and the home and episodes folders) if missing, or opens and upgrades
-    /// the existing one. Running it twice is harmless.
+    /// the existing one. Running it twice is harmless. On PostgreSQL it creates schema `fowm`
+    /// and its tables in the database the URL names (which must exist).
     pub fn create(home: &Home) -> Result<Self> {
-        let path = home.catalog_path();
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|e| CatalogError::io(parent, e))?;
-        }
         let episodes = home.episodes_dir();
-        std::fs::create_dir_all(&episodes)
-            .map_err(|e| explain_read_only(home, CatalogError::io(&episodes, e)))?;
-        Self::open_inner(home, true).map_err(|e| explain_read_only(home, e))
-    }
-
-    /// Opens an existing catalog, upgrading an older schema in one transaction. A missing file,
-    /// a file that is not a fowm catalog, and a catalog newer than this build are errors.
-    pub fn open(home: &Home) -> Result<Self> {
-        if !home.catalog_path().exists() {
-            return Err(CatalogError::NotFound(home.catalog_path().to_path_buf()));
+        match home.catalog() {
+            Location::Sqlite(path) => {
+                if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(parent).map_err(|e| CatalogError::io(parent, e))?;
+                }
+                std::fs::create_dir_all(&episodes)
+                    .map_err(|e| explain_read_only(home, CatalogError::io(&episodes, e)))?;
+                Self::open_sqlite(home, path, true).map_err(|e| explain_read_only(home, e))
+            }
+            Location::Postgres(t) => {
+                std::fs::create_dir_all(&episodes).map_err(|e| CatalogError::io(&episodes, e))?;
+                Self::open_postgres(home, t, true)
+            }
         }
-        Self::open_inner(home, false).map_err(|e| explain_read_only(home, e))
     }
 
-    /// A connection that cannot change anything (SQLite read-only mode plus `query_only`), for
+    /// Opens an existing catalog, upgrading an older schema in one transaction. A missing file
+    /// (or a database without fowm's schema), a file that is not a fowm catalog, and a catalog
+    /// newer than this build are errors.
+    pub fn open(home: &Home) -> Result<Self> {
+        match home.catalog() {
+            Location::Sqlite(path) => {
+                if !path.exists() {
+                    return Err(CatalogError::NotFound(path.to_path_buf()));
+                }
+                Self::open_sqlite(home, path, false).map_err(|e| explain_read_only(home, e))
+            }
+            Location::Postgres(t) => Self::open_postgres(home, t, false),
+        }
+    }
+
+    /// A SQLite connection that cannot change anything (read-only mode plus `query_only`), for
     /// ad-hoc SQL from people and scripts.
-    pub fn open_read_only(home: &Home) -> Result<Connection> {
-        let path = home.catalog_path();
+    pub fn open_read_only_sqlite(path: &Path) -> Result<Connection> {
         if !path.exists() {
             return Err(CatalogError::NotFound(path.to_path_buf()));
         }
@@ -62,12 +78,19 @@ impl Catalog {
         Ok(conn)
     }
 
-    fn open_inner(home: &Home, create: bool) -> Result<Self> {
-        let path = home.catalog_path().to_path_buf();
-        let conn = Connection::open(&path)?;
+    /// A PostgreSQL connection whose every transaction is read-only, checked to reach a fowm
+    /// catalog this build understands.
+    pub fn open_read_only_postgres(target: &PgTarget) -> Result<PgConn> {
+        let conn = PgConn::connect(target, true)?;
+        check_pg_identity(&conn, false)?;
+        Ok(conn)
+    }
+
+    fn open_sqlite(home: &Home, path: &Path, create: bool) -> Result<Self> {
+        let conn = Connection::open(path)?;
         conn.busy_timeout(BUSY_TIMEOUT)?;
         // A file that is not SQLite at all fails on the first read: name it.
-        let found = check_identity(&conn, &path, create)?;
+        let found = check_identity(&conn, path, create)?;
         conn.pragma_update(None, "foreign_keys", true)?;
         if found == 0 {
             // Larger pages make shallower trees: bulk ingest and range queries touch fewer pages.
@@ -83,47 +106,72 @@ impl Catalog {
         conn.pragma_update(None, "synchronous", "NORMAL")?;
         tune(&conn)?;
         let mut cat = Catalog {
-            conn,
-            path: path.clone(),
+            conn: Conn::Sqlite(conn),
+            location: home.catalog().clone(),
             episodes_dir: normalize(&home.episodes_dir()),
         };
         if found < CURRENT_VERSION {
-            cat.upgrade()?;
+            cat.upgrade(false)?;
         }
         Ok(cat)
     }
 
-    fn upgrade(&mut self) -> Result<()> {
-        let path = self.path.clone();
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)?;
-        // Another process may have upgraded while we waited for the lock.
-        let from = migration::version(&tx)?;
-        if from > CURRENT_VERSION {
-            return Err(CatalogError::TooNew {
-                path,
-                found: from,
-                supported: CURRENT_VERSION,
-            });
+    fn open_postgres(home: &Home, target: &PgTarget, create: bool) -> Result<Self> {
+        let conn = PgConn::connect(target, false)?;
+        let found = check_pg_identity(&conn, create)?;
+        let mut cat = Catalog {
+            conn: Conn::Postgres(Box::new(conn)),
+            location: home.catalog().clone(),
+            episodes_dir: normalize(&home.episodes_dir()),
+        };
+        if found.is_none_or(|v| v < CURRENT_VERSION) {
+            cat.upgrade(create)?;
         }
-        if from < CURRENT_VERSION {
-            migration::apply(&tx, from, CURRENT_VERSION).map_err(|(to, source)| {
-                CatalogError::Migration {
-                    path: path.clone(),
-                    from,
-                    to,
-                    source,
-                }
-            })?;
-        }
-        tx.commit()?;
-        Ok(())
+        Ok(cat)
     }
 
-    /// The database file.
-    pub fn path(&self) -> &Path {
-        &self.path
+    fn upgrade(&mut self, create: bool) -> Result<()> {
+        let shown = PathBuf::from(self.location.to_string());
+        self.conn.write(|tx| {
+            // Another process may have created or upgraded it while we waited for the lock.
+            let from = match tx {
+                Tx::Sqlite(_) => migration::version(tx)?,
+                Tx::Postgres(c) => {
+                    if create {
+                        tx.batch(&format!("CREATE SCHEMA IF NOT EXISTS {SCHEMA}"))?;
+                    }
+                    check_pg_identity(c, create)?.unwrap_or(0)
+                }
+            };
+            if from > CURRENT_VERSION {
+                return Err(CatalogError::TooNew {
+                    path: shown.clone(),
+                    found: from,
+                    supported: CURRENT_VERSION,
+                });
+            }
+            if from < CURRENT_VERSION {
+                migration::apply(tx, from, CURRENT_VERSION).map_err(|(to, source)| {
+                    CatalogError::Migration {
+                        path: shown.clone(),
+                        from,
+                        to,
+                        source: Box::new(source),
+                    }
+                })?;
+            }
+            Ok(())
+        })
+    }
+
+    /// Where the catalog lives.
+    pub fn location(&self) -> &Location {
+        &self.location
+    }
+
+    /// The database file, when the catalog is on SQLite.
+    pub fn path(&self) -> Option<&Path> {
+        self.location.sqlite_path()
     }
 
     /// The folder relative episode paths are read against.
@@ -131,24 +179,19 @@ impl Catalog {
         &self.episodes_dir
     }
 
-    /// The schema version of the open file (always [`CURRENT_VERSION`] after opening).
+    /// The schema version of the open catalog (always [`CURRENT_VERSION`] after opening).
     pub fn schema_version(&self) -> Result<u32> {
-        Ok(migration::version(&self.conn)?)
+        migration::version(&self.conn)
     }
 
     /// The connection, for reads.
-    pub(crate) fn conn(&self) -> &Connection {
+    pub(crate) fn conn(&self) -> &Conn {
         &self.conn
     }
 
-    /// Runs `f` in an `IMMEDIATE` transaction and commits it if `f` succeeds.
-    pub(crate) fn write<T>(&mut self, f: impl FnOnce(&Transaction) -> Result<T>) -> Result<T> {
-        let tx = self
-            .conn
-            .transaction_with_behavior(TransactionBehavior::Immediate)?;
-        let out = f(&tx)?;
-        tx.commit()?;
-        Ok(out)
+    /// Runs `f` in a write transaction and commits it if `f` succeeds.
+    pub(crate) fn write<T>(&mut self, f: impl FnOnce(&Tx<'_>) -> Result<T>) -> Result<T> {
+        self.conn.write(f)
     }
 
     /// How a file path is stored: relative to the episodes folder when inside it (so the home can
@@ -199,7 +242,9 @@ fn explain_read_only(home: &Home, e: CatalogError) -> CatalogError {
     if !suspicious {
         return e;
     }
-    let path = home.catalog_path().to_path_buf();
+    let Some(path) = home.catalog_path().map(Path::to_path_buf) else {
+        return e;
+    };
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -222,6 +267,44 @@ fn explain_read_only(home: &Home, e: CatalogError) -> CatalogError {
         Err(w) => w.to_string(),
     };
     CatalogError::ReadOnlyHome { path, why }
+}
+
+/// Checks that the PostgreSQL database holds a fowm catalog this build understands and returns
+/// its schema version; `None` when there is none yet and `allow_empty` (creating).
+fn check_pg_identity(conn: &PgConn, allow_empty: bool) -> Result<Option<u32>> {
+    let marked: i64 = conn
+        .rows(
+            "SELECT count(*) FROM information_schema.tables WHERE table_schema = ?1 \
+             AND table_name = 'fowm_catalog'",
+            crate::params![SCHEMA],
+        )?
+        .first()
+        .map_or(Ok(0), |r| r.get(0))?;
+    if marked == 0 {
+        if allow_empty {
+            return Ok(None);
+        }
+        return Err(CatalogError::NoPgCatalog(conn.target().to_string()));
+    }
+    let row = conn
+        .rows("SELECT application_id, version FROM fowm_catalog", &[])?
+        .into_iter()
+        .next();
+    let Some(row) = row else {
+        return Err(CatalogError::NoPgCatalog(conn.target().to_string()));
+    };
+    let (app, version): (i64, u32) = (row.get(0)?, row.get(1)?);
+    if app != i64::from(APPLICATION_ID) {
+        return Err(CatalogError::NoPgCatalog(conn.target().to_string()));
+    }
+    if version > CURRENT_VERSION {
+        return Err(CatalogError::TooNew {
+            path: PathBuf::from(conn.target()),
+            found: version,
+            supported: CURRENT_VERSION,
+        });
+    }
+    Ok(Some(version))
 }
 
 /// Checks that `conn` is a fowm catalog (or, when `allow_empty`, an empty database) and returns

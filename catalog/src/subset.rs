@@ -6,15 +6,15 @@
 
 use std::collections::{HashMap, HashSet};
 
-use rusqlite::{params, OptionalExtension};
 use serde::Serialize;
 
 use fowm_schemas::Timestamp;
 
+use crate::backend::{Db, Row};
 use crate::hash::members_hash;
 use crate::record::members_matching;
 use crate::tag::check_name;
-use crate::{Catalog, CatalogError, Query, Result};
+use crate::{params, Catalog, CatalogError, Query, Result};
 
 /// A frozen subset.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -89,8 +89,7 @@ impl Catalog {
         let now = Timestamp::now().to_string();
         self.write(|tx| {
             let taken = tx
-                .query_row("SELECT 1 FROM subsets WHERE name = ?1", [name], |_| Ok(()))
-                .optional()?
+                .row("SELECT 1 FROM subsets WHERE name = ?1", params![name])?
                 .is_some();
             if taken {
                 return Err(CatalogError::SubsetExists(name.to_string()));
@@ -109,43 +108,40 @@ impl Catalog {
 
     /// Every subset, by name (members not included).
     pub fn subsets(&self) -> Result<Vec<Subset>> {
-        let mut stmt = self.conn().prepare_cached(
-            "SELECT name, query, content_hash, episode_count, created_at, refreshed_at \
-             FROM subsets ORDER BY name",
-        )?;
-        let v = stmt
-            .query_map([], subset_from_row)?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
-        Ok(v)
+        self.conn()
+            .rows(
+                "SELECT name, query, content_hash, episode_count, created_at, refreshed_at \
+                 FROM subsets ORDER BY name",
+                &[],
+            )?
+            .iter()
+            .map(subset_from_row)
+            .collect()
     }
 
     /// One subset, its members in frozen order, and which of them are missing or changed now.
     pub fn subset(&self, name: &str) -> Result<SubsetDetail> {
         let subset = self
             .conn()
-            .query_row(
+            .row(
                 "SELECT name, query, content_hash, episode_count, created_at, refreshed_at \
                  FROM subsets WHERE name = ?1",
-                [name],
-                subset_from_row,
-            )
-            .optional()?
+                params![name],
+            )?
+            .as_ref()
+            .map(subset_from_row)
+            .transpose()?
             .ok_or_else(|| CatalogError::NoSuchSubset(name.to_string()))?;
         let frozen = self.subset_members(name)?;
-        let mut stmt = self.conn().prepare_cached(
-            "SELECT m.episode_id, e.id IS NOT NULL, e.content_hash IS m.episode_hash \
+        let rows = self.conn().rows(
+            "SELECT m.episode_id, e.id IS NOT NULL, e.content_hash IS NOT DISTINCT FROM m.episode_hash \
              FROM subset_members m LEFT JOIN episodes e ON e.id = m.episode_id \
              WHERE m.subset = ?1 ORDER BY m.position",
+            params![name],
         )?;
         let (mut missing, mut changed) = (Vec::new(), Vec::new());
-        for row in stmt.query_map([name], |r| {
-            Ok((
-                r.get::<_, String>(0)?,
-                r.get::<_, bool>(1)?,
-                r.get::<_, bool>(2)?,
-            ))
-        })? {
-            let (id, present, same) = row?;
+        for r in &rows {
+            let (id, present, same): (String, bool, bool) = (r.get(0)?, r.get(1)?, r.get(2)?);
             if !present {
                 missing.push(id);
             } else if !same {
@@ -172,8 +168,7 @@ impl Catalog {
     fn subset_exists(&self, name: &str) -> Result<bool> {
         Ok(self
             .conn()
-            .query_row("SELECT 1 FROM subsets WHERE name = ?1", [name], |_| Ok(()))
-            .optional()?
+            .row("SELECT 1 FROM subsets WHERE name = ?1", params![name])?
             .is_some())
     }
 
@@ -224,7 +219,7 @@ impl Catalog {
             let new_hash = hash_of(&new);
             let applied = !dry_run && new_hash != old_hash;
             if applied {
-                tx.execute("DELETE FROM subset_members WHERE subset = ?1", [name])?;
+                tx.execute("DELETE FROM subset_members WHERE subset = ?1", params![name])?;
                 write_members(tx, name, &new)?;
                 tx.execute(
                     "UPDATE subsets SET content_hash = ?2, episode_count = ?3, refreshed_at = ?4 WHERE name = ?1",
@@ -245,7 +240,8 @@ impl Catalog {
 
     /// Deletes a subset (its episodes stay in the catalog).
     pub fn delete_subset(&mut self, name: &str) -> Result<()> {
-        let n = self.write(|tx| Ok(tx.execute("DELETE FROM subsets WHERE name = ?1", [name])?))?;
+        let n =
+            self.write(|tx| tx.execute("DELETE FROM subsets WHERE name = ?1", params![name]))?;
         if n == 0 {
             return Err(CatalogError::NoSuchSubset(name.to_string()));
         }
@@ -257,37 +253,33 @@ fn hash_of(members: &[(String, Option<String>)]) -> String {
     members_hash(members.iter().map(|(i, h)| (i.as_str(), h.as_deref())))
 }
 
-fn subset_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Subset> {
+fn subset_from_row(r: &Row) -> Result<Subset> {
     Ok(Subset {
         name: r.get(0)?,
         query: r.get(1)?,
         content_hash: r.get(2)?,
-        episode_count: r.get::<_, i64>(3)? as u64,
+        episode_count: r.get(3)?,
         created_at: r.get(4)?,
         refreshed_at: r.get(5)?,
     })
 }
 
-fn members_of(conn: &rusqlite::Connection, name: &str) -> Result<Vec<(String, Option<String>)>> {
-    let mut stmt = conn.prepare_cached(
+fn members_of(db: &impl Db, name: &str) -> Result<Vec<(String, Option<String>)>> {
+    db.rows(
         "SELECT episode_id, episode_hash FROM subset_members WHERE subset = ?1 ORDER BY position",
-    )?;
-    let v = stmt
-        .query_map([name], |r| Ok((r.get(0)?, r.get(1)?)))?
-        .collect::<rusqlite::Result<Vec<_>>>()?;
-    Ok(v)
+        params![name],
+    )?
+    .iter()
+    .map(|r| Ok((r.get(0)?, r.get(1)?)))
+    .collect()
 }
 
-fn write_members(
-    tx: &rusqlite::Transaction,
-    name: &str,
-    members: &[(String, Option<String>)],
-) -> Result<()> {
-    let mut ins = tx.prepare_cached(
-        "INSERT INTO subset_members (subset, position, episode_id, episode_hash) VALUES (?1, ?2, ?3, ?4)",
-    )?;
+fn write_members(db: &impl Db, name: &str, members: &[(String, Option<String>)]) -> Result<()> {
     for (pos, (id, h)) in members.iter().enumerate() {
-        ins.execute(params![name, pos as i64, id, h])?;
+        db.execute(
+            "INSERT INTO subset_members (subset, position, episode_id, episode_hash) VALUES (?1, ?2, ?3, ?4)",
+            params![name, pos as i64, id, h],
+        )?;
     }
     Ok(())
 }

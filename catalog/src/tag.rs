@@ -1,9 +1,9 @@
 //! Tags: free labels people put on episodes (`checked`, `blurry`, `demo-day`).
 
-use rusqlite::params;
 use serde::Serialize;
 
-use crate::{Catalog, CatalogError, Result};
+use crate::backend::Db;
+use crate::{params, Catalog, CatalogError, Result};
 
 /// What a tagging call changed.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
@@ -55,16 +55,19 @@ impl Catalog {
                 episodes: episodes.clone(),
                 ..Default::default()
             };
-            let mut ins =
-                tx.prepare_cached("INSERT OR IGNORE INTO tags (tag, seq) SELECT ?1, seq FROM episodes WHERE id = ?2")?;
-            let mut del =
-                tx.prepare_cached("DELETE FROM tags WHERE tag = ?1 AND seq = (SELECT seq FROM episodes WHERE id = ?2)")?;
             for id in &episodes {
                 for t in add {
-                    report.added += ins.execute(params![t, id])?;
+                    report.added += tx.execute(
+                        "INSERT INTO tags (tag, seq) SELECT ?1, seq FROM episodes WHERE id = ?2 \
+                         ON CONFLICT DO NOTHING",
+                        params![t, id],
+                    )? as usize;
                 }
                 for t in remove {
-                    report.removed += del.execute(params![t, id])?;
+                    report.removed += tx.execute(
+                        "DELETE FROM tags WHERE tag = ?1 AND seq = (SELECT seq FROM episodes WHERE id = ?2)",
+                        params![t, id],
+                    )? as usize;
                 }
             }
             Ok(report)
@@ -73,12 +76,13 @@ impl Catalog {
 
     /// Every tag in use with its episode count, most used first.
     pub fn tags(&self) -> Result<Vec<(String, u64)>> {
-        let mut stmt = self.conn().prepare_cached(
-            "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY count(*) DESC, tag",
-        )?;
-        let v = stmt
-            .query_map([], |r| Ok((r.get(0)?, r.get::<_, i64>(1)? as u64)))?
-            .collect::<rusqlite::Result<Vec<_>>>()?;
-        Ok(v)
+        self.conn()
+            .rows(
+                "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY count(*) DESC, tag",
+                &[],
+            )?
+            .iter()
+            .map(|r| Ok((r.get(0)?, r.get(1)?)))
+            .collect()
     }
 }

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use fowm_schemas::EpisodeStatus;
 
+use crate::backend::Db;
 use crate::hash::file_hash;
 use crate::home::normalize;
 use crate::ownership;
@@ -62,15 +63,15 @@ impl Catalog {
     /// Hashes every catalogued file and walks the episodes folder. `progress(done, total)` is
     /// called after each row so a caller can show how far it got.
     pub fn verify(&self, progress: &mut dyn FnMut(u64, u64)) -> Result<VerifyReport> {
-        let rows: Vec<(String, String, Option<String>, String)> = {
-            let mut stmt = self.conn().prepare(
+        let rows: Vec<(String, String, Option<String>, String)> = self
+            .conn()
+            .rows(
                 "SELECT id, file, content_hash, status FROM episodes ORDER BY started_at, id",
-            )?;
-            let v = stmt
-                .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?
-                .collect::<rusqlite::Result<Vec<_>>>()?;
-            v
-        };
+                &[],
+            )?
+            .iter()
+            .map(|r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+            .collect::<Result<_>>()?;
         let total = rows.len() as u64;
         let mut report = VerifyReport::default();
         let mut referenced = HashSet::new();

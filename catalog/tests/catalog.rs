@@ -1,8 +1,11 @@
 //! fowm-catalog's integration tests, in one binary: each module is one area.
 
+#[macro_use]
 mod common;
 mod ingest;
 mod migration;
+mod postgres;
+mod push;
 mod query;
 mod sql;
 mod subsets;

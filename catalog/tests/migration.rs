@@ -9,7 +9,7 @@ fn v1_home() -> (tempfile::TempDir, Home) {
     let dir = tempfile::tempdir().unwrap();
     let home = Home::new(dir.path());
     std::fs::create_dir_all(home.episodes_dir()).unwrap();
-    let conn = Connection::open(home.catalog_path()).unwrap();
+    let conn = Connection::open(home.catalog_path().unwrap()).unwrap();
     migration::apply(&conn, 0, 1).unwrap();
     for (id, run) in [
         ("01ARZ3NDEKTSV4RRFFQ69G5FAV", Some("ft-1")),
@@ -63,7 +63,7 @@ fn older_catalog_is_upgraded_and_keeps_its_data() {
 fn a_failed_upgrade_changes_nothing() {
     let (_dir, home) = v1_home();
     {
-        let conn = Connection::open(home.catalog_path()).unwrap();
+        let conn = Connection::open(home.catalog_path().unwrap()).unwrap();
         // Someone made a table that step 2 wants to create.
         conn.execute_batch("CREATE TABLE runs (x)").unwrap();
     }
@@ -73,7 +73,7 @@ fn a_failed_upgrade_changes_nothing() {
         other => panic!("{other:?}"),
     }
     assert!(e.to_string().contains("nothing was changed"));
-    let conn = Connection::open(home.catalog_path()).unwrap();
+    let conn = Connection::open(home.catalog_path().unwrap()).unwrap();
     assert_eq!(migration::version(&conn).unwrap(), 1);
     let cols: Vec<String> = conn
         .prepare("SELECT name FROM pragma_table_info('episodes')")
@@ -94,19 +94,19 @@ fn newer_catalog_is_refused_untouched() {
     let home = Home::new(dir.path());
     drop(Catalog::create(&home).unwrap());
     {
-        let conn = Connection::open(home.catalog_path()).unwrap();
+        let conn = Connection::open(home.catalog_path().unwrap()).unwrap();
         conn.pragma_update(None, "user_version", 99).unwrap();
         conn.pragma_update(None, "journal_mode", "delete").unwrap();
     }
-    let before = std::fs::read(home.catalog_path()).unwrap();
+    let before = std::fs::read(home.catalog_path().unwrap()).unwrap();
     let e = Catalog::open(&home).err().expect("must refuse");
     assert!(matches!(e, CatalogError::TooNew { found: 99, .. }), "{e}");
     assert!(e.to_string().contains("upgrade fowm"));
     assert!(matches!(
-        Catalog::open_read_only(&home),
+        Catalog::open_read_only_sqlite(home.catalog_path().unwrap()),
         Err(CatalogError::TooNew { .. })
     ));
-    assert_eq!(std::fs::read(home.catalog_path()).unwrap(), before);
+    assert_eq!(std::fs::read(home.catalog_path().unwrap()).unwrap(), before);
 }
 
 #[test]
@@ -118,15 +118,15 @@ fn foreign_files_are_not_catalogs() {
         Err(CatalogError::NotFound(_))
     ));
     std::fs::write(
-        home.catalog_path(),
+        home.catalog_path().unwrap(),
         "this is a text file, not SQLite, but long enough to have a header of sorts......",
     )
     .unwrap();
     let e = Catalog::open(&home).err().unwrap();
     assert!(matches!(e, CatalogError::NotACatalog(..)), "{e}");
     assert!(e.to_string().contains("catalog.sqlite"));
-    std::fs::remove_file(home.catalog_path()).unwrap();
-    Connection::open(home.catalog_path())
+    std::fs::remove_file(home.catalog_path().unwrap()).unwrap();
+    Connection::open(home.catalog_path().unwrap())
         .unwrap()
         .execute_batch("CREATE TABLE other (x)")
         .unwrap();

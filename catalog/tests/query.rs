@@ -5,8 +5,7 @@ use fowm_catalog::{CatalogError, Query};
 use serde_json::json;
 
 /// A catalog with a spread of episodes whose names say what they are.
-fn fixture() -> Fixture {
-    let mut f = Fixture::new();
+fn fixture(mut f: Fixture) -> Fixture {
     let items = vec![
         f.episode("reach-bc-ok", json!({"return": 10.0, "length": 40, "operator": "ann", "started_at": "2026-01-01T08:00:00Z"})),
         f.episode("reach-bc-fail", json!({"success": false, "return": 0.0, "length": 60, "operator": "bo", "started_at": "2026-01-15T23:59:59Z"})),
@@ -18,9 +17,8 @@ fn fixture() -> Fixture {
     f
 }
 
-#[test]
-fn equality_lists_and_exclusion() {
-    let f = fixture();
+on_both!(equality_lists_and_exclusion, |f: Fixture| {
+    let f = fixture(f);
     assert_eq!(
         f.names("task=reach"),
         ["reach-bc-ok", "reach-bc-fail", "reach-teleop"]
@@ -39,30 +37,27 @@ fn equality_lists_and_exclusion() {
     assert_eq!(f.names("status=recording"), ["kitchen-rec"]);
     assert_eq!(f.names(""), f.names("  "));
     assert_eq!(f.names("").len(), 5);
-}
+});
 
-#[test]
-fn exclusion_keeps_unknown_values() {
-    let f = fixture();
+on_both!(exclusion_keeps_unknown_values, |f: Fixture| {
+    let f = fixture(f);
     // Three episodes have no operator; excluding ann must keep them.
     assert_eq!(f.names("-operator=ann").len(), 4);
     assert_eq!(f.names("operator=ann,bo"), ["reach-bc-ok", "reach-bc-fail"]);
-}
+});
 
-#[test]
-fn success_true_false_unknown() {
-    let f = fixture();
+on_both!(success_true_false_unknown, |f: Fixture| {
+    let f = fixture(f);
     assert_eq!(f.names("success=false"), ["reach-bc-fail"]);
     assert_eq!(f.names("success=unknown"), ["kitchen-rec"]);
     assert_eq!(f.names("success=true").len(), 3);
     // "not successful" includes the unlabelled one.
     assert_eq!(f.names("-success=true"), ["reach-bc-fail", "kitchen-rec"]);
     assert!(Query::parse("success=maybe").is_err());
-}
+});
 
-#[test]
-fn numeric_comparisons() {
-    let f = fixture();
+on_both!(numeric_comparisons, |f: Fixture| {
+    let f = fixture(f);
     assert_eq!(
         f.names("length>=80"),
         ["reach-teleop", "pick-bc-distractor"]
@@ -77,11 +72,10 @@ fn numeric_comparisons() {
         ["reach-teleop", "pick-bc-distractor"]
     );
     assert_eq!(f.names("trial=3"), ["pick-bc-distractor"]);
-}
+});
 
-#[test]
-fn date_ranges() {
-    let f = fixture();
+on_both!(date_ranges, |f: Fixture| {
+    let f = fixture(f);
     assert_eq!(
         f.names("since=2026-02-01"),
         ["pick-bc-distractor", "kitchen-rec"]
@@ -102,11 +96,10 @@ fn date_ranges() {
     );
     assert_eq!(f.names("started<2026-01-15T23:59:59Z"), ["reach-bc-ok"]);
     assert_eq!(f.names("until=2026-01-15T12:00:00+00:00"), ["reach-bc-ok"]);
-}
+});
 
-#[test]
-fn tags_subsets_runs() {
-    let mut f = fixture();
+on_both!(tags_subsets_runs, |f: Fixture| {
+    let mut f = fixture(f);
     let all = f.ids("");
     f.cat.tag(&all[0..2], &["checked".into()], &[]).unwrap();
     f.cat.tag(&all[1..3], &["blurry".into()], &[]).unwrap();
@@ -123,11 +116,10 @@ fn tags_subsets_runs() {
     assert_eq!(f.names("checkpoint=ft-1@500"), ["pick-bc-distractor"]);
     let id = &all[2];
     assert_eq!(f.names(&format!("id={id}")), ["reach-teleop"]);
-}
+});
 
-#[test]
-fn quoted_values_are_literal() {
-    let f = fixture();
+on_both!(quoted_values_are_literal, |f: Fixture| {
+    let f = fixture(f);
     assert_eq!(
         f.names(r#"operator="O'Brien; DROP TABLE episodes; --""#),
         ["kitchen-rec"]
@@ -135,11 +127,10 @@ fn quoted_values_are_literal() {
     // Quoted commas do not split the value.
     assert!(f.names(r#"operator="ann,bo""#).is_empty());
     assert_eq!(f.names(r#"task="reach" source='bc'"#).len(), 2);
-}
+});
 
-#[test]
-fn injection_attempts_are_data() {
-    let f = fixture();
+on_both!(injection_attempts_are_data, |f: Fixture| {
+    let f = fixture(f);
     let attempts = [
         "task=reach';DROP TABLE episodes;--",
         r#"task="reach' OR '1'='1""#,
@@ -173,7 +164,7 @@ fn injection_attempts_are_data() {
     assert!(Query::parse("length>=1;DROP").is_err());
     assert!(Query::parse("since=2026-01-01';--").is_err());
     assert_eq!(f.ids("").len(), 5, "the table is intact");
-}
+});
 
 fn err(q: &str) -> String {
     match Query::parse(q) {

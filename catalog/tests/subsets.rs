@@ -4,90 +4,90 @@ use crate::common::Fixture;
 use fowm_catalog::{CatalogError, IngestOptions};
 use serde_json::json;
 
-#[test]
-fn base_and_diverse_stay_frozen_until_refreshed() {
-    let mut f = Fixture::new();
-    let items = vec![
-        f.episode("bc1", json!({"started_at": "2026-03-01T10:00:00Z"})),
-        f.episode(
-            "bc2",
-            json!({"started_at": "2026-03-01T11:00:00Z", "success": false}),
-        ),
-        f.episode(
-            "tele1",
-            json!({"source": "teleop", "started_at": "2026-03-01T12:00:00Z"}),
-        ),
-        f.episode("pick1", json!({"task": "pick"})),
-    ];
-    f.add(items);
-    let base = f.cat.create_subset("base", "task=reach source=bc").unwrap();
-    let diverse = f
-        .cat
-        .create_subset("diverse", "task=reach source=bc,teleop")
-        .unwrap();
-    assert_eq!(base.members.len(), 2);
-    assert_eq!(diverse.members.len(), 3);
-    let hash = base.subset.content_hash.clone();
+on_both!(
+    base_and_diverse_stay_frozen_until_refreshed,
+    |mut f: Fixture| {
+        let items = vec![
+            f.episode("bc1", json!({"started_at": "2026-03-01T10:00:00Z"})),
+            f.episode(
+                "bc2",
+                json!({"started_at": "2026-03-01T11:00:00Z", "success": false}),
+            ),
+            f.episode(
+                "tele1",
+                json!({"source": "teleop", "started_at": "2026-03-01T12:00:00Z"}),
+            ),
+            f.episode("pick1", json!({"task": "pick"})),
+        ];
+        f.add(items);
+        let base = f.cat.create_subset("base", "task=reach source=bc").unwrap();
+        let diverse = f
+            .cat
+            .create_subset("diverse", "task=reach source=bc,teleop")
+            .unwrap();
+        assert_eq!(base.members.len(), 2);
+        assert_eq!(diverse.members.len(), 3);
+        let hash = base.subset.content_hash.clone();
 
-    // New matching episodes arrive: the subset does not move.
-    let more = vec![f.episode("bc3", json!({"started_at": "2026-03-02T10:00:00Z"}))];
-    f.add(more);
-    let again = f.cat.subset("base").unwrap();
-    assert_eq!(again.members, base.members);
-    assert_eq!(again.subset.content_hash, hash);
-    assert_eq!(f.ids("subset=base").len(), 2);
+        // New matching episodes arrive: the subset does not move.
+        let more = vec![f.episode("bc3", json!({"started_at": "2026-03-02T10:00:00Z"}))];
+        f.add(more);
+        let again = f.cat.subset("base").unwrap();
+        assert_eq!(again.members, base.members);
+        assert_eq!(again.subset.content_hash, hash);
+        assert_eq!(f.ids("subset=base").len(), 2);
 
-    // A dry run reports without applying.
-    let dry = f.cat.refresh_subset("base", true).unwrap();
-    assert_eq!(dry.added.len(), 1);
-    assert!(!dry.applied);
-    assert_eq!(f.cat.subset("base").unwrap().subset.content_hash, hash);
+        // A dry run reports without applying.
+        let dry = f.cat.refresh_subset("base", true).unwrap();
+        assert_eq!(dry.added.len(), 1);
+        assert!(!dry.applied);
+        assert_eq!(f.cat.subset("base").unwrap().subset.content_hash, hash);
 
-    let r = f.cat.refresh_subset("base", false).unwrap();
-    assert!(r.applied);
-    assert_eq!(r.removed, Vec::<String>::new());
-    let now = f.cat.subset("base").unwrap();
-    assert_eq!(now.members.len(), 3);
-    assert_eq!(now.subset.content_hash, r.new_hash);
-    assert_ne!(r.new_hash, hash);
-    assert!(now.subset.refreshed_at.is_some());
+        let r = f.cat.refresh_subset("base", false).unwrap();
+        assert!(r.applied);
+        assert_eq!(r.removed, Vec::<String>::new());
+        let now = f.cat.subset("base").unwrap();
+        assert_eq!(now.members.len(), 3);
+        assert_eq!(now.subset.content_hash, r.new_hash);
+        assert_ne!(r.new_hash, hash);
+        assert!(now.subset.refreshed_at.is_some());
 
-    // Refreshing again changes nothing.
-    let same = f.cat.refresh_subset("base", false).unwrap();
-    assert!(!same.applied && same.added.is_empty() && same.old_hash == same.new_hash);
+        // Refreshing again changes nothing.
+        let same = f.cat.refresh_subset("base", false).unwrap();
+        assert!(!same.applied && same.added.is_empty() && same.old_hash == same.new_hash);
 
-    let d = f.cat.diff_subsets("base", "diverse").unwrap();
-    assert_eq!(d.only_a.len(), 1, "bc3 is only in the refreshed base");
-    assert_eq!(d.only_b.len(), 1, "tele1 is only in diverse");
-    assert_eq!(d.common, 2);
-}
+        let d = f.cat.diff_subsets("base", "diverse").unwrap();
+        assert_eq!(d.only_a.len(), 1, "bc3 is only in the refreshed base");
+        assert_eq!(d.only_b.len(), 1, "tele1 is only in diverse");
+        assert_eq!(d.common, 2);
+    }
+);
 
-#[test]
-fn subsets_notice_changed_and_missing_episodes() {
-    let mut f = Fixture::new();
-    let items = vec![f.episode("a", json!({})), f.episode("b", json!({}))];
-    let ids = f.add(items).ids;
-    let s = f.cat.create_subset("s", "").unwrap();
-    assert!(s.changed.is_empty() && s.missing.is_empty());
+on_both!(
+    subsets_notice_changed_and_missing_episodes,
+    |mut f: Fixture| {
+        let items = vec![f.episode("a", json!({})), f.episode("b", json!({}))];
+        let ids = f.add(items).ids;
+        let s = f.cat.create_subset("s", "").unwrap();
+        assert!(s.changed.is_empty() && s.missing.is_empty());
 
-    // The file of `a` is rewritten and re-added: same id, new hash.
-    std::fs::write(f.home.episodes_dir().join("a.ep"), "rewritten").unwrap();
-    let item = f.episode("a2", json!({"id": ids[0], "file": "a.ep"}));
-    std::fs::write(f.home.episodes_dir().join("a.ep"), "rewritten").unwrap();
-    f.cat.add(vec![item], &IngestOptions::default()).unwrap();
-    let s = f.cat.subset("s").unwrap();
-    assert_eq!(s.changed, vec![ids[0].clone()]);
-    let r = f.cat.refresh_subset("s", true).unwrap();
-    assert_eq!(r.changed, vec![ids[0].clone()]);
-    assert_ne!(
-        r.old_hash, r.new_hash,
-        "the content hash covers file contents"
-    );
-}
+        // The file of `a` is rewritten and re-added: same id, new hash.
+        std::fs::write(f.home.episodes_dir().join("a.ep"), "rewritten").unwrap();
+        let item = f.episode("a2", json!({"id": ids[0], "file": "a.ep"}));
+        std::fs::write(f.home.episodes_dir().join("a.ep"), "rewritten").unwrap();
+        f.cat.add(vec![item], &IngestOptions::default()).unwrap();
+        let s = f.cat.subset("s").unwrap();
+        assert_eq!(s.changed, vec![ids[0].clone()]);
+        let r = f.cat.refresh_subset("s", true).unwrap();
+        assert_eq!(r.changed, vec![ids[0].clone()]);
+        assert_ne!(
+            r.old_hash, r.new_hash,
+            "the content hash covers file contents"
+        );
+    }
+);
 
-#[test]
-fn subset_names_and_lifecycle() {
-    let mut f = Fixture::new();
+on_both!(subset_names_and_lifecycle, |mut f: Fixture| {
     let items = vec![f.episode("a", json!({}))];
     f.add(items);
     f.cat.create_subset("base", "task=reach").unwrap();
@@ -116,11 +116,9 @@ fn subset_names_and_lifecycle() {
         Err(CatalogError::NoSuchSubset(_))
     ));
     assert_eq!(f.ids("").len(), 1, "deleting a subset keeps its episodes");
-}
+});
 
-#[test]
-fn runs_record_the_subset_hash() {
-    let mut f = Fixture::new();
+on_both!(runs_record_the_subset_hash, |mut f: Fixture| {
     let items = vec![f.episode("a", json!({}))];
     f.add(items);
     let s = f.cat.create_subset("base", "task=reach").unwrap();
@@ -169,62 +167,63 @@ fn runs_record_the_subset_hash() {
         Err(CatalogError::NoSuchRun(_))
     ));
     assert_eq!(f.cat.runs().unwrap().len(), 2);
-}
+});
 
-#[test]
-fn a_runs_held_out_split_is_recorded_replaced_and_shown_by_lineage() {
-    let mut f = Fixture::new();
-    let items = vec![f.episode("a", json!({}))];
-    f.add(items);
-    let run = fowm_catalog::Run {
-        name: "pre-h".into(),
-        kind: fowm_catalog::RunKind::Pretrain,
-        task: Some("reach".into()),
-        config: None,
-        offline_subset: None,
-        subset_hash: None,
-        parent_run: None,
-        created_at: String::new(),
-        notes: None,
-    };
-    f.cat.create_run(&run).unwrap();
-    // A run recorded without a split has none (not an empty one).
-    assert_eq!(f.cat.holdout("pre-h").unwrap(), None);
-    let h = fowm_catalog::Holdout {
-        share: 0.1,
-        episodes: vec!["b".into(), "a".into(), "a".into()],
-    };
-    f.cat.set_holdout("pre-h", &h).unwrap();
-    let got = f.cat.holdout("pre-h").unwrap().unwrap();
-    assert_eq!(
-        (got.share, got.episodes),
-        (0.1, vec!["a".to_string(), "b".into()])
-    );
-    // Replaced whole, in one transaction.
-    f.cat
-        .set_holdout(
-            "pre-h",
-            &fowm_catalog::Holdout {
-                share: 0.2,
-                episodes: vec!["c".into()],
-            },
-        )
-        .unwrap();
-    let l = f.cat.lineage("pre-h").unwrap();
-    let shown = l.runs[0].holdout.clone().unwrap();
-    assert_eq!((shown.share, shown.episodes), (0.2, vec!["c".to_string()]));
-    // An unknown run and a share outside [0, 1) are refused.
-    assert!(matches!(
-        f.cat.holdout("nope"),
-        Err(CatalogError::NoSuchRun(_))
-    ));
-    let bad = fowm_catalog::Holdout {
-        share: 1.5,
-        episodes: Vec::new(),
-    };
-    assert!(f.cat.set_holdout("pre-h", &bad).is_err());
-    assert!(matches!(
-        f.cat.set_holdout("nope", &bad),
-        Err(CatalogError::NoSuchRun(_))
-    ));
-}
+on_both!(
+    a_runs_held_out_split_is_recorded_replaced_and_shown_by_lineage,
+    |mut f: Fixture| {
+        let items = vec![f.episode("a", json!({}))];
+        f.add(items);
+        let run = fowm_catalog::Run {
+            name: "pre-h".into(),
+            kind: fowm_catalog::RunKind::Pretrain,
+            task: Some("reach".into()),
+            config: None,
+            offline_subset: None,
+            subset_hash: None,
+            parent_run: None,
+            created_at: String::new(),
+            notes: None,
+        };
+        f.cat.create_run(&run).unwrap();
+        // A run recorded without a split has none (not an empty one).
+        assert_eq!(f.cat.holdout("pre-h").unwrap(), None);
+        let h = fowm_catalog::Holdout {
+            share: 0.1,
+            episodes: vec!["b".into(), "a".into(), "a".into()],
+        };
+        f.cat.set_holdout("pre-h", &h).unwrap();
+        let got = f.cat.holdout("pre-h").unwrap().unwrap();
+        assert_eq!(
+            (got.share, got.episodes),
+            (0.1, vec!["a".to_string(), "b".into()])
+        );
+        // Replaced whole, in one transaction.
+        f.cat
+            .set_holdout(
+                "pre-h",
+                &fowm_catalog::Holdout {
+                    share: 0.2,
+                    episodes: vec!["c".into()],
+                },
+            )
+            .unwrap();
+        let l = f.cat.lineage("pre-h").unwrap();
+        let shown = l.runs[0].holdout.clone().unwrap();
+        assert_eq!((shown.share, shown.episodes), (0.2, vec!["c".to_string()]));
+        // An unknown run and a share outside [0, 1) are refused.
+        assert!(matches!(
+            f.cat.holdout("nope"),
+            Err(CatalogError::NoSuchRun(_))
+        ));
+        let bad = fowm_catalog::Holdout {
+            share: 1.5,
+            episodes: Vec::new(),
+        };
+        assert!(f.cat.set_holdout("pre-h", &bad).is_err());
+        assert!(matches!(
+            f.cat.set_holdout("nope", &bad),
+            Err(CatalogError::NoSuchRun(_))
+        ));
+    }
+);

@@ -3,9 +3,7 @@
 use crate::common::Fixture;
 use serde_json::json;
 
-#[test]
-fn verify_reports_each_kind_of_problem() {
-    let mut f = Fixture::new();
+on_both!(verify_reports_each_kind_of_problem, |mut f: Fixture| {
     let items = vec![
         f.episode("a", json!({})),
         f.episode("b", json!({})),
@@ -36,33 +34,35 @@ fn verify_reports_each_kind_of_problem() {
         vec![eps.join("old/stray.mcap")],
         "hidden files are not orphans"
     );
-}
+});
 
-/// A `recording` row is fine while its recorder holds the file's lock, and a failure once the
-/// recorder is gone (a crash nobody recovered): verify used to pass both as "unhashed".
-#[test]
-fn recording_rows_are_live_or_stale_by_their_lock() {
-    let mut f = Fixture::new();
-    let mut item = f.episode("live", json!({"status": "recording", "success": null}));
-    // Still being written: the catalog takes it without a hash.
-    item.meta.content_hash = None;
-    f.add(vec![item]);
-    let file = f.home.episodes_dir().join("live.ep");
-    // Stand in for the recorder: hold the file's lock as it does.
-    let fowm_catalog::ownership::Owner::Gone(held) = fowm_catalog::ownership::probe(&file).unwrap()
-    else {
-        panic!("nobody holds it yet")
-    };
-    // The lock is per open file: a probe from this same process sees it as another's.
-    let r = f.cat.verify(&mut |_, _| {}).unwrap();
-    assert!(r.is_clean(), "{r:?}");
-    assert_eq!(r.recording.len(), 1);
-    assert!(r.stale.is_empty() && r.unhashed.is_empty());
+// A `recording` row is fine while its recorder holds the file's lock, and a failure once the
+// recorder is gone (a crash nobody recovered): verify used to pass both as "unhashed".
+on_both!(
+    recording_rows_are_live_or_stale_by_their_lock,
+    |mut f: Fixture| {
+        let mut item = f.episode("live", json!({"status": "recording", "success": null}));
+        // Still being written: the catalog takes it without a hash.
+        item.meta.content_hash = None;
+        f.add(vec![item]);
+        let file = f.home.episodes_dir().join("live.ep");
+        // Stand in for the recorder: hold the file's lock as it does.
+        let fowm_catalog::ownership::Owner::Gone(held) =
+            fowm_catalog::ownership::probe(&file).unwrap()
+        else {
+            panic!("nobody holds it yet")
+        };
+        // The lock is per open file: a probe from this same process sees it as another's.
+        let r = f.cat.verify(&mut |_, _| {}).unwrap();
+        assert!(r.is_clean(), "{r:?}");
+        assert_eq!(r.recording.len(), 1);
+        assert!(r.stale.is_empty() && r.unhashed.is_empty());
 
-    drop(held);
-    let r = f.cat.verify(&mut |_, _| {}).unwrap();
-    assert!(!r.is_clean(), "a crashed recording fails verify");
-    assert_eq!(r.stale.len(), 1);
-    assert_eq!(r.stale[0].file, file);
-    assert!(r.recording.is_empty());
-}
+        drop(held);
+        let r = f.cat.verify(&mut |_, _| {}).unwrap();
+        assert!(!r.is_clean(), "a crashed recording fails verify");
+        assert_eq!(r.stale.len(), 1);
+        assert_eq!(r.stale[0].file, file);
+        assert!(r.recording.is_empty());
+    }
+);

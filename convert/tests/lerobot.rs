@@ -89,7 +89,9 @@ fn broken(base: &Path, name: &str, f: impl FnOnce(&Path)) -> CheckReport {
 fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
-    crate::common::record(&home, "kitchen", "base", 3, 8, 0, false);
+    // Real time: the pairing checked below is in rig time, which a faster clock would stretch
+    // out of any scheduling delay.
+    crate::common::record_at(&home, "kitchen", "base", 3, 8, 0, false, 1.0);
     let catalog = Catalog::open(&home).unwrap();
     let sel = Selection::Query("task=kitchen".into());
     let out = tmp.path().join("ds");

@@ -65,7 +65,15 @@ pub struct RebuildReport {
 /// Rebuilds the catalog of `home` from its episode files; an existing catalog is replaced only
 /// when `replace` is set.
 pub fn rebuild(home: &Home, replace: bool) -> Result<RebuildReport, RebuildError> {
-    let db = home.catalog_path().to_path_buf();
+    let db = match home.catalog_path() {
+        Some(p) => p.to_path_buf(),
+        None => {
+            return Err(RebuildError::Catalog(CatalogError::Unsupported {
+                what: "rebuilding the catalog from episode files",
+                location: home.catalog().to_string(),
+            }))
+        }
+    };
     let exists = db.exists();
     if exists && !replace {
         return Err(RebuildError::Exists(db));

@@ -112,7 +112,8 @@ impl Recorder {
     /// Opens (creating if needed) the catalog at `home` and recovers what a crash left behind;
     /// returns the recorder and what the recovery sweep did with each `recording` row.
     pub fn open(home: &Home) -> Result<(Self, Vec<Recovery>), RecordError> {
-        let catalog = if home.catalog_path().exists() {
+        // A lab catalog on PostgreSQL must exist already; a home's own file is made on first use.
+        let catalog = if home.catalog_path().is_none_or(|p| p.exists()) {
             Catalog::open(home)?
         } else {
             Catalog::create(home)?

@@ -1,7 +1,8 @@
-//! Shared fixture: a throw-away home with a catalog and helpers to write episode files.
+//! Shared fixture: a throw-away home with a catalog (SQLite, or a fresh database on the test
+//! PostgreSQL server) and helpers to write episode files.
 #![allow(dead_code)]
 
-use fowm_catalog::{AddReport, Catalog, Home, IngestItem, IngestOptions, Query};
+use fowm_catalog::{AddReport, Catalog, Home, IngestItem, IngestOptions, Location, Query};
 use fowm_schemas::EpisodeMeta;
 use serde_json::{json, Value};
 
@@ -11,10 +12,43 @@ pub struct Fixture {
     pub cat: Catalog,
 }
 
+/// Defines test `NAME` twice, as `NAME::sqlite` and `NAME::postgres`: the body (a closure taking
+/// the [`Fixture`]) runs once on each backend.
+macro_rules! on_both {
+    ($name:ident, $body:expr) => {
+        mod $name {
+            #[allow(unused_imports)]
+            use super::*;
+
+            #[test]
+            fn sqlite() {
+                ($body)($crate::common::Fixture::sqlite())
+            }
+
+            #[test]
+            fn postgres() {
+                ($body)($crate::common::Fixture::postgres())
+            }
+        }
+    };
+}
+
 impl Fixture {
-    pub fn new() -> Self {
+    /// A home with its own SQLite catalog.
+    pub fn sqlite() -> Self {
         let dir = tempfile::tempdir().unwrap();
         let home = Home::new(dir.path().join("home"));
+        let cat = Catalog::create(&home).unwrap();
+        Fixture { dir, home, cat }
+    }
+
+    /// A home whose catalog is a fresh database on the test PostgreSQL server.
+    pub fn postgres() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let server = fowm_testkit::postgres::server();
+        let db = server.create_database();
+        let url = server.url(fowm_testkit::postgres::SUPERUSER, &db);
+        let home = Home::new(dir.path().join("home")).with_location(Location::parse(&url).unwrap());
         let cat = Catalog::create(&home).unwrap();
         Fixture { dir, home, cat }
     }
@@ -24,6 +58,7 @@ impl Fixture {
     pub fn episode(&self, name: &str, fields: Value) -> IngestItem {
         let rel = format!("{name}.ep");
         let path = self.home.episodes_dir().join(&rel);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         std::fs::write(&path, format!("episode {name}")).unwrap();
         let mut v = json!({
             "task": "reach", "source": "bc", "variant": "base", "success": true,

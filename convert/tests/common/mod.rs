@@ -18,7 +18,7 @@ use fowm_schemas::Source;
 use fowm_sim::task::TaskSpec;
 
 /// Records `n` episodes of `task`/`variant` on the sim rig (at most `max_steps` steps each),
-/// scripted unless `explore`; returns their ids.
+/// scripted unless `explore`; returns their ids. The rig runs 20 times faster than real time.
 pub fn record(
     home: &Home,
     task: &str,
@@ -28,10 +28,26 @@ pub fn record(
     seed: u64,
     explore: bool,
 ) -> Vec<String> {
+    record_at(home, task, variant, n, max_steps, seed, explore, 20.0)
+}
+
+/// [`record`] with the rig's clock at `time_scale` times real time. Tests that check wall-clock
+/// pairings use 1: at 20, a scheduling delay of 10 ms on a busy machine is 200 ms of rig time.
+#[allow(clippy::too_many_arguments)]
+pub fn record_at(
+    home: &Home,
+    task: &str,
+    variant: &str,
+    n: u64,
+    max_steps: u64,
+    seed: u64,
+    explore: bool,
+    time_scale: f64,
+) -> Vec<String> {
     let (mut recorder, _) = Recorder::open(home).unwrap();
     let spec = TaskSpec::parse(task, variant).unwrap();
     let mut rig = SimRig::start(SimRigConfig {
-        time_scale: 20.0,
+        time_scale,
         ..SimRigConfig::new(spec)
     })
     .unwrap();

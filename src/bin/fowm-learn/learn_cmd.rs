@@ -37,7 +37,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             resume,
         } => {
             let (job, mut catalog) = job(cli, ra, *resume)?;
-            let (cfg, task, home) = (&job.cfg, &ra.task, cli.home());
+            let (cfg, task, home) = (&job.cfg, &ra.task, cli.home()?);
             let stop = fowm_cli::stop_flag()?;
             let mut eval_parts = match eval_rig {
                 Some(r) => {
@@ -107,10 +107,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 Some("policy" | "pi") => Some(false),
                 Some(other) => bail!("--act {other}: expected plan or policy"),
             };
-            let home = cli.home();
-            let catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
+            let home = cli.home()?;
+            let catalog = Catalog::open(&home)
+                .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
             let path = checkpoint::lookup(&catalog, run, *step)?;
             let device = device(dev)?;
             let mut actor = Actor::from_checkpoint_acting(&path, device, *lambda, plan, true)?;
@@ -189,10 +188,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             pace,
             learn_while_acting,
         } => {
-            let home = cli.home();
-            let mut catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
+            let home = cli.home()?;
+            let mut catalog = Catalog::open(&home)
+                .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
             let settings = FinetuneSettings {
                 name: run_name(name, out)?,
                 out: out.clone(),
@@ -304,10 +302,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         LearnCommand::Table { rows, at } => {
-            let home = cli.home();
-            let catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
+            let home = cli.home()?;
+            let catalog = Catalog::open(&home)
+                .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
             let mut parsed = Vec::new();
             for r in rows {
                 let Some((label, runs)) = r.split_once('=') else {
@@ -353,7 +350,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             use fowm_learn::experiments::ledger::{self, Ledger};
             use fowm_learn::experiments::plan::{Part, Profile, ReproduceJob};
             use fowm_learn::experiments::{plan as reproduce_plan, reproduce};
-            let home = cli.home();
+            let home = cli.home()?;
             for t in tasks {
                 TaskSpec::parse(t, "base")?;
             }
@@ -393,14 +390,16 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             if *plan || (*report_only && ledger.is_none()) {
                 reproduce::check_profile(&job, false)?;
                 // A home the plan has not started in yet has done nothing.
-                let fresh = *plan && !*report_only && !home.catalog_path().exists();
-                let catalog = if fresh {
-                    None
-                } else {
-                    Some(Catalog::open(&home).with_context(|| {
-                        format!("opening the catalog at {}", home.catalog_path().display())
-                    })?)
-                };
+                let fresh =
+                    *plan && !*report_only && home.catalog_path().is_some_and(|p| !p.exists());
+                let catalog =
+                    if fresh {
+                        None
+                    } else {
+                        Some(Catalog::open(&home).with_context(|| {
+                            format!("opening the catalog at {}", home.catalog())
+                        })?)
+                    };
                 if *plan {
                     let kept = ledger
                         .as_deref()
@@ -458,10 +457,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             lambda,
             device: dev,
         } => {
-            let home = cli.home();
-            let catalog = Catalog::open(&home).with_context(|| {
-                format!("opening the catalog at {}", home.catalog_path().display())
-            })?;
+            let home = cli.home()?;
+            let catalog = Catalog::open(&home)
+                .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
             let (run, step) = match target.rsplit_once('@') {
                 Some((r, s)) => (
                     r,
@@ -683,9 +681,9 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
 /// The training job `a` describes, and the catalog it runs against.
 fn job(cli: &Globals, a: &RunArgs, resume: bool) -> anyhow::Result<(PretrainJob, Catalog)> {
     let cfg = TrainConfig::resolve(&a.train.config, &a.train.set)?;
-    let home = cli.home();
+    let home = cli.home()?;
     let catalog = Catalog::open(&home)
-        .with_context(|| format!("opening the catalog at {}", home.catalog_path().display()))?;
+        .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
     let job = PretrainJob {
         name: run_name(&a.name, &a.out)?,
         out: a.out.clone(),
