@@ -251,3 +251,77 @@ fn a_station_whose_lab_is_unreachable_keeps_recording_and_pushes_later() {
     let out = ok(&mut push(&home, &url, &files, "st1"));
     assert!(out.contains("pushed 8 episodes"), "{out}");
 }
+
+/// The training machine's side: a subset of the lab catalog pulled to local copies, and a
+/// pretraining run that reads those copies and records its run and checkpoints in the lab.
+#[test]
+fn a_training_machine_pretrains_from_the_lab_catalog_through_pulled_copies() {
+    let dir = tempfile::tempdir().unwrap();
+    let station_home = dir.path().join("st1");
+    ok(fowm(&station_home).args([
+        "record",
+        "policy",
+        "--task",
+        "reach",
+        "--policy",
+        "scripted",
+        "--size",
+        "64",
+        "--time-scale",
+        "50",
+        "--episodes",
+        "6",
+        "--seed",
+        "0",
+    ]));
+    let url = lab();
+    let storage = dir.path().join("storage");
+    ok(&mut push(&station_home, &url, &storage, "st1"));
+    let trainer = dir.path().join("trainer");
+    let at = |files: &Path| {
+        let mut c = fowm(&trainer);
+        c.arg("--catalog")
+            .arg(&url)
+            .arg("--episodes-dir")
+            .arg(files);
+        c
+    };
+    ok(at(&storage).args([
+        "catalog",
+        "subset",
+        "create",
+        "reach",
+        "--query",
+        "task=reach",
+    ]));
+    let pulled = dir.path().join("pulled");
+    let out = ok(at(&storage)
+        .args(["catalog", "pull", "--subset", "reach", "--files"])
+        .arg(&pulled));
+    assert!(out.contains("6 episodes, 6 files copied"), "{out}");
+    // The storage goes away: the run can only read the pulled copies.
+    std::fs::rename(&storage, dir.path().join("storage-unmounted")).unwrap();
+    ok(at(&pulled)
+        .args(["learn", "pretrain", "--subset", "reach", "--task", "reach"])
+        .args(["--config", "cpu-state", "--device", "cpu", "--out"])
+        .arg(trainer.join("runs/p"))
+        .args([
+            "--set",
+            "train.offline_steps=20",
+            "--set",
+            "optim.batch_size=16",
+        ]));
+    let db = url.split('?').next().unwrap().rsplit('/').next().unwrap();
+    let runs = server()
+        .psql(
+            db,
+            "SELECT r.name, r.offline_subset, count(c.id) > 0 FROM fowm.runs r \
+             LEFT JOIN fowm.checkpoints c ON c.run = r.name GROUP BY r.name, r.offline_subset",
+        )
+        .unwrap();
+    assert_eq!(
+        runs.trim(),
+        "p|reach|t",
+        "the run and its checkpoints are in the lab"
+    );
+}

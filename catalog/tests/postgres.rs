@@ -244,3 +244,53 @@ fn the_password_comes_from_a_password_file_and_never_shows() {
     assert!(!cat.location().to_string().contains(secret));
     assert!(!format!("{:?}", cat.location()).contains(secret));
 }
+
+/// `sslmode` as libpq means it, against a server that takes TCP connections over TLS only.
+#[test]
+fn sslmode_means_what_it_means_to_libpq() {
+    use fowm_testkit::postgres::tls_server;
+    let s = tls_server();
+    let db = s.create_database();
+    let dir = tempfile::tempdir().unwrap();
+    drop(Catalog::create(&home_for(dir.path(), &s.url(SUPERUSER, &db))).unwrap());
+    let ca = s.certificate().display().to_string().replace('/', "%2F");
+    let url = |host: &str, mode: &str, with_ca: bool| {
+        let mut u = format!(
+            "postgres://{SUPERUSER}@{host}:{}/{db}?sslmode={mode}",
+            s.tcp_port()
+        );
+        if with_ca {
+            u.push_str(&format!("&sslrootcert={ca}"));
+        }
+        u
+    };
+    let tls_in_use = |u: &str| {
+        let r = fowm_catalog::sql::run_read_only(
+            &home_for(dir.path(), u),
+            "SELECT ssl FROM pg_stat_ssl WHERE pid = pg_backend_pid()",
+            std::time::Duration::from_secs(5),
+        )
+        .unwrap_or_else(|e| panic!("{u}: {e}"));
+        assert_eq!(r.rows, vec![vec![json!(true)]], "{u}");
+    };
+    // Encrypted without checks, or with the certificate checked against the authority (and the
+    // host name for verify-full).
+    tls_in_use(&url("localhost", "prefer", false));
+    tls_in_use(&url("localhost", "require", false));
+    tls_in_use(&url("127.0.0.1", "verify-ca", true));
+    tls_in_use(&url("localhost", "verify-full", true));
+    let refused = |u: &str, why: &str| {
+        let e = Catalog::open(&home_for(dir.path(), u))
+            .err()
+            .unwrap_or_else(|| panic!("{u} connected"));
+        assert!(matches!(e, CatalogError::Connection(_)), "{e:?}");
+        assert!(e.to_string().to_lowercase().contains(why), "{u}: {e}");
+    };
+    // No TLS: this server refuses plain TCP.
+    refused(&url("localhost", "disable", false), "no encryption");
+    // A self-signed certificate is trusted only when named as the authority.
+    refused(&url("localhost", "verify-full", false), "certificate");
+    refused(&url("localhost", "verify-ca", false), "certificate");
+    // verify-full also checks that the certificate names the host connected to.
+    refused(&url("127.0.0.1", "verify-full", true), "certificate");
+}

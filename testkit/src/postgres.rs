@@ -5,7 +5,8 @@
 //! kernel's parent-death signal), and a later start removes clusters whose test process is gone.
 //!
 //! Run as root (containers, CI), the server runs as the `postgres` account (or `nobody`), as
-//! PostgreSQL refuses to run as root.
+//! PostgreSQL refuses to run as root. [`tls_server`] is a second one that also takes TLS over
+//! loopback TCP, for the `sslmode` tests.
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -20,7 +21,7 @@ pub const SUPERUSER: &str = "fowm_admin";
 /// Roles in this group must log in with a password; every other role is trusted on the socket.
 pub const PASSWORD_GROUP: &str = "fowm_pw";
 
-/// The port number in the socket's name (no TCP port is opened).
+/// The port number in the socket's name (the plain server opens no TCP port).
 pub const PORT: u16 = 5432;
 
 /// A running test server.
@@ -29,15 +30,24 @@ pub struct PgServer {
     /// The cluster's folder; the socket lives in it too.
     pub dir: PathBuf,
     bin: PathBuf,
+    port: u16,
 }
 
 static SERVER: OnceLock<PgServer> = OnceLock::new();
+static TLS_SERVER: OnceLock<PgServer> = OnceLock::new();
 static NEXT_DB: AtomicUsize = AtomicUsize::new(0);
 
 /// The test process's server, started on first use. Panics with what to install when the
 /// PostgreSQL binaries are missing (`scripts/setup` installs them).
 pub fn server() -> &'static PgServer {
-    SERVER.get_or_init(|| PgServer::start().unwrap_or_else(|e| panic!("{e}")))
+    SERVER.get_or_init(|| PgServer::start(false).unwrap_or_else(|e| panic!("{e}")))
+}
+
+/// A second server of the test process that also listens on a loopback TCP port and takes TLS
+/// connections only there, with a self-signed certificate for `localhost` (made with the
+/// `openssl` command): what the `sslmode` tests connect to.
+pub fn tls_server() -> &'static PgServer {
+    TLS_SERVER.get_or_init(|| PgServer::start(true).unwrap_or_else(|e| panic!("{e}")))
 }
 
 fn bin_dir() -> Result<PathBuf, String> {
@@ -109,6 +119,7 @@ fn remove_stale(tmp: &Path) {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(pid) = name
             .strip_prefix("fowm-pg-")
+            .and_then(|p| p.split('-').next())
             .and_then(|p| p.parse::<i32>().ok())
         else {
             continue;
@@ -122,11 +133,15 @@ fn remove_stale(tmp: &Path) {
 }
 
 impl PgServer {
-    fn start() -> Result<Self, String> {
+    fn start(tls: bool) -> Result<Self, String> {
         let bin = bin_dir()?;
         let tmp = std::env::temp_dir();
         remove_stale(&tmp);
-        let dir = tmp.join(format!("fowm-pg-{}", std::process::id()));
+        let dir = tmp.join(format!(
+            "fowm-pg-{}{}",
+            std::process::id(),
+            if tls { "-tls" } else { "" }
+        ));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let who = account();
@@ -161,13 +176,61 @@ impl PgServer {
         }
         // Password logins for members of PASSWORD_GROUP (the credential tests), trust for the
         // rest.
+        // Over TCP (the TLS server only), TLS or nothing.
         std::fs::write(
             data.join("pg_hba.conf"),
-            format!("local all +{PASSWORD_GROUP} scram-sha-256\nlocal all all trust\n"),
+            format!(
+                "local all +{PASSWORD_GROUP} scram-sha-256\nlocal all all trust\n\
+                 hostssl all all 127.0.0.1/32 trust\nhostnossl all all 127.0.0.1/32 reject\n"
+            ),
         )
         .map_err(|e| format!("writing pg_hba.conf: {e}"))?;
+        let mut settings: Vec<String> = vec!["listen_addresses=".into()];
+        let mut port = PORT;
+        if tls {
+            let out = Command::new("openssl")
+                .args([
+                    "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2",
+                ])
+                .args([
+                    "-subj",
+                    "/CN=localhost",
+                    "-addext",
+                    "subjectAltName=DNS:localhost",
+                ])
+                .arg("-keyout")
+                .arg(data.join("server.key"))
+                .arg("-out")
+                .arg(data.join("server.crt"))
+                .stdin(Stdio::null())
+                .output()
+                .map_err(|e| format!("running openssl: {e}"))?;
+            if !out.status.success() {
+                return Err(format!(
+                    "openssl req failed: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                ));
+            }
+            std::fs::set_permissions(
+                data.join("server.key"),
+                std::os::unix::fs::PermissionsExt::from_mode(0o600),
+            )
+            .map_err(|e| format!("server.key: {e}"))?;
+            port = std::net::TcpListener::bind("127.0.0.1:0")
+                .and_then(|l| l.local_addr())
+                .map_err(|e| format!("finding a free port: {e}"))?
+                .port();
+            settings = vec![
+                "listen_addresses=127.0.0.1".into(),
+                "ssl=on".into(),
+                "ssl_cert_file=server.crt".into(),
+                "ssl_key_file=server.key".into(),
+            ];
+        }
         if let Some((uid, gid)) = who {
-            let _ = std::os::unix::fs::chown(data.join("pg_hba.conf"), Some(uid), Some(gid));
+            for f in ["pg_hba.conf", "server.crt", "server.key"] {
+                let _ = std::os::unix::fs::chown(data.join(f), Some(uid), Some(gid));
+            }
         }
         // The server is a child of a thread that lives as long as the process: the parent-death
         // signal fires when the creating thread ends, and test threads come and go.
@@ -179,9 +242,12 @@ impl PgServer {
                 .arg(&data2)
                 .arg("-k")
                 .arg(&dir2)
-                .args(["-c", "listen_addresses=", "-p", &PORT.to_string()])
-                .args(["-c", "fsync=off", "-c", "max_connections=200"])
-                .stdin(Stdio::null())
+                .args(["-p", &port.to_string()])
+                .args(["-c", "fsync=off", "-c", "max_connections=200"]);
+            for s in &settings {
+                cmd.args(["-c", s]);
+            }
+            cmd.stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .stderr(Stdio::from(
                     std::fs::File::create(dir2.join("server.log")).expect("server log"),
@@ -199,17 +265,21 @@ impl PgServer {
         rx.recv()
             .map_err(|e| e.to_string())?
             .map_err(|e| format!("starting postgres: {e}"))?;
-        let server = PgServer { dir, bin };
+        let server = PgServer { dir, bin, port };
         let deadline = Instant::now() + Duration::from_secs(30);
+        let mut last = String::new();
         while Instant::now() < deadline {
-            if server.psql("postgres", "SELECT 1").is_ok() {
-                server.psql("postgres", &format!("CREATE ROLE {PASSWORD_GROUP} NOLOGIN"))?;
-                return Ok(server);
+            match server.psql("postgres", "SELECT 1") {
+                Ok(_) => {
+                    server.psql("postgres", &format!("CREATE ROLE {PASSWORD_GROUP} NOLOGIN"))?;
+                    return Ok(server);
+                }
+                Err(e) => last = e,
             }
             std::thread::sleep(Duration::from_millis(100));
         }
         Err(format!(
-            "the test PostgreSQL server did not come up; its log: {}",
+            "the test PostgreSQL server did not come up (psql: {last}); its log: {}",
             std::fs::read_to_string(server.dir.join("server.log")).unwrap_or_default()
         ))
     }
@@ -222,7 +292,7 @@ impl PgServer {
             .arg(&self.dir)
             .args([
                 "-p",
-                &PORT.to_string(),
+                &self.port.to_string(),
                 "-U",
                 SUPERUSER,
                 "-d",
@@ -259,6 +329,19 @@ impl PgServer {
             .to_string_lossy()
             .replace('%', "%25")
             .replace('/', "%2F");
-        format!("postgres://{user}@/{db}?host={host}&port={PORT}&sslmode=disable")
+        format!(
+            "postgres://{user}@/{db}?host={host}&port={}&sslmode=disable",
+            self.port
+        )
+    }
+
+    /// The loopback TCP port of the TLS server.
+    pub fn tcp_port(&self) -> u16 {
+        self.port
+    }
+
+    /// The TLS server's certificate (PEM), which is its own authority.
+    pub fn certificate(&self) -> PathBuf {
+        self.dir.join("data/server.crt")
     }
 }
