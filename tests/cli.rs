@@ -796,6 +796,26 @@ fn a_lab_catalog_on_postgres_takes_the_same_commands() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains(&user) && !err.contains("pa55"), "{err}");
+    // A service file entry supplies the server, database, user and password instead.
+    let service_file = dir.path().join("pg_service.conf");
+    std::fs::write(
+        &service_file,
+        format!(
+            "[other]\nhost=/nowhere\n\n[lab]\nhost={}\nport={}\ndbname={db}\nuser={user}\n\
+             password=pa55-w0rd\nsslmode=disable\n",
+            s.dir.display(),
+            fowm_testkit::postgres::PORT
+        ),
+    )
+    .unwrap();
+    let listed = json_of(
+        fowm(&home)
+            .env_remove("PGPASSWORD")
+            .env("PGPASSFILE", &nowhere)
+            .env("PGSERVICEFILE", &service_file)
+            .args(["--catalog", "postgres:///?service=lab", "catalog", "ls"]),
+    );
+    assert_eq!(listed.as_array().map(Vec::len), Some(40));
     // The reader cannot write.
     let out = run(fowm(&home)
         .env("PGPASSWORD", "pa55-w0rd")
