@@ -333,21 +333,21 @@ fn write_batch_pg(
             .iter()
             .filter_map(|p| p.meta.id.as_ref().map(|i| i.as_str().to_value()))
             .collect();
-        let mut params = files.clone();
-        params.extend(ids.iter().cloned());
-        let sql = format!(
-            "SELECT id, file FROM episodes WHERE file IN ({}){}",
-            marks(files.len()),
-            if ids.is_empty() {
-                String::new()
-            } else {
-                format!(" OR id IN ({})", marks(ids.len()))
-            }
+        // Two lookups, each answered by its unique index (an OR of both lists would scan).
+        let by_files = format!(
+            "SELECT id, file FROM episodes WHERE file IN ({})",
+            marks(files.len())
         );
-        for r in tx.rows(&sql, &params)? {
+        for r in tx.rows(&by_files, &files)? {
             let (id, file): (String, String) = (r.get(0)?, r.get(1)?);
             known.insert(id.clone());
             by_file.insert(file, id);
+        }
+        if !ids.is_empty() {
+            let by_ids = format!("SELECT id FROM episodes WHERE id IN ({})", marks(ids.len()));
+            for id in tx.column::<String>(&by_ids, &ids)? {
+                known.insert(id);
+            }
         }
     }
     let (mut inserted, mut updated) = (0, 0);
