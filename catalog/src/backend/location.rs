@@ -64,7 +64,8 @@ pub enum SslMode {
 }
 
 impl SslMode {
-    fn parse(v: &str) -> Result<Self> {
+    /// Parses an `sslmode` name, as a URL, a service file or `PGSSLMODE` gives it.
+    pub(crate) fn parse(v: &str) -> Result<Self> {
         Ok(match v {
             "disable" => SslMode::Disable,
             "allow" | "prefer" => SslMode::Prefer,

@@ -126,7 +126,7 @@ impl PgConn {
         let mode = match target.ssl_mode {
             Some(m) => m,
             None => match setting("sslmode", "PGSSLMODE") {
-                Some(m) => SslMode::parse_name(&m)?,
+                Some(m) => SslMode::parse(&m)?,
                 None => SslMode::Prefer,
             },
         };
@@ -471,16 +471,6 @@ impl<'a> FromSql<'a> for Value {
 
     fn accepts(_: &Type) -> bool {
         true
-    }
-}
-
-impl SslMode {
-    /// Parses an `sslmode` name (from a service file or `PGSSLMODE`).
-    pub(crate) fn parse_name(v: &str) -> Result<Self> {
-        match PgTarget::parse(&format!("postgres://x/y?sslmode={v}"))?.ssl_mode {
-            Some(m) => Ok(m),
-            None => Ok(SslMode::Prefer),
-        }
     }
 }
 
