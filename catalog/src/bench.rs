@@ -134,7 +134,14 @@ pub fn run(
     let checked: Vec<String> = ids.iter().skip(3).step_by(20).cloned().collect();
     cat.tag(&blurry, &["blurry".into()], &[])?;
     cat.tag(&checked, &["checked".into()], &[])?;
-    crate::backend::Db::batch(cat.conn(), "ANALYZE")?;
+    // On PostgreSQL, VACUUM as well: autovacuum does it on its own within a minute of a bulk
+    // load, and only then do index-only scans skip the table. Timing queries before it would
+    // measure the minute after the load, not the catalog a lab lives with.
+    let settle = match crate::backend::Db::dialect(cat.conn()) {
+        crate::backend::Dialect::Sqlite => "ANALYZE",
+        crate::backend::Dialect::Postgres => "VACUUM ANALYZE",
+    };
+    crate::backend::Db::batch(cat.conn(), settle)?;
     progress("tagged; timing queries");
 
     let mut queries = Vec::new();

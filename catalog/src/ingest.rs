@@ -312,13 +312,12 @@ fn row_params(meta: &EpisodeMeta, p: &Prepared, now: &str, station: Option<&str>
     .to_vec()
 }
 
-/// Rows per multi-row statement on PostgreSQL: 21 parameters each, well under the protocol's
-/// 65,535.
-const PG_ROWS_PER_STATEMENT: usize = 500;
+/// Files or ids per lookup statement on PostgreSQL, well under the protocol's 65,535 parameters.
+const PG_KEYS_PER_LOOKUP: usize = 500;
 
 /// [`write_batch`] on PostgreSQL, where every statement is a round trip to the server: the
-/// existing rows of the whole batch are looked up in one query per chunk, and new rows go in as
-/// multi-row `INSERT`s, instead of several statements per row. Same checks, same outcome.
+/// existing rows of the whole batch are looked up in two queries per chunk, and new rows go in by
+/// binary `COPY`, instead of several statements per row. Same checks, same outcome.
 fn write_batch_pg(
     tx: &Tx<'_>,
     batch: &[Prepared],
@@ -327,7 +326,7 @@ fn write_batch_pg(
 ) -> Result<(usize, usize, Vec<String>)> {
     let mut by_file: HashMap<String, String> = HashMap::new();
     let mut known: HashSet<String> = HashSet::new();
-    for chunk in batch.chunks(PG_ROWS_PER_STATEMENT) {
+    for chunk in batch.chunks(PG_KEYS_PER_LOOKUP) {
         let files: Vec<Value> = chunk.iter().map(|p| p.stored_file.to_value()).collect();
         let ids: Vec<Value> = chunk
             .iter()
@@ -338,15 +337,15 @@ fn write_batch_pg(
             "SELECT id, file FROM episodes WHERE file IN ({})",
             marks(files.len())
         );
-        for r in tx.rows(&by_files, &files)? {
+        for r in tx.rows_for_values(&by_files, &files)? {
             let (id, file): (String, String) = (r.get(0)?, r.get(1)?);
             known.insert(id.clone());
             by_file.insert(file, id);
         }
         if !ids.is_empty() {
             let by_ids = format!("SELECT id FROM episodes WHERE id IN ({})", marks(ids.len()));
-            for id in tx.column::<String>(&by_ids, &ids)? {
-                known.insert(id);
+            for r in tx.rows_for_values(&by_ids, &ids)? {
+                known.insert(r.get(0)?);
             }
         }
     }
@@ -369,33 +368,32 @@ fn write_batch_pg(
             fresh.push((meta, p));
         }
     }
-    for chunk in fresh.chunks(PG_ROWS_PER_STATEMENT) {
-        let one = format!("({})", marks(21));
-        let sql = format!(
-            "INSERT INTO episodes ({EPISODE_COLUMNS}) VALUES {} RETURNING seq, id",
-            vec![one.as_str(); chunk.len()].join(", ")
-        );
-        let mut params = Vec::with_capacity(chunk.len() * 21);
-        for (meta, p) in chunk {
-            params.extend(row_params(meta, p, now, station));
+    if !fresh.is_empty() {
+        let Tx::Postgres(pg) = tx else {
+            unreachable!("PostgreSQL dialect")
+        };
+        // Seqs are taken from the column's own sequence first, in input order as SQLite assigns
+        // them, so both tables go in by COPY, without a round trip per row or per statement.
+        let mut seqs: Vec<i64> = tx.column(
+            "SELECT nextval(pg_get_serial_sequence('episodes', 'seq')) \
+             FROM generate_series(1, ?1)",
+            params![fresh.len() as i64],
+        )?;
+        seqs.sort_unstable();
+        let mut rows = Vec::with_capacity(fresh.len());
+        let mut metas = Vec::with_capacity(fresh.len());
+        for ((meta, p), seq) in fresh.iter().zip(&seqs) {
+            let mut row = Vec::with_capacity(22);
+            row.push(Value::Integer(*seq));
+            row.extend(row_params(meta, p, now, station));
+            rows.push(row);
+            metas.push(vec![
+                Value::Integer(*seq),
+                Value::Text(serde_json::to_string(meta).expect("metadata serialises")),
+            ]);
         }
-        let mut seqs: HashMap<String, i64> = HashMap::new();
-        for r in tx.rows(&sql, &params)? {
-            seqs.insert(r.get(1)?, r.get(0)?);
-        }
-        let sql = format!(
-            "INSERT INTO episode_meta (seq, meta_json) VALUES {}",
-            vec!["(?, ?)"; chunk.len()].join(", ")
-        );
-        let mut params = Vec::with_capacity(chunk.len() * 2);
-        for (meta, _) in chunk {
-            let id = meta.id.as_ref().expect("assigned").as_str();
-            params.push(Value::Integer(seqs[id]));
-            params.push(Value::Text(
-                serde_json::to_string(meta).expect("metadata serialises"),
-            ));
-        }
-        tx.execute(&sql, &params)?;
+        pg.copy_in("episodes", &format!("seq, {EPISODE_COLUMNS}"), &rows)?;
+        pg.copy_in("episode_meta", "seq, meta_json", &metas)?;
     }
     Ok((inserted, updated, ids))
 }

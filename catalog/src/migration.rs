@@ -237,6 +237,53 @@ ALTER TABLE episodes ADD COLUMN station TEXT COLLATE "C";
 CREATE INDEX episodes_station ON episodes (station);
 "#,
     },
+    // Two things PostgreSQL needs to answer the common queries at a lab's size (a million
+    // episodes). A tag query would look every tagged episode up by key, a few microseconds each:
+    // 1% of them took 30 ms. Each row's tag list, through its inverted index, reads them in table
+    // order instead; triggers keep it equal to the `tags` rows whoever writes them, so no command
+    // can leave the two apart. And `task=X` lists come back in catalog order straight from an
+    // index, where sorting 20,000 of them took half their time.
+    Step {
+        version: 5,
+        summary:
+            "on PostgreSQL, each episode's tags on its row and an index by task in catalog order",
+        sql: r#"
+-- Nothing on SQLite: it answers both from its existing indexes within the same time.
+"#,
+        pg_sql: r#"
+ALTER TABLE episodes ADD COLUMN tag_list TEXT[] COLLATE "C";
+UPDATE episodes e SET tag_list = t.tags
+    FROM (SELECT seq, array_agg(tag ORDER BY tag) AS tags FROM tags GROUP BY seq) t
+    WHERE e.seq = t.seq;
+CREATE INDEX episodes_tag_list ON episodes USING gin (tag_list);
+CREATE INDEX episodes_task_order ON episodes (task, started_at, id);
+CREATE FUNCTION tag_lists_after_change() RETURNS trigger LANGUAGE plpgsql
+    SET search_path FROM CURRENT AS $$
+BEGIN
+    UPDATE episodes e
+        SET tag_list = (SELECT array_agg(t.tag ORDER BY t.tag) FROM tags t WHERE t.seq = e.seq)
+        WHERE e.seq IN (SELECT seq FROM changed);
+    RETURN NULL;
+END
+$$;
+CREATE FUNCTION tag_lists_after_update() RETURNS trigger LANGUAGE plpgsql
+    SET search_path FROM CURRENT AS $$
+BEGIN
+    UPDATE episodes e
+        SET tag_list = (SELECT array_agg(t.tag ORDER BY t.tag) FROM tags t WHERE t.seq = e.seq)
+        WHERE e.seq IN (SELECT seq FROM before_rows UNION SELECT seq FROM after_rows);
+    RETURN NULL;
+END
+$$;
+CREATE TRIGGER tags_inserted AFTER INSERT ON tags REFERENCING NEW TABLE AS changed
+    FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_change();
+CREATE TRIGGER tags_deleted AFTER DELETE ON tags REFERENCING OLD TABLE AS changed
+    FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_change();
+CREATE TRIGGER tags_updated AFTER UPDATE ON tags
+    REFERENCING OLD TABLE AS before_rows NEW TABLE AS after_rows
+    FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_update();
+"#,
+    },
 ];
 
 /// The schema version this build writes.

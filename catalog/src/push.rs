@@ -140,7 +140,7 @@ impl Catalog {
                 .iter()
                 .map(|l| crate::backend::Value::Text(l.id.clone()))
                 .collect();
-            for r in lab.conn().rows(
+            for r in lab.conn().rows_for_values(
                 &format!("SELECT id, content_hash, file FROM episodes WHERE id IN ({marks})"),
                 &ids,
             )? {

@@ -7,7 +7,7 @@
 //! or `'` to hold spaces or commas. Every value is bound as an SQL parameter: a query containing
 //! quotes or `;` is data, never SQL.
 
-use crate::backend::Value;
+use crate::backend::{Dialect, Value};
 
 use fowm_schemas::{EpisodeId, EpisodeStatus, Source, Timestamp};
 
@@ -200,8 +200,25 @@ impl Op {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Query {
     text: String,
-    clauses: Vec<String>,
+    clauses: Vec<Clause>,
     params: Vec<Value>,
+}
+
+/// One term's condition: the SQL both dialects read, or, where PostgreSQL has a faster form of
+/// the same condition, that form too (with the same placeholders in the same order).
+#[derive(Debug, Clone, PartialEq)]
+struct Clause {
+    common: String,
+    postgres: Option<String>,
+}
+
+impl Clause {
+    fn sql(&self, dialect: Dialect) -> &str {
+        match (dialect, &self.postgres) {
+            (Dialect::Postgres, Some(pg)) => pg,
+            _ => &self.common,
+        }
+    }
 }
 
 impl Query {
@@ -230,13 +247,16 @@ impl Query {
         &self.text
     }
 
-    /// The `WHERE` condition over the `episodes` table (`TRUE` when empty), in SQL both
-    /// SQLite and PostgreSQL read the same way.
-    pub fn where_sql(&self) -> String {
+    /// The `WHERE` condition over the `episodes` table (`TRUE` when empty) in `dialect`. Both
+    /// dialects select the same episodes; on PostgreSQL a tag term reads the row's own tag list
+    /// (kept equal to its rows in `tags` by the server, see the schema's step 5) through its
+    /// inverted index, instead of looking each tagged episode up by key.
+    pub fn where_sql(&self, dialect: Dialect) -> String {
         if self.clauses.is_empty() {
             "TRUE".to_string()
         } else {
-            self.clauses.join(" AND ")
+            let parts: Vec<&str> = self.clauses.iter().map(|c| c.sql(dialect)).collect();
+            parts.join(" AND ")
         }
     }
 
@@ -280,6 +300,7 @@ impl Query {
         }
         let col = def.column;
         let mut params = Vec::new();
+        let mut postgres = None;
         let positive = match def.kind {
             Kind::Text | Kind::Source | Kind::Status | Kind::Id => {
                 for v in &values {
@@ -301,6 +322,12 @@ impl Query {
                     "id IN (SELECT episode_id FROM subset_members WHERE subset"
                 };
                 params.extend(values.iter().map(|v| Value::Text(v.clone())));
+                if def.kind == Kind::Tag {
+                    postgres = Some(format!(
+                        "tag_list && ARRAY[{}]::text[]",
+                        placeholders(values.len())
+                    ));
+                }
                 format!("{member} IN ({}))", placeholders(values.len()))
             }
             Kind::Success => {
@@ -379,12 +406,17 @@ impl Query {
         };
         // Exclusion keeps episodes whose value is unknown: `-operator=ann` still lists episodes
         // without an operator.
-        let clause = if exclude {
-            format!("NOT coalesce({positive}, FALSE)")
-        } else {
-            positive
+        let wrap = |positive: String| {
+            if exclude {
+                format!("NOT coalesce({positive}, FALSE)")
+            } else {
+                positive
+            }
         };
-        self.clauses.push(clause);
+        self.clauses.push(Clause {
+            common: wrap(positive),
+            postgres: postgres.map(wrap),
+        });
         self.params.extend(params);
         Ok(())
     }

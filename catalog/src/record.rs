@@ -92,13 +92,13 @@ impl crate::Catalog {
         let mut sql = format!(
             "SELECT {} FROM episodes WHERE {} ORDER BY started_at, id",
             EpisodeRow::COLUMNS,
-            query.where_sql()
+            query.where_sql(self.conn().dialect())
         );
         if let Some(n) = limit {
             sql.push_str(&format!(" LIMIT {n}"));
         }
         self.conn()
-            .rows(&sql, query.params())?
+            .rows_for_values(&sql, query.params())?
             .iter()
             .map(EpisodeRow::from_row)
             .collect()
@@ -109,15 +109,25 @@ impl crate::Catalog {
     pub fn query_ids(&self, query: &crate::Query) -> Result<Vec<String>> {
         let sql = format!(
             "SELECT id FROM episodes WHERE {} ORDER BY started_at, id",
-            query.where_sql()
+            query.where_sql(self.conn().dialect())
         );
-        self.conn().column(&sql, query.params())
+        self.conn()
+            .rows_for_values(&sql, query.params())?
+            .iter()
+            .map(|r| r.get(0))
+            .collect()
     }
 
     /// Number of episodes matching `query`.
     pub fn count(&self, query: &crate::Query) -> Result<u64> {
-        let sql = format!("SELECT count(*) FROM episodes WHERE {}", query.where_sql());
-        self.conn().scalar(&sql, query.params())
+        let sql = format!(
+            "SELECT count(*) FROM episodes WHERE {}",
+            query.where_sql(self.conn().dialect())
+        );
+        match self.conn().rows_for_values(&sql, query.params())?.first() {
+            Some(r) => r.get(0),
+            None => Err(CatalogError::Value(format!("no count from {sql:?}"))),
+        }
     }
 
     /// The full id of the one episode whose id is `id_or_prefix` or starts with it (case does not
@@ -203,9 +213,9 @@ pub(crate) fn members_matching(
 ) -> Result<Vec<(String, Option<String>)>> {
     let sql = format!(
         "SELECT id, content_hash FROM episodes WHERE {} ORDER BY started_at, id",
-        query.where_sql()
+        query.where_sql(db.dialect())
     );
-    db.rows(&sql, query.params())?
+    db.rows_for_values(&sql, query.params())?
         .iter()
         .map(|r| Ok((r.get(0)?, r.get(1)?)))
         .collect()

@@ -128,12 +128,12 @@ impl Catalog {
         let sql = format!(
             "SELECT {select_groups}count(*), count(success), coalesce(sum(success), 0), \
              avg(return), coalesce(sum(duration_s), 0.0) FROM episodes WHERE {}{group_by}",
-            query.where_sql()
+            query.where_sql(self.conn().dialect())
         );
         let n = by.len();
         let rows = self
             .conn()
-            .rows(&sql, query.params())?
+            .rows_for_values(&sql, query.params())?
             .iter()
             .map(|r| {
                 let mut group = Vec::with_capacity(n);

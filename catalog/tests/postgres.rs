@@ -46,6 +46,12 @@ fn v1_database() -> (tempfile::TempDir, String, Home) {
         )
         .unwrap();
     }
+    s.psql(
+        &db,
+        "INSERT INTO fowm.tags (tag, seq) SELECT 'blurry', seq FROM fowm.episodes \
+         WHERE id = '01ARZ3NDEKTSV4RRFFQ69G5FAV'",
+    )
+    .unwrap();
     let home = home_for(dir.path(), &s.url(SUPERUSER, &db));
     (dir, db, home)
 }
@@ -60,11 +66,62 @@ fn an_older_catalog_is_upgraded_in_place_and_keeps_its_data() {
         .query_ids(&Query::parse("run=ft-1 trial=4").unwrap())
         .unwrap();
     assert_eq!(ids, ["01ARZ3NDEKTSV4RRFFQ69G5FAV"]);
+    // Tags from before step 5 are on the rows' tag lists, which tag queries read.
+    let tagged = |q: &str| cat.query_ids(&Query::parse(q).unwrap()).unwrap();
+    assert_eq!(tagged("tag=blurry"), ["01ARZ3NDEKTSV4RRFFQ69G5FAV"]);
+    assert_eq!(tagged("-tag=blurry"), ["01ARZ3NDEKTSV4RRFFQ69G5FAW"]);
     drop(cat);
     assert_eq!(
         Catalog::open(&home).unwrap().schema_version().unwrap(),
         CURRENT_VERSION
     );
+}
+
+#[test]
+fn tag_queries_follow_tags_whoever_writes_them() {
+    let mut f = Fixture::postgres();
+    let items = vec![f.episode("a", json!({})), f.episode("b", json!({}))];
+    let ids = f.add(items).ids;
+    let url = f.home.catalog().to_string();
+    let db = url.rsplit('/').next().unwrap().to_string();
+    let q = |f: &Fixture, text: &str| {
+        let mut names = f.names(text);
+        names.sort();
+        names
+    };
+    f.cat
+        .tag(&ids[..1], &["blurry".into(), "checked".into()], &[])
+        .unwrap();
+    assert_eq!(q(&f, "tag=blurry"), ["a"]);
+    assert_eq!(q(&f, "tag=checked,other"), ["a"]);
+    assert_eq!(q(&f, "-tag=blurry"), ["b"]);
+    // Another client, with the server's default search path, writes the tags table directly.
+    let s = server();
+    s.psql(
+        &db,
+        &format!(
+            "INSERT INTO fowm.tags (tag, seq) SELECT 'blurry', seq FROM fowm.episodes \
+             WHERE id = '{}'; DELETE FROM fowm.tags WHERE tag = 'checked'; \
+             UPDATE fowm.tags SET tag = 'sharp' WHERE tag = 'blurry' AND seq = \
+             (SELECT seq FROM fowm.episodes WHERE id = '{}')",
+            ids[1], ids[0]
+        ),
+    )
+    .unwrap();
+    assert_eq!(q(&f, "tag=blurry"), ["b"]);
+    assert_eq!(q(&f, "tag=sharp"), ["a"]);
+    assert!(q(&f, "tag=checked").is_empty());
+    f.cat.tag(&ids, &[], &["blurry".into()]).unwrap();
+    assert!(q(&f, "tag=blurry").is_empty());
+    assert_eq!(q(&f, "-tag=blurry"), ["a", "b"]);
+    let lists = s
+        .psql(
+            &db,
+            "SELECT coalesce(array_to_string(tag_list, ','), '-') FROM fowm.episodes ORDER BY seq",
+        )
+        .unwrap();
+    let lists: Vec<&str> = lists.lines().map(str::trim).collect();
+    assert_eq!(lists, ["sharp", "-"], "every list equals its rows in tags");
 }
 
 #[test]
@@ -195,6 +252,66 @@ fn a_role_that_may_only_read_cannot_write_through_any_call() {
     assert!(f.cat.subsets().unwrap().len() == 1);
     assert!(f.cat.runs().unwrap().is_empty());
     assert!(f.cat.tags().unwrap().is_empty());
+}
+
+#[test]
+fn a_station_role_with_the_documented_grants_writes_everything_it_needs() {
+    let f = Fixture::postgres();
+    let db = f.home.catalog().to_string();
+    let db = db.rsplit('/').next().unwrap().to_string();
+    let writer = format!("station_{db}");
+    // Exactly the grants docs/lab-catalog.md gives a station or training machine.
+    server()
+        .psql(
+            &db,
+            &format!(
+                "CREATE ROLE {writer} LOGIN; GRANT USAGE ON SCHEMA fowm TO {writer}; \
+                 GRANT SELECT, INSERT, UPDATE, DELETE ON ALL TABLES IN SCHEMA fowm TO {writer}; \
+                 GRANT USAGE ON ALL SEQUENCES IN SCHEMA fowm TO {writer};"
+            ),
+        )
+        .unwrap();
+    let home = home_for(f.dir.path(), &server().url(&writer, &db));
+    let mut lab = Catalog::open(&home).unwrap();
+    let items = vec![f.episode("a", json!({})), f.episode("b", json!({}))];
+    let ids = lab.add(items, &Default::default()).unwrap().ids;
+    let again = lab
+        .add(vec![f.episode("a", json!({}))], &Default::default())
+        .unwrap();
+    assert_eq!((again.inserted, again.updated), (0, 1));
+    lab.tag(&ids[..1], &["checked".into()], &[]).unwrap();
+    assert_eq!(
+        lab.query_ids(&Query::parse("tag=checked").unwrap())
+            .unwrap(),
+        ids[..1]
+    );
+    lab.tag(&ids[..1], &[], &["checked".into()]).unwrap();
+    lab.create_subset("base", "task=reach").unwrap();
+    lab.delete_subset("base").unwrap();
+    let run = Run {
+        name: "r".into(),
+        kind: RunKind::Pretrain,
+        task: None,
+        config: None,
+        offline_subset: None,
+        subset_hash: None,
+        parent_run: None,
+        created_at: String::new(),
+        notes: None,
+    };
+    lab.create_run(&run).unwrap();
+    // And a station's push into it.
+    let mut st = Fixture::sqlite();
+    let item = st.episode("from-station", json!({}));
+    st.add(vec![item]);
+    let opts = fowm_catalog::PushOptions {
+        station: "st1".into(),
+        files: f.home.episodes_dir(),
+        batch_size: 500,
+    };
+    let r = st.cat.push_to(&mut lab, &opts, &mut |_, _| {}).unwrap();
+    assert_eq!(r.pushed.len(), 1);
+    assert_eq!(lab.count(&Query::parse("station=st1").unwrap()).unwrap(), 1);
 }
 
 #[test]

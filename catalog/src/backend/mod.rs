@@ -36,6 +36,15 @@ pub trait Db {
     /// Every row `sql` returns, with `params` bound in order.
     fn rows(&self, sql: &str, params: &[Value]) -> Result<Vec<Row>>;
 
+    /// Every row of `sql`, planned for these very `params`: for statements whose best plan
+    /// depends on the values (a query-language filter, a lookup of a list of keys). PostgreSQL
+    /// would otherwise settle on one plan for any value after a statement's fifth run: a plan
+    /// for `tag=blurry` that also serves `task=pick`, or a lookup planned when a bulk ingest found
+    /// the table empty and then scanning it whole for every later batch.
+    fn rows_for_values(&self, sql: &str, params: &[Value]) -> Result<Vec<Row>> {
+        self.rows(sql, params)
+    }
+
     /// Runs `sql` for its effect and returns how many rows it changed.
     fn execute(&self, sql: &str, params: &[Value]) -> Result<u64>;
 
@@ -119,6 +128,13 @@ impl Db for Conn {
         }
     }
 
+    fn rows_for_values(&self, sql: &str, params: &[Value]) -> Result<Vec<Row>> {
+        match self {
+            Conn::Sqlite(c) => Db::rows(c, sql, params),
+            Conn::Postgres(c) => c.rows_for_values(sql, params),
+        }
+    }
+
     fn execute(&self, sql: &str, params: &[Value]) -> Result<u64> {
         match self {
             Conn::Sqlite(c) => Db::execute(c, sql, params),
@@ -154,6 +170,13 @@ impl Db for Tx<'_> {
         match self {
             Tx::Sqlite(c) => Db::rows(&**c, sql, params),
             Tx::Postgres(c) => c.rows(sql, params),
+        }
+    }
+
+    fn rows_for_values(&self, sql: &str, params: &[Value]) -> Result<Vec<Row>> {
+        match self {
+            Tx::Sqlite(c) => Db::rows(&**c, sql, params),
+            Tx::Postgres(c) => c.rows_for_values(sql, params),
         }
     }
 

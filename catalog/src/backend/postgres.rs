@@ -230,6 +230,24 @@ impl PgConn {
             .borrow_mut()
             .query(&stmt, &refs)
             .map_err(|e| self.fail(e))?;
+        self.convert(&rows)
+    }
+
+    /// Every row of `sql`, from a statement prepared for this run only, so the server plans it
+    /// for these values (see [`Db::rows_for_values`](super::Db::rows_for_values)). Statements
+    /// kept prepared ([`PgConn::rows`]) suit fixed lookups by key, whose plan never changes.
+    pub fn rows_for_values(&self, sql: &str, params: &[Value]) -> Result<Vec<Row>> {
+        let translated = placeholders(sql);
+        let refs: Vec<&(dyn ToSql + Sync)> = params.iter().map(|p| p as _).collect();
+        let rows = self
+            .client
+            .borrow_mut()
+            .query(translated.as_str(), &refs)
+            .map_err(|e| self.fail(e))?;
+        self.convert(&rows)
+    }
+
+    fn convert(&self, rows: &[postgres::Row]) -> Result<Vec<Row>> {
         rows.iter()
             .map(|r| {
                 (0..r.len())
@@ -248,6 +266,29 @@ impl PgConn {
             .borrow_mut()
             .execute(&stmt, &refs)
             .map_err(|e| self.fail(e))
+    }
+
+    /// Appends `rows` to `table` with one binary `COPY`, each row's values in the order of
+    /// `columns` (a comma-separated list) and converted to the columns' own types, as parameters
+    /// are. Bulk ingest takes this path: the server parses no statement per row.
+    pub fn copy_in(&self, table: &str, columns: &str, rows: &[Vec<Value>]) -> Result<u64> {
+        let types: Vec<Type> = self
+            .statement(&format!("SELECT {columns} FROM {table} LIMIT 0"))?
+            .columns()
+            .iter()
+            .map(|c| c.type_().clone())
+            .collect();
+        let mut client = self.client.borrow_mut();
+        let sink = client
+            .copy_in(&format!("COPY {table} ({columns}) FROM STDIN BINARY"))
+            .map_err(|e| self.fail(e))?;
+        let mut writer = postgres::binary_copy::BinaryCopyInWriter::new(sink, &types);
+        for row in rows {
+            assert_eq!(row.len(), types.len(), "one value per column of {columns}");
+            let refs: Vec<&(dyn ToSql + Sync)> = row.iter().map(|v| v as _).collect();
+            writer.write(&refs).map_err(|e| self.fail(e))?;
+        }
+        writer.finish().map_err(|e| self.fail(e))
     }
 
     /// Runs several statements without parameters (schema steps, session settings).
