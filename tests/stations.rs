@@ -255,7 +255,7 @@ fn a_station_whose_lab_is_unreachable_keeps_recording_and_pushes_later() {
 /// The training machine's side: a subset of the lab catalog pulled to local copies, and a
 /// pretraining run that reads those copies and records its run and checkpoints in the lab.
 #[test]
-fn a_training_machine_pretrains_from_the_lab_catalog_through_pulled_copies() {
+fn a_training_machine_pretrains_through_pulled_copies_and_finetunes_into_the_lab() {
     let dir = tempfile::tempdir().unwrap();
     let station_home = dir.path().join("st1");
     ok(fowm(&station_home).args([
@@ -324,4 +324,28 @@ fn a_training_machine_pretrains_from_the_lab_catalog_through_pulled_copies() {
         "p|reach|t",
         "the run and its checkpoints are in the lab"
     );
+    // Finetuning at a robot with the storage mounted: the trials' files go to the storage,
+    // their rows to the lab, each linked to the run and checkpoint that acted.
+    std::fs::rename(dir.path().join("storage-unmounted"), &storage).unwrap();
+    ok(at(&storage)
+        .args([
+            "learn", "finetune", "--from", "p", "--device", "cpu", "--size", "64",
+        ])
+        .args(["--trials", "2", "--eval-episodes", "1"])
+        .args(["--set", "optim.batch_size=16", "--out"])
+        .arg(trainer.join("runs/f")));
+    let trials = server()
+        .psql(
+            db,
+            "SELECT e.source, e.trial, e.checkpoint IN (SELECT id FROM fowm.checkpoints \
+             WHERE run = e.run) FROM fowm.episodes e WHERE e.run = 'f' AND e.trial IS NOT NULL \
+             ORDER BY e.trial",
+        )
+        .unwrap();
+    assert_eq!(trials.trim(), "online|0|t\nonline|1|t", "{trials}");
+    let verify = ok(at(&storage).args(["catalog", "verify"]));
+    // 6 pushed, 2 trials and 1 evaluation episode, every file in the storage.
+    assert!(verify.contains("9 ok, 0 missing, 0 changed"), "{verify}");
+    let lineage = ok(at(&storage).args(["catalog", "lineage", "f"]));
+    assert!(lineage.contains("subset reach"), "{lineage}");
 }
