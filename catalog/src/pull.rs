@@ -46,19 +46,25 @@ impl Catalog {
             files: dest.to_path_buf(),
             ..PullReport::default()
         };
-        for (i, (id, frozen)) in members.iter().enumerate() {
-            let row = self
-                .conn()
-                .row(
-                    "SELECT file, content_hash FROM episodes WHERE id = ?1",
-                    params![id],
-                )?
-                .ok_or_else(|| {
-                    CatalogError::Transfer(format!(
-                        "subset {name} holds episode {id}, which the catalog no longer has"
-                    ))
-                })?;
-            let (stored, now): (String, Option<String>) = (row.get(0)?, row.get(1)?);
+        // Every member is looked up in one query and checked before any file is copied, so a
+        // subset that cannot be pulled whole is refused before it half arrives.
+        let catalogued: std::collections::HashMap<String, (String, Option<String>)> = self
+            .conn()
+            .rows(
+                "SELECT e.id, e.file, e.content_hash FROM subset_members m \
+                 JOIN episodes e ON e.id = m.episode_id WHERE m.subset = ?1",
+                params![name],
+            )?
+            .iter()
+            .map(|r| Ok((r.get(0)?, (r.get(1)?, r.get(2)?))))
+            .collect::<Result<_>>()?;
+        let mut plan = Vec::with_capacity(members.len());
+        for (id, frozen) in &members {
+            let (stored, now) = catalogued.get(id).cloned().ok_or_else(|| {
+                CatalogError::Transfer(format!(
+                    "subset {name} holds episode {id}, which the catalog no longer has"
+                ))
+            })?;
             let Some(frozen) = frozen else {
                 return Err(CatalogError::Transfer(format!(
                     "subset {name} froze episode {id} without a hash: it cannot be checked"
@@ -77,6 +83,9 @@ impl Catalog {
                      catalog's storage; pull copies storage files only"
                 )));
             }
+            plan.push((stored, frozen));
+        }
+        for (i, (stored, frozen)) in plan.into_iter().enumerate() {
             let src = self.resolve_path(&stored);
             match copy_verified(&src, &dest.join(&stored), frozen)? {
                 Copied::AlreadyThere => report.files_already_there += 1,

@@ -172,6 +172,10 @@ impl Catalog {
         let total = ready.len();
         let now = Timestamp::now().to_string();
         let mut batch: Vec<(Prepared, Vec<String>)> = Vec::new();
+        // Tags of episodes the lab has already, sent a batch per transaction: a station pushes
+        // its whole catalog each time, and a transaction each would be a commit (an fsync on
+        // SQLite, a lock round on PostgreSQL) per tagged episode.
+        let mut retag: Vec<(String, Vec<String>)> = Vec::new();
         let mut done = 0;
         for l in ready {
             let hash = l.hash.clone().expect("hashed");
@@ -180,7 +184,11 @@ impl Catalog {
                 report.already += 1;
                 // Tags added since the last push still travel.
                 if !episode_tags.is_empty() {
-                    lab.write(|tx| add_tags(tx, &l.id, &episode_tags))?;
+                    retag.push((l.id.clone(), episode_tags));
+                    if retag.len() >= opts.batch_size.max(1) {
+                        lab.write(|tx| add_tags_of(tx, &retag))?;
+                        retag.clear();
+                    }
                 }
                 done += 1;
                 progress(done, total);
@@ -217,6 +225,9 @@ impl Catalog {
             done += 1;
             progress(done, total);
         }
+        if !retag.is_empty() {
+            lab.write(|tx| add_tags_of(tx, &retag))?;
+        }
         if !batch.is_empty() {
             let t = std::time::Instant::now();
             report
@@ -235,6 +246,13 @@ fn add_tags(db: &impl Db, id: &str, tags: &[String]) -> Result<()> {
              ON CONFLICT DO NOTHING",
             params![t, id],
         )?;
+    }
+    Ok(())
+}
+
+fn add_tags_of(db: &impl Db, episodes: &[(String, Vec<String>)]) -> Result<()> {
+    for (id, tags) in episodes {
+        add_tags(db, id, tags)?;
     }
     Ok(())
 }

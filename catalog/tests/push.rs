@@ -144,5 +144,31 @@ on_both!(
             .pull_subset("missing", &dest, &mut |_, _| {})
             .unwrap_err();
         assert!(matches!(e, CatalogError::NoSuchSubset(_)), "{e:?}");
+
+        // A member catalogued with other bytes since the subset froze it (here the last one) is
+        // refused before any file is copied.
+        lab.cat.create_subset("late", "").unwrap();
+        let last = lab.ids("subset=late").last().cloned().unwrap();
+        let rec = lab.cat.get(&last).unwrap();
+        std::fs::write(lab.cat.resolve_path(&rec.meta.file), b"re-recorded").unwrap();
+        let mut meta = rec.meta.clone();
+        meta.content_hash = None;
+        lab.cat
+            .add(
+                vec![fowm_catalog::IngestItem {
+                    origin: "re-recorded".into(),
+                    meta,
+                }],
+                &Default::default(),
+            )
+            .unwrap();
+        let fresh = lab.dir.path().join("pulled-late");
+        let e = lab
+            .cat
+            .pull_subset("late", &fresh, &mut |_, _| {})
+            .unwrap_err();
+        assert!(e.to_string().contains("was frozen as"), "{e}");
+        let copied = std::fs::read_dir(&fresh).map_or(0, |d| d.count());
+        assert_eq!(copied, 0, "nothing copied before the refusal");
     }
 );
