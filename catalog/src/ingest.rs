@@ -191,13 +191,21 @@ const EPISODE_COLUMNS: &str = "id, task, source, variant, status, success, retur
     duration_s, operator, robot, started_at, ended_at, file, content_hash, added_at, run, \
     checkpoint, trial, station";
 
-const INSERT: &str = "INSERT INTO episodes (id, task, source, variant, status, success, return, \
-    length, fps, duration_s, operator, robot, started_at, ended_at, file, content_hash, \
+const INSERT_SQLITE: &str = "INSERT INTO episodes (id, task, source, variant, status, success, \
+    return, length, fps, duration_s, operator, robot, started_at, ended_at, file, content_hash, \
     added_at, run, checkpoint, trial, station) \
     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, \
-    ?21) RETURNING seq";
+    ?21)";
 
-const UPDATE: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, status = ?5, \
+/// Updates the row with id `?1`; `station` stays when `?21` is null.
+const UPDATE_SQLITE: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, \
+    status = ?5, success = ?6, return = ?7, length = ?8, fps = ?9, duration_s = ?10, \
+    operator = ?11, robot = ?12, started_at = ?13, ended_at = ?14, file = ?15, \
+    content_hash = ?16, added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20, \
+    station = coalesce(?21, station) WHERE id = ?1";
+
+/// [`UPDATE_SQLITE`] returning the row's `seq`, for PostgreSQL.
+const UPDATE_PG: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, status = ?5, \
     success = ?6, return = ?7, length = ?8, fps = ?9, duration_s = ?10, operator = ?11, \
     robot = ?12, started_at = ?13, ended_at = ?14, file = ?15, content_hash = ?16, \
     added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20, station = coalesce(?21, station) \
@@ -242,7 +250,21 @@ pub(crate) fn write_batch(
         }
         let json = serde_json::to_string(&meta).expect("metadata serialises");
         let row = row_params(&meta, p, now, station);
-        let seq: i64 = tx.scalar(if existed { UPDATE } else { INSERT }, &row)?;
+        // No RETURNING here: SQLite runs it as a trigger, and a statement with a trigger keeps a
+        // statement journal, which took a third of bulk ingest. `seq` is the rowid.
+        let seq = if existed {
+            tx.execute(UPDATE_SQLITE, &row)?;
+            tx.scalar::<i64>(
+                "SELECT seq FROM episodes WHERE id = ?1",
+                params![id.as_str()],
+            )?
+        } else {
+            tx.execute(INSERT_SQLITE, &row)?;
+            let Tx::Sqlite(c) = tx else {
+                unreachable!("SQLite dialect")
+            };
+            c.last_insert_rowid()
+        };
         tx.execute(
             if existed { UPDATE_META } else { INSERT_META },
             params![seq, json],
@@ -284,7 +306,7 @@ fn resolve(
     })
 }
 
-/// The 21 parameters of [`INSERT`] and [`UPDATE`], in their order (`meta.id` assigned).
+/// The 21 parameters of [`INSERT_SQLITE`] and the updates, in their order (`meta.id` assigned).
 fn row_params(meta: &EpisodeMeta, p: &Prepared, now: &str, station: Option<&str>) -> Vec<Value> {
     params![
         meta.id.as_ref().map(|i| i.as_str()),
@@ -361,7 +383,7 @@ fn write_batch_pg(
         if existed {
             updated += 1;
             let json = serde_json::to_string(&meta).expect("metadata serialises");
-            let seq: i64 = tx.scalar(UPDATE, &row_params(&meta, p, now, station))?;
+            let seq: i64 = tx.scalar(UPDATE_PG, &row_params(&meta, p, now, station))?;
             tx.execute(UPDATE_META, params![seq, json])?;
         } else {
             inserted += 1;
