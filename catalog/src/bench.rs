@@ -134,14 +134,7 @@ pub fn run(
     let checked: Vec<String> = ids.iter().skip(3).step_by(20).cloned().collect();
     cat.tag(&blurry, &["blurry".into()], &[])?;
     cat.tag(&checked, &["checked".into()], &[])?;
-    // On PostgreSQL, VACUUM as well: autovacuum does it on its own within a minute of a bulk
-    // load, and only then do index-only scans skip the table. Timing queries before it would
-    // measure the minute after the load, not the catalog a lab lives with.
-    let settle = match crate::backend::Db::dialect(cat.conn()) {
-        crate::backend::Dialect::Sqlite => "ANALYZE",
-        crate::backend::Dialect::Postgres => "VACUUM ANALYZE",
-    };
-    crate::backend::Db::batch(cat.conn(), settle)?;
+    settle(cat.conn())?;
     progress("tagged; timing queries");
 
     let mut queries = Vec::new();
@@ -240,6 +233,32 @@ pub fn run(
         db_bytes,
         queries,
     })
+}
+
+/// Brings the filled catalog to the state a lab's lives in before its queries are timed. SQLite:
+/// `ANALYZE`. PostgreSQL: `VACUUM ANALYZE` as well, which autovacuum does on its own within a
+/// minute or two of a bulk load; only then do index-only scans skip the table. One pass may not
+/// be enough: while an autovacuum worker analyses another table, the row versions the tagging
+/// replaced still count as visible to someone, and their pages stay unmarked (an index-only scan
+/// by task then visited the table for 14% of its rows). So it vacuums again, up to five times,
+/// until 99% of the tables' pages are marked all-visible.
+fn settle(db: &crate::backend::Conn) -> Result<()> {
+    use crate::backend::{Db, Dialect};
+    if db.dialect() == Dialect::Sqlite {
+        return db.batch("ANALYZE");
+    }
+    for _ in 0..5 {
+        db.batch("VACUUM ANALYZE")?;
+        let visible: f64 = db.scalar(
+            "SELECT coalesce(sum(relallvisible)::float8 / nullif(sum(relpages), 0), 1.0) \
+             FROM pg_class WHERE relnamespace = 'fowm'::regnamespace AND relkind = 'r'",
+            &[],
+        )?;
+        if visible >= 0.99 {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// The push benchmark's figures.

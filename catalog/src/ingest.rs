@@ -402,20 +402,20 @@ fn write_batch_pg(
             params![fresh.len() as i64],
         )?;
         seqs.sort_unstable();
-        let mut rows = Vec::with_capacity(fresh.len());
-        let mut metas = Vec::with_capacity(fresh.len());
-        for ((meta, p), seq) in fresh.iter().zip(&seqs) {
+        let rows = fresh.iter().zip(&seqs).map(|((meta, p), seq)| {
             let mut row = Vec::with_capacity(22);
             row.push(Value::Integer(*seq));
             row.extend(row_params(meta, p, now, station));
-            rows.push(row);
-            metas.push(vec![
+            row
+        });
+        pg.copy_in("episodes", &format!("seq, {EPISODE_COLUMNS}"), rows)?;
+        let metas = fresh.iter().zip(&seqs).map(|((meta, _), seq)| {
+            vec![
                 Value::Integer(*seq),
                 Value::Text(serde_json::to_string(meta).expect("metadata serialises")),
-            ]);
-        }
-        pg.copy_in("episodes", &format!("seq, {EPISODE_COLUMNS}"), &rows)?;
-        pg.copy_in("episode_meta", "seq, meta_json", &metas)?;
+            ]
+        });
+        pg.copy_in("episode_meta", "seq, meta_json", metas)?;
     }
     Ok((inserted, updated, ids))
 }

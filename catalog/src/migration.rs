@@ -241,8 +241,11 @@ CREATE INDEX episodes_station ON episodes (station);
     // episodes). A tag query would look every tagged episode up by key, a few microseconds each:
     // 1% of them took 30 ms. Each row's tag list, through its inverted index, reads them in table
     // order instead; triggers keep it equal to the `tags` rows whoever writes them, so no command
-    // can leave the two apart. And `task=X` lists come back in catalog order straight from an
-    // index, where sorting 20,000 of them took half their time.
+    // can leave the two apart. Untagged episodes (most) stay out of that index: a tag term
+    // implies a list. And `task=X` lists come back in catalog order straight from an index,
+    // where sorting 20,000 of them took half their time. That index carries the grouping columns
+    // too, so it replaces the grouping index (statistics by group take as long from it, 300 ms
+    // at a million) and each new row updates one index fewer.
     Step {
         version: 5,
         summary:
@@ -255,8 +258,10 @@ ALTER TABLE episodes ADD COLUMN tag_list TEXT[] COLLATE "C";
 UPDATE episodes e SET tag_list = t.tags
     FROM (SELECT seq, array_agg(tag ORDER BY tag) AS tags FROM tags GROUP BY seq) t
     WHERE e.seq = t.seq;
-CREATE INDEX episodes_tag_list ON episodes USING gin (tag_list);
-CREATE INDEX episodes_task_order ON episodes (task, started_at, id);
+CREATE INDEX episodes_tag_list ON episodes USING gin (tag_list) WHERE tag_list IS NOT NULL;
+DROP INDEX episodes_group;
+CREATE INDEX episodes_task_order ON episodes (task, started_at, id)
+    INCLUDE (source, variant, success, return, duration_s);
 CREATE FUNCTION tag_lists_after_change() RETURNS trigger LANGUAGE plpgsql
     SET search_path FROM CURRENT AS $$
 BEGIN

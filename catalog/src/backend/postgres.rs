@@ -270,8 +270,14 @@ impl PgConn {
 
     /// Appends `rows` to `table` with one binary `COPY`, each row's values in the order of
     /// `columns` (a comma-separated list) and converted to the columns' own types, as parameters
-    /// are. Bulk ingest takes this path: the server parses no statement per row.
-    pub fn copy_in(&self, table: &str, columns: &str, rows: &[Vec<Value>]) -> Result<u64> {
+    /// are. Bulk ingest takes this path: the server parses no statement per row. Rows are made
+    /// as they are sent, so the client builds the next ones while the server stores the last.
+    pub fn copy_in(
+        &self,
+        table: &str,
+        columns: &str,
+        rows: impl Iterator<Item = Vec<Value>>,
+    ) -> Result<u64> {
         let types: Vec<Type> = self
             .statement(&format!("SELECT {columns} FROM {table} LIMIT 0"))?
             .columns()
