@@ -494,6 +494,52 @@ fn walk_through() {
 }
 
 #[test]
+fn a_query_that_starts_with_a_minus_needs_no_double_dash() {
+    let (_dir, home, _meta) = demo_home();
+    let all = ok(fowm(&home).args(["catalog", "query", "--ids", ""]));
+    let teleop = ok(fowm(&home).args(["catalog", "query", "--ids", "source=teleop"]));
+    let others = ok(fowm(&home).args(["catalog", "query", "-source=teleop", "--ids"]));
+    let (teleop, others) = (teleop.lines().count(), others.lines().count());
+    assert!(teleop > 0 && others > 0);
+    assert_eq!(teleop + others, all.lines().count());
+    // The same as an option's value, wherever a query is taken.
+    let stats = json_of(fowm(&home).args([
+        "catalog",
+        "stats",
+        "--by",
+        "source",
+        "--query",
+        "-source=teleop",
+    ]));
+    assert!(stats
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["group"]["source"] != "teleop"));
+    ok(fowm(&home).args([
+        "catalog",
+        "tag",
+        "--query",
+        "-source=teleop",
+        "--add",
+        "not-teleop",
+    ]));
+    let tagged = ok(fowm(&home).args(["catalog", "query", "--ids", "tag=not-teleop"]));
+    assert_eq!(tagged.lines().count(), others);
+    let subset = json_of(fowm(&home).args([
+        "catalog",
+        "subset",
+        "create",
+        "no-teleop",
+        "--query",
+        "-source=teleop",
+    ]));
+    assert_eq!(subset["episode_count"], others as u64, "{subset}");
+    // Flags are still flags.
+    assert!(ok(fowm(&home).args(["catalog", "query", "-h"])).contains("Usage"));
+}
+
+#[test]
 fn metadata_paths_are_read_relative_to_the_metadata_file() {
     let dir = tempfile::tempdir().unwrap();
     let home = dir.path().join("home");

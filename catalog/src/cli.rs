@@ -48,7 +48,8 @@ pub enum CatalogCommand {
     /// Episodes matching a query, e.g. "task=reach source=bc,teleop success=true since=2026-01-01".
     #[command(long_about = QUERY_HELP)]
     Query {
-        /// The query (quote it as one shell argument).
+        /// The query (quote it as one shell argument; it may start with `-`, as `-source=teleop`).
+        #[arg(allow_hyphen_values = true)]
         query: String,
         /// Show at most N (0 for all).
         #[arg(long, default_value_t = 0)]
@@ -63,7 +64,7 @@ pub enum CatalogCommand {
         #[arg(long, default_value = "task,source,variant")]
         by: String,
         /// Only episodes matching this query.
-        #[arg(long, default_value = "")]
+        #[arg(long, default_value = "", allow_hyphen_values = true)]
         query: String,
     },
     /// Add or remove tags on episodes.
@@ -71,7 +72,7 @@ pub enum CatalogCommand {
         /// Episode ids or unique prefixes.
         ids: Vec<String>,
         /// Tag every episode matching this query (instead of, or as well as, listed ids).
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         query: Option<String>,
         /// Tag to add (repeatable).
         #[arg(long = "add", value_name = "TAG")]
@@ -184,7 +185,7 @@ pub enum SubsetCommand {
         /// Subset name, e.g. base or diverse.
         name: String,
         /// The query, e.g. "task=reach source=bc".
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         query: String,
     },
     /// Every subset with its size and hash.

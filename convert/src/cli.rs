@@ -22,8 +22,8 @@ pub struct SelectionArgs {
     /// A named subset (its frozen episodes, in order).
     #[arg(long, value_name = "NAME")]
     pub subset: Option<String>,
-    /// A catalog query, e.g. "task=pick source=bc success=true".
-    #[arg(long, value_name = "QUERY")]
+    /// A catalog query, e.g. "task=pick source=bc success=true" (it may start with `-`).
+    #[arg(long, value_name = "QUERY", allow_hyphen_values = true)]
     pub query: Option<String>,
 }
 
@@ -112,7 +112,12 @@ pub enum ConvertCommand {
         #[arg(long, value_name = "NAME", conflicts_with_all = ["query", "lerobot"])]
         subset: Option<String>,
         /// A catalog query.
-        #[arg(long, value_name = "QUERY", conflicts_with = "lerobot")]
+        #[arg(
+            long,
+            value_name = "QUERY",
+            conflicts_with = "lerobot",
+            allow_hyphen_values = true
+        )]
         query: Option<String>,
         /// A LeRobot v3.0 dataset folder.
         #[arg(long, value_name = "DIR")]

@@ -108,7 +108,7 @@ pub enum LearnCommand {
         scratch: bool,
         /// The offline data as a catalog query (instead of the --from run's), e.g.
         /// "task=reach source=bc,teleop".
-        #[arg(long, conflicts_with = "offline_subset")]
+        #[arg(long, conflicts_with = "offline_subset", allow_hyphen_values = true)]
         offline_query: Option<String>,
         /// The offline data as a subset (instead of the --from run's).
         #[arg(long)]
