@@ -301,7 +301,11 @@ fn sim_render_writes_every_camera_into_a_png() {
     }
     let bad = run(Command::new(env!("CARGO_BIN_EXE_fowm"))
         .args(["sim", "render", "--task", "push", "--out", "x.png"]));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("reach, pick and kitchen"));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("'push'") && err.contains("possible values: reach, pick, kitchen"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -537,6 +541,31 @@ fn a_query_that_starts_with_a_minus_needs_no_double_dash() {
     assert_eq!(subset["episode_count"], others as u64, "{subset}");
     // Flags are still flags.
     assert!(ok(fowm(&home).args(["catalog", "query", "-h"])).contains("Usage"));
+}
+
+#[test]
+fn help_lists_the_values_that_task_variant_source_and_device_take() {
+    let help = |args: &[&str]| ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(args));
+    let record = help(&["record", "policy", "--help"]);
+    let record = record.split_whitespace().collect::<Vec<_>>().join(" ");
+    for listed in [
+        "[possible values: reach, pick, kitchen]",
+        "[possible values: base, distractor, shape, colour]",
+        "[possible values: bc, rl, scripted]",
+    ] {
+        assert!(record.contains(listed), "{listed}:\n{record}");
+    }
+    let import = help(&["convert", "import-lerobot", "--help"]);
+    // Help wraps at any word: compare it unwrapped.
+    let import = import.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(
+        import.contains("[possible values: teleop, bc, rl, online, scripted]"),
+        "{import}"
+    );
+    let learn = help(&["learn", "pretrain", "--help"]);
+    for listed in ["- auto: CUDA when present", "- cpu", "- cuda"] {
+        assert!(learn.contains(listed), "{listed}:\n{learn}");
+    }
 }
 
 #[test]

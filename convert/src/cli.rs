@@ -92,8 +92,8 @@ pub enum ConvertCommand {
     ImportLerobot {
         /// The dataset folder (the one holding meta/).
         dir: PathBuf,
-        /// Where the actions came from: teleop, bc, rl, explore, online.
-        #[arg(long)]
+        /// Where the actions came from.
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(fowm_schemas::Source::NAMES))]
         source: String,
         /// Catalog task name.
         #[arg(long)]

@@ -2,8 +2,19 @@
 
 use std::path::PathBuf;
 
+use clap::builder::{PossibleValue, PossibleValuesParser};
 use clap::{Args, Subcommand};
 use fowm_convert::cli::SelectionArgs;
+use fowm_sim::task::Variant;
+
+/// The `--device` values, listed in `--help` (`gpu` is also taken, for `cuda`).
+fn devices() -> PossibleValuesParser {
+    PossibleValuesParser::new([
+        PossibleValue::new("auto").help("CUDA when present, else the CPU"),
+        PossibleValue::new("cpu"),
+        PossibleValue::new("cuda").alias("gpu"),
+    ])
+}
 
 /// `fowm learn ...`
 #[derive(Debug, Args)]
@@ -24,8 +35,8 @@ pub struct TrainArgs {
     /// Overrides, as section.key=value (repeatable), e.g. --set planner.lambda=3.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// cpu, cuda or auto (CUDA when present).
-    #[arg(long, default_value = "auto")]
+    /// Where tensors live.
+    #[arg(long, default_value = "auto", value_parser = devices())]
     pub device: String,
 }
 
@@ -84,7 +95,7 @@ pub enum LearnCommand {
         #[arg(long)]
         eval_episodes: Option<usize>,
         /// The evaluation rig's variant.
-        #[arg(long, default_value = "base")]
+        #[arg(long, default_value = "base", value_parser = PossibleValuesParser::new(Variant::NAMES))]
         variant: String,
         /// The evaluation rig.
         #[command(flatten)]
@@ -123,7 +134,7 @@ pub enum LearnCommand {
         #[arg(long, default_value_t = 20)]
         trials: u32,
         /// The task's variant to finetune on (an unseen one: transfer).
-        #[arg(long, default_value = "base")]
+        #[arg(long, default_value = "base", value_parser = PossibleValuesParser::new(Variant::NAMES))]
         variant: String,
         /// A built-in configuration or a TOML file (default: the --from run's, else cpu).
         #[arg(long)]
@@ -131,8 +142,8 @@ pub enum LearnCommand {
         /// Overrides, as section.key=value (repeatable), e.g. --set train.utd=2.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
-        /// cpu, cuda or auto (CUDA when present).
-        #[arg(long, default_value = "auto")]
+        /// Where tensors live.
+        #[arg(long, default_value = "auto", value_parser = devices())]
         device: String,
         /// The run directory (metrics, plots, checkpoints, config).
         #[arg(long)]
@@ -180,7 +191,7 @@ pub enum LearnCommand {
         #[arg(long, default_value_t = 18)]
         episodes: usize,
         /// The task's variant (an unseen one tests generalisation).
-        #[arg(long, default_value = "base")]
+        #[arg(long, default_value = "base", value_parser = PossibleValuesParser::new(Variant::NAMES))]
         variant: String,
         /// The planner's uncertainty coefficient λ (default: the run's).
         #[arg(long)]
@@ -189,8 +200,8 @@ pub enum LearnCommand {
         /// run's algorithm does (IQL and cloned policies act with π).
         #[arg(long)]
         act: Option<String>,
-        /// cpu, cuda or auto.
-        #[arg(long, default_value = "auto")]
+        /// Where tensors live.
+        #[arg(long, default_value = "auto", value_parser = devices())]
         device: String,
         /// The rig.
         #[command(flatten)]
@@ -206,8 +217,8 @@ pub enum LearnCommand {
         /// The planner's uncertainty coefficient λ for the planning figure (default: the run's).
         #[arg(long)]
         lambda: Option<f64>,
-        /// cpu, cuda or auto.
-        #[arg(long, default_value = "auto")]
+        /// Where tensors live.
+        #[arg(long, default_value = "auto", value_parser = devices())]
         device: String,
     },
     /// A behaviour-cloning policy from a subset or query (for `fowm record policy --policy
@@ -283,8 +294,8 @@ pub enum LearnCommand {
         /// Where results.md and its plots go.
         #[arg(long, default_value = "docs")]
         docs: PathBuf,
-        /// cpu, cuda or auto.
-        #[arg(long, default_value = "auto")]
+        /// Where tensors live.
+        #[arg(long, default_value = "auto", value_parser = devices())]
         device: String,
         /// Keep every finished run in this folder (its record, episodes' metadata, model
         /// reports, and a pretraining run's checkpoint), and take the runs it holds from it
@@ -307,8 +318,8 @@ pub enum LearnCommand {
         /// Configurations to time (default: xarm-sim and state, the paper's sizes).
         #[arg(long = "config")]
         configs: Vec<String>,
-        /// cpu, cuda or auto.
-        #[arg(long, default_value = "auto")]
+        /// Where tensors live.
+        #[arg(long, default_value = "auto", value_parser = devices())]
         device: String,
         /// Timed calls per measurement (after warm-up).
         #[arg(long, default_value_t = 20)]
@@ -330,8 +341,8 @@ pub enum LearnCommand {
         /// What to time.
         #[arg(long, value_enum, default_value = "update")]
         what: crate::profile::What,
-        /// cpu, cuda or auto.
-        #[arg(long, default_value = "auto")]
+        /// Where tensors live.
+        #[arg(long, default_value = "auto", value_parser = devices())]
         device: String,
         /// Timed calls (after 3 warm-up calls).
         #[arg(long, default_value_t = 20)]

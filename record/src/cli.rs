@@ -3,7 +3,9 @@
 
 use std::net::IpAddr;
 
+use clap::builder::PossibleValuesParser;
 use clap::{Args, Subcommand};
+use fowm_sim::task::{TaskKind, Variant};
 
 /// `fowm sim ...`
 #[derive(Debug, Args)]
@@ -31,12 +33,12 @@ pub enum SimCommand {
         /// Real-time report port.
         #[arg(long, default_value_t = 30003)]
         real_port: u16,
-        /// Put the arm in a task's scene: reach, pick or kitchen.
-        #[arg(long)]
+        /// Put the arm in a task's scene.
+        #[arg(long, value_parser = PossibleValuesParser::new(TaskKind::NAMES))]
         task: Option<String>,
         /// The task's variant (reach: base, distractor, shape; pick: base, distractor, colour;
         /// kitchen: base, distractor).
-        #[arg(long, default_value = "base", requires = "task")]
+        #[arg(long, default_value = "base", requires = "task", value_parser = PossibleValuesParser::new(Variant::NAMES))]
         variant: String,
         /// Seed of the start state.
         #[arg(long, default_value_t = 0, requires = "task")]
@@ -44,11 +46,11 @@ pub enum SimCommand {
     },
     /// Write what each camera of a task's start state sees, side by side, into one PNG.
     Render {
-        /// reach, pick or kitchen.
-        #[arg(long)]
+        /// The task.
+        #[arg(long, value_parser = PossibleValuesParser::new(TaskKind::NAMES))]
         task: String,
         /// The task's variant.
-        #[arg(long, default_value = "base")]
+        #[arg(long, default_value = "base", value_parser = PossibleValuesParser::new(Variant::NAMES))]
         variant: String,
         /// Seed of the start state.
         #[arg(long, default_value_t = 0)]
@@ -100,11 +102,12 @@ pub struct RigArgs {
     /// [x,y,z]}}, mm in the robot base frame), which the success detectors need.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<std::path::PathBuf>,
-    /// reach, pick or kitchen.
-    #[arg(long)]
+    /// The task.
+    #[arg(long, value_parser = PossibleValuesParser::new(TaskKind::NAMES))]
     pub task: String,
-    /// The task's variant.
-    #[arg(long, default_value = "base")]
+    /// The task's variant (reach: base, distractor, shape; pick: base, distractor, colour;
+    /// kitchen: base, distractor).
+    #[arg(long, default_value = "base", value_parser = PossibleValuesParser::new(Variant::NAMES))]
     pub variant: String,
     /// Episodes to record.
     #[arg(long, default_value_t = 1)]
@@ -154,8 +157,8 @@ pub enum RecordCommand {
         /// The policy.
         #[arg(long, default_value = "scripted")]
         policy: String,
-        /// The source recorded in the metadata: bc, rl or scripted.
-        #[arg(long, default_value = "bc")]
+        /// The source recorded in the metadata.
+        #[arg(long, default_value = "bc", value_parser = ["bc", "rl", "scripted"])]
         source: String,
     },
     /// Scripted exploration: smooth random motion with pushes into the workspace boundary (the

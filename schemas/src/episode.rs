@@ -37,6 +37,9 @@ impl Source {
         Source::Scripted,
     ];
 
+    /// The names of [`Source::ALL`], in the same order (for `--help` and completions).
+    pub const NAMES: [&'static str; 5] = ["teleop", "bc", "rl", "online", "scripted"];
+
     /// The lower-case name used in files, queries and the catalog.
     pub fn as_str(self) -> &'static str {
         match self {

@@ -67,6 +67,11 @@ pub enum TaskKind {
     Kitchen,
 }
 
+impl TaskKind {
+    /// Every task's name, as the command line and catalogs write it.
+    pub const NAMES: [&'static str; 3] = ["reach", "pick", "kitchen"];
+}
+
 impl fmt::Display for TaskKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
@@ -103,6 +108,9 @@ pub enum Variant {
 }
 
 impl Variant {
+    /// Every variant's name; which belong to which task, [`TaskSpec::parse`] checks.
+    pub const NAMES: [&'static str; 4] = ["base", "distractor", "shape", "colour"];
+
     /// The name used in catalogs and on the command line.
     pub fn as_str(self) -> &'static str {
         match self {
