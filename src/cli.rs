@@ -106,6 +106,12 @@ pub enum Command {
     Convert(ConvertArgs),
     /// The FOWM learner: offline pretraining, online finetuning, evaluation.
     Learn(Forwarded),
+    /// Print a shell completion script, e.g.
+    /// `fowm completions bash > ~/.local/share/bash-completion/completions/fowm`.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
 }
 
 /// The arguments of a subcommand that the learner executable parses and runs (see

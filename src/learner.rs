@@ -20,7 +20,8 @@ pub const LEARNER: &str = "fowm-learn";
 /// Whether `cli` is a command that the learner runs.
 pub fn runs(cli: &Cli) -> bool {
     match &cli.command {
-        Command::Learn(_) => true,
+        // Completions need the learner's own command tree, which only it links.
+        Command::Learn(_) | Command::Completions { .. } => true,
         Command::Record(r) => match &r.command {
             RecordCommand::Policy { policy, .. } => policy.starts_with("checkpoint:"),
             _ => false,

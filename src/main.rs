@@ -25,7 +25,9 @@ fn main() -> ExitCode {
         Command::Sim(a) => sim_cmd::run(g, a),
         Command::Record(a) => record_cmd::run(g, a, None),
         Command::Convert(a) => convert_cmd::run(g, a),
-        Command::Learn(_) => unreachable!("the learner runs learn commands"),
+        Command::Learn(_) | Command::Completions { .. } => {
+            unreachable!("the learner runs learn commands and completions")
+        }
     })
 }
 

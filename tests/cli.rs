@@ -544,6 +544,55 @@ fn a_query_that_starts_with_a_minus_needs_no_double_dash() {
 }
 
 #[test]
+fn bash_completes_subcommands_learn_included_and_the_values_of_task() {
+    let script = ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(["completions", "bash"]));
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("fowm.bash");
+    std::fs::write(&file, script).unwrap();
+    // What bash offers after the words typed so far, as its completion machinery calls it.
+    let offers = |words: &[&str]| -> Vec<String> {
+        let line = words.join(" ");
+        let program = format!(
+            "source {file}; COMP_WORDS=({line}); COMP_CWORD={cword}; COMP_LINE='{line}'; \
+             COMP_POINT=${{#COMP_LINE}}; _fowm fowm \"${{COMP_WORDS[COMP_CWORD]}}\" \
+             \"${{COMP_WORDS[COMP_CWORD-1]}}\"; printf '%s\\n' \"${{COMPREPLY[@]}}\"",
+            file = file.display(),
+            cword = words.len() - 1,
+        );
+        let out = Command::new("bash")
+            .args(["-c", &program])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout)
+            .split_whitespace()
+            .map(String::from)
+            .collect()
+    };
+    let top = offers(&["fowm", "''"]);
+    for sub in ["catalog", "learn", "record", "completions"] {
+        assert!(top.contains(&sub.to_string()), "{top:?}");
+    }
+    assert_eq!(offers(&["fowm", "learn", "pre"]), ["pretrain"]);
+    assert_eq!(
+        offers(&["fowm", "record", "policy", "--task", "''"]),
+        ["reach", "pick", "kitchen"]
+    );
+    // A closed pipe ends the listing quietly.
+    let mut head = Command::new(env!("CARGO_BIN_EXE_fowm"))
+        .args(["completions", "zsh"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(head.stdout.take());
+    assert!(head.wait().unwrap().success());
+}
+
+#[test]
 fn help_lists_the_values_that_task_variant_source_and_device_take() {
     let help = |args: &[&str]| ok(Command::new(env!("CARGO_BIN_EXE_fowm")).args(args));
     let record = help(&["record", "policy", "--help"]);

@@ -38,6 +38,24 @@ enum LearnerCommand {
     Record(RecordArgs),
     /// The FOWM learner: offline pretraining, online finetuning, evaluation.
     Learn(LearnArgs),
+    /// Print a shell completion script.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+}
+
+/// The whole command tree as a user types it, `learn` included: `fowm` hands learn commands to
+/// this executable unparsed, so its own tree holds only a placeholder there.
+fn full_command() -> clap::Command {
+    use clap::{Args as _, CommandFactory as _};
+    fowm_cli::cli::Cli::command().mut_subcommand("learn", |placeholder| {
+        let learn = LearnArgs::augment_args(clap::Command::new("learn"));
+        match placeholder.get_about().cloned() {
+            Some(about) => learn.about(about),
+            None => learn,
+        }
+    })
 }
 
 fn main() -> ExitCode {
@@ -50,5 +68,13 @@ fn main() -> ExitCode {
     fowm_cli::report(match &cli.command {
         LearnerCommand::Learn(a) => learn_cmd::run(g, a),
         LearnerCommand::Record(a) => record_cmd::run(g, a, Some(&learn_cmd::checkpoint_policy)),
+        LearnerCommand::Completions { shell } => {
+            // Made in memory first: the generator panics on a write error, and a closed pipe
+            // (`fowm completions bash | head`) must end quietly like every other listing.
+            let mut script = Vec::new();
+            clap_complete::generate(*shell, &mut full_command(), "fowm", &mut script);
+            fowm_cli::out!("{}", String::from_utf8_lossy(&script));
+            Ok(ExitCode::SUCCESS)
+        }
     })
 }
