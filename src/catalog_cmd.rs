@@ -8,6 +8,7 @@ use fowm_catalog::cli::{CatalogArgs, CatalogCommand, SubsetCommand};
 use fowm_catalog::{
     bench, demo, Catalog, EpisodeRow, GroupKey, Home, IngestOptions, MissingFiles, Query,
 };
+use fowm_progress::Progress;
 
 use crate::cli::Globals;
 use crate::output::{json, num, yes_no, Table};
@@ -223,11 +224,11 @@ pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
         CatalogCommand::Rebuild { replace } => rebuild(cli, &home, *replace)?,
         CatalogCommand::Verify => {
             let cat = open()?;
+            let mut line = Progress::new("verify", cli.quiet > 0);
             let report = cat.verify(&mut |done, total| {
-                if total >= 1000 && done % 1000 == 0 {
-                    eprint!("\rverifying {done}/{total}");
-                }
+                line.update(done, total, "episodes");
             })?;
+            line.finish();
             if cli.json {
                 json(&report)?;
             } else {
@@ -292,13 +293,13 @@ pub fn run(cli: &Globals, args: &CatalogArgs) -> anyhow::Result<ExitCode> {
         } => push(cli, &home, to, files, station.as_deref(), *batch_size)?,
         CatalogCommand::Pull { subset, files } => {
             let cat = open()?;
+            let mut line = Progress::new("pull", cli.quiet > 0);
             let report = cat
                 .pull_subset(subset, files, &mut |done, total| {
-                    if !cli.json && total >= 100 && done % 100 == 0 {
-                        eprint!("\rpulling {done}/{total}");
-                    }
+                    line.update(done as u64, total as u64, "episodes");
                 })
                 .with_context(|| format!("pulling subset {subset} into {}", files.display()))?;
+            line.finish();
             if cli.json {
                 json(&report)?;
             } else {
@@ -684,13 +685,13 @@ fn push(
         files: files.to_path_buf(),
         batch_size,
     };
+    let mut line = Progress::new("push", cli.quiet > 0);
     let report = local
         .push_to(&mut lab, &opts, &mut |done, total| {
-            if !cli.json && total >= 100 && done % 100 == 0 {
-                eprint!("\rpushing {done}/{total}");
-            }
+            line.update(done as u64, total as u64, "episodes");
         })
         .with_context(|| format!("pushing to {}", lab_home.catalog()))?;
+    line.finish();
     if cli.json {
         json(&report)?;
     } else {

@@ -12,6 +12,7 @@ use fowm_convert::lerobot::check;
 use fowm_convert::lerobot::export::{export, ExportMode, ExportOptions};
 use fowm_convert::lerobot::import::{import, ImportOptions};
 use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
+use fowm_progress::Progress;
 use fowm_schemas::Source;
 
 use crate::cli::Globals;
@@ -40,11 +41,12 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             if let Some(t) = threads {
                 opts.threads = *t;
             }
+            let mut line = Progress::new("export", cli.quiet > 0);
             let rep = export(&catalog, &selection, &opts, &mut |done, total| {
-                eprint!("\rexporting {selection}: {done}/{total} episodes");
+                line.update(done as u64, total as u64, "episodes");
             })
             .with_context(|| format!("exporting {selection} to {}", out.display()))?;
-            eprintln!();
+            line.finish();
             if cli.json {
                 json(&rep)?;
                 return Ok(ExitCode::SUCCESS);

@@ -5,6 +5,7 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{bail, Context};
 
+use fowm_progress::Progress;
 use fowm_record::cli::{RecordArgs, RecordCommand, RigArgs};
 use fowm_record::policy;
 use fowm_record::policy::teleop::TELEOP_MAX_STEPS;
@@ -88,6 +89,7 @@ pub fn run(
     let mut rig = fowm_record::rig::open(rig_args, spec)?;
     let stop = crate::stop_flag()?;
     let session = Session::from_args(rig_args, source, spec.episode_steps());
+    let mut line = Progress::new("record", cli.quiet > 0 || session.episodes < 2);
     let outcomes = record_session(
         &mut recorder,
         rig.as_mut(),
@@ -103,7 +105,7 @@ pub fn run(
             {
                 let m = &out.meta;
                 if !cli.json {
-                    eprintln!(
+                    line.note(&format!(
                         "episode {}/{}  {}  {start:?}  {} steps  success {}  return {:.1}  {}  saved in {:.3} s",
                         index + 1,
                         session.episodes,
@@ -113,12 +115,14 @@ pub fn run(
                         m.return_.unwrap_or(0.0),
                         m.status,
                         out.save_s
-                    );
+                    ));
                 }
+                line.update(index + 1, session.episodes, "episodes");
             }
         },
     )
     .map_err(session_failure)?;
+    line.finish();
     if cli.json {
         let rows: Vec<_> = outcomes
             .iter()

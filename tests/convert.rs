@@ -11,7 +11,15 @@ use std::process::Command;
 fn export_check_import_and_buffers_from_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
     let home = dir.path().join("home");
-    ok(fowm(&home).args([
+    // Long jobs show done/total, rate and time left; off a terminal as plain lines, no `\r`.
+    let progress_of = |cmd: &mut Command| {
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{cmd:?} failed: {err}");
+        assert!(!err.contains('\r'), "a carriage return in a log: {err:?}");
+        (String::from_utf8(out.stdout).unwrap(), err)
+    };
+    let (_, err) = progress_of(fowm(&home).args([
         "record",
         "policy",
         "--task",
@@ -23,6 +31,11 @@ fn export_check_import_and_buffers_from_the_command_line() {
         "--time-scale",
         "20",
     ]));
+    assert!(
+        err.contains("episode 3/3") && err.contains("record [") && err.contains("3/3 episodes"),
+        "{err}"
+    );
+    assert!(err.contains(" ETA "), "{err}");
     ok(fowm(&home).args([
         "catalog",
         "subset",
@@ -32,12 +45,18 @@ fn export_check_import_and_buffers_from_the_command_line() {
         "task=reach",
     ]));
     let ds = dir.path().join("ds");
-    let out = ok(fowm(&home)
-        .args(["convert", "lerobot", "--subset", "base", "--out"])
-        .arg(&ds));
+    let (out, err) = progress_of(
+        fowm(&home)
+            .args(["convert", "lerobot", "--subset", "base", "--out"])
+            .arg(&ds),
+    );
     assert!(
         out.contains("new dataset") && out.contains("worst alignment over these episodes"),
         "{out}"
+    );
+    assert!(
+        err.contains("export [") && err.contains("3/3 episodes"),
+        "{err}"
     );
     let out = ok(fowm(&home).args(["convert", "check"]).arg(&ds));
     assert!(

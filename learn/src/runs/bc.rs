@@ -21,8 +21,8 @@ use crate::model::optim::Adam;
 use crate::runs::checkpoint::{self, CheckpointMeta, BC_MARKER};
 use crate::runs::metrics::Row;
 use crate::runs::pretrain::PretrainJob;
-use crate::runs::progress::ProgressBar;
 use crate::runs::scaffold::{load_buffer, new_agent, RunDir};
+use fowm_progress::ProgressBar;
 
 /// What a cloning run did.
 #[derive(Debug, Clone, serde::Serialize)]

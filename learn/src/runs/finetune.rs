@@ -38,11 +38,11 @@ use crate::runs::diagnose::{report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
 use crate::runs::metrics::Row;
 use crate::runs::plot::{Chart, Series};
-use crate::runs::progress::ProgressBar;
 use crate::runs::scaffold::{
     acting_copy, catalog_checkpoint, eval_row, existing_checkpoints, load_buffer, new_agent,
     offline_notes, offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
 };
+use fowm_progress::ProgressBar;
 
 /// What to finetune: what the user set, and the data, task and configuration resolved from it
 /// (by [`FinetuneJob::from_parent`] or [`FinetuneJob::without_parent`]).

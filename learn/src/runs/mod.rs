@@ -3,8 +3,8 @@
 //! what all three are made of ([`scaffold`]: run directory, buffer, agent, checkpoints, the
 //! catalog run), checkpoints on disk ([`checkpoint`]), a trained model acting on a rig
 //! ([`actor`]) and evaluated at the fixed starts ([`evaluate`]), its model report on disk
-//! ([`diagnose`]), and the run's metrics, plots and progress line ([`metrics`], [`plot`],
-//! [`progress`]).
+//! ([`diagnose`]), and the run's metrics and plots ([`metrics`], [`plot`]); the progress line
+//! is `fowm_progress`, shared with the rest of fowm.
 
 pub mod actor;
 pub mod bc;
@@ -15,5 +15,4 @@ pub mod finetune;
 pub mod metrics;
 pub mod plot;
 pub mod pretrain;
-pub mod progress;
 pub mod scaffold;

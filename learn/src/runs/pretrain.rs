@@ -25,11 +25,11 @@ use crate::runs::checkpoint::{self};
 use crate::runs::diagnose::{report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary};
 use crate::runs::metrics::Row;
-use crate::runs::progress::ProgressBar;
 use crate::runs::scaffold::{
     acting_copy, catalog_checkpoint, eval_row, existing_checkpoints, load_buffer, new_agent,
     offline_notes, offline_subset, open_run, restore_loaded, save_checkpoint, write_plots, RunDir,
 };
+use fowm_progress::ProgressBar;
 
 /// What to pretrain.
 #[derive(Debug, Clone)]

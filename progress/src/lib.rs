@@ -1,5 +1,8 @@
-//! The live progress line of a long job: done/total, a bar, the latest loss, rate and ETA. On a
-//! terminal it redraws one line; otherwise (CI logs, files) it prints a line at every tenth.
+//! The progress line of fowm's long jobs (pretraining, finetuning and cloning, LeRobot
+//! exports, multi-episode recording, catalog verify, push and pull): done/total, a bar, a
+//! detail (the latest loss, say), the rate and the time left. On a terminal it redraws one line;
+//! otherwise (CI logs, files, pipes) it prints a plain line at every tenth and at the end, and
+//! never writes a carriage return.
 
 use std::io::{IsTerminal, Write};
 use std::time::Instant;
@@ -97,5 +100,60 @@ fn fmt_secs(s: f64) -> String {
         format!("{}h{:02}m", s / 3600, s % 3600 / 60)
     } else {
         format!("{}m{:02}s", s / 60, s % 60)
+    }
+}
+
+/// A [`ProgressBar`] for a job that learns its total only when it reports the first time (the
+/// callbacks of exports, verify, push and pull pass `(done, total)` each time).
+#[derive(Debug)]
+pub struct Progress {
+    label: String,
+    quiet: bool,
+    bar: Option<ProgressBar>,
+}
+
+impl Progress {
+    /// A line named `label`; `quiet` shows nothing (`-q`).
+    pub fn new(label: &str, quiet: bool) -> Self {
+        Progress {
+            label: label.to_string(),
+            quiet,
+            bar: None,
+        }
+    }
+
+    /// Shows `done` of `total` with `detail` (a unit, say).
+    pub fn update(&mut self, done: u64, total: u64, detail: &str) {
+        let (label, quiet) = (&self.label, self.quiet);
+        self.bar
+            .get_or_insert_with(|| ProgressBar::new(label, 0, total, quiet))
+            .update(done, detail);
+    }
+
+    /// Prints a message on its own line without breaking the bar.
+    pub fn note(&self, msg: &str) {
+        match &self.bar {
+            Some(bar) => bar.note(msg),
+            None => eprintln!("{msg}"),
+        }
+    }
+
+    /// Ends the line, if one was shown.
+    pub fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fmt_secs;
+
+    #[test]
+    fn times_left_read_as_minutes_or_hours() {
+        assert_eq!(fmt_secs(59.4), "0m59s");
+        assert_eq!(fmt_secs(3725.0), "1h02m");
+        assert_eq!(fmt_secs(f64::NAN), "--");
     }
 }
