@@ -10,7 +10,7 @@ use fowm_convert::bench::{self, BenchOptions};
 use fowm_convert::cli::{ConvertArgs, ConvertCommand};
 use fowm_convert::lerobot::check;
 use fowm_convert::lerobot::export::{export, ExportMode, ExportOptions};
-use fowm_convert::lerobot::import::{import, ImportOptions};
+use fowm_convert::lerobot::import::{import_with_progress, ImportOptions};
 use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
 use fowm_progress::Progress;
 use fowm_schemas::Source;
@@ -132,7 +132,8 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("--source {source}"))?;
             let mut catalog = Catalog::create(&home)
                 .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
-            let rep = import(
+            let mut line = Progress::new("import", cli.quiet > 0);
+            let rep = import_with_progress(
                 &mut catalog,
                 dir,
                 &ImportOptions {
@@ -141,8 +142,10 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                     variant: variant.clone(),
                     operator: operator.clone(),
                 },
+                &mut |done, total| line.update(done, total, "episodes"),
             )
             .with_context(|| format!("importing {}", dir.display()))?;
+            line.finish();
             if cli.json {
                 json(&rep)?;
                 return Ok(ExitCode::SUCCESS);

@@ -122,11 +122,17 @@ fn export_check_import_and_buffers_from_the_command_line() {
 
     // Import into another home, then buffers there: built once, then from the cache.
     let other = dir.path().join("other");
-    let out = ok(fowm(&other)
-        .args(["convert", "import-lerobot"])
-        .arg(&ds)
-        .args(["--source", "bc", "--task", "reach"]));
+    let (out, err) = progress_of(
+        fowm(&other)
+            .args(["convert", "import-lerobot"])
+            .arg(&ds)
+            .args(["--source", "bc", "--task", "reach"]),
+    );
     assert!(out.contains("imported 3 episodes"), "{out}");
+    assert!(
+        err.contains("import [") && err.contains("3/3 episodes"),
+        "{err}"
+    );
     let first = ok(fowm(&other).args(["convert", "buffer", "--query", "task=reach"]));
     assert!(
         first.contains("3 episodes") && first.contains("built and cached"),

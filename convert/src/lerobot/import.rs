@@ -67,6 +67,17 @@ pub fn import(
     dir: &Path,
     opts: &ImportOptions,
 ) -> Result<ImportReport, ConvertError> {
+    import_with_progress(catalog, dir, opts, &mut |_, _| {})
+}
+
+/// [`import`], calling `progress(done, total)` after each episode file is written (`total` as
+/// `meta/info.json` counts them).
+pub fn import_with_progress(
+    catalog: &mut Catalog,
+    dir: &Path,
+    opts: &ImportOptions,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<ImportReport, ConvertError> {
     let started = Instant::now();
     // The same validator as `fowm convert check`: a dataset it rejects is not imported, so a
     // broken one fails here, naming what is wrong, and not later at export or training.
@@ -167,6 +178,7 @@ pub fn import(
     let episodes_dir = catalog.episodes_dir().to_path_buf();
     let mut written: Vec<PathBuf> = Vec::new();
     let mut items = Vec::new();
+    let total = ds.info["total_episodes"].as_u64().unwrap_or(0);
     let mut report = Vec::new();
     let result = ds.for_each_episode(&mut |ep| {
         let id = EpisodeId::generate();
@@ -197,6 +209,7 @@ pub fn import(
             origin: format!("{} episode {}", dir.display(), ep.index),
             meta,
         });
+        progress(items.len() as u64, total);
         Ok(())
     });
     let result = result.and_then(|_| {
