@@ -197,8 +197,16 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                     };
                     let catalog = Catalog::open(&home)
                         .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
-                    ReplayBuffer::from_selection(&catalog, &sel, &opts)
-                        .with_context(|| format!("loading {sel}"))?
+                    let mut line = Progress::new("buffer", cli.quiet > 0);
+                    let loaded = ReplayBuffer::from_selection_with_progress(
+                        &catalog,
+                        &sel,
+                        &opts,
+                        &mut |done, total| line.update(done, total, "episodes"),
+                    )
+                    .with_context(|| format!("loading {sel}"))?;
+                    line.finish();
+                    loaded
                 }
                 (None, None, None) => anyhow::bail!("name --subset, --query or --lerobot"),
             };

@@ -133,7 +133,12 @@ fn export_check_import_and_buffers_from_the_command_line() {
         err.contains("import [") && err.contains("3/3 episodes"),
         "{err}"
     );
-    let first = ok(fowm(&other).args(["convert", "buffer", "--query", "task=reach"]));
+    let (first, err) =
+        progress_of(fowm(&other).args(["convert", "buffer", "--query", "task=reach"]));
+    assert!(
+        err.contains("buffer [") && err.contains("3/3 episodes"),
+        "{err}"
+    );
     assert!(
         first.contains("3 episodes") && first.contains("built and cached"),
         "{first}"

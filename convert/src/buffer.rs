@@ -390,6 +390,17 @@ impl ReplayBuffer {
         selection: &Selection,
         opts: &BufferOptions,
     ) -> Result<(ReplayBuffer, LoadInfo), ConvertError> {
+        Self::from_selection_with_progress(catalog, selection, opts, &mut |_, _| {})
+    }
+
+    /// [`ReplayBuffer::from_selection`], calling `progress(done, total)` as each episode is
+    /// decoded into it (not at all when the cache has it).
+    pub fn from_selection_with_progress(
+        catalog: &Catalog,
+        selection: &Selection,
+        opts: &BufferOptions,
+        progress: &mut dyn FnMut(u64, u64),
+    ) -> Result<(ReplayBuffer, LoadInfo), ConvertError> {
         let started = Instant::now();
         let resolved = selection.resolve(catalog)?;
         let cache = Cache::new(&resolved.content_hash, opts);
@@ -405,7 +416,11 @@ impl ReplayBuffer {
             cameras: opts.cameras.clone(),
         };
         let work = |m: &Member| m.read_steps(&sopts);
+        let total = resolved.members.len() as u64;
+        let mut done = 0;
         in_order(&resolved.members, opts.threads, &work, &mut |m, r| {
+            done += 1;
+            progress(done, total);
             let ep = match r {
                 Ok(ep) => ep,
                 Err(e) if opts.skip_bad && e.is_bad_episode() => {
