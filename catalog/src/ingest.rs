@@ -197,19 +197,21 @@ const INSERT_SQLITE: &str = "INSERT INTO episodes (id, task, source, variant, st
     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, \
     ?21)";
 
-/// Updates the row with id `?1`; `station` stays when `?21` is null.
-const UPDATE_SQLITE: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, \
-    status = ?5, success = ?6, return = ?7, length = ?8, fps = ?9, duration_s = ?10, \
-    operator = ?11, robot = ?12, started_at = ?13, ended_at = ?14, file = ?15, \
-    content_hash = ?16, added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20, \
-    station = coalesce(?21, station) WHERE id = ?1";
+/// Updates the row with id `?1`; `station` stays when `?21` is null. A macro, so that the
+/// PostgreSQL form can add `RETURNING` to the very same text.
+macro_rules! update_episode {
+    () => {
+        "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, status = ?5, success = ?6, \
+         return = ?7, length = ?8, fps = ?9, duration_s = ?10, operator = ?11, robot = ?12, \
+         started_at = ?13, ended_at = ?14, file = ?15, content_hash = ?16, added_at = ?17, \
+         run = ?18, checkpoint = ?19, trial = ?20, station = coalesce(?21, station) WHERE id = ?1"
+    };
+}
+
+const UPDATE_SQLITE: &str = update_episode!();
 
 /// [`UPDATE_SQLITE`] returning the row's `seq`, for PostgreSQL.
-const UPDATE_PG: &str = "UPDATE episodes SET task = ?2, source = ?3, variant = ?4, status = ?5, \
-    success = ?6, return = ?7, length = ?8, fps = ?9, duration_s = ?10, operator = ?11, \
-    robot = ?12, started_at = ?13, ended_at = ?14, file = ?15, content_hash = ?16, \
-    added_at = ?17, run = ?18, checkpoint = ?19, trial = ?20, station = coalesce(?21, station) \
-    WHERE id = ?1 RETURNING seq";
+const UPDATE_PG: &str = concat!(update_episode!(), " RETURNING seq");
 
 const INSERT_META: &str = "INSERT INTO episode_meta (seq, meta_json) VALUES (?1, ?2)";
 

@@ -271,22 +271,15 @@ BEGIN
     RETURN NULL;
 END
 $$;
-CREATE FUNCTION tag_lists_after_update() RETURNS trigger LANGUAGE plpgsql
-    SET search_path FROM CURRENT AS $$
-BEGIN
-    UPDATE episodes e
-        SET tag_list = (SELECT array_agg(t.tag ORDER BY t.tag) FROM tags t WHERE t.seq = e.seq)
-        WHERE e.seq IN (SELECT seq FROM before_rows UNION SELECT seq FROM after_rows);
-    RETURN NULL;
-END
-$$;
 CREATE TRIGGER tags_inserted AFTER INSERT ON tags REFERENCING NEW TABLE AS changed
     FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_change();
 CREATE TRIGGER tags_deleted AFTER DELETE ON tags REFERENCING OLD TABLE AS changed
     FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_change();
-CREATE TRIGGER tags_updated AFTER UPDATE ON tags
-    REFERENCING OLD TABLE AS before_rows NEW TABLE AS after_rows
-    FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_update();
+-- An update changes the lists of the rows it leaves and of the rows it lands on.
+CREATE TRIGGER tags_updated_from AFTER UPDATE ON tags REFERENCING OLD TABLE AS changed
+    FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_change();
+CREATE TRIGGER tags_updated_to AFTER UPDATE ON tags REFERENCING NEW TABLE AS changed
+    FOR EACH STATEMENT EXECUTE FUNCTION tag_lists_after_change();
 "#,
     },
 ];

@@ -56,6 +56,21 @@ fn v1_database() -> (tempfile::TempDir, String, Home) {
     (dir, db, home)
 }
 
+/// A pretraining run with nothing but its name.
+fn pretrain_run(name: &str) -> Run {
+    Run {
+        name: name.into(),
+        kind: RunKind::Pretrain,
+        task: None,
+        config: None,
+        offline_subset: None,
+        subset_hash: None,
+        parent_run: None,
+        created_at: String::new(),
+        notes: None,
+    }
+}
+
 #[test]
 fn an_older_catalog_is_upgraded_in_place_and_keeps_its_data() {
     let (_dir, _db, home) = v1_database();
@@ -228,17 +243,7 @@ fn a_role_that_may_only_read_cannot_write_through_any_call() {
         cat.delete_subset("base")
             .expect_err("delete must be refused"),
     );
-    let run = Run {
-        name: "r".into(),
-        kind: RunKind::Pretrain,
-        task: None,
-        config: None,
-        offline_subset: None,
-        subset_hash: None,
-        parent_run: None,
-        created_at: String::new(),
-        notes: None,
-    };
+    let run = pretrain_run("r");
     denied(cat.create_run(&run).expect_err("run must be refused"));
     let sql = fowm_catalog::sql::run_read_only(
         &home,
@@ -288,17 +293,7 @@ fn a_station_role_with_the_documented_grants_writes_everything_it_needs() {
     lab.tag(&ids[..1], &[], &["checked".into()]).unwrap();
     lab.create_subset("base", "task=reach").unwrap();
     lab.delete_subset("base").unwrap();
-    let run = Run {
-        name: "r".into(),
-        kind: RunKind::Pretrain,
-        task: None,
-        config: None,
-        offline_subset: None,
-        subset_hash: None,
-        parent_run: None,
-        created_at: String::new(),
-        notes: None,
-    };
+    let run = pretrain_run("r");
     lab.create_run(&run).unwrap();
     // And a station's push into it.
     let mut st = Fixture::sqlite();

@@ -1,6 +1,6 @@
 //! The progress line of fowm's long jobs (pretraining, finetuning and cloning, LeRobot exports
-//! and imports, replay-buffer builds, multi-episode recording, catalog verify, push and pull): done/total, a bar, a
-//! detail (the latest loss, say), the rate and the time left. On a terminal it redraws one line;
+//! and imports, replay-buffer builds, multi-episode recording, catalog verify, push and pull):
+//! done/total, a bar, a detail (the latest loss, say), the rate and the time left. On a terminal it redraws one line;
 //! otherwise (CI logs, files, pipes) it prints a plain line at every tenth and at the end, and
 //! never writes a carriage return.
 

@@ -38,10 +38,16 @@ impl Source {
     ];
 
     /// The names of [`Source::ALL`], in the same order (for `--help` and completions).
-    pub const NAMES: [&'static str; 5] = ["teleop", "bc", "rl", "online", "scripted"];
+    pub const NAMES: [&'static str; 5] = [
+        Source::ALL[0].as_str(),
+        Source::ALL[1].as_str(),
+        Source::ALL[2].as_str(),
+        Source::ALL[3].as_str(),
+        Source::ALL[4].as_str(),
+    ];
 
     /// The lower-case name used in files, queries and the catalog.
-    pub fn as_str(self) -> &'static str {
+    pub const fn as_str(self) -> &'static str {
         match self {
             Source::Teleop => "teleop",
             Source::Bc => "bc",

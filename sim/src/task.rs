@@ -69,16 +69,25 @@ pub enum TaskKind {
 
 impl TaskKind {
     /// Every task's name, as the command line and catalogs write it.
-    pub const NAMES: [&'static str; 3] = ["reach", "pick", "kitchen"];
+    pub const NAMES: [&'static str; 3] = [
+        TaskKind::Reach.as_str(),
+        TaskKind::Pick.as_str(),
+        TaskKind::Kitchen.as_str(),
+    ];
+
+    /// The name used in catalogs and on the command line.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            TaskKind::Reach => "reach",
+            TaskKind::Pick => "pick",
+            TaskKind::Kitchen => "kitchen",
+        }
+    }
 }
 
 impl fmt::Display for TaskKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            TaskKind::Reach => "reach",
-            TaskKind::Pick => "pick",
-            TaskKind::Kitchen => "kitchen",
-        })
+        f.write_str(self.as_str())
     }
 }
 
@@ -109,10 +118,15 @@ pub enum Variant {
 
 impl Variant {
     /// Every variant's name; which belong to which task, [`TaskSpec::parse`] checks.
-    pub const NAMES: [&'static str; 4] = ["base", "distractor", "shape", "colour"];
+    pub const NAMES: [&'static str; 4] = [
+        Variant::Base.as_str(),
+        Variant::Distractor.as_str(),
+        Variant::Shape.as_str(),
+        Variant::Colour.as_str(),
+    ];
 
     /// The name used in catalogs and on the command line.
-    pub fn as_str(self) -> &'static str {
+    pub const fn as_str(self) -> &'static str {
         match self {
             Variant::Base => "base",
             Variant::Distractor => "distractor",
