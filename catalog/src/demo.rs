@@ -71,7 +71,10 @@ pub fn write_demo_data(home: &Home, out: &Path, n: u64, seed: u64) -> Result<Vec
             }),
             length,
             label: Some(if source == Source::Teleop {
-                LabelProvenance::Human { operator: None }
+                LabelProvenance::Human {
+                    operator: None,
+                    at: None,
+                }
             } else {
                 LabelProvenance::Detector {
                     name: format!("{task}-detector"),

@@ -9,6 +9,7 @@
 pub mod backend;
 pub mod bench;
 pub mod cli;
+pub mod curate;
 pub mod demo;
 pub mod error;
 pub mod hash;
@@ -34,6 +35,7 @@ pub mod transfer;
 pub mod verify;
 
 pub use backend::{Location, PgTarget};
+pub use curate::{Change, CurationEntry, DISCARDED_TAG};
 pub use error::CatalogError;
 pub use holdout::Holdout;
 pub use home::Home;

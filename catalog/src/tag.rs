@@ -74,6 +74,21 @@ impl Catalog {
         })
     }
 
+    /// The tags of the episodes matching `query`, with how many of those episodes carry each,
+    /// most used first: a browser's tag counts for the current query.
+    pub fn tags_matching(&self, query: &crate::Query) -> Result<Vec<(String, u64)>> {
+        let sql = format!(
+            "SELECT tag, count(*) FROM tags WHERE seq IN (SELECT seq FROM episodes WHERE {}) \
+             GROUP BY tag ORDER BY count(*) DESC, tag",
+            query.where_sql(self.conn().dialect())
+        );
+        self.conn()
+            .rows_for_values(&sql, query.params())?
+            .iter()
+            .map(|r| Ok((r.get(0)?, r.get(1)?)))
+            .collect()
+    }
+
     /// Every tag in use with its episode count, most used first.
     pub fn tags(&self) -> Result<Vec<(String, u64)>> {
         self.conn()

@@ -2,6 +2,7 @@
 
 #[macro_use]
 mod common;
+mod curate;
 mod ingest;
 mod migration;
 mod postgres;

@@ -250,6 +250,7 @@ impl Recorder {
         meta.label = if run.operator_mark.is_some() {
             Some(LabelProvenance::Human {
                 operator: opts.operator.clone(),
+                at: None,
             })
         } else {
             run.detector

@@ -274,7 +274,8 @@ fn teleop_keys_drive_the_arm_and_the_operator_labels() {
     assert_eq!(
         marked.meta.label,
         Some(LabelProvenance::Human {
-            operator: Some("test".into())
+            operator: Some("test".into()),
+            at: None,
         })
     );
     let z: Vec<f32> = pick.controller().with_arm(|a| a.pose()).to_vec();

@@ -142,6 +142,9 @@ pub enum LabelProvenance {
         /// Who marked it, when known.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         operator: Option<String>,
+        /// When they marked it, when known (a relabel after recording says when it was made).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        at: Option<Timestamp>,
     },
 }
 
