@@ -14,10 +14,12 @@ pub mod recover;
 pub mod robustness;
 pub mod schema;
 pub mod sheet;
+pub mod timeline;
 pub mod writer;
 
 pub use reader::{EpisodeSummary, MessageCount};
 pub use recover::{recover_file, RecoveryReport};
+pub use timeline::Timeline;
 pub use writer::EpisodeWriter;
 
 /// The name of the MCAP Metadata record holding the episode metadata.
