@@ -106,6 +106,8 @@ pub enum Command {
     Convert(ConvertArgs),
     /// The FOWM learner: offline pretraining, online finetuning, evaluation.
     Learn(Forwarded),
+    /// The catalog in a web browser: browse and curate episodes, subsets and runs.
+    Serve(fowm_web::cli::ServeArgs),
     /// Print a shell completion script, e.g.
     /// `fowm completions bash > ~/.local/share/bash-completion/completions/fowm`.
     Completions {

@@ -15,6 +15,7 @@ pub mod episode_cmd;
 pub mod learner;
 pub mod logging;
 pub mod record_cmd;
+pub mod serve_cmd;
 pub mod sim_cmd;
 
 use std::process::ExitCode;

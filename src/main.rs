@@ -6,7 +6,9 @@ use std::process::ExitCode;
 use clap::Parser;
 
 use fowm_cli::cli::{Cli, Command, EXIT_FAILED};
-use fowm_cli::{catalog_cmd, convert_cmd, episode_cmd, learner, logging, record_cmd, sim_cmd};
+use fowm_cli::{
+    catalog_cmd, convert_cmd, episode_cmd, learner, logging, record_cmd, serve_cmd, sim_cmd,
+};
 
 fn main() -> ExitCode {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
@@ -25,6 +27,7 @@ fn main() -> ExitCode {
         Command::Sim(a) => sim_cmd::run(g, a),
         Command::Record(a) => record_cmd::run(g, a, None),
         Command::Convert(a) => convert_cmd::run(g, a),
+        Command::Serve(a) => serve_cmd::run(g, a),
         Command::Learn(_) | Command::Completions { .. } => {
             unreachable!("the learner runs learn commands and completions")
         }

@@ -1,5 +1,6 @@
 //! The `fowm` command as a user runs it, in one binary: each module is one area.
 
+mod browser;
 mod cli;
 mod common;
 mod convert;
@@ -7,3 +8,4 @@ mod data_safety;
 mod learn;
 mod record;
 mod stations;
+mod web;

@@ -120,7 +120,7 @@ impl Catalog {
                     meta.success = *value;
                     meta.label = Some(LabelProvenance::Human {
                         operator: Some(curator.to_string()),
-                        at: Some(now.clone()),
+                        at: Some(now),
                     });
                     let json = serde_json::to_string(&meta).map_err(|e| {
                         CatalogError::Value(format!("metadata of {id} does not serialise: {e}"))

@@ -19,6 +19,9 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(240, 228, 66),
 ];
 
+/// An (x, y) range pair: ((x low, x high), (y low, y high)).
+type Extents = ((f64, f64), (f64, f64));
+
 /// Markers per series at most: enough to tell coinciding lines apart, few enough not to clutter.
 const MARKERS: usize = 12;
 
@@ -72,6 +75,8 @@ pub struct Chart {
     pub series: Vec<Series>,
     /// A fixed y range (such as 0 to 100 for a success rate); otherwise the data's, padded.
     pub y_range: Option<(f64, f64)>,
+    /// A fixed x range (charts that share a cursor share it); otherwise the data's.
+    pub x_range: Option<(f64, f64)>,
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
@@ -116,6 +121,7 @@ impl Chart {
             y_label: y_label.into(),
             series: Vec::new(),
             y_range: None,
+            x_range: None,
             width: 640,
             height: 320,
         }
@@ -134,6 +140,12 @@ impl Chart {
         self
     }
 
+    /// The same chart with a fixed x range.
+    pub fn x_range(mut self, lo: f64, hi: f64) -> Self {
+        self.x_range = Some((lo, hi));
+        self
+    }
+
     /// The same chart with a fixed y range.
     pub fn y_range(mut self, lo: f64, hi: f64) -> Self {
         self.y_range = Some((lo, hi));
@@ -148,7 +160,7 @@ impl Chart {
     }
 
     /// The x and y extents of every finite point and band edge.
-    fn extents(&self) -> Result<((f64, f64), (f64, f64)), PlotError> {
+    fn extents(&self) -> Result<Extents, PlotError> {
         let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for s in &self.series {
             if let Some(b) = &s.band {
@@ -181,6 +193,9 @@ impl Chart {
             return Err(PlotError::Empty {
                 title: self.title.clone(),
             });
+        }
+        if let Some((lo, hi)) = self.x_range {
+            (x0, x1) = (lo, hi);
         }
         if x1 == x0 {
             x0 -= 0.5;
@@ -263,12 +278,14 @@ impl Chart {
         for (i, s) in self.series.iter().enumerate() {
             let colour = PALETTE[i % PALETTE.len()];
             // Earlier series wider, later ones narrower on top: coinciding lines show as
-            // nested stripes, each still on its own values.
-            let width = 1 + 2 * (n - 1 - i) as u32;
+            // nested stripes, each still on its own values (1 px steps past four series, so
+            // the first line of a busy chart is not a bar).
+            let rank = (n - 1 - i) as u32;
+            let width = if n <= 4 { 1 + 2 * rank } else { 1 + rank };
             let style = ShapeStyle {
                 color: colour.to_rgba(),
                 filled: false,
-                stroke_width: width.min(9),
+                stroke_width: width,
             };
             let mut first = true;
             for run in finite_runs(&s.points) {
