@@ -422,6 +422,7 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
         Method::Ours,
         Method::OursEnv,
     ];
+    let mut shown = Vec::new();
     let _ = writeln!(md, "## Table 1: offline-to-online\n");
     let _ = writeln!(
         md,
@@ -443,16 +444,20 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
         let main = main_dataset(task);
         let paper_rows = PAPER_TABLE1.iter().find(|(t, _)| t == task).map(|(_, r)| r);
         let mut series = Vec::new();
+        let mut banded = Vec::new();
         let mut at20 = Vec::new();
         for m in methods {
             let runs = runs_of(job, task, &main, m, "base", None);
             let mut pts = Vec::new();
+            let mut cells = Vec::new();
             for &t in &at {
                 if let Some(x) = measure(catalog, &runs, p.eval_episodes, t)? {
                     pts.push((t as f64, x.mean));
+                    cells.push((t, x));
                 }
             }
             at20.push(measure(catalog, &runs, p.eval_episodes, last)?);
+            banded.push(seed_band(m.label(), &cells));
             series.push(Series {
                 name: m.label().into(),
                 points: pts,
@@ -480,6 +485,11 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
             series,
         )
         .write_png(&plots.join(format!("table1-{task}.png")))?;
+        shown.push(write_svg(
+            &format!("table 1, {task}: success vs online trials"),
+            banded,
+            &plots.join(format!("table1-{task}.svg")),
+        )?);
         let (s, t, o) = (at20[0], at20[1], at20[2]);
         findings.push(Finding {
             claim: format!(
@@ -496,9 +506,14 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
             },
         });
     }
-    let _ = writeln!(md);
-    for task in &job.tasks {
-        let _ = writeln!(md, "![table 1 {task}](results/table1-{task}.png)");
+    let _ = writeln!(
+        md,
+        "Each line is the mean over seeds; the band around it is ± one standard deviation over \
+         seeds, as the table's ± (none where one seed ran). `results/table1-TASK.png` has the \
+         same curves without bands.\n"
+    );
+    for (task, file) in job.tasks.iter().zip(&shown) {
+        let _ = writeln!(md, "![table 1 {task}](results/{file})");
     }
     let _ = writeln!(md);
     Ok(())
@@ -628,6 +643,7 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     let main = main_dataset("reach");
     let mut by = Vec::new();
     let mut series = Vec::new();
+    let mut banded = Vec::new();
     for l in LAMBDAS {
         let runs = runs_of(
             job,
@@ -640,24 +656,32 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         let mut row = format!("| {l} |");
         let mut pts = Vec::new();
         let mut got = Vec::new();
+        let mut cells = Vec::new();
         for &t in &at {
             let x = measure(catalog, &runs, p.eval_episodes, t)?;
             if let Some(x) = x {
                 pts.push((t as f64, x.mean));
+                cells.push((t, x));
             }
             got.push(x);
             let _ = write!(row, " {} |", cell(x, n));
         }
         let _ = writeln!(md, "{row}");
+        banded.push(seed_band(&format!("λ {l}"), &cells));
         series.push(Series {
             name: format!("λ {l}"),
             points: pts,
         });
         by.push((l, got[0], got[got.len() - 1]));
     }
+    let lambda_file = write_svg(
+        "λ ablation, reach: success vs online trials",
+        banded,
+        &plots.join("lambda.svg"),
+    )?;
     chart("λ ablation, reach: success vs online trials", series)
         .write_png(&plots.join("lambda.png"))?;
-    let _ = writeln!(md, "\n![lambda](results/lambda.png)\n");
+    let _ = writeln!(md, "\n![lambda](results/{lambda_file})\n");
     let zero = by[0];
     let best_pos = |k: usize| {
         by[1..]
@@ -800,6 +824,60 @@ fn command_line(job: &ReproduceJob) -> String {
         c.push_str(&format!(" --ledger {}", l.display()));
     }
     c
+}
+
+/// A method's success curve with its spread over seeds: mean ± one standard deviation at each
+/// evaluation point, clamped to 0..100 % (the table's ± cells).
+fn seed_band(name: &str, cells: &[(u32, Measured)]) -> fowm_plot::Series {
+    let points = cells.iter().map(|(t, c)| (f64::from(*t), c.mean)).collect();
+    let band = fowm_plot::Band {
+        lo: cells
+            .iter()
+            .map(|(_, c)| (c.mean - c.std).max(0.0))
+            .collect(),
+        hi: cells
+            .iter()
+            .map(|(_, c)| (c.mean + c.std).min(100.0))
+            .collect(),
+    };
+    fowm_plot::Series::new(name, points).with_band(band)
+}
+
+/// Writes a success-against-trials chart of `series` as SVG at `path` and returns its file name
+/// for the page; a chart with nothing to draw yet (no run measured) gets no SVG, and the page
+/// shows the PNG drawn beside it.
+fn write_svg(
+    title: &str,
+    series: Vec<fowm_plot::Series>,
+    path: &Path,
+) -> Result<String, LearnError> {
+    let png = path.with_extension("png");
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let mut c = fowm_plot::Chart::new(title, "online trials", "success (%)")
+        .size(640, 360)
+        .y_range(0.0, 100.0);
+    c.series = series
+        .into_iter()
+        .filter(|s| !s.points.is_empty())
+        .collect();
+    match c.svg() {
+        Ok(drawn) => {
+            std::fs::write(path, drawn.svg).map_err(LearnError::io(path))?;
+            Ok(name(path))
+        }
+        Err(fowm_plot::PlotError::Empty { .. }) => {
+            let _ = std::fs::remove_file(path);
+            Ok(name(&png))
+        }
+        Err(e) => Err(LearnError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(e.to_string()),
+        }),
+    }
 }
 
 fn chart(title: &str, series: Vec<Series>) -> Chart {
