@@ -21,6 +21,20 @@ use crate::output::Table;
 /// checkpoint file). Only the learner executable has one: it links the model.
 pub type LearnedPolicy = dyn Fn(&str) -> anyhow::Result<Box<dyn policy::Policy>>;
 
+/// Starts the live view `--live` asks for and hands it to the recorder; says where it listens.
+pub fn start_live(recorder: &mut Recorder, rig: &fowm_record::cli::RigArgs) -> anyhow::Result<()> {
+    if let Some(addr) = rig.live {
+        let spec = TaskSpec::parse(&rig.task, &rig.variant)?;
+        let live = fowm_record::live::LiveView::start(addr, spec.cameras())?;
+        eprintln!(
+            "live view at ws://{} (open it in the Foxglove app)",
+            live.addr()
+        );
+        recorder.set_live(live);
+    }
+    Ok(())
+}
+
 /// `fowm record ...`; `learned` loads `checkpoint:` policies.
 pub fn run(
     cli: &Globals,
@@ -72,8 +86,12 @@ pub fn run(
             (rig, policy.as_str(), source)
         }
         RecordCommand::Explore { rig } => (rig, "explore", Source::Scripted),
-        RecordCommand::Teleop { rig } => return teleop(cli, &mut recorder, rig),
+        RecordCommand::Teleop { rig } => {
+            start_live(&mut recorder, rig)?;
+            return teleop(cli, &mut recorder, rig);
+        }
     };
+    start_live(&mut recorder, rig_args)?;
     let spec = TaskSpec::parse(&rig_args.task, &rig_args.variant)?;
     let mut policy: Box<dyn policy::Policy> = match policy_desc.strip_prefix("checkpoint:") {
         // Learned policies live in the learner's crate; the recorder drives them like any other.

@@ -6,6 +6,7 @@ mod common;
 mod convert;
 mod data_safety;
 mod learn;
+mod live;
 mod record;
 mod stations;
 mod web;

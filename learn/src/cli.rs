@@ -76,6 +76,10 @@ pub struct ActRigArgs {
     /// Camera image side, pixels (the recorded size; the model's own size is in its config).
     #[arg(long, default_value_t = 224)]
     pub size: usize,
+    /// Watch the episodes it records live in the Foxglove app: a Foxglove WebSocket server on
+    /// ADDR (default 127.0.0.1:8765) with every channel the episode files get.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = fowm_record::live::DEFAULT_LIVE_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// The learn subcommands.

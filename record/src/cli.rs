@@ -134,6 +134,11 @@ pub struct RigArgs {
     /// Camera image side, pixels.
     #[arg(long, default_value_t = 224)]
     pub size: usize,
+    /// Watch the recording live in the Foxglove app: a Foxglove WebSocket server on ADDR
+    /// (default 127.0.0.1:8765; open ws://ADDR in Foxglove) publishing every channel the episode
+    /// file gets, with the same schemas, plus the arm's pose on /tf for the 3D panel.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_LIVE_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// The record subcommands.

@@ -13,6 +13,7 @@ pub mod cli;
 pub mod detect;
 pub mod episode;
 pub mod error;
+pub mod live;
 pub mod observation;
 pub mod policy;
 pub mod rebuild;

@@ -106,6 +106,7 @@ pub struct Recorder {
     catalog: Catalog,
     home: Home,
     progress: Option<Progress>,
+    live: Option<std::sync::Arc<crate::live::LiveView>>,
 }
 
 impl Recorder {
@@ -122,9 +123,15 @@ impl Recorder {
             catalog,
             home: home.clone(),
             progress: None,
+            live: None,
         };
         let recovered = r.recover()?;
         Ok((r, recovered))
+    }
+
+    /// Publishes every episode recorded from now on to `live` as it is written.
+    pub fn set_live(&mut self, live: std::sync::Arc<crate::live::LiveView>) {
+        self.live = Some(live);
     }
 
     /// The catalog.
@@ -202,7 +209,8 @@ impl Recorder {
         });
         // The file exists, locked, before its row says `recording`: a recovery sweep in another
         // process that finds the row always finds the lock, and leaves the episode alone.
-        let mut w = EpisodeWriter::create(&path, &meta, &meta.cameras, &config)?;
+        let mut w =
+            EpisodeWriter::create_live(&path, &meta, &meta.cameras, &config, self.live.as_deref())?;
         self.catalog.add(
             vec![IngestItem {
                 origin: format!("recorder ({file})"),

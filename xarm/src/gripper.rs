@@ -79,7 +79,7 @@ pub fn parse_read_reply(rtu: &[u8]) -> Result<Vec<u16>, ProtocolError> {
         });
     }
     let n = rtu[2] as usize;
-    if n % 2 != 0 || rtu.len() < 3 + n {
+    if !n.is_multiple_of(2) || rtu.len() < 3 + n {
         return Err(ProtocolError::Truncated {
             what: WHAT,
             needed: 3 + n,

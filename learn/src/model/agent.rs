@@ -282,7 +282,7 @@ impl Agent {
         self.pi_opt.step();
         laps.lap(Part::Policy);
 
-        if counter % self.cfg.optim.target_every == 0 {
+        if counter.is_multiple_of(self.cfg.optim.target_every) {
             self.target.copy_from(&self.model, self.cfg.optim.tau);
         }
         laps.lap(Part::TargetEma);

@@ -243,7 +243,7 @@ pub fn pretrain(
         let step = trainer.agent.step;
         window.push(s.total);
         let log_every = (every / 10).clamp(1, 100);
-        if step % log_every == 0 || step == total {
+        if step.is_multiple_of(log_every) || step == total {
             let ups = bar.rate(step);
             metrics.append(&Row {
                 kind: "train",
@@ -264,7 +264,7 @@ pub fn pretrain(
             window.clear();
             bar.update(step, &format!("loss {mean:.4}"));
         }
-        if step % every == 0 || step == total {
+        if step.is_multiple_of(every) || step == total {
             let (path, id) = save_checkpoint(&trainer, &job.name, &dir, &layout, 0, catalog)?;
             last_ckpt = Some(path);
             if let Some(s) = eval_at(&trainer, &id, &bar, &mut eval)? {

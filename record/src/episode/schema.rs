@@ -153,6 +153,87 @@ fn numbers(n: usize) -> serde_json::Value {
     serde_json::json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n})
 }
 
+/// One channel of an episode file: its key (the topic without its leading `/`), its message
+/// encoding, and its schema's name, encoding and bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelSpec {
+    /// `front/image`, `robot/state`, ...
+    pub key: String,
+    /// `protobuf` or `json`.
+    pub encoding: &'static str,
+    /// `foxglove.CompressedImage`, `fowm.RobotState`, ...
+    pub schema_name: &'static str,
+    /// `protobuf` or `jsonschema`.
+    pub schema_encoding: &'static str,
+    /// The FileDescriptorSet or JSON Schema.
+    pub schema: Vec<u8>,
+}
+
+impl ChannelSpec {
+    /// The topic: `/` and the key.
+    pub fn topic(&self) -> String {
+        format!("/{}", self.key)
+    }
+}
+
+/// Every channel of an episode recorded with `cameras`, in the order the file declares them:
+/// each camera's image and calibration, then the JSON channels. The live view publishes the
+/// same list.
+pub fn channels<'a>(cameras: impl IntoIterator<Item = &'a str>) -> Vec<ChannelSpec> {
+    let image = foxglove_descriptor("CompressedImage");
+    let calib = foxglove_descriptor("CameraCalibration");
+    let mut out = Vec::new();
+    for cam in cameras {
+        out.push(ChannelSpec {
+            key: format!("{cam}/image"),
+            encoding: "protobuf",
+            schema_name: "foxglove.CompressedImage",
+            schema_encoding: "protobuf",
+            schema: image.clone(),
+        });
+        out.push(ChannelSpec {
+            key: format!("{cam}/calibration"),
+            encoding: "protobuf",
+            schema_name: "foxglove.CameraCalibration",
+            schema_encoding: "protobuf",
+            schema: calib.clone(),
+        });
+    }
+    for (topic, name, js) in json_channels() {
+        out.push(ChannelSpec {
+            key: topic.trim_start_matches('/').to_string(),
+            encoding: "json",
+            schema_name: name,
+            schema_encoding: "jsonschema",
+            schema: serde_json::to_vec(&js).expect("JSON values serialise"),
+        });
+    }
+    out
+}
+
+/// The robot base's frame, the parent of the arm's pose on `/tf`.
+pub const BASE_FRAME: &str = "base";
+/// The tool centre point's frame, the child of the arm's pose on `/tf`.
+pub const TCP_FRAME: &str = "tcp";
+
+/// The unit quaternion `[x, y, z, w]` of the xArm's roll, pitch, yaw (rad): rotations about the
+/// fixed x, y and z axes in that order, R = Rz(yaw) Ry(pitch) Rx(roll).
+pub fn quaternion_from_rpy(roll: f64, pitch: f64, yaw: f64) -> [f64; 4] {
+    let (sr, cr) = (roll / 2.0).sin_cos();
+    let (sp, cp) = (pitch / 2.0).sin_cos();
+    let (sy, cy) = (yaw / 2.0).sin_cos();
+    [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ]
+}
+
+fn vector3() -> serde_json::Value {
+    serde_json::json!({"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}, "required": ["x", "y", "z"]})
+}
+
 /// The JSON channels: (topic, schema name, JSON Schema).
 pub fn json_channels() -> Vec<(&'static str, &'static str, serde_json::Value)> {
     let t = time_schema();
@@ -224,6 +305,19 @@ pub fn json_channels() -> Vec<(&'static str, &'static str, serde_json::Value)> {
             }),
         ),
         (
+            "/tf",
+            "foxglove.FrameTransform",
+            serde_json::json!({
+                "title": "foxglove.FrameTransform",
+                "description": "The arm's reported pose as the transform from the robot base to the tool centre point (metres; rotation as a unit quaternion), one per robot state report, for Foxglove's 3D panel.",
+                "type": "object",
+                "properties": {"timestamp": t, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+                    "translation": vector3(),
+                    "rotation": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}, "required": ["x", "y", "z", "w"]}},
+                "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"]
+            }),
+        ),
+        (
             "/events",
             "fowm.Event",
             serde_json::json!({
@@ -236,4 +330,30 @@ pub fn json_channels() -> Vec<(&'static str, &'static str, serde_json::Value)> {
             }),
         ),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternions_of_known_rotations() {
+        let close = |a: [f64; 4], b: [f64; 4]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+        assert!(close(
+            quaternion_from_rpy(0.0, 0.0, 0.0),
+            [0.0, 0.0, 0.0, 1.0]
+        ));
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(close(
+            quaternion_from_rpy(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+            [0.0, 0.0, h, h]
+        ));
+        // The xArm's usual tool-down pose: roll pi about x.
+        assert!(close(
+            quaternion_from_rpy(std::f64::consts::PI, 0.0, 0.0),
+            [1.0, 0.0, 0.0, 0.0]
+        ));
+        let q = quaternion_from_rpy(0.3, -1.1, 2.5);
+        assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+    }
 }

@@ -8,7 +8,10 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use foxglove::RawChannel;
 
 use fowm_catalog::ownership::{self, EpisodeLock};
 use fowm_schemas::{CameraSpec, EpisodeMeta};
@@ -17,6 +20,7 @@ use prost::Message;
 use crate::detect::Detection;
 use crate::episode::schema::{self, CameraCalibration, CompressedImage};
 use crate::episode::{json_time, sync_parent, EpisodeError, META_KEY, META_RECORD};
+use crate::live::LiveView;
 use crate::observation::Proprio;
 use fowm_camera::calibration::Intrinsics;
 use fowm_camera::frame::{Frame, PixelFormat};
@@ -36,6 +40,8 @@ pub struct EpisodeWriter {
     last_flush: Instant,
     messages: u64,
     lock: EpisodeLock,
+    /// The live view's channel of each of our channels, when the recording is watched live.
+    live: HashMap<String, Arc<RawChannel>>,
 }
 
 impl EpisodeWriter {
@@ -48,6 +54,18 @@ impl EpisodeWriter {
         cameras: &[CameraSpec],
         config: &serde_json::Value,
     ) -> Result<Self, EpisodeError> {
+        Self::create_live(path, meta, cameras, config, None)
+    }
+
+    /// As [`EpisodeWriter::create`], also publishing every message on `live` (the same topic,
+    /// schema, bytes and log time) as it is written.
+    pub fn create_live(
+        path: &Path,
+        meta: &EpisodeMeta,
+        cameras: &[CameraSpec],
+        config: &serde_json::Value,
+        live: Option<&LiveView>,
+    ) -> Result<Self, EpisodeError> {
         let io = |source| EpisodeError::Io {
             path: path.to_path_buf(),
             source,
@@ -58,7 +76,7 @@ impl EpisodeWriter {
         let (file, lock) = ownership::create_locked(path).map_err(io)?;
         // A file that could not even take its header (a full disk) holds nothing of the episode:
         // remove it rather than leave a file no row names.
-        Self::start(path, file, lock, meta, cameras, config).inspect_err(|_| {
+        Self::start(path, file, lock, meta, cameras, config, live).inspect_err(|_| {
             let _ = std::fs::remove_file(path);
         })
     }
@@ -70,6 +88,7 @@ impl EpisodeWriter {
         meta: &EpisodeMeta,
         cameras: &[CameraSpec],
         config: &serde_json::Value,
+        live: Option<&LiveView>,
     ) -> Result<Self, EpisodeError> {
         let w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -89,8 +108,9 @@ impl EpisodeWriter {
             last_flush: Instant::now(),
             messages: 0,
             lock,
+            live: HashMap::new(),
         };
-        me.add_channels(cameras)?;
+        me.add_channels(cameras, live)?;
         me.metadata(meta)?;
         let data = serde_json::to_vec_pretty(config).expect("JSON values serialise");
         let now = crate::episode::now_ns();
@@ -128,31 +148,41 @@ impl EpisodeWriter {
         })
     }
 
-    fn add_channels(&mut self, cameras: &[CameraSpec]) -> Result<(), EpisodeError> {
-        let image = schema::foxglove_descriptor("CompressedImage");
-        let calib = schema::foxglove_descriptor("CameraCalibration");
-        for cam in cameras {
-            let mut meta = BTreeMap::new();
-            if let Some(d) = &cam.device {
-                meta.insert("device".to_string(), d.clone());
-            }
-            let s = self.mcap(|w| w.add_schema("foxglove.CompressedImage", "protobuf", &image))?;
-            let c = self
-                .mcap(|w| w.add_channel(s, &format!("/{}/image", cam.name), "protobuf", &meta))?;
-            self.channels.insert(format!("{}/image", cam.name), c);
-            let s =
-                self.mcap(|w| w.add_schema("foxglove.CameraCalibration", "protobuf", &calib))?;
-            let c = self.mcap(|w| {
-                w.add_channel(s, &format!("/{}/calibration", cam.name), "protobuf", &meta)
-            })?;
-            self.channels.insert(format!("{}/calibration", cam.name), c);
+    /// Adds `spec`'s channel to the file, and to the live view when there is one.
+    fn add_channel(
+        &mut self,
+        spec: &schema::ChannelSpec,
+        meta: &BTreeMap<String, String>,
+        live: Option<&LiveView>,
+    ) -> Result<(), EpisodeError> {
+        let topic = spec.topic();
+        let s =
+            self.mcap(|w| w.add_schema(spec.schema_name, spec.schema_encoding, &spec.schema))?;
+        let c = self.mcap(|w| w.add_channel(s, &topic, spec.encoding, meta))?;
+        self.channels.insert(spec.key.clone(), c);
+        if let Some(ch) = live.and_then(|l| l.channel(spec)) {
+            self.live.insert(spec.key.clone(), ch);
         }
-        for (topic, name, js) in schema::json_channels() {
-            let data = serde_json::to_vec(&js).expect("JSON values serialise");
-            let s = self.mcap(|w| w.add_schema(name, "jsonschema", &data))?;
-            let c = self.mcap(|w| w.add_channel(s, topic, "json", &BTreeMap::new()))?;
-            self.channels
-                .insert(topic.trim_start_matches('/').to_string(), c);
+        Ok(())
+    }
+
+    fn add_channels(
+        &mut self,
+        cameras: &[CameraSpec],
+        live: Option<&LiveView>,
+    ) -> Result<(), EpisodeError> {
+        for spec in schema::channels(cameras.iter().map(|c| c.name.as_str())) {
+            // A camera's channels carry its device, as they always have.
+            let mut meta = BTreeMap::new();
+            if let Some(cam) = cameras
+                .iter()
+                .find(|c| spec.key.starts_with(&format!("{}/", c.name)))
+            {
+                if let Some(d) = &cam.device {
+                    meta.insert("device".to_string(), d.clone());
+                }
+            }
+            self.add_channel(&spec, &meta, live)?;
         }
         Ok(())
     }
@@ -177,6 +207,9 @@ impl EpisodeWriter {
             publish_time,
         };
         self.mcap(|w| w.write_to_known_channel(&header, data))?;
+        if let Some(ch) = self.live.get(key) {
+            crate::live::publish(ch, log_time, data);
+        }
         self.messages += 1;
         if self.last_flush.elapsed() >= FLUSH_EVERY {
             self.flush()?;
@@ -313,7 +346,7 @@ impl EpisodeWriter {
         )
     }
 
-    /// A real-time robot report.
+    /// A real-time robot report, and the pose it reports as the frame transform base → tcp.
     pub fn state(&mut self, r: &RealReport, log_time: u64) -> Result<(), EpisodeError> {
         let a = &r.arm;
         self.json(
@@ -321,6 +354,16 @@ impl EpisodeWriter {
             log_time,
             serde_json::json!({"timestamp": json_time(log_time), "state": a.state, "mode": a.mode,
                 "joints": a.joints, "pose": a.pose, "torques": a.torques}),
+        )?;
+        let p = a.pose.map(f64::from);
+        let [qx, qy, qz, qw] = schema::quaternion_from_rpy(p[3], p[4], p[5]);
+        self.json(
+            "tf",
+            log_time,
+            serde_json::json!({"timestamp": json_time(log_time),
+                "parent_frame_id": schema::BASE_FRAME, "child_frame_id": schema::TCP_FRAME,
+                "translation": {"x": p[0] / 1000.0, "y": p[1] / 1000.0, "z": p[2] / 1000.0},
+                "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}}),
         )
     }
 

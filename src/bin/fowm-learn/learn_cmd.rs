@@ -42,8 +42,10 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let mut eval_parts = match eval_rig {
                 Some(r) => {
                     let spec = TaskSpec::parse(task, variant)?;
-                    let rig = open_rig(&rig_args(r, task, variant, rig), spec)?;
-                    let (recorder, _) = Recorder::open(&home)?;
+                    let eval_rig_args = rig_args(r, task, variant, rig);
+                    let rig = open_rig(&eval_rig_args, spec)?;
+                    let (mut recorder, _) = Recorder::open(&home)?;
+                    fowm_cli::record_cmd::start_live(&mut recorder, &eval_rig_args)?;
                     Some((recorder, rig))
                 }
                 None => None,
@@ -123,8 +125,10 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                 .context("the checkpoint's run is not in this catalog (or names no task)")?;
             let spec = TaskSpec::parse(&task, variant)?;
             let rig_name = rig;
-            let mut rig = open_rig(&rig_args(rig, &task, variant, ra), spec)?;
+            let eval_rig_args = rig_args(rig, &task, variant, ra);
+            let mut rig = open_rig(&eval_rig_args, spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
+            fowm_cli::record_cmd::start_live(&mut recorder, &eval_rig_args)?;
             let stop = fowm_cli::stop_flag()?;
             let mut extra = serde_json::Map::new();
             let lam = lambda.unwrap_or(config.planner.lambda);
@@ -255,8 +259,10 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             }
             let spec = TaskSpec::parse(&task, variant)?;
             let real = rig.starts_with("xarm://");
-            let mut rig = open_rig(&rig_args(rig, &task, variant, ra), spec)?;
+            let rig_args = rig_args(rig, &task, variant, ra);
+            let mut rig = open_rig(&rig_args, spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
+            fowm_cli::record_cmd::start_live(&mut recorder, &rig_args)?;
             let stop = fowm_cli::stop_flag()?;
             let paced = *pace || (real && std::io::stdin().is_terminal());
             let open_keys =
@@ -795,6 +801,7 @@ pub(crate) fn rig_args(rig: &str, task: &str, variant: &str, a: &ActRigArgs) -> 
         operator: None,
         time_scale: a.time_scale,
         size: a.size,
+        live: a.live,
     }
 }
 
