@@ -83,12 +83,33 @@ async fn shot(c: &Client, name: &str) {
 }
 
 async fn text(c: &Client, css: &str) -> String {
-    c.find(Locator::Css(css))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap()
+    // After a click that navigates, the old page's element can go stale under us: look again
+    // until the new page answers.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let got = match c.find(Locator::Css(css)).await {
+            Ok(e) => e.text().await,
+            Err(e) => Err(e),
+        };
+        match got {
+            Ok(t) => return t,
+            Err(e) if Instant::now() > deadline => panic!("{css}: {e}"),
+            Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+        }
+    }
+}
+
+/// Waits until the browser's address satisfies `ok`, so the next look is at the new page.
+async fn wait_for_url(c: &Client, what: &str, ok: impl Fn(&str) -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let url = c.current_url().await.unwrap();
+        if ok(url.as_str()) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "never reached {what}: at {url}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
 }
 
 async fn js(c: &Client, script: &str) -> serde_json::Value {
@@ -97,7 +118,7 @@ async fn js(c: &Client, script: &str) -> serde_json::Value {
 
 /// A short pretraining run in `home` with its evaluations, so the runs page has curves.
 fn pretrained(home: &Path) {
-    ok(fowm(home)
+    let out = fowm(home)
         .args([
             "learn",
             "pretrain",
@@ -130,7 +151,20 @@ fn pretrained(home: &Path) {
             "--eval-episodes",
             "1",
         ])
-        .args(["--time-scale", "50", "--size", "64"]));
+        .args(["--time-scale", "50", "--size", "64"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // Its buffer load showed progress like every long job, in plain lines off a terminal.
+    assert!(
+        err.contains("buffer [") && err.contains("4/4 episodes"),
+        "{err}"
+    );
+    assert!(
+        !err.contains('\r'),
+        "no carriage return off a terminal: {err:?}"
+    );
 }
 
 #[test]
@@ -153,6 +187,7 @@ fn a_curator_walks_the_main_path_in_chromium() {
         q.clear().await.unwrap();
         q.send_keys("task=reach -tag=eval").await.unwrap();
         c.find(Locator::Css("form.query button")).await.unwrap().click().await.unwrap();
+        wait_for_url(&c, "the query's results", |u| u.contains("q=task%3Dreach")).await;
         let count = text(&c, "#count").await;
         assert!(count.starts_with("4 episodes match"), "{count}");
         shot(&c, "episodes").await;
@@ -164,8 +199,8 @@ fn a_curator_walks_the_main_path_in_chromium() {
             .unwrap();
         let value = facet.attr("data-value").await.unwrap().unwrap();
         facet.click().await.unwrap();
-        let url = c.current_url().await.unwrap();
-        assert!(url.as_str().contains(&format!("success%3D{value}")), "{url}");
+        let narrowed_q = format!("success%3D{value}");
+        wait_for_url(&c, "the narrowed query", |u| u.contains(&narrowed_q)).await;
         let q_now = c.find(Locator::Css("#q")).await.unwrap().prop("value").await.unwrap().unwrap();
         assert_eq!(q_now, format!("task=reach -tag=eval success={value}"));
         let narrowed = text(&c, "#count").await;
@@ -173,6 +208,7 @@ fn a_curator_walks_the_main_path_in_chromium() {
 
         // 3. An episode, and the slider.
         c.find(Locator::Css("#episodes a.id")).await.unwrap().click().await.unwrap();
+        wait_for_url(&c, "an episode page", |u| !u.contains("/episodes?") && u.contains("/episodes/")).await;
         let id = text(&c, "#episode-id").await;
         let frame = c.find(Locator::Css("img.frame")).await.unwrap();
         let src0 = frame.attr("src").await.unwrap().unwrap();
@@ -216,8 +252,13 @@ fn a_curator_walks_the_main_path_in_chromium() {
         who.clear().await.unwrap();
         who.send_keys("grace").await.unwrap();
         c.find(Locator::Css("#relabel-submit")).await.unwrap().click().await.unwrap();
-        let shown = text(&c, "#success-value").await;
-        assert_eq!(shown, if to == "true" { "success" } else { "failure" });
+        // The form comes back to the same address: wait for the page to show the new label.
+        let want = if to == "true" { "success" } else { "failure" };
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while text(&c, "#success-value").await != want {
+            assert!(Instant::now() < deadline, "the page never showed {want}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
         assert!(text(&c, "#label-provenance").await.starts_with("by grace at "));
         let db = home.path().join("catalog.sqlite");
         let row = sqlite3(
@@ -252,6 +293,8 @@ fn a_curator_walks_the_main_path_in_chromium() {
         // 6. The run's page and its curves.
         c.goto(&format!("{base}/runs")).await.unwrap();
         c.find(Locator::Css("#runs a")).await.unwrap().click().await.unwrap();
+        wait_for_url(&c, "the run's page", |u| u.contains("/runs/")).await;
+        let _ = text(&c, "h1").await;
         let lines = js(&c, "return document.querySelectorAll('#loss-curve svg polyline, #loss-curve svg path').length").await;
         assert!(lines.as_u64().unwrap() > 0, "the loss curve is drawn");
         let evals = js(&c, "return document.querySelectorAll('#eval-curve svg').length").await;

@@ -1109,9 +1109,15 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     }
     // The page shows the SVG charts, each series with its band over seeds.
     for svg in ["table1-reach.svg", "lambda.svg"] {
-        assert!(md.contains(&format!("(results/{svg})")), "{svg} is on the page: {md}");
+        assert!(
+            md.contains(&format!("(results/{svg})")),
+            "{svg} is on the page: {md}"
+        );
         let text = std::fs::read_to_string(docs.join("results").join(svg)).unwrap();
-        assert!(text.starts_with("<svg") && text.contains("<polygon"), "{svg}: {text}");
+        assert!(
+            text.starts_with("<svg") && text.contains("<polygon"),
+            "{svg}: {text}"
+        );
     }
 
     // A rerun finds everything done and runs nothing.

@@ -54,7 +54,14 @@ pub fn clone_policy(
             job.out.display()
         )));
     }
-    let loaded = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let loaded = load_buffer(
+        catalog,
+        &job.selection,
+        &job.task,
+        &job.cfg,
+        &job.buffer,
+        job.quiet,
+    )?;
     let mut buffer = loaded.train;
     let layout = Layout::of_buffer(
         &buffer,

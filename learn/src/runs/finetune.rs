@@ -394,7 +394,14 @@ fn offline_buffer(
 ) -> Result<(ReplayBuffer, Option<Held>, Option<String>), LearnError> {
     Ok(match &job.selection {
         Some(sel) => {
-            let l = load_buffer(catalog, sel, &job.task, &job.cfg, &job.settings.buffer)?;
+            let l = load_buffer(
+                catalog,
+                sel,
+                &job.task,
+                &job.cfg,
+                &job.settings.buffer,
+                job.settings.quiet,
+            )?;
             let h = l.train.content_hash.clone().unwrap_or_default();
             (
                 l.train,

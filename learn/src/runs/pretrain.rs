@@ -96,7 +96,14 @@ pub fn pretrain(
 ) -> Result<PretrainReport, LearnError> {
     let dir = RunDir::new(&job.out);
     let existing = existing_checkpoints(&dir, job.resume)?;
-    let loaded = load_buffer(catalog, &job.selection, &job.task, &job.cfg, &job.buffer)?;
+    let loaded = load_buffer(
+        catalog,
+        &job.selection,
+        &job.task,
+        &job.cfg,
+        &job.buffer,
+        job.quiet,
+    )?;
     let (mut buffer, info, mut held_out) = (loaded.train, loaded.info, loaded.held_out);
     let subset_hash = buffer.content_hash.clone().unwrap_or_default();
     let layout = Layout::of_buffer(

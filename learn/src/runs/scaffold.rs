@@ -70,13 +70,14 @@ pub struct LoadedData {
 
 /// Loads the buffer of `selection` for `cfg`'s inputs, checking every episode is of `task`, and
 /// splits off its held-out episodes. A selection whose every episode would be held out is
-/// refused, naming it.
+/// refused, naming it. The progress line of the load shows unless `quiet`.
 pub fn load_buffer(
     catalog: &Catalog,
     selection: &Selection,
     task: &str,
     cfg: &TrainConfig,
     opts: &BufferOptions,
+    quiet: bool,
 ) -> Result<LoadedData, LearnError> {
     let resolved = selection.resolve(catalog)?;
     let other: Vec<String> = resolved
@@ -97,7 +98,16 @@ pub fn load_buffer(
         env_state: cfg.model.use_env_state,
         ..opts.clone()
     };
-    let (mut train, info) = ReplayBuffer::from_selection(catalog, selection, &opts)?;
+    // Reading a few hundred episode files takes a while the first time (the cache makes later
+    // runs instant): show it like every other long job.
+    let mut line = fowm_progress::Progress::new("buffer", quiet);
+    let (mut train, info) = ReplayBuffer::from_selection_with_progress(
+        catalog,
+        selection,
+        &opts,
+        &mut |done, total| line.update(done, total, "episodes"),
+    )?;
+    line.finish();
     let (held_out, holdout) = holdout::split(&mut train, cfg.train.holdout);
     if train.episodes.is_empty() {
         return Err(LearnError::Data(format!(
