@@ -21,6 +21,14 @@ pub enum PlotError {
         /// Its band's entries.
         band: usize,
     },
+    /// No font to set a PNG's text in.
+    #[error("chart {title:?} cannot be drawn as PNG: no system font among {wanted} (install Debian's fonts-dejavu-core)")]
+    NoFont {
+        /// The chart's title.
+        title: String,
+        /// The families looked for.
+        wanted: String,
+    },
     /// The drawing library failed.
     #[error("chart {title:?} could not be drawn: {why}")]
     Draw {

@@ -18,7 +18,6 @@ use crate::experiments::plan::{
     Part, ReproduceJob, Step, LAMBDAS,
 };
 use crate::experiments::table::{run_success, Cell};
-use crate::runs::plot::{Chart, Series};
 
 /// A measured cell of the page: one method's runs over the seeds (see [`Cell`]).
 pub type Measured = Cell;
@@ -443,25 +442,18 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
     for task in &job.tasks {
         let main = main_dataset(task);
         let paper_rows = PAPER_TABLE1.iter().find(|(t, _)| t == task).map(|(_, r)| r);
-        let mut series = Vec::new();
         let mut banded = Vec::new();
         let mut at20 = Vec::new();
         for m in methods {
             let runs = runs_of(job, task, &main, m, "base", None);
-            let mut pts = Vec::new();
             let mut cells = Vec::new();
             for &t in &at {
                 if let Some(x) = measure(catalog, &runs, p.eval_episodes, t)? {
-                    pts.push((t as f64, x.mean));
                     cells.push((t, x));
                 }
             }
             at20.push(measure(catalog, &runs, p.eval_episodes, last)?);
             banded.push(seed_band(m.label(), &cells));
-            series.push(Series {
-                name: m.label().into(),
-                points: pts,
-            });
         }
         for (k, &t) in at.iter().enumerate() {
             let mut row = format!("| {task} | {t} |");
@@ -480,11 +472,6 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
             }
             let _ = writeln!(md, "{row}");
         }
-        chart(
-            &format!("table 1, {task}: success vs online trials"),
-            series,
-        )
-        .write_png(&plots.join(format!("table1-{task}.png")))?;
         shown.push(write_svg(
             &format!("table 1, {task}: success vs online trials"),
             banded,
@@ -509,11 +496,13 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
     let _ = writeln!(
         md,
         "Each line is the mean over seeds; the band around it is ± one standard deviation over \
-         seeds, as the table's ± (none where one seed ran). `results/table1-TASK.png` has the \
-         same curves without bands.\n"
+         seeds, as the table's ± (none where one seed ran). Each chart is also beside it as PNG \
+         (`results/table1-TASK.png`).\n"
     );
     for (task, file) in job.tasks.iter().zip(&shown) {
-        let _ = writeln!(md, "![table 1 {task}](results/{file})");
+        if let Some(file) = file {
+            let _ = writeln!(md, "![table 1 {task}](results/{file})");
+        }
     }
     let _ = writeln!(md);
     Ok(())
@@ -642,7 +631,6 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     let _ = writeln!(md, "{}", header(&["λ"], &at, false));
     let main = main_dataset("reach");
     let mut by = Vec::new();
-    let mut series = Vec::new();
     let mut banded = Vec::new();
     for l in LAMBDAS {
         let runs = runs_of(
@@ -654,13 +642,11 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
             (l != 1.0).then_some(l),
         );
         let mut row = format!("| {l} |");
-        let mut pts = Vec::new();
         let mut got = Vec::new();
         let mut cells = Vec::new();
         for &t in &at {
             let x = measure(catalog, &runs, p.eval_episodes, t)?;
             if let Some(x) = x {
-                pts.push((t as f64, x.mean));
                 cells.push((t, x));
             }
             got.push(x);
@@ -668,10 +654,6 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         }
         let _ = writeln!(md, "{row}");
         banded.push(seed_band(&format!("λ {l}"), &cells));
-        series.push(Series {
-            name: format!("λ {l}"),
-            points: pts,
-        });
         by.push((l, got[0], got[got.len() - 1]));
     }
     let lambda_file = write_svg(
@@ -679,9 +661,9 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         banded,
         &plots.join("lambda.svg"),
     )?;
-    chart("λ ablation, reach: success vs online trials", series)
-        .write_png(&plots.join("lambda.png"))?;
-    let _ = writeln!(md, "\n![lambda](results/{lambda_file})\n");
+    if let Some(file) = lambda_file {
+        let _ = writeln!(md, "\n![lambda](results/{file})\n");
+    }
     let zero = by[0];
     let best_pos = |k: usize| {
         by[1..]
@@ -843,20 +825,14 @@ fn seed_band(name: &str, cells: &[(u32, Measured)]) -> fowm_plot::Series {
     fowm_plot::Series::new(name, points).with_band(band)
 }
 
-/// Writes a success-against-trials chart of `series` as SVG at `path` and returns its file name
-/// for the page; a chart with nothing to draw yet (no run measured) gets no SVG, and the page
-/// shows the PNG drawn beside it.
+/// Writes a success-against-trials chart of `series` as SVG at `path` and as PNG beside it
+/// (the same chart, its text in a system font), and returns the SVG's file name for the page;
+/// a chart with nothing to draw yet (no run measured) is written as neither.
 fn write_svg(
     title: &str,
     series: Vec<fowm_plot::Series>,
     path: &Path,
-) -> Result<String, LearnError> {
-    let png = path.with_extension("png");
-    let name = |p: &Path| {
-        p.file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default()
-    };
+) -> Result<Option<String>, LearnError> {
     let mut c = fowm_plot::Chart::new(title, "online trials", "success (%)")
         .size(640, 360)
         .y_range(0.0, 100.0);
@@ -864,30 +840,24 @@ fn write_svg(
         .into_iter()
         .filter(|s| !s.points.is_empty())
         .collect();
+    let failed = |e: fowm_plot::PlotError| LearnError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    };
+    let png = path.with_extension("png");
     match c.svg() {
         Ok(drawn) => {
-            std::fs::write(path, drawn.svg).map_err(LearnError::io(path))?;
-            Ok(name(path))
+            std::fs::write(path, &drawn.svg).map_err(LearnError::io(path))?;
+            let bytes = drawn.png(title).map_err(failed)?;
+            std::fs::write(&png, bytes).map_err(LearnError::io(&png))?;
+            Ok(path.file_name().map(|n| n.to_string_lossy().into_owned()))
         }
         Err(fowm_plot::PlotError::Empty { .. }) => {
             let _ = std::fs::remove_file(path);
-            Ok(name(&png))
+            let _ = std::fs::remove_file(&png);
+            Ok(None)
         }
-        Err(e) => Err(LearnError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::other(e.to_string()),
-        }),
-    }
-}
-
-fn chart(title: &str, series: Vec<Series>) -> Chart {
-    Chart {
-        title: title.into(),
-        x_label: "online trials".into(),
-        y_label: "success %".into(),
-        log_y: false,
-        y_range: Some((0.0, 100.0)),
-        series,
+        Err(e) => Err(failed(e)),
     }
 }
 
