@@ -495,7 +495,7 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
     }
     let _ = writeln!(
         md,
-        "Each line is the mean over seeds; the band around it is ± one standard deviation over \
+        "\nEach line is the mean over seeds; the band around it is ± one standard deviation over \
          seeds, as the table's ± (none where one seed ran). Each chart is also beside it as PNG \
          (`results/table1-TASK.png`).\n"
     );
