@@ -224,12 +224,14 @@ fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
     let episodes = home.join("episodes");
     std::fs::create_dir_all(&episodes).unwrap();
     let bin = env!("CARGO_BIN_EXE_fowm");
-    // A 600 kB disk with 450 kB already taken: the first episode runs out of room mid-way.
+    // A 600 kB disk with 450 kB already taken: the first episode runs out of room mid-way (it
+    // runs all 50 steps: ended early on success it could fit, and the next episode would then
+    // meet the full disk while its file is being created, before any row exists).
     let script = format!(
         "set -e; mount -t tmpfs -o size=600k tmpfs {ep}; \
          head -c 450000 /dev/zero > {ep}/.filler; \
          if FOWM_HOME={home} {bin} record policy --task kitchen --episodes 3 --time-scale 20 \
-              --max-steps 50 2> {home}/err.txt; then echo recorded-anyway; exit 1; fi; \
+              --max-steps 50 --no-end-on-success 2> {home}/err.txt; then echo recorded-anyway; exit 1; fi; \
          cat {home}/err.txt; \
          rm {ep}/.filler; \
          FOWM_HOME={home} {bin} --json record recover > {home}/recovered.json; \
