@@ -165,7 +165,12 @@ fn a_killed_run_resumes_to_the_weights_of_an_uninterrupted_one_and_not_another_s
         .map(|l| l.split(',').next().unwrap().parse().unwrap())
         .collect();
     assert_eq!(logged, (1..=60).collect::<Vec<_>>());
-    for f in ["plots/losses.png", "config.toml", "metrics.jsonl"] {
+    for f in [
+        "plots/losses.png",
+        "plots/losses.svg",
+        "config.toml",
+        "metrics.jsonl",
+    ] {
         assert!(b.join(f).exists(), "{f}");
     }
 
@@ -528,7 +533,13 @@ fn finetuning_records_every_trial_linked_to_its_run_and_checkpoint() {
          WHERE f.name = 'f' AND p.name = 'p'",
     );
     assert_eq!(run, ["finetune|p|1"]);
-    for f in ["plots/success_vs_trials.png", "trial.csv", "eval.csv"] {
+    for f in [
+        "plots/success_vs_trials.png",
+        "plots/success_vs_trials.svg",
+        "plots/losses.svg",
+        "trial.csv",
+        "eval.csv",
+    ] {
         assert!(h.join("runs/f").join(f).exists(), "{f}");
     }
     // Lineage: trial → checkpoint → run → offline data and hash → parent run.
@@ -1321,7 +1332,14 @@ fn a_run_holds_out_episodes_by_id_hash_and_reports_its_model_on_them() {
     assert_eq!(report["held_out_episodes"], held.len());
     assert_eq!(report["checkpoint"], "p@20");
     assert_eq!(report["planning"]["episodes"], 2);
-    for f in ["report.md", "values.png", "dynamics.png", "planning.png"] {
+    for f in [
+        "report.md",
+        "values.png",
+        "dynamics.png",
+        "planning.png",
+        "values.svg",
+        "planning.svg",
+    ] {
         assert!(dir.join(f).is_file(), "{f}");
     }
     let d = json_of(fowm(h).args(["learn", "diagnose", "p@20", "--device", "cpu"]));

@@ -2,8 +2,11 @@
 //! SVG. The drawn plot area's pixel bounds come back with the SVG, so a page can put a cursor at
 //! any x value without re-deriving the layout.
 
-use plotters::coord::Shift;
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::PlotError;
 
@@ -77,6 +80,12 @@ pub struct Chart {
     pub y_range: Option<(f64, f64)>,
     /// A fixed x range (charts that share a cursor share it); otherwise the data's.
     pub x_range: Option<(f64, f64)>,
+    /// A logarithmic y axis (losses, which fall by decades); points and band edges at or
+    /// below zero then leave a gap.
+    pub log_y: bool,
+    /// The legend's width in pixels (charts stacked on one page line up with the same one);
+    /// otherwise room for its longest entry.
+    pub legend_width: Option<u32>,
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
@@ -122,6 +131,8 @@ impl Chart {
             series: Vec::new(),
             y_range: None,
             x_range: None,
+            log_y: false,
+            legend_width: None,
             width: 640,
             height: 320,
         }
@@ -150,6 +161,23 @@ impl Chart {
     pub fn y_range(mut self, lo: f64, hi: f64) -> Self {
         self.y_range = Some((lo, hi));
         self
+    }
+
+    /// The same chart with a logarithmic y axis.
+    pub fn log_y(mut self) -> Self {
+        self.log_y = true;
+        self
+    }
+
+    /// The same chart with its legend `px` wide (0: no legend).
+    pub fn legend_width(mut self, px: u32) -> Self {
+        self.legend_width = Some(px);
+        self
+    }
+
+    /// Whether `y` can be drawn on this chart's y axis.
+    fn drawable(&self, y: f64) -> bool {
+        y.is_finite() && (!self.log_y || y > 0.0)
     }
 
     fn draw_error(&self, e: impl std::fmt::Display) -> PlotError {
@@ -181,7 +209,7 @@ impl Chart {
                 if let Some(b) = &s.band {
                     ys.extend([b.lo[i], b.hi[i]]);
                 }
-                for y in ys.into_iter().filter(|y| y.is_finite()) {
+                for y in ys.into_iter().filter(|&y| self.drawable(y)) {
                     x0 = x0.min(x);
                     x1 = x1.max(x);
                     y0 = y0.min(y);
@@ -203,10 +231,16 @@ impl Chart {
         }
         let (y0, y1) = match self.y_range {
             Some(r) => r,
+            None if y1 == y0 && self.log_y => (y0 / 2.0, y1 * 2.0),
             None if y1 == y0 => (y0 - 1.0, y1 + 1.0),
             None => (y0, y1),
         };
-        // Padding keeps a line at the range's edge (0 % success) off the axis line.
+        // Padding keeps a line at the range's edge (0 % success) off the axis line; on a log
+        // axis it is the same share of the decades shown.
+        if self.log_y {
+            let pad = (y1 / y0).powf(0.05);
+            return Ok(((x0, x1), (y0 / pad, y1 * pad)));
+        }
         let pad = (y1 - y0) * 0.05;
         Ok(((x0, x1), (y0 - pad, y1 + pad)))
     }
@@ -220,9 +254,34 @@ impl Chart {
             let root =
                 SVGBackend::with_string(&mut svg, (self.width, self.height)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| self.draw_error(e))?;
-            let (xp, yp) = self.draw_on(&root, (x0, x1), (y0, y1))?;
+            let legend_w = self.legend_px();
+            let (plot, legend) = root.split_horizontally(self.width - legend_w);
+            let builder = || {
+                let mut b = ChartBuilder::on(&plot);
+                b.caption(&self.title, ("sans-serif", 16))
+                    .margin(8)
+                    .x_label_area_size(36)
+                    .y_label_area_size(52);
+                b
+            };
+            let (xp, yp) = if self.log_y {
+                let mut chart = builder()
+                    .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+                    .map_err(|e| self.draw_error(e))?;
+                self.draw_on(&mut chart, (x0, x1), (y0, y1), &|v: &f64| tick_label(*v))?
+            } else {
+                let mut chart = builder()
+                    .build_cartesian_2d(x0..x1, y0..y1)
+                    .map_err(|e| self.draw_error(e))?;
+                self.draw_on(&mut chart, (x0, x1), (y0, y1), &|v: &f64| {
+                    linear_label(*v, y1 - y0)
+                })?
+            };
             x_pixels = xp;
             y_pixels = yp;
+            if legend_w > 0 {
+                self.draw_legend(&legend, yp.0)?;
+            }
             root.present().map_err(|e| self.draw_error(e))?;
         }
         Ok(SvgChart {
@@ -233,25 +292,81 @@ impl Chart {
         })
     }
 
-    #[allow(clippy::type_complexity)]
-    fn draw_on<DB: DrawingBackend>(
+    /// The legend's width: none for a single series (the axis title names it), else room for
+    /// the longest entry, at most a third of the chart.
+    fn legend_px(&self) -> u32 {
+        if let Some(px) = self.legend_width {
+            return px.min(self.width / 2);
+        }
+        if self.series.len() < 2 {
+            return 0;
+        }
+        let longest = self
+            .series
+            .iter()
+            .map(|s| self.legend_entry(s).chars().count())
+            .max()
+            .unwrap_or(0) as u32;
+        (40 + 6 * longest).min(self.width / 3)
+    }
+
+    /// A series' legend text: its name, saying so when none of its values can be drawn on a
+    /// log axis (a loss that is exactly zero), so a series never vanishes unexplained.
+    fn legend_entry(&self, s: &Series) -> String {
+        let finite = s.points.iter().any(|p| p.1.is_finite());
+        let drawn = s.points.iter().any(|p| self.drawable(p.1));
+        if self.log_y && finite && !drawn {
+            format!("{} (≤ 0, off the axis)", s.name)
+        } else {
+            s.name.clone()
+        }
+    }
+
+    /// Draws the legend in `area`, right of the plot, one entry per series from `top`: each
+    /// with its line, marker and name, so no entry covers the data.
+    fn draw_legend<DB: DrawingBackend>(
         &self,
-        root: &DrawingArea<DB, Shift>,
+        area: &DrawingArea<DB, Shift>,
+        top: i32,
+    ) -> Result<(), PlotError> {
+        let err = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| self.draw_error(e);
+        let n = self.series.len();
+        let font = ("sans-serif", 12)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        for (i, s) in self.series.iter().enumerate() {
+            let y = top + 8 + 18 * i as i32;
+            let colour = PALETTE[i % PALETTE.len()];
+            area.draw(&PathElement::new(vec![(6, y), (30, y)], line_style(i, n)))
+                .map_err(err)?;
+            draw_marker(area, i, n, (18, y), colour).map_err(err)?;
+            let text = Text::new(self.legend_entry(s), (36, y), font.clone());
+            area.draw(&text).map_err(err)?;
+        }
+        Ok(())
+    }
+
+    /// Draws the mesh, bands, lines and markers on `chart`, whose y axis is linear or
+    /// logarithmic; returns the plot area's pixel bounds.
+    #[allow(clippy::type_complexity)]
+    fn draw_on<'a, DB: DrawingBackend + 'a, Y>(
+        &self,
+        chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>,
         (x0, x1): (f64, f64),
         (y0, y1): (f64, f64),
-    ) -> Result<((i32, i32), (i32, i32)), PlotError> {
+        y_label: &dyn Fn(&f64) -> String,
+    ) -> Result<((i32, i32), (i32, i32)), PlotError>
+    where
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
         let err = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| self.draw_error(e);
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(36)
-            .y_label_area_size(52)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
         chart
             .configure_mesh()
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
+            .x_label_formatter(&|v| linear_label(*v, x1 - x0))
+            .y_label_formatter(y_label)
             .bold_line_style(RGBColor(225, 225, 225))
             .light_line_style(TRANSPARENT)
             .label_style(("sans-serif", 12))
@@ -265,7 +380,7 @@ impl Chart {
                 let lower = s.points.iter().zip(&b.lo).rev().map(|(p, &l)| (p.0, l));
                 let outline: Vec<(f64, f64)> = upper
                     .chain(lower)
-                    .filter(|(x, y)| x.is_finite() && y.is_finite())
+                    .filter(|&(x, y)| x.is_finite() && self.drawable(y))
                     .collect();
                 chart
                     .draw_series(std::iter::once(Polygon::new(
@@ -277,66 +392,27 @@ impl Chart {
         }
         for (i, s) in self.series.iter().enumerate() {
             let colour = PALETTE[i % PALETTE.len()];
-            // Earlier series wider, later ones narrower on top: coinciding lines show as
-            // nested stripes, each still on its own values (1 px steps past four series, so
-            // the first line of a busy chart is not a bar).
-            let rank = (n - 1 - i) as u32;
-            let width = if n <= 4 { 1 + 2 * rank } else { 1 + rank };
-            let style = ShapeStyle {
-                color: colour.to_rgba(),
-                filled: false,
-                stroke_width: width,
-            };
-            let mut first = true;
-            for run in finite_runs(&s.points) {
-                let drawn = chart
+            let style = line_style(i, n);
+            for run in drawable_runs(&s.points, |y| self.drawable(y)) {
+                chart
                     .draw_series(LineSeries::new(run, style))
                     .map_err(err)?;
-                if first {
-                    let legend_style = style;
-                    drawn.label(&s.name).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], legend_style)
-                    });
-                    first = false;
-                }
             }
             // Markers, offset along the line per series so coinciding ones do not hide.
             let finite: Vec<(f64, f64)> = s
                 .points
                 .iter()
                 .copied()
-                .filter(|p| p.1.is_finite())
+                .filter(|p| p.0.is_finite() && self.drawable(p.1))
                 .collect();
             if !finite.is_empty() {
                 let every = finite.len().div_ceil(MARKERS).max(1);
                 let offset = (i * every / n.max(1)).min(every - 1);
                 let marks = finite.iter().copied().skip(offset).step_by(every);
-                let size = 3 + (n - 1 - i).min(3) as i32;
-                match i % 3 {
-                    0 => chart
-                        .draw_series(marks.map(|p| Circle::new(p, size, colour.filled())))
-                        .map(|_| ()),
-                    1 => chart
-                        .draw_series(
-                            marks.map(|p| TriangleMarker::new(p, size + 1, colour.filled())),
-                        )
-                        .map(|_| ()),
-                    _ => chart
-                        .draw_series(marks.map(|p| Cross::new(p, size + 1, colour.stroke_width(2))))
-                        .map(|_| ()),
+                for p in marks {
+                    draw_marker(chart.plotting_area(), i, n, p, colour).map_err(err)?;
                 }
-                .map_err(err)?;
             }
-        }
-        if self.series.iter().any(|s| !s.name.is_empty()) {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(180, 180, 180))
-                .label_font(("sans-serif", 12))
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()
-                .map_err(err)?;
         }
         let (left, top) = chart.backend_coord(&(x0, y1));
         let (right, bottom) = chart.backend_coord(&(x1, y0));
@@ -344,12 +420,72 @@ impl Chart {
     }
 }
 
-/// The runs of consecutive finite points, each drawn as its own line so gaps stay gaps.
-fn finite_runs(points: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
+/// Series `i` of `n`'s line. Earlier series are wider and later ones narrower on top, so
+/// coinciding lines show as nested stripes, each still on its own values (1 px steps past
+/// four series, so the first line of a busy chart is not a bar).
+fn line_style(i: usize, n: usize) -> ShapeStyle {
+    let rank = (n - 1 - i) as u32;
+    ShapeStyle {
+        color: PALETTE[i % PALETTE.len()].to_rgba(),
+        filled: false,
+        stroke_width: if n <= 4 { 1 + 2 * rank } else { 1 + rank },
+    }
+}
+
+/// Draws series `i` of `n`'s marker at `at` in `area`: circle, triangle or cross by series,
+/// larger for the earlier (wider) series so a later one's marker sits inside it.
+fn draw_marker<DB: DrawingBackend, CT: CoordTranslate>(
+    area: &DrawingArea<DB, CT>,
+    i: usize,
+    n: usize,
+    at: CT::From,
+    colour: RGBColor,
+) -> Result<(), plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>> {
+    let size = 3 + (n - 1 - i).min(3) as i32;
+    match i % 3 {
+        0 => area.draw(&Circle::new(at, size, colour.filled())),
+        1 => area.draw(&TriangleMarker::new(at, size + 1, colour.filled())),
+        _ => area.draw(&Cross::new(at, size + 1, colour.stroke_width(2))),
+    }
+}
+
+/// A linear axis's tick label on an axis `span` long: whole numbers without a decimal point
+/// (`100`, not `100.0`), a tick a rounding error from zero as `0` (not `-0.0`), other values as
+/// plotters prints them.
+fn linear_label(v: f64, span: f64) -> String {
+    let v = if v.abs() < span * 1e-9 { 0.0 } else { v };
+    if v.fract() == 0.0 && v.abs() < 1e9 {
+        format!("{v:.0}")
+    } else {
+        <RangedCoordf64 as ValueFormatter<f64>>::format(&v)
+    }
+}
+
+/// A log axis's tick label: four significant digits at most, exponent form past 10⁴ or
+/// below 10⁻³, so decade ticks read `0.01`, not `0.010000000000000002`.
+fn tick_label(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    if !(1e-3..1e4).contains(&a) {
+        return format!("{v:.0e}");
+    }
+    let digits = (3 - a.log10().floor() as i32).max(0) as usize;
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// The runs of consecutive drawable points, each drawn as its own line so gaps stay gaps.
+fn drawable_runs(points: &[(f64, f64)], drawable: impl Fn(f64) -> bool) -> Vec<Vec<(f64, f64)>> {
     let mut runs = Vec::new();
     let mut run = Vec::new();
     for &(x, y) in points {
-        if x.is_finite() && y.is_finite() {
+        if x.is_finite() && drawable(y) {
             run.push((x, y));
         } else if !run.is_empty() {
             runs.push(std::mem::take(&mut run));
@@ -437,5 +573,66 @@ mod tests {
         );
         let svg = banded.svg().unwrap().svg;
         assert!(svg.contains("<polygon"), "the band is drawn");
+    }
+
+    #[test]
+    fn a_log_axis_spans_the_decades_with_readable_ticks_and_skips_zeros() {
+        let losses = Chart::new("losses", "updates", "loss")
+            .with(Series::new(
+                "total",
+                vec![(0.0, 1.0), (1.0, 0.1), (2.0, 0.0), (3.0, 0.01)],
+            ))
+            .log_y();
+        let ((_, _), (y0, y1)) = losses.extents().unwrap();
+        assert!(y0 > 0.0 && y0 < 0.01 && y1 > 1.0, "{y0}..{y1}");
+        let svg = losses.svg().unwrap().svg;
+        assert!(!svg.contains("0000000"), "no float noise in tick labels");
+        // Decade ticks, labelled plainly and equally spaced.
+        let tick_y = |label: &str| -> i32 {
+            let at = svg
+                .find(&format!(">\n{label}\n</text>"))
+                .unwrap_or_else(|| panic!("tick {label} in {svg}"));
+            let open = svg[..at].rfind("<text").unwrap();
+            let y = &svg[open..at].split("y=\"").nth(1).unwrap();
+            y[..y.find('"').unwrap()].parse().unwrap()
+        };
+        let (a, b, c) = (tick_y("0.01"), tick_y("0.1"), tick_y("1"));
+        assert!(a > b && b > c, "{a} {b} {c}");
+        assert!(((a - b) - (b - c)).abs() <= 1, "{a} {b} {c}");
+        // The zero cannot be drawn on a log axis: the line breaks there (two runs; a single
+        // series has no legend), and the 0.1 point does not join the 0.01 one.
+        assert_eq!(svg.matches("stroke=\"#0072B2\"").count(), 2, "{svg}");
+    }
+
+    #[test]
+    fn the_legend_sits_beside_the_plot_and_names_a_series_the_log_axis_cannot_show() {
+        let c = Chart::new("losses", "updates", "loss")
+            .log_y()
+            .with(Series::new("total", vec![(0.0, 1.0), (1.0, 0.5)]))
+            .with(Series::new("reward", vec![(0.0, 0.0), (1.0, 0.0)]));
+        let out = c.svg().unwrap();
+        assert!(
+            out.svg.contains("\nreward (≤ 0, off the axis)\n"),
+            "{}",
+            out.svg
+        );
+        // Every legend text starts right of the plot area, so no entry covers the data.
+        let (_, right) = out.x_pixels;
+        for name in ["total", "reward (≤ 0, off the axis)"] {
+            let at = out.svg.find(&format!(">\n{name}\n</text>")).unwrap();
+            let open = out.svg[..at].rfind("<text").unwrap();
+            let x = &out.svg[open..at].split(" x=\"").nth(1).unwrap();
+            let x: i32 = x[..x.find('"').unwrap()].parse().unwrap();
+            assert!(x > right, "{name} at x {x}, plot ends at {right}");
+        }
+    }
+
+    #[test]
+    fn log_tick_labels_are_short() {
+        assert_eq!(tick_label(0.010000000000000002), "0.01");
+        assert_eq!(tick_label(2.0), "2");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(1e-5), "1e-5");
+        assert_eq!(tick_label(30000.0), "3e4");
     }
 }

@@ -472,7 +472,7 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
             }
             let _ = writeln!(md, "{row}");
         }
-        shown.push(write_svg(
+        shown.push(write_success_chart(
             &format!("table 1, {task}: success vs online trials"),
             banded,
             &plots.join(format!("table1-{task}.svg")),
@@ -656,7 +656,7 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         banded.push(seed_band(&format!("λ {l}"), &cells));
         by.push((l, got[0], got[got.len() - 1]));
     }
-    let lambda_file = write_svg(
+    let lambda_file = write_success_chart(
         "λ ablation, reach: success vs online trials",
         banded,
         &plots.join("lambda.svg"),
@@ -828,7 +828,7 @@ fn seed_band(name: &str, cells: &[(u32, Measured)]) -> fowm_plot::Series {
 /// Writes a success-against-trials chart of `series` as SVG at `path` and as PNG beside it
 /// (the same chart, its text in a system font), and returns the SVG's file name for the page;
 /// a chart with nothing to draw yet (no run measured) is written as neither.
-fn write_svg(
+fn write_success_chart(
     title: &str,
     series: Vec<fowm_plot::Series>,
     path: &Path,
@@ -840,25 +840,8 @@ fn write_svg(
         .into_iter()
         .filter(|s| !s.points.is_empty())
         .collect();
-    let failed = |e: fowm_plot::PlotError| LearnError::Io {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
-    };
-    let png = path.with_extension("png");
-    match c.svg() {
-        Ok(drawn) => {
-            std::fs::write(path, &drawn.svg).map_err(LearnError::io(path))?;
-            let bytes = drawn.png(title).map_err(failed)?;
-            std::fs::write(&png, bytes).map_err(LearnError::io(&png))?;
-            Ok(path.file_name().map(|n| n.to_string_lossy().into_owned()))
-        }
-        Err(fowm_plot::PlotError::Empty { .. }) => {
-            let _ = std::fs::remove_file(path);
-            let _ = std::fs::remove_file(&png);
-            Ok(None)
-        }
-        Err(e) => Err(failed(e)),
-    }
+    let written = crate::runs::plot::write_chart(&c, &path.with_extension(""))?;
+    Ok(written.and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())))
 }
 
 /// How often the model thought longer than one control period while it acted, over the plan's

@@ -21,7 +21,9 @@ use crate::error::LearnError;
 use crate::model::told::Told;
 use crate::runs::actor::{Acting, Actor};
 use crate::runs::checkpoint;
-use crate::runs::plot::{Chart, Series};
+use fowm_plot::{Chart, Series};
+
+use crate::runs::plot;
 use crate::runs::scaffold::{acting_of, RunDir};
 
 /// Replan every this many steps of an evaluation episode by default.
@@ -240,10 +242,7 @@ pub fn write_report(report: &ModelReport, dir: &RunDir, step: u64) -> Result<Pat
     let out = report_dir(dir, step);
     std::fs::create_dir_all(&out).map_err(LearnError::io(&out))?;
     let mut plots: Vec<(&str, &str)> = Vec::new();
-    let diagonal = |lo: f64, hi: f64| Series {
-        name: "ideal".into(),
-        points: vec![(lo, lo), (hi, hi)],
-    };
+    let diagonal = |lo: f64, hi: f64| Series::new("ideal", vec![(lo, lo), (hi, hi)]);
     let range = |pts: &[(f64, f64)]| {
         let lo = pts
             .iter()
@@ -260,16 +259,10 @@ pub fn write_report(report: &ModelReport, dir: &RunDir, step: u64) -> Result<Pat
     };
     let mut values = Vec::new();
     if let Some(q) = &report.q {
-        values.push(Series {
-            name: "mean Q".into(),
-            points: bins(q),
-        });
+        values.push(Series::new("mean Q", bins(q)));
     }
     if let Some(v) = &report.v {
-        values.push(Series {
-            name: "V".into(),
-            points: bins(v),
-        });
+        values.push(Series::new("V", bins(v)));
     }
     if !values.is_empty() {
         let all: Vec<(f64, f64)> = values.iter().flat_map(|s| s.points.clone()).collect();
@@ -286,14 +279,14 @@ pub fn write_report(report: &ModelReport, dir: &RunDir, step: u64) -> Result<Pat
         plots.push(("values", "values.png"));
     }
     if !report.dynamics.is_empty() {
-        let s = Series {
-            name: "latent MSE / variance".into(),
-            points: report
+        let s = Series::new(
+            "latent MSE / variance",
+            report
                 .dynamics
                 .iter()
                 .map(|c| (c.steps as f64, c.relative))
                 .collect(),
-        };
+        );
         write_chart(
             &out,
             "dynamics.png",
@@ -307,10 +300,7 @@ pub fn write_report(report: &ModelReport, dir: &RunDir, step: u64) -> Result<Pat
     if let Some(p) = &report.planning {
         let pts = bins(&p.calibration);
         let (lo, hi) = range(&pts);
-        let s = Series {
-            name: "expected G".into(),
-            points: pts,
-        };
+        let s = Series::new("expected G", pts);
         write_chart(
             &out,
             "planning.png",
@@ -329,6 +319,8 @@ pub fn write_report(report: &ModelReport, dir: &RunDir, step: u64) -> Result<Pat
     Ok(out)
 }
 
+/// Writes one of the report's charts as `FILE` (PNG, which `report.md` shows) and as SVG beside
+/// it (which the web application's run page shows).
 fn write_chart(
     out: &Path,
     file: &str,
@@ -337,13 +329,8 @@ fn write_chart(
     y: &str,
     series: Vec<Series>,
 ) -> Result<(), LearnError> {
-    Chart {
-        title: title.into(),
-        x_label: x.into(),
-        y_label: y.into(),
-        log_y: false,
-        y_range: None,
-        series,
-    }
-    .write_png(&out.join(file))
+    let mut chart = Chart::new(title, x, y).size(640, 360);
+    chart.series = series;
+    plot::write_chart(&chart, &out.join(file).with_extension(""))?;
+    Ok(())
 }

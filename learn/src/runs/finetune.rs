@@ -37,7 +37,9 @@ use crate::runs::checkpoint;
 use crate::runs::diagnose::{report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
 use crate::runs::metrics::Row;
-use crate::runs::plot::{Chart, Series};
+use fowm_plot::{Chart, Series};
+
+use crate::runs::plot::write_chart;
 use crate::runs::scaffold::{
     acting_copy, catalog_checkpoint, eval_row, existing_checkpoints, load_buffer, new_agent,
     offline_notes, offline_subset, open_run, restore_loaded, save_checkpoint, RunDir,
@@ -845,7 +847,8 @@ fn earlier_evaluation(
     Ok(out)
 }
 
-/// `plots/success_vs_trials.png` (evaluation success against trials seen) and the losses.
+/// `plots/success_vs_trials` (evaluation success against trials seen) and `plots/losses`, each as
+/// SVG and PNG.
 fn write_finetune_plots(dir: &RunDir) -> Result<(), LearnError> {
     let m = dir.metrics();
     let num = |o: &serde_json::Map<String, serde_json::Value>, k: &str| {
@@ -864,39 +867,31 @@ fn write_finetune_plots(dir: &RunDir) -> Result<(), LearnError> {
     });
     eval.reverse();
     if !eval.is_empty() {
-        Chart {
-            title: "evaluation success during finetuning".into(),
-            x_label: "online trials".into(),
-            y_label: "success %".into(),
-            log_y: false,
-            y_range: Some((0.0, 100.0)),
-            series: vec![Series {
-                name: "success_rate".into(),
-                points: eval
-                    .iter()
-                    .map(|r| (num(r, "trials"), num(r, "success_rate")))
-                    .collect(),
-            }],
-        }
-        .write_png(&dir.plots().join("success_vs_trials.png"))?;
+        let points = eval
+            .iter()
+            .map(|r| (num(r, "trials"), num(r, "success_rate")))
+            .collect();
+        let chart = Chart::new(
+            "evaluation success during finetuning",
+            "online trials",
+            "success (%)",
+        )
+        .size(760, 340)
+        .y_range(0.0, 100.0)
+        .with(Series::new("success_rate", points));
+        write_chart(&chart, &dir.plots().join("success_vs_trials"))?;
     }
     let trials = m.rows("trial")?;
     if !trials.is_empty() {
-        Chart {
-            title: "finetuning loss per trial".into(),
-            x_label: "online trials".into(),
-            y_label: "loss (log)".into(),
-            log_y: true,
-            y_range: None,
-            series: vec![Series {
-                name: "loss".into(),
-                points: trials
-                    .iter()
-                    .map(|r| (num(r, "trial") + 1.0, num(r, "loss")))
-                    .collect(),
-            }],
-        }
-        .write_png(&dir.plots().join("losses.png"))?;
+        let points = trials
+            .iter()
+            .map(|r| (num(r, "trial") + 1.0, num(r, "loss")))
+            .collect();
+        let chart = Chart::new("finetuning loss per trial", "online trials", "loss (log)")
+            .size(760, 340)
+            .log_y()
+            .with(Series::new("loss", points));
+        write_chart(&chart, &dir.plots().join("losses"))?;
     }
     Ok(())
 }

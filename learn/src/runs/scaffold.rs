@@ -21,7 +21,9 @@ use crate::runs::actor::{Acting, Actor};
 use crate::runs::checkpoint::{self, CheckpointMeta};
 use crate::runs::evaluate::EvalSummary;
 use crate::runs::metrics::{Metrics, Row};
-use crate::runs::plot::{Chart, Series};
+use fowm_plot::{Chart, Series};
+
+use crate::runs::plot::write_chart;
 
 /// The files of a run directory.
 #[derive(Debug, Clone)]
@@ -261,47 +263,33 @@ pub fn acting_copy(
     ))
 }
 
-/// Redraws the run's plots from its metrics: `losses.png` and `eval_success.png`.
+/// Redraws the run's plots from its metrics: `losses` (log scale) and `eval_success`, each as
+/// SVG and PNG under `plots/`.
 pub fn write_plots(dir: &RunDir, x_key: &str, x_label: &str) -> Result<(), LearnError> {
     let m = dir.metrics();
     let train = m.rows("train")?;
     let num = |o: &serde_json::Map<String, serde_json::Value>, k: &str| {
         o.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN)
     };
-    let series = |rows: &[serde_json::Map<String, serde_json::Value>], x: &str, keys: &[&str]| {
-        keys.iter()
-            .map(|k| Series {
-                name: k.to_string(),
-                points: rows.iter().map(|r| (num(r, x), num(r, k))).collect(),
-            })
-            .collect::<Vec<_>>()
+    let series = |rows: &[serde_json::Map<String, serde_json::Value>], x: &str, k: &str| {
+        Series::new(k, rows.iter().map(|r| (num(r, x), num(r, k))).collect())
     };
     if !train.is_empty() {
-        Chart {
-            title: "training losses".into(),
-            x_label: "updates".into(),
-            y_label: "loss (log)".into(),
-            log_y: true,
-            y_range: None,
-            series: series(
-                &train,
-                "step",
-                &["consistency", "reward", "q_value", "v_value", "pi", "total"],
-            ),
+        let mut chart = Chart::new("training losses", "updates", "loss (log)")
+            .size(760, 340)
+            .log_y();
+        for k in ["consistency", "reward", "q_value", "v_value", "pi", "total"] {
+            chart = chart.with(series(&train, "step", k));
         }
-        .write_png(&dir.plots().join("losses.png"))?;
+        write_chart(&chart, &dir.plots().join("losses"))?;
     }
     let eval = m.rows("eval")?;
     if !eval.is_empty() {
-        Chart {
-            title: "evaluation success".into(),
-            x_label: x_label.into(),
-            y_label: "success %".into(),
-            log_y: false,
-            y_range: Some((0.0, 100.0)),
-            series: series(&eval, x_key, &["success_rate"]),
-        }
-        .write_png(&dir.plots().join("eval_success.png"))?;
+        let chart = Chart::new("evaluation success", x_label, "success (%)")
+            .size(760, 340)
+            .y_range(0.0, 100.0)
+            .with(series(&eval, x_key, "success_rate"));
+        write_chart(&chart, &dir.plots().join("eval_success"))?;
     }
     Ok(())
 }

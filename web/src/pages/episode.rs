@@ -26,9 +26,11 @@ fn chart(
     if sig.values.is_empty() {
         return None;
     }
-    // Every chart spans the slider's steps, so one cursor position means one step on all.
+    // Every chart spans the slider's steps and has the same legend width, so the plots line up
+    // and one slider position is one step on all of them.
     let mut c = Chart::new(title, "step", y_label)
         .size(560, 220)
+        .legend_width(110)
         .x_range(0.0, last_step as f64);
     for d in dims {
         if sig.values.iter().all(|v| v.get(d).is_none()) {

@@ -1,13 +1,13 @@
 //! The runs pages: every run the catalog records; one run's loss curves and evaluation success
-//! (read from its run directory's `metrics.jsonl`, as the learner writes it), its latest model
-//! report, its checkpoints and its lineage; and the lineage of any episode or run as a graph.
+//! (the charts the learner draws into its run directory's `plots/`, so the page and the files
+//! agree), its latest model report with its charts, its checkpoints and its lineage; and the
+//! lineage of any episode or run as a graph.
 
 use std::path::Path;
 
 use maud::{html, Markup, PreEscaped};
 
 use fowm_catalog::{Checkpoint, Lineage, Run};
-use fowm_plot::{Chart, Series};
 
 use super::layout::{page, Writing};
 use super::url_encode;
@@ -36,104 +36,56 @@ pub fn list(runs: &[Run], write: Option<&Writing>) -> Markup {
     page("Runs", write, body)
 }
 
-/// The rows of one kind in a run directory's `metrics.jsonl`, oldest first; none when the run
-/// directory is elsewhere or the file is missing. Lines that do not parse (a torn last line
-/// from a crash) are skipped.
-pub fn metric_rows(run_dir: &Path, kind: &str) -> Vec<serde_json::Map<String, serde_json::Value>> {
-    let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.jsonl")) else {
-        return Vec::new();
-    };
-    text.lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Map<_, _>>(l).ok())
-        .filter(|o| o.get("kind").and_then(|k| k.as_str()) == Some(kind))
-        .collect()
-}
+/// Charts larger than this are not inlined (a learner's chart is tens of kilobytes).
+const CHART_LIMIT: u64 = 4 << 20;
 
-fn num(row: &serde_json::Map<String, serde_json::Value>, key: &str) -> Option<f64> {
-    row.get(key).and_then(serde_json::Value::as_f64)
-}
-
-fn svg_of(chart: Chart, id: &str) -> Option<Markup> {
-    let drawn = chart.svg().ok()?;
-    Some(html! { div.chart #(id) { (PreEscaped(drawn.svg)) } })
-}
-
-/// The loss curves of a run: every loss term its training rows have, against updates; for
-/// finetuning, each trial's loss against trials as well.
-pub fn loss_chart(run_dir: &Path) -> Option<Markup> {
-    let train = metric_rows(run_dir, "train");
-    let mut chart = Chart::new("training losses", "updates", "loss").size(640, 300);
-    for key in [
-        "total",
-        "consistency",
-        "reward",
-        "q_value",
-        "v_value",
-        "pi",
-        "loss",
-    ] {
-        let pts: Vec<(f64, f64)> = train
-            .iter()
-            .filter_map(|r| Some((num(r, "step")?, num(r, key)?)))
-            .collect();
-        if !pts.is_empty() {
-            chart = chart.with(Series::new(key, pts));
-        }
-    }
-    if chart.series.is_empty() {
-        let trials = metric_rows(run_dir, "trial");
-        let pts: Vec<(f64, f64)> = trials
-            .iter()
-            .filter_map(|r| Some((num(r, "trial")? + 1.0, num(r, "loss")?)))
-            .collect();
-        if pts.is_empty() {
-            return None;
-        }
-        chart = Chart::new("training loss after each trial", "trials", "loss")
-            .size(640, 300)
-            .with(Series::new("loss", pts));
-    }
-    svg_of(chart, "loss-curve")
-}
-
-/// Evaluation success against updates (offline runs) or trials (finetuning).
-pub fn eval_chart(run_dir: &Path) -> Option<Markup> {
-    let eval = metric_rows(run_dir, "eval");
-    if eval.is_empty() {
+/// The chart the learner drew at `rel` in the run directory (an SVG it writes beside each PNG),
+/// inlined as `div.chart#ID`; none when the file is missing, too large or not SVG. Showing the
+/// learner's own file keeps the web page and the run directory's plots the same chart.
+fn learner_chart(run_dir: &Path, rel: &str, id: &str) -> Option<Markup> {
+    let path = run_dir.join(rel);
+    if std::fs::metadata(&path).ok()?.len() > CHART_LIMIT {
         return None;
     }
-    let by_trials = eval
-        .iter()
-        .any(|r| num(r, "trials").is_some_and(|t| t > 0.0));
-    let x_key = if by_trials { "trials" } else { "step" };
-    let pts: Vec<(f64, f64)> = eval
-        .iter()
-        .filter_map(|r| Some((num(r, x_key)?, num(r, "success_rate")?)))
-        .collect();
-    let chart = Chart::new(
-        "evaluation success",
-        if by_trials {
-            "online trials"
-        } else {
-            "updates"
-        },
-        "success (%)",
-    )
-    .size(640, 300)
-    .y_range(0.0, 100.0)
-    .with(Series::new("success rate", pts));
-    svg_of(chart, "eval-curve")
+    let svg = std::fs::read_to_string(&path).ok()?;
+    svg.trim_start()
+        .starts_with("<svg")
+        .then(|| html! { div.chart #(id) { (PreEscaped(svg)) } })
 }
 
-/// The newest model report in the run directory (`reports/STEP/report.md`), as text.
-pub fn latest_report(run_dir: &Path) -> Option<(u64, String)> {
+/// The run's loss curves (`plots/losses.svg`: each loss term against updates, or each trial's
+/// loss against trials when finetuning), as the learner last drew them.
+pub fn loss_chart(run_dir: &Path) -> Option<Markup> {
+    learner_chart(run_dir, "plots/losses.svg", "loss-curve")
+}
+
+/// Evaluation success against updates (`plots/eval_success.svg`, offline runs) or against
+/// online trials (`plots/success_vs_trials.svg`, finetuning).
+pub fn eval_chart(run_dir: &Path) -> Option<Markup> {
+    learner_chart(run_dir, "plots/success_vs_trials.svg", "eval-curve")
+        .or_else(|| learner_chart(run_dir, "plots/eval_success.svg", "eval-curve"))
+}
+
+/// The newest model report in the run directory (`reports/STEP/report.md`): its step, its text
+/// and its charts (values, dynamics, planning) as the learner drew them.
+pub fn latest_report(run_dir: &Path) -> Option<(u64, String, Vec<Markup>)> {
     let dirs = std::fs::read_dir(run_dir.join("reports")).ok()?;
     let newest = dirs
         .filter_map(|d| d.ok())
         .filter_map(|d| Some((d.file_name().to_str()?.parse::<u64>().ok()?, d.path())))
         .max_by_key(|(s, _)| *s)?;
     let text = std::fs::read_to_string(newest.1.join("report.md")).ok()?;
-    Some((newest.0, text))
+    let charts = ["values", "dynamics", "planning"]
+        .iter()
+        .filter_map(|c| {
+            learner_chart(
+                run_dir,
+                &format!("reports/{}/{c}.svg", newest.0),
+                &format!("report-{c}"),
+            )
+        })
+        .collect();
+    Some((newest.0, text, charts))
 }
 
 /// One run.
@@ -157,7 +109,7 @@ pub fn detail(
             dt { "episodes" } dd { a href={ "/episodes?q=" (url_encode(&format!("run={}", run.name))) } { "its trials and evaluations" } }
             dt { "directory" } dd { code { (run_dir.display()) } }
         }
-        @match &loss { Some(c) => (c), None => p.note { "No training metrics in the run directory." } }
+        @match &loss { Some(c) => (c), None => p.note { "No loss chart in the run directory yet (the learner draws it at each evaluation)." } }
         @match &eval { Some(c) => (c), None => p.note { "No evaluations recorded yet." } }
         h2 { "Lineage" }
         (graph(lineage))
@@ -168,8 +120,9 @@ pub fn detail(
                 tbody { @for c in checkpoints { tr { td { (c.id) } td.num { (c.step) } td { code { @if let Some(h) = &c.content_hash { (h.get(..19).unwrap_or(h)) "…" } } } td { (c.created_at) } } } }
             }
         }
-        @if let Some((step, text)) = &report {
+        @if let Some((step, text, charts)) = &report {
             h2 { "Model report (after " (step) " updates)" }
+            @for c in charts { (c) }
             pre #model-report { (text) }
         }
         @if let Some(cfg) = &run.config {
