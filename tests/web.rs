@@ -27,17 +27,24 @@ impl Drop for Served {
 
 /// Starts `fowm serve` on `home` with `extra` arguments and waits for its address line.
 pub fn serve(home: &Path, extra: &[&str]) -> Served {
+    let mut args = vec![
+        "--bind",
+        "127.0.0.1:0",
+        "--token",
+        "test-token-0123456789",
+        "--curator",
+        "tester",
+    ];
+    args.extend_from_slice(extra);
+    serve_with(home, &args).0
+}
+
+/// Starts `fowm serve ARGS`; returns it and the address it printed (with its token when it
+/// printed one).
+fn serve_with(home: &Path, args: &[&str]) -> (Served, String) {
     let mut child = fowm(home)
-        .args([
-            "serve",
-            "--bind",
-            "127.0.0.1:0",
-            "--token",
-            "test-token-0123456789",
-            "--curator",
-            "tester",
-        ])
-        .args(extra)
+        .arg("serve")
+        .args(args)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -48,8 +55,9 @@ pub fn serve(home: &Path, extra: &[&str]) -> Served {
     let url = line
         .split_whitespace()
         .find(|w| w.starts_with("http://"))
-        .unwrap_or_else(|| panic!("no address in {line:?}"));
-    let addr = url
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .to_string();
+    let addr: SocketAddr = url
         .trim_start_matches("http://")
         .split('/')
         .next()
@@ -61,7 +69,7 @@ pub fn serve(home: &Path, extra: &[&str]) -> Served {
         let mut sink = String::new();
         let _ = err.read_to_string(&mut sink);
     });
-    Served { child, addr }
+    (Served { child, addr }, url)
 }
 
 /// A response: status, headers (lower-case names) and body.
@@ -251,6 +259,17 @@ fn serve_queries_shows_episodes_and_curates_with_provenance() {
         get(s.addr, &format!("/episodes/{}/frame/{cam}/99999", ids[0])).status,
         404
     );
+    // The thumbnail is the first camera's frame at the middle step.
+    let steps = sqlite3(
+        &home.path().join("catalog.sqlite"),
+        &format!("SELECT length FROM episodes WHERE id = '{}'", ids[0]),
+    );
+    let middle = steps[0].trim().parse::<u64>().unwrap() / 2;
+    let fm = get(
+        s.addr,
+        &format!("/episodes/{}/frame/{cam}/{middle}", ids[0]),
+    );
+    assert_eq!(thumb.body, fm.body, "thumbnail = frame at step {middle}");
 
     // Relabel: stored with human provenance, in the row and in the log.
     let r = post_from_page(
@@ -356,6 +375,91 @@ fn writes_need_the_token_and_the_same_origin() {
     assert_eq!(sqlite3(&db, "SELECT count(*) FROM curation"), vec!["0"]);
     let after = sqlite3(&db, &format!("SELECT success, m.meta_json FROM episodes e JOIN episode_meta m ON m.seq = e.seq WHERE e.id = '{id}'"));
     assert_eq!(after, before, "the refused writes changed nothing");
+}
+
+#[test]
+fn another_address_needs_the_printed_token_for_every_request() {
+    let home = recorded_home(1);
+    let id = ids(home.path()).remove(0);
+    // All interfaces, no --token: the server makes one and prints it once, in the URL.
+    let (s, url) = serve_with(home.path(), &["--bind", "0.0.0.0:0"]);
+    let token = url
+        .split("?token=")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no token in {url}"))
+        .to_string();
+    assert!(token.len() >= 32, "{token}");
+    let addr = SocketAddr::from(([127, 0, 0, 1], s.addr.port()));
+    let host = format!("lab-pc.example:{}", addr.port());
+
+    // Without the token nothing is readable, from any host name; with a wrong one neither.
+    for target in ["/episodes", &format!("/episodes/{id}/thumb"), "/runs"] {
+        let r = request(addr, "GET", target, &[("Host", &host)], "");
+        assert_eq!(r.status, 401, "{target}");
+    }
+    let wrong = request(
+        addr,
+        "GET",
+        "/episodes",
+        &[("Authorization", "Bearer not-the-token-0123456789abcdef")],
+        "",
+    );
+    assert_eq!(wrong.status, 401);
+
+    // The printed address: the token becomes a cookie and leaves the address.
+    let r = request(
+        addr,
+        "GET",
+        &format!("/episodes?token={token}"),
+        &[("Host", &host)],
+        "",
+    );
+    assert_eq!(r.status, 303, "{}", r.text());
+    assert_eq!(r.header("location"), Some("/episodes"));
+    let cookie = r.header("set-cookie").unwrap().to_string();
+    assert!(
+        cookie.contains("HttpOnly") && cookie.contains("SameSite=Strict"),
+        "{cookie}"
+    );
+    let pair = cookie.split(';').next().unwrap();
+    let r = request(
+        addr,
+        "GET",
+        "/episodes",
+        &[("Host", &host), ("Cookie", pair)],
+        "",
+    );
+    assert_eq!(r.status, 200, "{}", r.text());
+    let bearer = format!("Bearer {token}");
+    let r = request(addr, "GET", "/episodes", &[("Authorization", &bearer)], "");
+    assert_eq!(r.status, 200);
+
+    // A write with the token from the server's own page is taken; from elsewhere it is not.
+    let form = format!("token={token}&success=true&curator=ada");
+    let target = format!("/episodes/{id}/label");
+    let own = format!("http://{host}");
+    let cross = request(
+        addr,
+        "POST",
+        &target,
+        &[
+            ("Host", &host),
+            ("Cookie", pair),
+            ("Origin", "http://evil.example"),
+        ],
+        &form,
+    );
+    assert_eq!(cross.status, 403);
+    let ok = request(
+        addr,
+        "POST",
+        &target,
+        &[("Host", &host), ("Cookie", pair), ("Origin", &own)],
+        &form,
+    );
+    assert_eq!(ok.status, 303, "{}", ok.text());
+    let db = home.path().join("catalog.sqlite");
+    assert_eq!(sqlite3(&db, "SELECT count(*) FROM curation"), vec!["1"]);
 }
 
 #[test]

@@ -143,7 +143,12 @@ impl Access {
     /// Whether `headers` (or `query_token`) carry the right token.
     pub fn has_token(&self, headers: &HeaderMap, query_token: Option<&str>) -> bool {
         self.presented(headers, query_token)
-            .is_some_and(|t| same_secret(t, &self.token))
+            .is_some_and(|t| self.is_token(t))
+    }
+
+    /// Whether `candidate` is the token (compared in constant time).
+    pub fn is_token(&self, candidate: &str) -> bool {
+        same_secret(candidate, &self.token)
     }
 
     /// Checks a request to read a page or file.

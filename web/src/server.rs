@@ -48,6 +48,20 @@ async fn blocking<T: Send + 'static>(
         .map_err(|e| PageError::internal(format!("a request handler failed: {e}")))?
 }
 
+/// A page from the catalog: `read` runs with the catalog on a blocking thread, then `render`
+/// draws what it read, with the forms' writing details where writes are allowed.
+async fn catalog_page<T: Send + 'static>(
+    st: &Arc<AppState>,
+    read: impl FnOnce(&mut Catalog) -> Result<T, PageError> + Send + 'static,
+    render: impl FnOnce(&T, Option<&Writing>) -> Markup + Send + 'static,
+) -> Result<Markup, PageError> {
+    blocking(st, move |st| {
+        let data = st.with_catalog(read)?;
+        Ok(render(&data, writing(st).as_ref()))
+    })
+    .await
+}
+
 /// The forms' writing details, for a viewer who may write.
 fn writing(st: &AppState) -> Option<Writing> {
     (!st.access.read_only()).then(|| Writing {
@@ -71,7 +85,7 @@ async fn guard(State(st): St, req: Request, next: Next) -> Response {
         return PageError::from(r).into_response();
     }
     if let Some(t) = qt {
-        if st.access.has_token(&HeaderMap::new(), Some(&t)) {
+        if st.access.is_token(&t) {
             let path = req.uri().path().to_string();
             let rest: Vec<&str> = req
                 .uri()
@@ -158,10 +172,12 @@ async fn episodes_page(
     State(st): St,
     UrlQuery(p): UrlQuery<QueryParams>,
 ) -> Result<Markup, PageError> {
-    blocking(&st, move |st| {
-        let listing = st.with_catalog(|cat| episodes::list(cat, &p.q))?;
-        Ok(episodes::render(&p.q, &listing, writing(st).as_ref()))
-    })
+    let q = p.q.clone();
+    catalog_page(
+        &st,
+        move |cat| episodes::list(cat, &p.q),
+        move |listing, w| episodes::render(&q, listing, w),
+    )
     .await
 }
 
@@ -199,16 +215,15 @@ fn jpeg(bytes: Vec<u8>) -> Response {
         .into_response()
 }
 
+/// An episode's thumbnail: the first listed camera's frame at the middle control step.
 async fn thumb(State(st): St, UrlPath(id): UrlPath<String>) -> Result<Response, PageError> {
     blocking(&st, move |st| {
         let rec = st.with_catalog(|cat| Ok(cat.get(&id)?))?;
-        let t = st.timeline(&rec.meta.file)?;
-        let c = t
-            .cameras
-            .first()
-            .filter(|c| !c.jpegs.is_empty())
-            .ok_or_else(|| PageError::not_found(format!("episode {id} has no camera frames")))?;
-        Ok(jpeg(c.jpegs[c.jpegs.len() / 2].clone()))
+        let no_frames = || PageError::not_found(format!("episode {id} has no camera frames"));
+        let camera = rec.meta.cameras.first().ok_or_else(no_frames)?;
+        let middle = (rec.meta.length / 2) as usize;
+        let jpeg_bytes = st.thumbnail(&rec.meta.file, &camera.name, middle)?;
+        Ok(jpeg(Option::clone(&jpeg_bytes).ok_or_else(no_frames)?))
     })
     .await
 }
@@ -342,11 +357,7 @@ async fn discard(
 }
 
 async fn subsets_page(State(st): St) -> Result<Markup, PageError> {
-    blocking(&st, |st| {
-        let list = st.with_catalog(|cat| Ok(cat.subsets()?))?;
-        Ok(subsets::list(&list, writing(st).as_ref()))
-    })
-    .await
+    catalog_page(&st, |cat| Ok(cat.subsets()?), |l, w| subsets::list(l, w)).await
 }
 
 #[derive(Deserialize)]
@@ -370,11 +381,7 @@ async fn create_subset(
 }
 
 async fn subset_page(State(st): St, UrlPath(name): UrlPath<String>) -> Result<Markup, PageError> {
-    blocking(&st, move |st| {
-        let d = st.with_catalog(|cat| Ok(cat.subset(&name)?))?;
-        Ok(subsets::detail(&d, writing(st).as_ref()))
-    })
-    .await
+    catalog_page(&st, move |cat| Ok(cat.subset(&name)?), subsets::detail).await
 }
 
 #[derive(Deserialize)]
@@ -387,19 +394,16 @@ async fn subsets_diff(
     State(st): St,
     UrlQuery(p): UrlQuery<DiffParams>,
 ) -> Result<Markup, PageError> {
-    blocking(&st, move |st| {
-        let d = st.with_catalog(|cat| Ok(cat.diff_subsets(&p.a, &p.b)?))?;
-        Ok(subsets::diff(&d, writing(st).as_ref()))
-    })
+    catalog_page(
+        &st,
+        move |cat| Ok(cat.diff_subsets(&p.a, &p.b)?),
+        subsets::diff,
+    )
     .await
 }
 
 async fn runs_page(State(st): St) -> Result<Markup, PageError> {
-    blocking(&st, |st| {
-        let list = st.with_catalog(|cat| Ok(cat.runs()?))?;
-        Ok(runs::list(&list, writing(st).as_ref()))
-    })
-    .await
+    catalog_page(&st, |cat| Ok(cat.runs()?), |l, w| runs::list(l, w)).await
 }
 
 async fn run_page(State(st): St, UrlPath(name): UrlPath<String>) -> Result<Markup, PageError> {
@@ -449,10 +453,12 @@ async fn lineage_page(
     State(st): St,
     UrlPath(target): UrlPath<String>,
 ) -> Result<Markup, PageError> {
-    blocking(&st, move |st| {
-        let l = st.with_catalog(|cat| Ok(cat.lineage(&target)?))?;
-        Ok(runs::lineage_page(&target, &l, writing(st).as_ref()))
-    })
+    let shown = target.clone();
+    catalog_page(
+        &st,
+        move |cat| Ok(cat.lineage(&target)?),
+        move |l, w| runs::lineage_page(&shown, l, w),
+    )
     .await
 }
 

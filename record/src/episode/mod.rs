@@ -60,6 +60,16 @@ pub enum EpisodeError {
         /// What is missing.
         why: String,
     },
+    /// A message cannot be decoded as its channel's schema says.
+    #[error("episode file {path}: a {topic} message cannot be decoded: {why}")]
+    BadMessage {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The message's topic.
+        topic: String,
+        /// The decoder's message.
+        why: String,
+    },
     /// Encoding a camera frame failed.
     #[error("episode file {path}: encoding a frame of camera {camera}: {why}")]
     Encode {

@@ -164,6 +164,47 @@ impl Timeline {
         Ok(t)
     }
 
+    /// Frame `index` of camera `camera` in the episode file at `path` (the last one when the
+    /// camera has fewer), or `None` when it has no frames. Reads only as far as that frame and
+    /// decodes nothing else, so a catalog page's thumbnails do not each read a whole episode.
+    pub fn read_frame(
+        path: &Path,
+        camera: &str,
+        index: usize,
+    ) -> Result<Option<Vec<u8>>, EpisodeError> {
+        let bytes = read_mcap(path)?;
+        let topic = format!("/{camera}/image");
+        let mut channel = None;
+        let mut last = None;
+        let mut seen = 0;
+        for rec in records(path, &bytes)? {
+            // A file cut short still has the frames before the cut.
+            let Ok(rec) = rec else { break };
+            use mcap::records::Record;
+            match rec {
+                Record::Channel(c) if c.topic == topic => channel = Some(c.id),
+                Record::Message { header, data } if Some(header.channel_id) == channel => {
+                    last = Some(data.into_owned());
+                    if seen == index {
+                        break;
+                    }
+                    seen += 1;
+                }
+                _ => {}
+            }
+        }
+        match last {
+            Some(d) => CompressedImage::decode(&d[..])
+                .map(|img| Some(img.data))
+                .map_err(|e| EpisodeError::BadMessage {
+                    path: path.to_path_buf(),
+                    topic,
+                    why: e.to_string(),
+                }),
+            None => Ok(None),
+        }
+    }
+
     /// Control steps the timeline is indexed by: the actions', or the observations' when no
     /// action was logged.
     pub fn steps(&self) -> usize {
@@ -206,5 +247,50 @@ impl Timeline {
         ];
         let cams = self.cameras.iter().filter_map(|c| c.times.first());
         firsts.into_iter().flatten().chain(cams).min().copied()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use fowm_schemas::{CameraSpec, EpisodeMeta, Source};
+
+    use super::*;
+    use crate::episode::writer::EpisodeWriter;
+
+    #[test]
+    fn read_frame_finds_one_cameras_frame_and_agrees_with_the_whole_timeline() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("e.mcap");
+        let cameras: Vec<CameraSpec> = ["front", "top"]
+            .iter()
+            .map(|n| CameraSpec {
+                name: n.to_string(),
+                width: None,
+                height: None,
+                device: None,
+            })
+            .collect();
+        let meta = EpisodeMeta {
+            cameras: cameras.clone(),
+            ..EpisodeMeta::new("reach", Source::Scripted, "base", 5.0, "e.mcap")
+        };
+        let mut w = EpisodeWriter::create(&path, &meta, &cameras, &serde_json::json!({})).unwrap();
+        for k in 0..5u64 {
+            for cam in ["front", "top"] {
+                let bytes = format!("{cam}-{k}").into_bytes();
+                w.encoded_image(cam, "jpeg", bytes, 1_000 + k, k).unwrap();
+            }
+        }
+        w.finish(&meta).unwrap();
+
+        let frame = |cam: &str, i: usize| Timeline::read_frame(&path, cam, i).unwrap();
+        assert_eq!(frame("top", 2), Some(b"top-2".to_vec()));
+        assert_eq!(frame("front", 0), Some(b"front-0".to_vec()));
+        // Past the last frame: the last one; a camera the file lacks: none.
+        assert_eq!(frame("front", 99), Some(b"front-4".to_vec()));
+        assert_eq!(frame("side", 0), None);
+        let t = Timeline::read(&path).unwrap();
+        let top = &t.cameras[t.camera("top").unwrap()];
+        assert_eq!(frame("top", 3).as_ref(), Some(&top.jpegs[3]));
     }
 }
