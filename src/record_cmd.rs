@@ -21,10 +21,14 @@ use crate::output::Table;
 /// checkpoint file). Only the learner executable has one: it links the model.
 pub type LearnedPolicy = dyn Fn(&str) -> anyhow::Result<Box<dyn policy::Policy>>;
 
-/// Starts the live view `--live` asks for and hands it to the recorder; says where it listens.
-pub fn start_live(recorder: &mut Recorder, rig: &fowm_record::cli::RigArgs) -> anyhow::Result<()> {
+/// Starts the live view `--live` asks for, with a channel per camera of `spec`, and hands it to
+/// the recorder; says where it listens.
+pub fn start_live(
+    recorder: &mut Recorder,
+    rig: &fowm_record::cli::RigArgs,
+    spec: TaskSpec,
+) -> anyhow::Result<()> {
     if let Some(addr) = rig.live {
-        let spec = TaskSpec::parse(&rig.task, &rig.variant)?;
         let live = fowm_record::live::LiveView::start(addr, spec.cameras())?;
         eprintln!(
             "live view at ws://{} (open it in the Foxglove app)",
@@ -87,12 +91,16 @@ pub fn run(
         }
         RecordCommand::Explore { rig } => (rig, "explore", Source::Scripted),
         RecordCommand::Teleop { rig } => {
-            start_live(&mut recorder, rig)?;
+            start_live(
+                &mut recorder,
+                rig,
+                TaskSpec::parse(&rig.task, &rig.variant)?,
+            )?;
             return teleop(cli, &mut recorder, rig);
         }
     };
-    start_live(&mut recorder, rig_args)?;
     let spec = TaskSpec::parse(&rig_args.task, &rig_args.variant)?;
+    start_live(&mut recorder, rig_args, spec)?;
     let mut policy: Box<dyn policy::Policy> = match policy_desc.strip_prefix("checkpoint:") {
         // Learned policies live in the learner's crate; the recorder drives them like any other.
         Some(ck) => match learned {
@@ -226,16 +234,35 @@ fn teleop(cli: &Globals, recorder: &mut Recorder, args: &RigArgs) -> anyhow::Res
 
 /// A failed session as the user reads it; a full disk says what state the arm and file are in
 /// and what to run next.
+/// A session's failure, with what a full disk left behind and what to do about it: the
+/// episode file is named as readable only when it is still there (a file whose creation failed
+/// is removed, so nothing of it is kept).
 fn session_failure(e: SessionError) -> anyhow::Error {
     let full = e.source.is_disk_full();
+    let file = match &e.source {
+        fowm_record::error::RecordError::Episode(ep) => Some(ep.path().to_path_buf()),
+        _ => None,
+    };
     let e = anyhow::Error::new(e);
-    if full {
-        e.context(
-            "the disk is full: the arm is stopped, and the episode's file is readable up to its last \
-             closed chunk; free some space, then run `fowm record recover`",
-        )
-    } else {
-        e
+    if !full {
+        return e;
+    }
+    match file {
+        Some(f) if f.exists() => e.context(format!(
+            "the disk is full: the arm is stopped, and the episode's file {} is readable up to \
+             its last closed chunk; free some space, then run `fowm record recover`",
+            f.display()
+        )),
+        Some(f) => e.context(format!(
+            "the disk is full: the arm is stopped; the episode's file {} could not be written, \
+             so nothing of that episode was kept (earlier episodes are safe); free some space \
+             and record it again",
+            f.display()
+        )),
+        None => e.context(
+            "the disk is full: the arm is stopped; free some space, then run `fowm record \
+             recover` to close any episode file left open",
+        ),
     }
 }
 

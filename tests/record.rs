@@ -255,6 +255,11 @@ fn a_full_disk_is_named_and_what_was_written_is_recovered_once_there_is_room() {
         stdout.contains("No space left on device") && stdout.contains(".mcap"),
         "the error names the cause and the file: {stdout}"
     );
+    assert!(
+        stdout.contains("is readable up to its last closed chunk")
+            && stdout.contains("fowm record recover"),
+        "the file was kept, and the error says how to recover it: {stdout}"
+    );
     // Once there is room, nothing is left half-done: the episode cut off by the full disk comes
     // back as recovered (its flushed chunks) or, if nothing readable had been written yet, as
     // aborted with the reason and its bytes kept.

@@ -82,6 +82,20 @@ pub enum EpisodeError {
     },
 }
 
+impl EpisodeError {
+    /// The episode file the error is about.
+    pub fn path(&self) -> &std::path::Path {
+        match self {
+            EpisodeError::Io { path, .. }
+            | EpisodeError::Mcap { path, .. }
+            | EpisodeError::NotMcap { path }
+            | EpisodeError::NoMetadata { path, .. }
+            | EpisodeError::BadMessage { path, .. }
+            | EpisodeError::Encode { path, .. } => path,
+        }
+    }
+}
+
 /// The bytes of the episode file at `path`, refusing anything that is not MCAP.
 pub fn read_mcap(path: &std::path::Path) -> Result<Vec<u8>, EpisodeError> {
     let bytes = std::fs::read(path).map_err(|source| EpisodeError::Io {

@@ -45,7 +45,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     let eval_rig_args = rig_args(r, task, variant, rig);
                     let rig = open_rig(&eval_rig_args, spec)?;
                     let (mut recorder, _) = Recorder::open(&home)?;
-                    fowm_cli::record_cmd::start_live(&mut recorder, &eval_rig_args)?;
+                    fowm_cli::record_cmd::start_live(&mut recorder, &eval_rig_args, spec)?;
                     Some((recorder, rig))
                 }
                 None => None,
@@ -128,7 +128,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let eval_rig_args = rig_args(rig, &task, variant, ra);
             let mut rig = open_rig(&eval_rig_args, spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
-            fowm_cli::record_cmd::start_live(&mut recorder, &eval_rig_args)?;
+            fowm_cli::record_cmd::start_live(&mut recorder, &eval_rig_args, spec)?;
             let stop = fowm_cli::stop_flag()?;
             let mut extra = serde_json::Map::new();
             let lam = lambda.unwrap_or(config.planner.lambda);
@@ -262,7 +262,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             let rig_args = rig_args(rig, &task, variant, ra);
             let mut rig = open_rig(&rig_args, spec)?;
             let (mut recorder, _) = Recorder::open(&home)?;
-            fowm_cli::record_cmd::start_live(&mut recorder, &rig_args)?;
+            fowm_cli::record_cmd::start_live(&mut recorder, &rig_args, spec)?;
             let stop = fowm_cli::stop_flag()?;
             let paced = *pace || (real && std::io::stdin().is_terminal());
             let open_keys =
