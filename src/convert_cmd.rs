@@ -11,6 +11,7 @@ use fowm_convert::cli::{ConvertArgs, ConvertCommand};
 use fowm_convert::lerobot::check;
 use fowm_convert::lerobot::export::{export, ExportMode, ExportOptions};
 use fowm_convert::lerobot::import::{import_with_progress, ImportOptions};
+use fowm_convert::video::VideoOptions;
 use fowm_convert::{BufferOptions, ReplayBuffer, Selection};
 use fowm_progress::Progress;
 use fowm_schemas::Source;
@@ -29,6 +30,9 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             fps,
             skip_bad,
             threads,
+            video,
+            codec,
+            crf,
         } => {
             let catalog = Catalog::open(&home)
                 .with_context(|| format!("opening the catalog at {}", home.catalog()))?;
@@ -40,6 +44,13 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             opts.skip_bad = *skip_bad;
             if let Some(t) = threads {
                 opts.threads = *t;
+            }
+            if *video {
+                let mut v = VideoOptions::new(codec.parse()?);
+                if let Some(c) = crf {
+                    v.crf = *c;
+                }
+                opts.video = Some(v);
             }
             let mut line = Progress::new("export", cli.quiet > 0);
             let rep = export(&catalog, &selection, &opts, &mut |done, total| {

@@ -54,7 +54,8 @@ fn cameras(s: &str) -> Result<Vec<String>, String> {
 /// The convert subcommands.
 #[derive(Debug, Subcommand)]
 pub enum ConvertCommand {
-    /// Export a subset or query as a LeRobot v3.0 dataset (image features, PNG).
+    /// Export a subset or query as a LeRobot v3.0 dataset (PNG image features, or MP4 video
+    /// features with --video).
     ///
     /// One row per control step: the action with the latest frame of each camera and the state
     /// logged before it, and the reward, success and done of what followed. Exporting the same
@@ -82,6 +83,17 @@ pub enum ConvertCommand {
         /// Episodes converted at once (default: one per core).
         #[arg(long, value_name = "N")]
         threads: Option<usize>,
+        /// Write cameras as video features (one MP4 per camera and file, as LeRobot 0.6 does
+        /// by default) instead of PNG images.
+        #[arg(long)]
+        video: bool,
+        /// The video codec (with --video): AV1 (SVT-AV1, LeRobot's default) or H.264 (x264).
+        #[arg(long, value_parser = ["av1", "h264"], default_value = "av1", requires = "video")]
+        codec: String,
+        /// Video quality as a constant rate factor (with --video; lower is better and larger).
+        /// Default: 30 for AV1, as LeRobot writes; 23 for H.264.
+        #[arg(long, value_name = "N", requires = "video")]
+        crf: Option<u32>,
     },
     /// Check a LeRobot v3.0 dataset against the format's rules (exit status 1 on violations).
     Check {

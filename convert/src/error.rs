@@ -101,6 +101,22 @@ pub enum ConvertError {
         /// What is wrong.
         why: String,
     },
+    /// A video file could not be encoded, probed or decoded.
+    #[error("video {path}: {why}")]
+    Video {
+        /// The MP4 file.
+        path: PathBuf,
+        /// What failed (the tool's own message where it gave one).
+        why: String,
+    },
+    /// A program the conversion runs (ffmpeg, ffprobe) is missing or failed to start.
+    #[error("{tool}: {why}")]
+    Tool {
+        /// The program.
+        tool: String,
+        /// What is wrong, and how to install it.
+        why: String,
+    },
     /// Recording the benchmark's sim episodes failed.
     #[error("recording benchmark episodes: {0}")]
     Record(String),
@@ -128,6 +144,14 @@ impl ConvertError {
         ConvertError::Parquet {
             path: path.into(),
             why: why.to_string(),
+        }
+    }
+
+    /// A video error on `path`.
+    pub fn video(path: impl Into<PathBuf>, why: impl Into<String>) -> Self {
+        ConvertError::Video {
+            path: path.into(),
+            why: why.into(),
         }
     }
 

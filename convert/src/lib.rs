@@ -14,6 +14,7 @@ pub mod lerobot;
 pub mod selection;
 pub mod stats;
 pub mod steps;
+pub mod video;
 
 pub use buffer::{BufferOptions, LoadInfo, ReplayBuffer};
 pub use error::ConvertError;

@@ -5,3 +5,4 @@ mod buffer;
 mod common;
 mod import;
 mod lerobot;
+mod video;

@@ -387,6 +387,7 @@ pub fn check(dir: &Path) -> Result<CheckReport, ConvertError> {
         start = end;
     }
     // 7. episodes metadata
+    let mut video_spans = Vec::new();
     check_episodes(
         &mut c,
         dir,
@@ -399,13 +400,11 @@ pub fn check(dir: &Path) -> Result<CheckReport, ConvertError> {
         &tasks,
         &videos,
         fps_f,
+        &mut video_spans,
     );
-    // 10. videos
+    // 10. videos: each file's stream, and a frame for every row
     if !videos.is_empty() {
-        notes.push(format!(
-            "video features ({}): files and from/to timestamps checked; the frames' PTS need a video decoder (run LeRobot's loader)",
-            videos.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", ")
-        ));
+        check_videos(&mut c, &videos, &video_spans, fps_f, &mut notes);
     }
     // 11. stats
     check_stats(&mut c, dir, &features, n);
@@ -760,6 +759,111 @@ fn check_png(bytes: &[u8], shape: &[usize]) -> Result<(), String> {
     Ok(())
 }
 
+/// One episode's stretch of one camera's video file, as the episodes metadata places it.
+struct VideoSpan {
+    key: String,
+    file: PathBuf,
+    episode: i64,
+    from_t: f64,
+    rows: u64,
+}
+
+/// LeRobot's own tolerance between a row's time and the frame it decodes for it.
+const FRAME_TOLERANCE_S: f64 = 1e-4;
+
+/// Rule 10 on the files themselves (with ffprobe, no decoding): each MP4 referenced has one
+/// video stream of the feature's size at the dataset's fps, and every row of every episode has
+/// a frame within LeRobot's tolerance of `from_timestamp + frame_index / fps`, so the file covers
+/// the episode and its frame count agrees with fps.
+fn check_videos(
+    c: &mut Checker,
+    videos: &[&FeatureDef],
+    spans: &[VideoSpan],
+    fps: f64,
+    notes: &mut Vec<String>,
+) {
+    let mut files: BTreeMap<&Path, Vec<&VideoSpan>> = BTreeMap::new();
+    for s in spans.iter().filter(|s| s.file.exists()) {
+        files.entry(s.file.as_path()).or_default().push(s);
+    }
+    let mut frames_checked = 0u64;
+    for (file, in_file) in files {
+        let key = &in_file[0].key;
+        let info = match crate::video::probe(file) {
+            Ok(i) => i,
+            Err(ConvertError::Tool { tool, why }) => {
+                notes.push(format!(
+                    "video frames not checked: {tool} would not run ({why})"
+                ));
+                return;
+            }
+            Err(e) => {
+                c.fail(10, file, format!("unreadable as video: {e}"));
+                continue;
+            }
+        };
+        if let Some(f) = videos.iter().find(|f| &f.name == key) {
+            if let [h, w, _] = f.shape[..] {
+                if (info.width as usize, info.height as usize) != (w, h) {
+                    c.fail(
+                        10,
+                        file,
+                        format!(
+                            "the stream is {}×{}, but {key} has shape [{h}, {w}, 3]",
+                            info.width, info.height
+                        ),
+                    );
+                }
+            }
+        }
+        let rate = info.fps.0 as f64 / info.fps.1.max(1) as f64;
+        if (rate - fps).abs() > 1e-6 {
+            c.fail(
+                10,
+                file,
+                format!("the stream runs at {rate} fps, not the dataset's {fps}"),
+            );
+        }
+        let times = match crate::video::frame_times(file) {
+            Ok(t) => t,
+            Err(e) => {
+                c.fail(10, file, format!("frame times unreadable: {e}"));
+                continue;
+            }
+        };
+        for s in in_file {
+            let missing = (0..s.rows).find(|&k| {
+                let t = s.from_t + k as f64 / fps;
+                let i = times.partition_point(|&x| x < t);
+                let near = [i.checked_sub(1), Some(i)]
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|j| times.get(j))
+                    .any(|&x| (x - t).abs() < FRAME_TOLERANCE_S);
+                !near
+            });
+            frames_checked += s.rows;
+            if let Some(k) = missing {
+                let t = s.from_t + k as f64 / fps;
+                let end = times.last().copied().unwrap_or(0.0);
+                c.fail(
+                    10,
+                    file,
+                    format!(
+                        "episode {}: no frame within {FRAME_TOLERANCE_S} s of {t:.6} s (frame_index {k}); the file's {} frames run from {:.6} to {end:.6} s",
+                        s.episode,
+                        times.len(),
+                        times.first().copied().unwrap_or(0.0)
+                    ),
+                );
+            }
+        }
+    }
+    notes.push(format!(
+        "video: {frames_checked} rows matched to a frame within {FRAME_TOLERANCE_S} s (times from ffprobe; pixels are decoded by LeRobot's loader, not here)"
+    ));
+}
+
 #[allow(clippy::too_many_arguments)]
 fn check_episodes(
     c: &mut Checker,
@@ -773,6 +877,7 @@ fn check_episodes(
     tasks: &[String],
     videos: &[&FeatureDef],
     fps: f64,
+    video_spans: &mut Vec<VideoSpan>,
 ) {
     let mut row = 0i64;
     let mut prev_to = 0i64;
@@ -931,6 +1036,13 @@ fn check_episodes(
                     if ((to_t - from_t) - len_s).abs() >= 1e-4 {
                         c.fail(10, f, format!("episode {e}: {key} spans {from_t}..{to_t} s, but {} frames at {fps} fps take {len_s} s", z - a));
                     }
+                    video_spans.push(VideoSpan {
+                        key: key.clone(),
+                        file: mp4.clone(),
+                        episode: e,
+                        from_t,
+                        rows: (z - a) as u64,
+                    });
                     let prev = video_end.insert((key.clone(), ch, fx), to_t).unwrap_or(0.0);
                     if (from_t - prev).abs() >= 1e-4 {
                         c.fail(10, f, format!(

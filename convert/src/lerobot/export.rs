@@ -13,8 +13,8 @@ use arrow_array::builder::{
     BinaryBuilder, Float64Builder, Int64Builder, ListBuilder, StringBuilder,
 };
 use arrow_array::{
-    ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Int64Array, RecordBatch, StringArray,
-    StructArray,
+    ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array,
+    RecordBatch, StringArray, StructArray,
 };
 use arrow_schema::{DataType, Field, Schema};
 use serde::{Deserialize, Serialize};
@@ -27,6 +27,7 @@ use crate::lerobot::parquet_io::{write_file, ParquetOut};
 use crate::selection::{in_order, Member, Resolved, Selection};
 use crate::stats::Stats;
 use crate::steps::{EpisodeSteps, StepOptions};
+use crate::video::{VideoEncoder, VideoOptions};
 use crate::ConvertError;
 
 /// How to export.
@@ -46,6 +47,8 @@ pub struct ExportOptions {
     pub threads: usize,
     /// Fast PNG compression (larger files, same pixels).
     pub fast_png: bool,
+    /// Write cameras as video features with these settings instead of PNG images.
+    pub video: Option<VideoOptions>,
 }
 
 impl ExportOptions {
@@ -60,6 +63,7 @@ impl ExportOptions {
             skip_bad: false,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             fast_png: true,
+            video: None,
         }
     }
 }
@@ -137,6 +141,17 @@ pub(crate) struct ManifestEpisode {
     pub task_index: u64,
     pub worst_alignment_ms: f64,
     pub stats: BTreeMap<String, Stats>,
+    /// Where its frames are in the video files (video exports only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<EpisodeVideo>,
+}
+
+/// An episode's place in the video files: every camera's frames are in file `file` of that
+/// camera, from frame `from_frame` on (the cameras' files roll over together).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub(crate) struct EpisodeVideo {
+    pub file: u64,
+    pub from_frame: u64,
 }
 
 /// What an export wrote, beside the dataset (`meta/fowm_export.json`).
@@ -163,6 +178,12 @@ pub(crate) struct Manifest {
     pub tasks: Vec<String>,
     pub data_files: u64,
     pub episodes: Vec<ManifestEpisode>,
+    /// The video settings; none for an export with PNG image features.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<VideoOptions>,
+    /// Video files made per camera so far.
+    #[serde(default)]
+    pub video_files: u64,
 }
 
 const MANIFEST_FORMAT: u32 = 1;
@@ -213,10 +234,15 @@ impl Manifest {
                 serde_json::Value::Null,
             ),
         ]);
+        let kind = if self.video.is_some() {
+            "video"
+        } else {
+            "image"
+        };
         for c in &self.cameras {
             f.push((
                 image_key(c),
-                "image",
+                kind,
                 vec![self.image_size, self.image_size, 3],
                 serde_json::json!(["height", "width", "channels"]),
             ));
@@ -280,7 +306,10 @@ fn task_string(m: &Member) -> String {
 /// One episode ready to write: everything but the position-dependent columns.
 struct Prepared {
     steps: EpisodeSteps,
+    /// Per camera, each row's PNG (image exports).
     pngs: Vec<Vec<Vec<u8>>>,
+    /// Per camera, every row's RGB pixels back to back (video exports).
+    raw: Vec<Vec<u8>>,
     image_stats: Vec<Stats>,
 }
 
@@ -293,9 +322,25 @@ fn prepare(m: &Member, opts: &ExportOptions) -> Result<Prepared, ConvertError> {
     let n = steps.image_bytes();
     let mut pngs = Vec::with_capacity(steps.cameras.len());
     let mut image_stats = Vec::new();
-    for (c, imgs) in steps.images.iter().enumerate() {
-        let rows_px = &imgs[..rows * n];
-        image_stats.push(Stats::of_images(rows_px, rows));
+    for imgs in &steps.images {
+        image_stats.push(Stats::of_images(&imgs[..rows * n], rows));
+    }
+    if opts.video.is_some() {
+        let raw = std::mem::take(&mut steps.images)
+            .into_iter()
+            .map(|mut imgs| {
+                imgs.truncate(rows * n);
+                imgs
+            })
+            .collect();
+        return Ok(Prepared {
+            steps,
+            pngs,
+            raw,
+            image_stats,
+        });
+    }
+    for c in 0..steps.images.len() {
         pngs.push(
             (0..rows)
                 .map(|k| {
@@ -313,6 +358,7 @@ fn prepare(m: &Member, opts: &ExportOptions) -> Result<Prepared, ConvertError> {
     Ok(Prepared {
         steps,
         pngs,
+        raw: Vec::new(),
         image_stats,
     })
 }
@@ -330,6 +376,9 @@ pub fn export(
         return Err(ConvertError::Options(
             "the image size must be positive".into(),
         ));
+    }
+    if let Some(v) = &opts.video {
+        v.validate(opts.image_size, opts.image_size)?;
     }
     let resolved = selection.resolve(catalog)?;
     let fps = dataset_fps(&resolved, opts.fps)?;
@@ -505,6 +554,18 @@ fn extendable(
     if prev.fps != fps {
         return Err(format!("the rate changed from {} to {fps}", prev.fps));
     }
+    if prev.video != opts.video {
+        let say = |v: &Option<VideoOptions>| {
+            v.map_or("PNG images".to_string(), |v| {
+                format!("{} video at CRF {}", v.codec, v.crf)
+            })
+        };
+        return Err(format!(
+            "the cameras were written as {}, and now as {}",
+            say(&prev.video),
+            say(&opts.video)
+        ));
+    }
     if !opts.skip_bad && !prev.skipped.is_empty() {
         return Err(format!(
             "the earlier export skipped damaged episodes ({}), and this one does not skip",
@@ -571,6 +632,36 @@ struct DataOut {
     out: ParquetOut,
 }
 
+/// The video files being filled: file `n` of each camera, in camera order.
+struct VideoOut {
+    n: u64,
+    encoders: Vec<VideoEncoder>,
+}
+
+impl VideoOut {
+    /// Starts file `n` of every camera of `man`.
+    fn create(dir: &Path, man: &Manifest, v: &VideoOptions, n: u64) -> Result<Self, ConvertError> {
+        let (c, f) = chunk_file(n);
+        let encoders = man
+            .cameras
+            .iter()
+            .map(|cam| {
+                let path = dir.join(layout::video_file(&image_key(cam), c, f));
+                VideoEncoder::create(&path, man.image_size, man.image_size, man.fps, v)
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(VideoOut { n, encoders })
+    }
+
+    /// Finishes every camera's file, noting each in `written`.
+    fn finish(self, written: &mut Vec<PathBuf>) -> Result<(), ConvertError> {
+        for e in self.encoders {
+            written.push(e.finish()?);
+        }
+        Ok(())
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn write_episodes(
     dir: &Path,
@@ -585,6 +676,7 @@ fn write_episodes(
     let mut exported = Vec::new();
     let mut skipped = Vec::new();
     let mut current: Option<DataOut> = None;
+    let mut videos: Option<VideoOut> = None;
     let mut schema: Option<Arc<Schema>> = None;
     let mut reference: Option<String> = manifest
         .as_ref()
@@ -623,6 +715,8 @@ fn write_episodes(
             tasks: Vec::new(),
             data_files: 0,
             episodes: Vec::new(),
+            video: opts.video,
+            video_files: 0,
         });
         let reference_id = reference.get_or_insert_with(|| m.id.clone()).clone();
         check_same(man, &p.steps, &reference_id)?;
@@ -659,6 +753,36 @@ fn write_episodes(
         }
         let d = current.as_mut().expect("just made");
         d.out.write(&batch)?;
+        let mut place = None;
+        if let Some(v) = &man.video {
+            let full = videos.as_ref().is_some_and(|o| {
+                o.encoders[0].frames() > 0
+                    && o.encoders
+                        .iter()
+                        .map(|e| e.bytes_written())
+                        .max()
+                        .unwrap_or(0)
+                        > layout::VIDEO_FILES_SIZE_MB << 20
+            });
+            if full {
+                videos.take().expect("checked").finish(written)?;
+            }
+            if videos.is_none() {
+                videos = Some(VideoOut::create(dir, man, v, man.video_files)?);
+                man.video_files += 1;
+            }
+            let o = videos.as_mut().expect("just made");
+            place = Some(EpisodeVideo {
+                file: o.n,
+                from_frame: o.encoders[0].frames(),
+            });
+            let frame = p.steps.image_bytes();
+            for (e, raw) in o.encoders.iter_mut().zip(&p.raw) {
+                for k in 0..batch.num_rows() {
+                    e.push(raw[k * frame..(k + 1) * frame].to_vec())?;
+                }
+            }
+        }
         let worst_ms = p.steps.worst_alignment_ns as f64 / 1e6;
         man.episodes.push(ManifestEpisode {
             id: m.id.clone(),
@@ -668,6 +792,7 @@ fn write_episodes(
             task_index,
             worst_alignment_ms: worst_ms,
             stats,
+            video: place,
         });
         exported.push(ExportedEpisode {
             id: m.id.clone(),
@@ -680,6 +805,9 @@ fn write_episodes(
     })?;
     if let Some(d) = current.take() {
         written.push(d.out.finish()?);
+    }
+    if let Some(v) = videos.take() {
+        v.finish(written)?;
     }
     Ok((exported, skipped))
 }
@@ -725,9 +853,11 @@ fn check_same(man: &Manifest, s: &EpisodeSteps, reference: &str) -> Result<(), C
 }
 
 fn data_schema(man: &Manifest) -> Arc<Schema> {
+    // Video features live in the MP4s, not in the data files.
     let fields: Vec<Field> = man
         .features()
         .into_iter()
+        .filter(|(_, dtype, _, _)| *dtype != "video")
         .map(|(name, dtype, shape, _)| {
             let t = if dtype == "image" {
                 layout::image_type()
@@ -855,10 +985,11 @@ fn write_meta(dir: &Path, man: &Manifest) -> Result<(), ConvertError> {
     let features = man.features();
     let mut fj = serde_json::Map::new();
     for (name, dtype, shape, names) in &features {
-        fj.insert(
-            name.clone(),
-            serde_json::json!({"dtype": dtype, "shape": shape, "names": names}),
-        );
+        let mut f = serde_json::json!({"dtype": dtype, "shape": shape, "names": names});
+        if let (true, Some(v)) = (*dtype == "video", &man.video) {
+            f["info"] = v.info(man.image_size, man.image_size, man.fps);
+        }
+        fj.insert(name.clone(), f);
     }
     let e = man.episodes.len();
     let info = serde_json::json!({
@@ -873,7 +1004,7 @@ fn write_meta(dir: &Path, man: &Manifest) -> Result<(), ConvertError> {
         "fps": man.fps,
         "splits": {"train": format!("0:{e}")},
         "data_path": layout::DATA_PATH,
-        "video_path": null,
+        "video_path": man.video.map(|_| layout::VIDEO_PATH),
         "features": fj,
     });
     write_json(&meta.join("info.json"), &info)?;
@@ -887,7 +1018,10 @@ fn write_meta(dir: &Path, man: &Manifest) -> Result<(), ConvertError> {
             .collect();
         if !parts.is_empty() {
             let agg = Stats::aggregate(parts);
-            stats.insert(name.clone(), agg.to_json(*dtype == "image"));
+            stats.insert(
+                name.clone(),
+                agg.to_json(*dtype == "image" || *dtype == "video"),
+            );
         }
     }
     write_json(&meta.join("stats.json"), &serde_json::Value::Object(stats))?;
@@ -981,10 +1115,38 @@ fn episodes_batch(
     push("data/file_index", int_col(&|e| chunk_file(e.data_file).1));
     push("dataset_from_index", int_col(&|e| e.from));
     push("dataset_to_index", int_col(&|e| e.from + e.length));
+    if man.video.is_some() {
+        let place = |e: &ManifestEpisode| e.video.expect("a video export places every episode");
+        let fps = f64::from(man.fps);
+        for cam in &man.cameras {
+            let key = image_key(cam);
+            push(
+                &format!("videos/{key}/chunk_index"),
+                int_col(&|e| chunk_file(place(e).file).0),
+            );
+            push(
+                &format!("videos/{key}/file_index"),
+                int_col(&|e| chunk_file(place(e).file).1),
+            );
+            let seconds = |f: &dyn Fn(&ManifestEpisode) -> u64| -> ArrayRef {
+                Arc::new(Float64Array::from(
+                    eps.iter().map(|e| f(e) as f64 / fps).collect::<Vec<_>>(),
+                ))
+            };
+            push(
+                &format!("videos/{key}/from_timestamp"),
+                seconds(&|e| place(e).from_frame),
+            );
+            push(
+                &format!("videos/{key}/to_timestamp"),
+                seconds(&|e| place(e).from_frame + e.length),
+            );
+        }
+    }
     push("meta/episodes/chunk_index", int_col(&|_| 0));
     push("meta/episodes/file_index", int_col(&|_| 0));
     for (name, dtype, _, _) in features {
-        let image = *dtype == "image";
+        let image = *dtype == "image" || *dtype == "video";
         for (si, stat) in [
             "min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99",
         ]

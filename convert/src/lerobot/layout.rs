@@ -13,7 +13,7 @@ pub const CODEBASE_VERSION: &str = "v3.0";
 pub const CHUNKS_SIZE: u64 = 1000;
 /// Data and episodes parquet files roll over past this size.
 pub const DATA_FILES_SIZE_MB: u64 = 100;
-/// Video files roll over past this size (we write no video, but the key is required).
+/// Video files roll over past this size.
 pub const VIDEO_FILES_SIZE_MB: u64 = 200;
 /// `data_path` template.
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
@@ -39,6 +39,11 @@ pub fn chunk_file(n: u64) -> (u64, u64) {
 /// `data/chunk-CCC/file-FFF.parquet`.
 pub fn data_file(chunk: u64, file: u64) -> PathBuf {
     PathBuf::from(format!("data/chunk-{chunk:03}/file-{file:03}.parquet"))
+}
+
+/// `videos/KEY/chunk-CCC/file-FFF.mp4`.
+pub fn video_file(key: &str, chunk: u64, file: u64) -> PathBuf {
+    PathBuf::from(format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4"))
 }
 
 /// `meta/episodes/chunk-CCC/file-FFF.parquet`.
