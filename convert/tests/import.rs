@@ -215,7 +215,7 @@ fn a_dataset_written_by_lerobot_imports_with_every_value() {
 }
 
 #[test]
-fn video_datasets_and_missing_actions_are_refused_by_name() {
+fn a_declared_video_without_files_and_missing_actions_are_refused_by_name() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));
     crate::common::record(&home, "reach", "base", 1, 4, 0, false);

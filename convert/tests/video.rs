@@ -1,15 +1,23 @@
 //! Video export: LeRobot 0.6 itself loads our MP4 video features offline, with both of its video
 //! backends, and gets the PNG export's values exactly and its frames within the codec's loss
 //! (PSNR ≥ 35 dB at the default quality); delta windows and episode filtering work over video;
-//! a grown selection appends new video files; and our validator names a broken or missing MP4.
+//! a grown selection appends new video files; our validator names a broken or missing MP4; a
+//! video dataset LeRobot wrote imports and exports again with equal values; and a broken one
+//! (truncated, missing, too short, unknown codec) is refused by file with nothing catalogued.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use fowm_catalog::{Catalog, Home};
+use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch};
+
+use fowm_catalog::{Catalog, Home, Query};
 use fowm_convert::lerobot::check;
 use fowm_convert::lerobot::export::{export, ExportMode, ExportOptions};
+use fowm_convert::lerobot::import::{import, ImportOptions};
+use fowm_convert::lerobot::parquet_io::{read_file, write_file};
 use fowm_convert::video::{VideoCodec, VideoOptions};
 use fowm_convert::Selection;
+use fowm_schemas::Source;
 use fowm_testkit::python::run_lerobot_python;
 
 const FRONT: &str = "observation.images.front";
@@ -156,4 +164,175 @@ fn the_validator_names_a_truncated_or_missing_video_file() {
     std::fs::remove_file(&mp4).unwrap();
     let r = check(&out).unwrap();
     assert!(r.has(10, "is missing"), "{:#?}", r.violations);
+}
+
+/// A video dataset written by LeRobot's own writer (PyAV, SVT-AV1) at `dir`, which our
+/// validator passes.
+fn lerobot_video_dataset(dir: &Path) {
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/make_lerobot_video_dataset.py");
+    let o = run_lerobot_python(&[script.as_os_str(), dir.as_os_str()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = check(dir).unwrap();
+    assert!(r.ok(), "{:#?}", r.violations);
+}
+
+fn import_opts() -> ImportOptions {
+    ImportOptions {
+        source: Source::Teleop,
+        task: "cube".into(),
+        variant: "base".into(),
+        operator: None,
+    }
+}
+
+const WRIST: &str = "observation.images.wrist";
+
+#[test]
+fn a_video_dataset_lerobot_wrote_is_imported_and_exported_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let theirs = tmp.path().join("theirs");
+    lerobot_video_dataset(&theirs);
+    let home = Home::new(tmp.path().join("home"));
+    let mut catalog = Catalog::create(&home).unwrap();
+    let rep = import(&mut catalog, &theirs, &import_opts()).unwrap();
+    assert_eq!(
+        rep.episodes.iter().map(|e| e.frames).collect::<Vec<_>>(),
+        vec![6, 9, 4]
+    );
+    assert!(
+        rep.ignored_features.is_empty(),
+        "{:?}",
+        rep.ignored_features
+    );
+    let rows = catalog
+        .query(&Query::parse("task=cube").unwrap(), None)
+        .unwrap();
+    let rec = catalog.get(&rows[0].id).unwrap();
+    assert_eq!(rec.meta.cameras[0].name, "wrist");
+    assert_eq!(
+        (rec.meta.cameras[0].width, rec.meta.cameras[0].height),
+        (Some(96), Some(96))
+    );
+
+    // Exported again as video at the same size: LeRobot finds the same state, action, reward,
+    // timestamps, indices and tasks, and frames within the codec's loss of its own.
+    let ours = tmp.path().join("ours");
+    let mut o = ExportOptions::new(&ours);
+    o.image_size = 96;
+    o.video = Some(VideoOptions::new(VideoCodec::Av1));
+    export(
+        &catalog,
+        &Selection::Query("task=cube".into()),
+        &o,
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let v = lerobot_compare(&ours, &theirs);
+    assert_eq!(v["rows"], 19);
+    let p = &v["psnr"][WRIST];
+    eprintln!(
+        "LeRobot's AV1 -> import (JPEG) -> our AV1: PSNR {:.2} dB over the dataset, worst frame {:.2} dB",
+        p["dataset"].as_f64().unwrap(),
+        p["worst_frame"].as_f64().unwrap()
+    );
+    assert!(p["dataset"].as_f64().unwrap() >= 35.0, "{p}");
+}
+
+#[test]
+fn broken_video_datasets_are_refused_by_file_and_nothing_is_catalogued() {
+    let tmp = tempfile::tempdir().unwrap();
+    let good = tmp.path().join("good");
+    lerobot_video_dataset(&good);
+    let mp4 = format!("videos/{WRIST}/chunk-000/file-000.mp4");
+    let copy = |name: &str, f: &dyn Fn(&Path)| {
+        let d = tmp.path().join(name);
+        copy_dir(&good, &d);
+        f(&d);
+        d
+    };
+    let cases: Vec<(PathBuf, &str)> = vec![
+        (
+            copy("truncated", &|d| {
+                let p = d.join(&mp4);
+                let b = std::fs::read(&p).unwrap();
+                std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+            }),
+            "file-000.mp4",
+        ),
+        (
+            copy("missing", &|d| std::fs::remove_file(d.join(&mp4)).unwrap()),
+            "file-000.mp4 is missing",
+        ),
+        (
+            copy("beyond-the-end", &|d| {
+                // The last episode placed 10 s later than the file runs.
+                let eps = d.join("meta/episodes/chunk-000/file-000.parquet");
+                let p = read_file(&eps).unwrap();
+                let b = arrow_select::concat::concat_batches(&p.schema, &p.batches).unwrap();
+                let mut cols: Vec<ArrayRef> = b.columns().to_vec();
+                for name in ["from_timestamp", "to_timestamp"] {
+                    let i = b
+                        .schema()
+                        .index_of(&format!("videos/{WRIST}/{name}"))
+                        .unwrap();
+                    let old = cols[i].as_any().downcast_ref::<Float64Array>().unwrap();
+                    let n = old.len();
+                    let new: Vec<f64> = (0..n)
+                        .map(|k| old.value(k) + if k + 1 == n { 10.0 } else { 0.0 })
+                        .collect();
+                    cols[i] = Arc::new(Float64Array::from(new));
+                }
+                write_file(&eps, &RecordBatch::try_new(b.schema(), cols).unwrap()).unwrap();
+            }),
+            "no frame within 0.0001 s of 11.",
+        ),
+        (
+            copy("unknown-codec", &|d| {
+                // The sample entry renamed from av01 to a codec no decoder knows.
+                let p = d.join(&mp4);
+                let mut b = std::fs::read(&p).unwrap();
+                let at = b
+                    .windows(4)
+                    .enumerate()
+                    .skip(32)
+                    .find(|(_, w)| w == b"av01")
+                    .map(|(i, _)| i)
+                    .expect("an av01 sample entry");
+                b[at..at + 4].copy_from_slice(b"zzzz");
+                std::fs::write(&p, b).unwrap();
+            }),
+            "\"zzzz\"",
+        ),
+    ];
+    for (dir, needle) in cases {
+        let home = Home::new(dir.with_extension("home"));
+        let mut catalog = Catalog::create(&home).unwrap();
+        let e = import(&mut catalog, &dir, &import_opts())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(needle) && e.contains("nothing was imported"),
+            "{}: {e}",
+            dir.display()
+        );
+        assert_eq!(catalog.count(&Query::all()).unwrap(), 0);
+        let left = std::fs::read_dir(catalog.episodes_dir())
+            .map(|d| d.count())
+            .unwrap_or(0);
+        assert_eq!(left, 0, "{}: no episode file is left behind", dir.display());
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
 }

@@ -802,6 +802,16 @@ fn check_videos(
                 continue;
             }
         };
+        if info.codec.is_empty() || info.codec == "none" {
+            c.fail(
+                10,
+                file,
+                format!(
+                    "its stream's codec (tag {:?}) is not one ffmpeg can decode",
+                    info.codec_tag
+                ),
+            );
+        }
         if let Some(f) = videos.iter().find(|f| &f.name == key) {
             if let [h, w, _] = f.shape[..] {
                 if (info.width as usize, info.height as usize) != (w, h) {

@@ -196,6 +196,15 @@ pub struct Dataset {
     pub data_files: Vec<PathBuf>,
 }
 
+/// Where one episode's frames of one video feature are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VideoPlace {
+    /// The MP4.
+    pub file: PathBuf,
+    /// Seconds into it where the episode's first frame is.
+    pub from_timestamp: f64,
+}
+
 /// One episode's rows.
 #[derive(Debug, Clone)]
 pub struct DatasetEpisode {
@@ -337,6 +346,60 @@ impl Dataset {
             tasks,
             data_files,
         })
+    }
+
+    /// Where each episode's frames of each video feature are, from the episodes metadata:
+    /// by `episode_index`, then by feature, the MP4 (`video_path` filled in) and the episode's
+    /// `from_timestamp` in it.
+    pub fn video_places(
+        &self,
+    ) -> Result<BTreeMap<u64, BTreeMap<String, VideoPlace>>, ConvertError> {
+        let keys: Vec<&str> = self
+            .features
+            .iter()
+            .filter(|f| f.dtype == "video")
+            .map(|f| f.name.as_str())
+            .collect();
+        let mut out: BTreeMap<u64, BTreeMap<String, VideoPlace>> = BTreeMap::new();
+        if keys.is_empty() {
+            return Ok(out);
+        }
+        for path in parquet_files(&self.root.join("meta/episodes"))? {
+            let file = read_file(&path)?;
+            let whole = arrow_select::concat::concat_batches(&file.schema, &file.batches)
+                .map_err(|e| ConvertError::parquet(&path, e))?;
+            let floats = |name: &str| -> Result<Vec<f64>, ConvertError> {
+                match named(&whole, name) {
+                    Ok(Column::Float { values, dim: 1 }) => Ok(values),
+                    Ok(_) => Err(ConvertError::dataset(
+                        &path,
+                        format!("{name} is not a number per episode"),
+                    )),
+                    Err(e) => Err(ConvertError::dataset(&path, e)),
+                }
+            };
+            let episodes = floats("episode_index")?;
+            for key in &keys {
+                let chunk = floats(&format!("videos/{key}/chunk_index"))?;
+                let index = floats(&format!("videos/{key}/file_index"))?;
+                let from = floats(&format!("videos/{key}/from_timestamp"))?;
+                for (i, &e) in episodes.iter().enumerate() {
+                    let file = self.root.join(crate::lerobot::layout::video_file(
+                        key,
+                        chunk[i] as u64,
+                        index[i] as u64,
+                    ));
+                    out.entry(e as u64).or_default().insert(
+                        key.to_string(),
+                        VideoPlace {
+                            file,
+                            from_timestamp: from[i],
+                        },
+                    );
+                }
+            }
+        }
+        Ok(out)
     }
 
     /// The feature called `name`.

@@ -1,9 +1,13 @@
 //! Import: the episodes of an existing LeRobot v3 dataset become catalogued episode files, so
-//! data recorded with other tools can be queried, exported and trained on like our own. Frames
-//! keep their exact pixels (PNG stays PNG), numbers their exact values, and the task string, the
-//! feature names and where each episode came from go into the metadata's `extra`.
+//! data recorded with other tools can be queried, exported and trained on like our own. Image
+//! features keep their exact pixels (PNG stays PNG); video features are decoded at each row's
+//! time, as LeRobot's loader finds frames (within its 1e-4 s), and written as JPEG like recorded
+//! frames. Numbers keep their exact values, and the task string, the feature names and where
+//! each episode came from go into the metadata's `extra`.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -15,7 +19,7 @@ use fowm_schemas::{
     CameraSpec, EpisodeId, EpisodeMeta, EpisodeStatus, LabelProvenance, Source, Timestamp,
 };
 
-use crate::lerobot::dataset::{Column, Dataset, DatasetEpisode};
+use crate::lerobot::dataset::{Column, Dataset, DatasetEpisode, VideoPlace};
 use crate::ConvertError;
 
 /// What the imported episodes are.
@@ -102,22 +106,7 @@ pub fn import_with_progress(
         ));
     }
     let ds = Dataset::open(dir)?;
-    let videos: Vec<&str> = ds
-        .features
-        .iter()
-        .filter(|f| f.dtype == "video")
-        .map(|f| f.name.as_str())
-        .collect();
-    if !videos.is_empty() {
-        return Err(ConvertError::dataset(
-            dir,
-            format!(
-                "video features ({}) cannot be imported: this build has no video decoder. Re-encode the dataset \
-                 with image features (LeRobot: `use_videos=False`) and import that",
-                videos.join(", ")
-            ),
-        ));
-    }
+    let videos = VideoFrames::open(&ds)?;
     for (name, what) in [("observation.state", "state"), ("action", "actions")] {
         match ds.feature(name) {
             Some(f) if f.shape.len() == 1 && f.dtype.starts_with("float") => {}
@@ -141,7 +130,7 @@ pub fn import_with_progress(
     let cameras: Vec<(String, String)> = ds
         .features
         .iter()
-        .filter(|f| f.dtype == "image")
+        .filter(|f| f.dtype == "image" || f.dtype == "video")
         .map(|f| {
             let cam = f
                 .name
@@ -166,7 +155,7 @@ pub fn import_with_progress(
     let ignored: Vec<String> = ds
         .features
         .iter()
-        .filter(|f| f.dtype != "image" && !known.contains(&f.name.as_str()))
+        .filter(|f| f.dtype != "image" && f.dtype != "video" && !known.contains(&f.name.as_str()))
         .map(|f| f.name.clone())
         .collect();
     let has_reward = ds.feature("next.reward").is_some();
@@ -187,6 +176,7 @@ pub fn import_with_progress(
         let meta = write_episode(
             &ds,
             &ep,
+            &videos,
             &cameras,
             &path,
             &id,
@@ -234,6 +224,95 @@ pub fn import_with_progress(
     })
 }
 
+/// One camera's frames for an episode's rows: as stored (PNG or JPEG image cells), or decoded
+/// from a video feature (RGB, written as JPEG).
+enum CameraRows<'a> {
+    Encoded(&'a Vec<Vec<u8>>),
+    Rgb {
+        frames: Vec<Vec<u8>>,
+        width: usize,
+        height: usize,
+    },
+}
+
+/// A dataset's video features: where each episode's frames are, and each MP4's frame times
+/// (read once per file, with ffprobe).
+struct VideoFrames {
+    places: BTreeMap<u64, BTreeMap<String, VideoPlace>>,
+    times: std::cell::RefCell<BTreeMap<PathBuf, Rc<Vec<f64>>>>,
+}
+
+impl VideoFrames {
+    /// The video features of `ds`, refusing a file whose codec this ffmpeg cannot decode.
+    fn open(ds: &Dataset) -> Result<Self, ConvertError> {
+        let places = ds.video_places()?;
+        let files: BTreeSet<&PathBuf> = places
+            .values()
+            .flat_map(|m| m.values().map(|p| &p.file))
+            .collect();
+        for f in files {
+            let info = crate::video::probe(f)?;
+            if info.codec.is_empty() || info.codec == "none" {
+                return Err(ConvertError::video(
+                    f,
+                    format!(
+                        "its stream's codec (tag {:?}) is not one this ffmpeg can decode, so nothing was imported",
+                        info.codec_tag
+                    ),
+                ));
+            }
+        }
+        Ok(VideoFrames {
+            places,
+            times: Default::default(),
+        })
+    }
+
+    /// Episode `episode`'s frames of `feature` at its rows' `timestamps`, as LeRobot finds them
+    /// (`from_timestamp + timestamp`, within its tolerance).
+    fn episode(
+        &self,
+        episode: u64,
+        feature: &str,
+        timestamps: &[f64],
+        width: usize,
+        height: usize,
+    ) -> Result<Vec<Vec<u8>>, ConvertError> {
+        let place = self
+            .places
+            .get(&episode)
+            .and_then(|m| m.get(feature))
+            .ok_or_else(|| {
+                ConvertError::video(
+                    feature,
+                    format!("episode {episode} has no videos/{feature}/* entry in meta/episodes"),
+                )
+            })?;
+        let times = {
+            let mut cache = self.times.borrow_mut();
+            match cache.get(&place.file) {
+                Some(t) => t.clone(),
+                None => {
+                    let t = Rc::new(crate::video::frame_times(&place.file)?);
+                    cache.insert(place.file.clone(), t.clone());
+                    t
+                }
+            }
+        };
+        let wanted: Vec<f64> = timestamps
+            .iter()
+            .map(|t| place.from_timestamp + t)
+            .collect();
+        crate::video::frames_at(&place.file, &times, &wanted, width, height).map_err(|e| match e {
+            ConvertError::Video { path, why } => ConvertError::Video {
+                path,
+                why: format!("episode {episode} ({feature}): {why}"),
+            },
+            other => other,
+        })
+    }
+}
+
 fn floats(ep: &DatasetEpisode, name: &str) -> Option<(Vec<f64>, usize)> {
     match ep.columns.get(name) {
         Some(Column::Float { values, dim }) => Some((values.clone(), *dim)),
@@ -246,6 +325,7 @@ fn floats(ep: &DatasetEpisode, name: &str) -> Option<(Vec<f64>, usize)> {
 fn write_episode(
     ds: &Dataset,
     ep: &DatasetEpisode,
+    videos: &VideoFrames,
     cameras: &[(String, String)],
     path: &Path,
     id: &EpisodeId,
@@ -288,14 +368,31 @@ fn write_episode(
             )));
         }
     }
-    let mut images: Vec<&Vec<Vec<u8>>> = Vec::new();
+    let mut images: Vec<CameraRows> = Vec::new();
     let mut specs = Vec::new();
     for (feature, cam) in cameras {
-        match ep.columns.get(feature) {
-            Some(Column::Image(v)) => images.push(v),
-            _ => return Err(bad(format!("{feature} holds no images"))),
+        let def = ds.feature(feature).expect("listed");
+        let shape = &def.shape;
+        if def.dtype == "video" {
+            let (h, w) = match shape[..] {
+                [h, w, 3] => (h, w),
+                _ => return Err(bad(format!("{feature} has shape {shape:?}, not [H, W, 3]"))),
+            };
+            let times = match ep.columns.get("timestamp") {
+                Some(Column::Float { values, dim: 1 }) => values.clone(),
+                _ => return Err(bad("no timestamp column".into())),
+            };
+            images.push(CameraRows::Rgb {
+                frames: videos.episode(ep.index, feature, &times, w, h)?,
+                width: w,
+                height: h,
+            });
+        } else {
+            match ep.columns.get(feature) {
+                Some(Column::Image(v)) => images.push(CameraRows::Encoded(v)),
+                _ => return Err(bad(format!("{feature} holds no images"))),
+            }
         }
-        let shape = &ds.feature(feature).expect("listed").shape;
         specs.push(CameraSpec {
             name: cam.clone(),
             width: shape.get(1).map(|&w| w as u32),
@@ -358,14 +455,25 @@ fn write_episode(
     for k in 0..n {
         let t = at(k);
         for (spec, imgs) in specs.iter().zip(&images) {
-            let bytes = &imgs[k];
-            let format = if bytes.starts_with(b"\x89PNG") {
-                "png"
-            } else {
-                "jpeg"
-            };
-            w.encoded_image(&spec.name, format, bytes.clone(), t, t)
-                .map_err(werr)?;
+            match imgs {
+                CameraRows::Encoded(rows) => {
+                    let bytes = &rows[k];
+                    let format = if bytes.starts_with(b"\x89PNG") {
+                        "png"
+                    } else {
+                        "jpeg"
+                    };
+                    w.encoded_image(&spec.name, format, bytes.clone(), t, t)
+                        .map_err(werr)?;
+                }
+                CameraRows::Rgb {
+                    frames,
+                    width,
+                    height,
+                } => w
+                    .rgb_image(&spec.name, *width, *height, &frames[k], t, t)
+                    .map_err(werr)?,
+            }
         }
         let s: Vec<f32> = state[k * sd..(k + 1) * sd]
             .iter()

@@ -1,13 +1,16 @@
 //! Camera streams as video (docs/lerobot-format.md): the codecs and the settings LeRobot writes
-//! them with, an encoder that feeds raw frames to `ffmpeg` beside the rest of an export, and a
-//! probe that reads a file's stream and frame times with `ffprobe`. ffmpeg comes from Debian's
+//! them with, an encoder that feeds raw frames to `ffmpeg` beside the rest of an export, a
+//! probe that reads a file's stream and frame times with `ffprobe`, and a decoder that finds
+//! frames at given times within LeRobot's tolerance. ffmpeg comes from Debian's
 //! package (SVT-AV1, x264, dav1d), so nothing here links a codec.
 
 pub mod codec;
+pub mod decoder;
 pub mod encoder;
 pub mod probe;
 
 pub use codec::{VideoCodec, VideoOptions};
+pub use decoder::{frames_at, TOLERANCE_S};
 pub use encoder::VideoEncoder;
 pub use probe::{frame_times, probe, StreamInfo};
 
@@ -72,5 +75,40 @@ mod tests {
         std::fs::write(&junk, b"not a video at all").unwrap();
         let err = probe(&junk).unwrap_err().to_string();
         assert!(err.contains("junk.mp4"), "{err}");
+    }
+
+    fn mse(a: &[u8], b: &[u8]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
+            .sum::<f64>()
+            / a.len() as f64
+    }
+
+    #[test]
+    fn frames_come_back_at_their_times_and_a_time_past_the_end_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.mp4");
+        let src = frames(12, 96, 64);
+        let mut e =
+            VideoEncoder::create(&path, 96, 64, 5, &VideoOptions::new(VideoCodec::H264)).unwrap();
+        for f in &src {
+            e.push(f.clone()).unwrap();
+        }
+        e.finish().unwrap();
+        let times = frame_times(&path).unwrap();
+        let got = frames_at(&path, &times, &[0.8, 1.0, 1.2, 2.2], 96, 64).unwrap();
+        for (g, k) in got.iter().zip([4, 5, 6, 11]) {
+            let own = mse(g, &src[k]);
+            // Each decoded frame is its own source frame, not a neighbour.
+            assert!(own < mse(g, &src[k - 1]) && own < 30.0, "frame {k}: {own}");
+        }
+        let err = frames_at(&path, &times, &[2.4], 96, 64)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("d.mp4") && err.contains("t = 2.400000"),
+            "{err}"
+        );
     }
 }

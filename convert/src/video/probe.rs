@@ -11,8 +11,10 @@ use crate::ConvertError;
 /// The first video stream of a file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StreamInfo {
-    /// Codec name (`av1`, `h264`).
+    /// Codec name (`av1`, `h264`); empty when ffmpeg knows no such codec.
     pub codec: String,
+    /// The container's tag for the codec (`av01`, `avc1`).
+    pub codec_tag: String,
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
@@ -57,7 +59,7 @@ pub fn probe(path: &Path) -> Result<StreamInfo, ConvertError> {
             "v:0",
             "-count_packets",
             "-show_entries",
-            "stream=codec_name,width,height,pix_fmt,avg_frame_rate,nb_read_packets",
+            "stream=codec_name,codec_tag_string,width,height,pix_fmt,avg_frame_rate,nb_read_packets",
             "-of",
             "json",
         ],
@@ -80,6 +82,7 @@ pub fn probe(path: &Path) -> Result<StreamInfo, ConvertError> {
         .unwrap_or((0, 1));
     Ok(StreamInfo {
         codec: text_of("codec_name"),
+        codec_tag: text_of("codec_tag_string"),
         width: int_of("width") as u32,
         height: int_of("height") as u32,
         pix_fmt: text_of("pix_fmt"),

@@ -266,32 +266,52 @@ impl EpisodeWriter {
                 })
             }
         };
+        let device = (frame.device_time_ms * 1e6).max(0.0) as u64;
+        self.rgb_image(
+            &frame.camera,
+            frame.width,
+            frame.height,
+            &rgb,
+            log_time,
+            device,
+        )
+    }
+
+    /// A colour image of `camera` given as packed RGB rows (`width × height × 3` bytes), JPEG
+    /// encoded at [`JPEG_QUALITY`] as recorded frames are, at `log_time`, device time `device_ns`.
+    pub fn rgb_image(
+        &mut self,
+        camera: &str,
+        width: usize,
+        height: usize,
+        rgb: &[u8],
+        log_time: u64,
+        device_ns: u64,
+    ) -> Result<(), EpisodeError> {
+        let encode_error = |why: String| EpisodeError::Encode {
+            path: self.path.clone(),
+            camera: camera.to_string(),
+            why,
+        };
+        if rgb.len() != width * height * 3
+            || width > usize::from(u16::MAX)
+            || height > usize::from(u16::MAX)
+        {
+            return Err(encode_error(format!(
+                "{} bytes is not a {width}×{height} RGB image",
+                rgb.len()
+            )));
+        }
         let mut jpeg = Vec::new();
         jpeg_encoder::Encoder::new(&mut jpeg, JPEG_QUALITY)
             .encode(
-                &rgb,
-                frame.width as u16,
-                frame.height as u16,
+                rgb,
+                width as u16,
+                height as u16,
                 jpeg_encoder::ColorType::Rgb,
             )
-            .map_err(|e| EpisodeError::Encode {
-                path: self.path.clone(),
-                camera: frame.camera.clone(),
-                why: e.to_string(),
-            })?;
-        let msg = CompressedImage {
-            timestamp: Some(schema::timestamp(log_time)),
-            data: jpeg,
-            format: "jpeg".into(),
-            frame_id: frame.camera.clone(),
-        };
-        let device = (frame.device_time_ms * 1e6).max(0.0) as u64;
-        self.write(
-            &format!("{}/image", frame.camera),
-            log_time,
-            device,
-            &msg.encode_to_vec(),
-        )
+            .map_err(|e| encode_error(e.to_string()))?;
+        self.encoded_image(camera, "jpeg", jpeg, log_time, device_ns)
     }
 
     /// An already encoded colour image (`format` as Foxglove names it: `jpeg`, `png`) of
