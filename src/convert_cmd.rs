@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use fowm_catalog::Catalog;
+use fowm_convert::bench::video::VideoBenchOptions;
 use fowm_convert::bench::{self, BenchOptions};
 use fowm_convert::cli::{ConvertArgs, ConvertCommand};
 use fowm_convert::lerobot::check;
@@ -282,21 +283,26 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             image_size,
             dir,
             python,
+            video,
         } => {
             let root = std::env::current_dir()?;
+            let dir = dir
+                .clone()
+                .unwrap_or_else(|| home.root().join("bench/convert"));
+            if *video {
+                return video_bench(cli, &root, dir, *episodes, *repeats, *image_size, python);
+            }
             let python = python.clone().or_else(|| {
                 let p = root.join(".venv/bin/python");
                 p.exists().then_some(p)
             });
             let opts = BenchOptions {
-                dir: dir
-                    .clone()
-                    .unwrap_or_else(|| home.root().join("bench/convert")),
+                dir,
                 episodes: *episodes,
                 repeats: (*repeats).max(1),
                 image_size: *image_size,
                 python,
-                script: script_path(&root),
+                script: script_path(&root, "bench-pyarrow-writer.py"),
             };
             let rows = bench::run(&opts, &mut |m| eprintln!("{m}"))?;
             if cli.json {
@@ -334,11 +340,103 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// The baseline writer, found beside the checkout the command runs in.
-fn script_path(root: &std::path::Path) -> PathBuf {
-    let here = root.join("scripts/bench-pyarrow-writer.py");
+/// A baseline script `name` under `scripts/`, found beside the checkout the command runs in.
+fn script_path(root: &std::path::Path, name: &str) -> PathBuf {
+    let here = root.join("scripts").join(name);
     if here.exists() {
         return here;
     }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/bench-pyarrow-writer.py")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("scripts")
+        .join(name)
+}
+
+/// `fowm convert bench --video`: prints the speed table and the size at equal PSNR.
+fn video_bench(
+    cli: &Globals,
+    root: &std::path::Path,
+    dir: PathBuf,
+    episodes: usize,
+    repeats: usize,
+    image_size: usize,
+    python: &Option<PathBuf>,
+) -> anyhow::Result<ExitCode> {
+    let python = python.clone().or_else(|| {
+        let p = root.join(".venv-lerobot/bin/python");
+        p.exists().then_some(p)
+    });
+    let opts = VideoBenchOptions {
+        dir,
+        episodes,
+        repeats: repeats.max(1),
+        image_size,
+        python,
+        script: script_path(root, "bench-lerobot-video-writer.py"),
+    };
+    let rows = bench::video::run(&opts, &mut |m| eprintln!("{m}"))?;
+    if cli.json {
+        json(&rows)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    outln!("\n{episodes} sim episodes per input, 224x224 JPEG recorded, {image_size}x{image_size} AV1 out (SVT-AV1, CRF 30, preset 12); median of {repeats} runs");
+    let mut t = Table::new(&[
+        "input",
+        "frames",
+        "fowm video frames/s",
+        "LeRobot writer frames/s",
+        "ratio",
+        "fowm PNG frames/s",
+        "video/PNG",
+        "encoder alone frames/s",
+    ]);
+    let f = |x: Option<f64>, suffix: &str| x.map_or("-".into(), |v| format!("{v:.2}{suffix}"));
+    for r in &rows {
+        t.row(vec![
+            r.input.clone(),
+            r.frames.to_string(),
+            format!("{:.0}", r.video_median),
+            r.lerobot_median.map_or("-".into(), |v| format!("{v:.0}")),
+            f(r.ratio_lerobot, "x"),
+            format!("{:.0}", r.png_median),
+            format!("{:.2}x", r.ratio_png),
+            format!("{:.0}", r.encoder_only),
+        ]);
+    }
+    t.print();
+    outln!("");
+    let mut s = Table::new(&[
+        "input",
+        "LeRobot bytes",
+        "LeRobot PSNR dB",
+        "fowm bytes (CRF 26 / 30 / 34)",
+        "fowm PSNR dB (CRF 26 / 30 / 34)",
+        "fowm bytes at LeRobot's PSNR",
+        "size ratio",
+    ]);
+    for r in &rows {
+        let bytes: Vec<String> = r.ours.iter().map(|o| o.1.to_string()).collect();
+        let psnr: Vec<String> = r
+            .ours
+            .iter()
+            .map(|o| o.2.map_or("-".into(), |p| format!("{p:.2}")))
+            .collect();
+        s.row(vec![
+            r.input.clone(),
+            r.lerobot_bytes.map_or("-".into(), |b| b.to_string()),
+            f(r.lerobot_psnr, ""),
+            bytes.join(" / "),
+            psnr.join(" / "),
+            r.ours_at_lerobot_psnr
+                .map_or("-".into(), |b| format!("{b:.0}")),
+            f(r.size_ratio, "x"),
+        ]);
+    }
+    s.print();
+    for r in &rows {
+        if let Some(n) = &r.note {
+            outln!("{}: {n}", r.input);
+        }
+    }
+    outln!("targets: >= 3x LeRobot's AV1 writer; files no larger than LeRobot's at equal PSNR (size ratio <= 1)");
+    Ok(ExitCode::SUCCESS)
 }

@@ -147,7 +147,8 @@ pub enum ConvertCommand {
         #[arg(long)]
         no_cache: bool,
     },
-    /// Frames per second into LeRobot and into buffers, against a plain pyarrow writer.
+    /// Frames per second into LeRobot and into buffers, against a plain pyarrow writer; with
+    /// --video, the video export against LeRobot's own writer, with file sizes at equal PSNR.
     Bench {
         /// Sim episodes per task (recorded once, then reused).
         #[arg(long, default_value_t = 200)]
@@ -161,8 +162,12 @@ pub enum ConvertCommand {
         /// Where the bench episodes are kept (default HOME/bench/convert).
         #[arg(long, value_name = "DIR")]
         dir: Option<PathBuf>,
-        /// Python with pyarrow, Pillow and mcap for the baseline (default: .venv/bin/python).
+        /// Python with pyarrow, Pillow and mcap for the baseline (default: .venv/bin/python;
+        /// with --video, Python with LeRobot 0.6, default .venv-lerobot/bin/python).
         #[arg(long, value_name = "PATH")]
         python: Option<PathBuf>,
+        /// Benchmark the video export (AV1) against LeRobot's own video writer instead.
+        #[arg(long)]
+        video: bool,
     },
 }

@@ -2,7 +2,10 @@
 //! records them) into a LeRobot dataset and into a replay buffer, on sim episodes with one camera
 //! (pick) and two (kitchen), against the project's plain pyarrow writer of the same rows
 //! (`scripts/bench-pyarrow-writer.py`: python `mcap`, Pillow, pyarrow), in the same run. Each
-//! figure is the median of several runs; the ratio is ours over the baseline's.
+//! figure is the median of several runs; the ratio is ours over the baseline's. [`video`] is
+//! the video export's benchmark (`--video`), against LeRobot's own writer.
+
+pub mod video;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -63,7 +66,7 @@ pub struct BenchRow {
     pub note: Option<String>,
 }
 
-fn median(v: &[f64]) -> f64 {
+pub(crate) fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     let n = s.len();
@@ -216,7 +219,7 @@ pub fn run(
     Ok(rows)
 }
 
-fn tempdir_in(dir: &Path) -> Result<PathBuf, ConvertError> {
+pub(crate) fn tempdir_in(dir: &Path) -> Result<PathBuf, ConvertError> {
     let p = dir.join(format!("scratch-{}", std::process::id()));
     std::fs::create_dir_all(&p).map_err(|e| ConvertError::io(&p, e))?;
     Ok(p)
