@@ -185,3 +185,98 @@ fn the_bench_prints_both_conversions_against_the_pyarrow_writer() {
         "a ratio against the baseline on each LeRobot line:\n{out}"
     );
 }
+
+#[test]
+fn video_export_from_the_command_line_and_its_bench() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("home");
+    ok(fowm(&home).args([
+        "record",
+        "policy",
+        "--task",
+        "reach",
+        "--episodes",
+        "2",
+        "--max-steps",
+        "6",
+        "--time-scale",
+        "20",
+    ]));
+    let ds = dir.path().join("video");
+    let out = ok(fowm(&home)
+        .args([
+            "convert",
+            "lerobot",
+            "--query",
+            "task=reach",
+            "--video",
+            "--codec",
+            "h264",
+            "--out",
+        ])
+        .arg(&ds));
+    assert!(out.contains("new dataset"), "{out}");
+    let mp4 = ds.join("videos/observation.images.front/chunk-000/file-000.mp4");
+    assert!(mp4.is_file());
+    let checked = ok(fowm(&home).args(["convert", "check"]).arg(&ds));
+    assert!(
+        checked.contains("a valid LeRobot v3.0 dataset"),
+        "{checked}"
+    );
+
+    // Options the encoder would refuse are refused before anything is written, by name.
+    let refused = |args: &[&str], needle: &str| {
+        let o = fowm(&home)
+            .args(["convert", "lerobot", "--query", "task=reach", "--out"])
+            .arg(dir.path().join("never"))
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(needle),
+            "{args:?}: {err}"
+        );
+        assert!(!dir.path().join("never").exists());
+    };
+    refused(&["--video", "--crf", "70"], "--crf 70");
+    refused(&["--video", "--image-size", "48"], "at least 64");
+    refused(&["--video", "--codec", "vp9"], "vp9");
+    refused(&["--crf", "20"], "--video");
+
+    // The bench: every figure against LeRobot's own writer, and the size at equal PSNR.
+    let out = ok(fowm(&home)
+        .args([
+            "convert",
+            "bench",
+            "--video",
+            "--episodes",
+            "2",
+            "--repeats",
+            "1",
+            "--python",
+        ])
+        .arg(fowm_testkit::python::lerobot_python())
+        .current_dir(env!("CARGO_MANIFEST_DIR")));
+    for want in [
+        "pick (1 camera)",
+        "kitchen (2 cameras)",
+        "LeRobot writer frames/s",
+        "encoder alone",
+        "fowm bytes at LeRobot's PSNR",
+    ] {
+        assert!(out.contains(want), "{want} missing:\n{out}");
+    }
+    let speed_lines = out
+        .lines()
+        .filter(|l| l.starts_with("pick") || l.starts_with("kitchen"))
+        .filter(|l| {
+            l.split_whitespace()
+                .any(|w| w.ends_with('x') && w[..w.len() - 1].parse::<f64>().is_ok())
+        })
+        .count();
+    assert_eq!(
+        speed_lines, 4,
+        "a ratio on every speed and size line:\n{out}"
+    );
+}
