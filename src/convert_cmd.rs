@@ -6,7 +6,6 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use fowm_catalog::Catalog;
-use fowm_convert::bench::video::VideoBenchOptions;
 use fowm_convert::bench::{self, BenchOptions};
 use fowm_convert::cli::{ConvertArgs, ConvertCommand};
 use fowm_convert::lerobot::check;
@@ -289,11 +288,13 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
             let dir = dir
                 .clone()
                 .unwrap_or_else(|| home.root().join("bench/convert"));
-            if *video {
-                return video_bench(cli, &root, dir, *episodes, *repeats, *image_size, python);
-            }
+            let (venv, script) = if *video {
+                (".venv-lerobot", "bench-lerobot-video-writer.py")
+            } else {
+                (".venv", "bench-pyarrow-writer.py")
+            };
             let python = python.clone().or_else(|| {
-                let p = root.join(".venv/bin/python");
+                let p = root.join(venv).join("bin/python");
                 p.exists().then_some(p)
             });
             let opts = BenchOptions {
@@ -302,8 +303,11 @@ pub fn run(cli: &Globals, args: &ConvertArgs) -> anyhow::Result<ExitCode> {
                 repeats: (*repeats).max(1),
                 image_size: *image_size,
                 python,
-                script: script_path(&root, "bench-pyarrow-writer.py"),
+                script: script_path(&root, script),
             };
+            if *video {
+                return video_bench(cli, &opts);
+            }
             let rows = bench::run(&opts, &mut |m| eprintln!("{m}"))?;
             if cli.json {
                 json(&rows)?;
@@ -352,28 +356,9 @@ fn script_path(root: &std::path::Path, name: &str) -> PathBuf {
 }
 
 /// `fowm convert bench --video`: prints the speed table and the size at equal PSNR.
-fn video_bench(
-    cli: &Globals,
-    root: &std::path::Path,
-    dir: PathBuf,
-    episodes: usize,
-    repeats: usize,
-    image_size: usize,
-    python: &Option<PathBuf>,
-) -> anyhow::Result<ExitCode> {
-    let python = python.clone().or_else(|| {
-        let p = root.join(".venv-lerobot/bin/python");
-        p.exists().then_some(p)
-    });
-    let opts = VideoBenchOptions {
-        dir,
-        episodes,
-        repeats: repeats.max(1),
-        image_size,
-        python,
-        script: script_path(root, "bench-lerobot-video-writer.py"),
-    };
-    let rows = bench::video::run(&opts, &mut |m| eprintln!("{m}"))?;
+fn video_bench(cli: &Globals, opts: &BenchOptions) -> anyhow::Result<ExitCode> {
+    let rows = bench::video::run(opts, &mut |m| eprintln!("{m}"))?;
+    let (episodes, repeats, image_size) = (opts.episodes, opts.repeats, opts.image_size);
     if cli.json {
         json(&rows)?;
         return Ok(ExitCode::SUCCESS);

@@ -15,19 +15,6 @@ use fowm_convert::lerobot::{check, CheckReport};
 use fowm_convert::Selection;
 use fowm_testkit::python::run_lerobot_python;
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), dst).unwrap();
-        }
-    }
-}
-
 fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
     f(&mut v);
@@ -78,7 +65,7 @@ fn reach_export(tmp: &Path) -> std::path::PathBuf {
 
 fn broken(base: &Path, name: &str, f: impl FnOnce(&Path)) -> CheckReport {
     let dir = base.parent().unwrap().join(name);
-    copy_dir(base, &dir);
+    crate::common::copy_dir(base, &dir);
     f(&dir);
     let r = check(&dir).unwrap();
     assert!(!r.ok(), "{name}: the validator found nothing wrong");

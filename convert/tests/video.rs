@@ -247,7 +247,7 @@ fn broken_video_datasets_are_refused_by_file_and_nothing_is_catalogued() {
     let mp4 = format!("videos/{WRIST}/chunk-000/file-000.mp4");
     let copy = |name: &str, f: &dyn Fn(&Path)| {
         let d = tmp.path().join(name);
-        copy_dir(&good, &d);
+        crate::common::copy_dir(&good, &d);
         f(&d);
         d
     };
@@ -321,18 +321,5 @@ fn broken_video_datasets_are_refused_by_file_and_nothing_is_catalogued() {
             .map(|d| d.count())
             .unwrap_or(0);
         assert_eq!(left, 0, "{}: no episode file is left behind", dir.display());
-    }
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), dst).unwrap();
-        }
     }
 }

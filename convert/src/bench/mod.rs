@@ -37,7 +37,8 @@ pub struct BenchOptions {
     pub repeats: usize,
     /// Output image side.
     pub image_size: usize,
-    /// Python with pyarrow, Pillow and mcap for the baseline; `None` skips it.
+    /// Python for the baseline script (pyarrow, Pillow and mcap for the pyarrow writer; LeRobot
+    /// 0.6 for the video benchmark); `None` skips it.
     pub python: Option<PathBuf>,
     /// The baseline writer script.
     pub script: PathBuf,

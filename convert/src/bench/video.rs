@@ -14,29 +14,12 @@ use serde::Serialize;
 
 use fowm_catalog::{Catalog, Home};
 
-use crate::bench::{ensure_episodes, median, tempdir_in};
+use crate::bench::{ensure_episodes, median, tempdir_in, BenchOptions};
 use crate::lerobot::export::{export, ExportOptions};
 use crate::selection::Selection;
 use crate::steps::StepOptions;
 use crate::video::{VideoCodec, VideoEncoder, VideoOptions};
 use crate::ConvertError;
-
-/// How to run the video benchmark.
-#[derive(Debug, Clone, PartialEq)]
-pub struct VideoBenchOptions {
-    /// Where the sim episodes are kept (one home per task; reused when already recorded).
-    pub dir: PathBuf,
-    /// Episodes per task.
-    pub episodes: usize,
-    /// Runs per speed figure (the median is reported).
-    pub repeats: usize,
-    /// Output image side.
-    pub image_size: usize,
-    /// Python with LeRobot 0.6 for the baseline; `None` skips it.
-    pub python: Option<PathBuf>,
-    /// The baseline script.
-    pub script: PathBuf,
-}
 
 /// One input's result.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -111,7 +94,7 @@ fn bytes_at(points: &[(u32, u64, Option<f64>)], psnr: f64) -> Option<f64> {
 
 /// Runs the benchmark.
 pub fn run(
-    opts: &VideoBenchOptions,
+    opts: &BenchOptions,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<VideoBenchRow>, ConvertError> {
     let mut rows = Vec::new();
@@ -288,7 +271,7 @@ pub fn run(
 fn encoder_only(
     catalog: &Catalog,
     sel: &Selection,
-    opts: &VideoBenchOptions,
+    opts: &BenchOptions,
     scratch: &Path,
     video: &VideoOptions,
 ) -> Result<f64, ConvertError> {

@@ -15,6 +15,7 @@ use crate::lerobot::dataset::{column_of, features_of, parquet_files, Column, Fea
 use crate::lerobot::layout;
 use crate::lerobot::parquet_io::{read_file, ParquetIn};
 use crate::stats::QUANTILES;
+use crate::video::decoder::{frame_near, TOLERANCE_S};
 use crate::ConvertError;
 
 /// One broken rule.
@@ -768,9 +769,6 @@ struct VideoSpan {
     rows: u64,
 }
 
-/// LeRobot's own tolerance between a row's time and the frame it decodes for it.
-const FRAME_TOLERANCE_S: f64 = 1e-4;
-
 /// Rule 10 on the files themselves (with ffprobe, no decoding): each MP4 referenced has one
 /// video stream of the feature's size at the dataset's fps, and every row of every episode has
 /// a frame within LeRobot's tolerance of `from_timestamp + frame_index / fps`, so the file covers
@@ -842,25 +840,17 @@ fn check_videos(
             }
         };
         for s in in_file {
-            let missing = (0..s.rows).find(|&k| {
-                let t = s.from_t + k as f64 / fps;
-                let i = times.partition_point(|&x| x < t);
-                let near = [i.checked_sub(1), Some(i)]
-                    .into_iter()
-                    .flatten()
-                    .filter_map(|j| times.get(j))
-                    .any(|&x| (x - t).abs() < FRAME_TOLERANCE_S);
-                !near
-            });
+            let row_time = |k: u64| s.from_t + k as f64 / fps;
+            let missing = (0..s.rows).find(|&k| frame_near(&times, row_time(k)).is_none());
             frames_checked += s.rows;
             if let Some(k) = missing {
-                let t = s.from_t + k as f64 / fps;
+                let t = row_time(k);
                 let end = times.last().copied().unwrap_or(0.0);
                 c.fail(
                     10,
                     file,
                     format!(
-                        "episode {}: no frame within {FRAME_TOLERANCE_S} s of {t:.6} s (frame_index {k}); the file's {} frames run from {:.6} to {end:.6} s",
+                        "episode {}: no frame within {TOLERANCE_S} s of {t:.6} s (frame_index {k}); the file's {} frames run from {:.6} to {end:.6} s",
                         s.episode,
                         times.len(),
                         times.first().copied().unwrap_or(0.0)
@@ -870,7 +860,7 @@ fn check_videos(
         }
     }
     notes.push(format!(
-        "video: {frames_checked} rows matched to a frame within {FRAME_TOLERANCE_S} s (times from ffprobe; pixels are decoded by LeRobot's loader, not here)"
+        "video: {frames_checked} rows matched to a frame within {TOLERANCE_S} s (times from ffprobe; pixels are decoded by LeRobot's loader, not here)"
     ));
 }
 

@@ -5,7 +5,7 @@
 //! frames. Numbers keep their exact values, and the task string, the feature names and where
 //! each episode came from go into the metadata's `extra`.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Instant;
@@ -243,27 +243,11 @@ struct VideoFrames {
 }
 
 impl VideoFrames {
-    /// The video features of `ds`, refusing a file whose codec this ffmpeg cannot decode.
+    /// The video features of `ds`. Their files have passed the validator (rule 10: each one
+    /// readable, of a codec ffmpeg knows, with a frame for every row).
     fn open(ds: &Dataset) -> Result<Self, ConvertError> {
-        let places = ds.video_places()?;
-        let files: BTreeSet<&PathBuf> = places
-            .values()
-            .flat_map(|m| m.values().map(|p| &p.file))
-            .collect();
-        for f in files {
-            let info = crate::video::probe(f)?;
-            if info.codec.is_empty() || info.codec == "none" {
-                return Err(ConvertError::video(
-                    f,
-                    format!(
-                        "its stream's codec (tag {:?}) is not one this ffmpeg can decode, so nothing was imported",
-                        info.codec_tag
-                    ),
-                ));
-            }
-        }
         Ok(VideoFrames {
-            places,
+            places: ds.video_places()?,
             times: Default::default(),
         })
     }

@@ -133,3 +133,17 @@ pub fn expected(catalog: &Catalog, sel: &Selection, size: usize) -> serde_json::
     }
     serde_json::json!({"fps": fps as u32, "image_size": size, "cameras": cameras, "tasks": tasks, "episodes": episodes, "rows": rows})
 }
+
+/// Copies the folder `from` to `to`, recursively (broken copies of a dataset start here).
+pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}
