@@ -91,6 +91,12 @@ pub fn run(
         }
         RecordCommand::Explore { rig } => (rig, "explore", Source::Scripted),
         RecordCommand::Teleop { rig } => {
+            if rig.lockstep {
+                bail!(
+                    "--lockstep is for policies: teleoperation runs at the pace of the person \
+                     at the keys, in real time"
+                );
+            }
             start_live(
                 &mut recorder,
                 rig,

@@ -346,3 +346,64 @@ fn ctrl_c_finishes_the_episode_in_progress_cleanly() {
     let verify = fowm(&home).args(["catalog", "verify"]).output().unwrap();
     assert!(verify.status.success());
 }
+
+#[test]
+fn lockstep_recordings_are_the_same_episodes_in_every_home_and_teleop_refuses_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let record = |home: &str| -> Vec<(u64, bool, f64, u64)> {
+        let out = json_of(fowm(&dir.path().join(home)).args([
+            "record",
+            "policy",
+            "--task",
+            "pick",
+            "--episodes",
+            "4",
+            "--seed",
+            "10000",
+            "--lockstep",
+            "--size",
+            "64",
+        ]));
+        out.as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                let m = &e["meta"];
+                (
+                    m["length"].as_u64().unwrap(),
+                    m["success"].as_bool().unwrap(),
+                    m["return"].as_f64().unwrap(),
+                    m["extra"]["control_overruns"].as_u64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let a = record("a");
+    // The second home records while another process keeps both cores busy.
+    let mut busy: Vec<_> = (0..2)
+        .map(|_| {
+            Command::new("sh")
+                .args(["-c", "while :; do :; done"])
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let b = record("b");
+    for p in &mut busy {
+        p.kill().unwrap();
+        let _ = p.wait();
+    }
+    assert_eq!(a, b, "same seeds, same episodes");
+    assert!(a.iter().all(|e| e.3 == 0), "no overruns in lockstep: {a:?}");
+    assert!(a.iter().any(|e| e.1), "the expert succeeds on some: {a:?}");
+    let out = fowm(&dir.path().join("c"))
+        .args(["record", "teleop", "--task", "reach", "--lockstep"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--lockstep is for policies"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

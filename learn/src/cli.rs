@@ -73,6 +73,11 @@ pub struct ActRigArgs {
     /// with the 5 Hz control rate; higher values make steps overrun).
     #[arg(long, default_value_t = 5.0)]
     pub time_scale: f64,
+    /// Sim only: run in lockstep, each control step exactly one period of simulated time however
+    /// long planning took (overrides --time-scale): repeatable evaluations, as fast as the
+    /// machine plans, but no test of whether planning keeps up with the control rate.
+    #[arg(long)]
+    pub lockstep: bool,
     /// Camera image side, pixels (the recorded size; the model's own size is in its config).
     #[arg(long, default_value_t = 224)]
     pub size: usize,

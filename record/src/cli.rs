@@ -131,6 +131,12 @@ pub struct RigArgs {
     /// Sim only: simulated seconds per wall second (faster than real time for bulk recording).
     #[arg(long, default_value_t = 1.0)]
     pub time_scale: f64,
+    /// Sim only: run in lockstep, each control step exactly one period of simulated time however
+    /// long the policy and the recorder took (overrides --time-scale). The same seed then gives
+    /// the same episode on any machine under any load, as fast as it can be computed; without
+    /// it the sim follows the wall clock as a real arm does, and slow steps overrun.
+    #[arg(long)]
+    pub lockstep: bool,
     /// Camera image side, pixels.
     #[arg(long, default_value_t = 224)]
     pub size: usize,

@@ -419,3 +419,68 @@ fn a_derived_id_names_the_same_episode_in_every_home_and_only_once_in_each() {
     let (_b, lb, rb, sb) = in_fresh_home();
     assert_eq!((la, ra, sa), (lb, rb, sb));
 }
+
+/// Drives a pick episode from `seed` by hand and returns each step's end-effector, gripper
+/// opening, reward and overrun flag; `think` is how long the policy takes per step.
+fn pick_trace(
+    rig: &mut SimRig,
+    seed: u64,
+    think: impl Fn(usize) -> u64,
+) -> Vec<([f32; 3], f32, f32, bool)> {
+    use fowm_record::rig::Start;
+    let mut p = policy::parse("scripted", rig.spec()).unwrap();
+    p.reset(seed);
+    let mut t = rig.reset(Start::Seed(seed)).unwrap();
+    let mut out = Vec::new();
+    for i in 0..rig.spec().episode_steps() as usize {
+        let a = p.act(&t.observation).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(think(i)));
+        t = rig.step(&a).unwrap();
+        let pr = &t.observation.proprio;
+        out.push((
+            pr.ee_mm(),
+            pr.gripper_opening.get(),
+            t.detection.reward,
+            t.overrun,
+        ));
+        if t.detection.success {
+            break;
+        }
+    }
+    out
+}
+
+#[test]
+fn in_lockstep_an_episode_does_not_depend_on_how_long_its_steps_take() {
+    let lockstep = |lockstep: bool, time_scale: f64| {
+        SimRig::start(SimRigConfig {
+            image_size: 64,
+            time_scale,
+            lockstep,
+            ..SimRigConfig::new(TaskSpec::parse("pick", "base").unwrap())
+        })
+        .unwrap()
+    };
+    let mut a = lockstep(true, 1.0);
+    let mut b = lockstep(true, 1.0);
+    for seed in [10001, 10007] {
+        let fast = pick_trace(&mut a, seed, |_| 0);
+        // A policy that thinks up to a whole control period (200 ms) on some steps.
+        let slow = pick_trace(&mut b, seed, |i| [0, 30, 210, 5][i % 4]);
+        assert_eq!(fast, slow, "seed {seed}");
+        assert!(fast.iter().all(|s| !s.3), "no step overruns in lockstep");
+        assert_eq!(
+            fast.last().map(|s| s.2),
+            Some(1.0),
+            "the expert lifts: {fast:?}"
+        );
+    }
+    // On a wall clock sped up 50 times a step's 20 ms of polling is a whole second of the sim:
+    // every step overruns, which is what lockstep is for.
+    let mut wall = lockstep(false, 50.0);
+    let fast50 = pick_trace(&mut wall, 10001, |_| 0);
+    assert!(
+        fast50.iter().filter(|s| s.3).count() * 2 > fast50.len(),
+        "{fast50:?}"
+    );
+}

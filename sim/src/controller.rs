@@ -42,7 +42,13 @@ pub struct ControllerConfig {
     pub task: Option<(TaskSpec, u64)>,
     /// Simulated seconds per wall-clock second (1 = real time). Faster-than-real-time runs let
     /// tests and demos record many episodes quickly; report streams keep their wall-clock rates.
+    /// Ignored in lockstep.
     pub time_scale: f32,
+    /// Lockstep: simulated time does not follow the wall clock at all and moves only when
+    /// [`SimController::run_for`] says so. A client that drives the arm in lockstep gets the
+    /// same motion however long its own computation or the machine's load takes: the same
+    /// commands at the same simulated times give the same episode, bit for bit.
+    pub lockstep: bool,
     /// Connections served at once on each port; one more is accepted and closed at once, so a
     /// misbehaving peer cannot exhaust the process's threads.
     pub max_connections: usize,
@@ -68,6 +74,7 @@ impl ControllerConfig {
             version: FirmwareVersion::parse(XARM7_VERSION.as_bytes()).expect("valid"),
             task: None,
             time_scale: 1.0,
+            lockstep: false,
             max_connections: 16,
             idle_timeout: Duration::from_secs(300),
         }
@@ -85,21 +92,45 @@ impl ControllerConfig {
     }
 }
 
-/// The arm, the scene it acts in (if a task was given), and the time they were last advanced.
+/// The physics step, simulated nanoseconds. The world integrates in whole steps of this on a
+/// fixed grid of simulated time, so where a grasp happens does not depend on how often, or when,
+/// commands and report streams look at the world.
+pub const PHYSICS_STEP_NS: f64 = 5e6;
+
+/// Where simulated time comes from.
+#[derive(Debug, Clone, Copy)]
+enum Clock {
+    /// The wall clock times a factor; `last` is when it was last read.
+    Wall { last: Instant, scale: f64 },
+    /// Only [`SimController::run_for`] moves time.
+    Lockstep,
+}
+
+/// The arm, the scene it acts in (if a task was given), and the simulated time not yet
+/// integrated.
 struct World {
     arm: Arm,
     scene: Option<(TaskSpec, Scene)>,
-    clock: Instant,
-    time_scale: f32,
+    clock: Clock,
+    /// Simulated nanoseconds that have passed but are less than one physics step.
+    owed_ns: f64,
 }
 
 impl World {
     fn new(cfg: &ControllerConfig) -> Self {
+        let clock = if cfg.lockstep {
+            Clock::Lockstep
+        } else {
+            Clock::Wall {
+                last: Instant::now(),
+                scale: f64::from(cfg.time_scale.max(0.01)),
+            }
+        };
         let mut w = World {
             arm: Arm::new(cfg.version.clone()),
             scene: None,
-            clock: Instant::now(),
-            time_scale: cfg.time_scale.max(0.01),
+            clock,
+            owed_ns: 0.0,
         };
         if let Some((spec, seed)) = cfg.task {
             w.set_scene(spec, spec.start(seed));
@@ -115,14 +146,39 @@ impl World {
             scene.opening / MM_PER_PULSE,
         );
         self.scene = Some((spec, scene));
+        // A new episode starts on the physics grid.
+        self.owed_ns = 0.0;
     }
 
-    /// Brings the arm and the scene up to now.
+    /// Brings the arm and the scene up to now (on a wall clock; in lockstep, "now" is where
+    /// the last [`World::run_for`] left it).
     fn advance(&mut self) {
-        let now = Instant::now();
-        let dt = now.duration_since(self.clock).as_secs_f32() * self.time_scale;
-        self.clock = now;
-        self.arm.advance(dt);
+        if let Clock::Wall { last, scale } = &mut self.clock {
+            let now = Instant::now();
+            self.owed_ns += now.duration_since(*last).as_nanos() as f64 * *scale;
+            *last = now;
+        }
+        self.integrate();
+    }
+
+    /// Lets `d` of simulated time pass.
+    fn run_for(&mut self, d: Duration) {
+        self.owed_ns += d.as_nanos() as f64;
+        self.integrate();
+    }
+
+    /// Integrates every whole physics step owed.
+    fn integrate(&mut self) {
+        while self.owed_ns >= PHYSICS_STEP_NS {
+            self.arm.advance((PHYSICS_STEP_NS * 1e-9) as f32);
+            self.sync_scene();
+            self.owed_ns -= PHYSICS_STEP_NS;
+        }
+    }
+
+    /// Lets the scene follow the arm: a carried object moves with it, a closing gripper grasps.
+    /// Calling it again with nothing changed changes nothing.
+    fn sync_scene(&mut self) {
         if let Some((_, scene)) = &mut self.scene {
             let p = self.arm.pose();
             scene.update([p[0], p[1], p[2]], self.arm.gripper_position());
@@ -148,7 +204,7 @@ impl Shared {
         w.advance();
         let out = f(&mut w);
         // A command may have moved the arm or the gripper at once (servo, placement).
-        w.advance();
+        w.sync_scene();
         out
     }
 
@@ -242,6 +298,25 @@ impl SimController {
             .world(|w| w.scene.as_ref().map(|(spec, scene)| f(spec, scene)))
     }
 
+    /// Lets `d` of simulated time pass at once, in physics steps, for a controller in lockstep
+    /// ([`ControllerConfig::lockstep`]). On a wall clock time passes by itself, and this only
+    /// adds `d` on top of it.
+    pub fn run_for(&self, d: Duration) {
+        self.clock_handle().run_for(d);
+    }
+
+    /// Whether simulated time moves only by [`SimController::run_for`].
+    pub fn is_lockstep(&self) -> bool {
+        let w = self.shared.world.lock().unwrap_or_else(|p| p.into_inner());
+        matches!(w.clock, Clock::Lockstep)
+    }
+
+    /// A handle that lets simulated time pass from another owner (the rig that drives the arm
+    /// in lockstep) while this controller runs.
+    pub fn clock_handle(&self) -> SimClockHandle {
+        SimClockHandle(self.shared.clone())
+    }
+
     /// Starts a new episode's scene: the objects as in `scene`, the arm placed at its
     /// end-effector with the gripper at its opening (as a person resetting the rig would).
     pub fn reset_scene(&self, spec: TaskSpec, scene: Scene) {
@@ -278,6 +353,25 @@ impl SimController {
 impl Drop for SimController {
     fn drop(&mut self) {
         self.stop_threads();
+    }
+}
+
+/// Lets simulated time pass on a running controller ([`SimController::clock_handle`]).
+#[derive(Clone)]
+pub struct SimClockHandle(Arc<Shared>);
+
+impl SimClockHandle {
+    /// As [`SimController::run_for`].
+    pub fn run_for(&self, d: Duration) {
+        let mut w = self.0.world.lock().unwrap_or_else(|p| p.into_inner());
+        w.advance();
+        w.run_for(d);
+    }
+}
+
+impl std::fmt::Debug for SimClockHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SimClockHandle")
     }
 }
 

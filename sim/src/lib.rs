@@ -11,5 +11,5 @@ pub mod render;
 pub mod scene;
 pub mod task;
 
-pub use controller::{ControllerConfig, SimController};
+pub use controller::{ControllerConfig, SimClockHandle, SimController};
 pub use fault::Faults;

@@ -339,3 +339,88 @@ fn the_controller_caps_connections_and_closes_silent_ones() {
     assert_eq!(c.version().axes, 7);
     c.position().unwrap();
 }
+
+/// One lockstep run of a grasp made while the arm is still descending: `slices` is how the
+/// 400 ms after the commands are cut into [`SimController::run_for`] calls, and `meddle` looks
+/// at the world between them (as a report stream or a camera does).
+fn grasp_in_lockstep(
+    slices: &[u64],
+    meddle: bool,
+) -> (Vec<f32>, f32, Vec<[f32; 3]>, Option<usize>) {
+    use fowm_sim::task::TaskSpec;
+    let spec = TaskSpec::parse("pick", "base").unwrap();
+    let s = SimController::start(ControllerConfig {
+        task: Some((spec, 7)),
+        lockstep: true,
+        ..ControllerConfig::loopback_any_port()
+    })
+    .unwrap();
+    assert!(s.is_lockstep());
+    let mut c = client(&s, 1000);
+    let grip = s
+        .with_scene(|_, scene| scene.objects[0].grip_point())
+        .unwrap();
+    c.bring_up(0).unwrap();
+    c.gripper_enable(true).unwrap();
+    c.gripper_speed(3000).unwrap();
+    // The envelope cuts a move into steps of at most its step length: one per call.
+    for _ in 0..40 {
+        c.line_to(
+            at(grip[0], grip[1], grip[2] + 30.0),
+            Speed(250.0),
+            Acc(2000.0),
+        )
+        .unwrap();
+        if c.is_idle().unwrap() {
+            break;
+        }
+        // Wall time passes, simulated time does not: the arm has not moved.
+        let before = c.position().unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(
+            c.position().unwrap(),
+            before,
+            "lockstep time moved by itself"
+        );
+        s.run_for(Duration::from_secs(1));
+        assert!(c.is_idle().unwrap(), "a 1 s run_for lets a step finish");
+    }
+    let p = c.position().unwrap();
+    assert!(
+        (p[2] - grip[2] - 30.0).abs() < 0.5,
+        "above the object: {p:?}"
+    );
+    // Down onto the object while the fingers close: where the grasp happens depends on when the
+    // fingers pass the object's width, so on how time is integrated.
+    c.line_to(at(grip[0], grip[1], grip[2]), Speed(250.0), Acc(2000.0))
+        .unwrap();
+    c.gripper_move(c.envelope().gripper(0).unwrap()).unwrap();
+    for &ms in slices {
+        s.run_for(Duration::from_millis(ms));
+        if meddle {
+            let _ = c.position().unwrap();
+            let _ = s.with_scene(|_, scene| scene.clone());
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    let pose = c.position().unwrap().to_vec();
+    let gripper = s.with_arm(|a| a.gripper_position());
+    let objects = s
+        .with_scene(|_, scene| scene.objects.iter().map(|o| o.position).collect())
+        .unwrap();
+    let held = s.with_scene(|_, scene| scene.held).unwrap();
+    (pose, gripper, objects, held)
+}
+
+#[test]
+fn in_lockstep_the_same_commands_give_the_same_world_however_time_is_sliced() {
+    let whole = grasp_in_lockstep(&[400], false);
+    let sliced = grasp_in_lockstep(&[5; 80], true);
+    let uneven = grasp_in_lockstep(&[3, 7, 90, 1, 150, 149], true);
+    assert_eq!(whole, sliced, "80 slices of 5 ms with looks in between");
+    assert_eq!(whole, uneven, "uneven slices off the physics grid");
+    assert!(
+        whole.3.is_some(),
+        "the descending grasp holds the object: {whole:?}"
+    );
+}

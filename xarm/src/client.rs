@@ -500,12 +500,26 @@ impl XArmClient {
         speed: MillimetresPerSecond,
         acc: MillimetresPerSecond2,
     ) -> Result<Vec<Clamp>, XarmError> {
+        let clamps = self.line_to(target, speed, acc)?;
+        self.wait_until_idle()?;
+        Ok(clamps)
+    }
+
+    /// Position mode (0): one checked linear step to `target`, sent without waiting for the arm
+    /// to arrive (the caller waits with [`XArmClient::wait_until_idle`] or
+    /// [`XArmClient::is_idle`], and may command the gripper meanwhile). Returns what the
+    /// envelope clamped.
+    pub fn line_to(
+        &mut self,
+        target: [f32; 6],
+        speed: MillimetresPerSecond,
+        acc: MillimetresPerSecond2,
+    ) -> Result<Vec<Clamp>, XarmError> {
         let p = self.position()?;
         let m = self
             .envelope
             .move_line([p[0], p[1], p[2]], target, speed, acc)?;
         self.send_motion(&m)?;
-        self.wait_until_idle()?;
         Ok(m.clamps().to_vec())
     }
 
@@ -528,26 +542,31 @@ impl XArmClient {
     /// returned; so is running past the motion timeout.
     pub fn wait_until_idle(&mut self) -> Result<(), XarmError> {
         let deadline = Instant::now() + self.cfg.motion_timeout;
-        loop {
-            let r = self.simple(&Command::GetState)?;
-            if r.status.has_error() {
-                return self.check_error();
-            }
-            match r.payload.first() {
-                Some(2) => return Ok(()),
-                Some(4) => {
-                    return self.check_error().and(Err(XarmError::CannotMove {
-                        register: "move_line",
-                        state: 4,
-                    }))
-                }
-                _ => {}
-            }
+        while !self.is_idle()? {
             if Instant::now() >= deadline {
                 let _ = self.emergency_stop();
                 return Err(XarmError::MotionTimeout(self.cfg.motion_timeout));
             }
             std::thread::sleep(Duration::from_millis(20));
+        }
+        Ok(())
+    }
+
+    /// Reads the state once: true when the arm is idle (state 2), false while it moves; a
+    /// controller error, or a stopped arm, is returned as the error it is. A reply flagged as an
+    /// error whose error code reads 0 counts as idle (nothing is moving it on).
+    pub fn is_idle(&mut self) -> Result<bool, XarmError> {
+        let r = self.simple(&Command::GetState)?;
+        if r.status.has_error() {
+            return self.check_error().map(|()| true);
+        }
+        match r.payload.first() {
+            Some(2) => Ok(true),
+            Some(4) => self.check_error().and(Err(XarmError::CannotMove {
+                register: "move_line",
+                state: 4,
+            })),
+            _ => Ok(false),
         }
     }
 

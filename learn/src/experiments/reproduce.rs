@@ -283,19 +283,33 @@ fn sim_rig(
     job: &ReproduceJob,
     task: &str,
     variant: &str,
-    time_scale: f64,
+    clock: SimTime,
 ) -> Result<SimRig, LearnError> {
     let spec = TaskSpec::parse(task, variant)?;
     let cfg = TrainConfig::resolve(&job.profile.config, &job.profile.set)?;
+    let (time_scale, lockstep) = match clock {
+        SimTime::Scaled(s) => (s, false),
+        SimTime::Lockstep => (1.0, true),
+    };
     SimRig::start(SimRigConfig {
         image_size: cfg.model.image_size as usize,
         time_scale,
+        lockstep,
         ..SimRigConfig::new(spec)
     })
     .map_err(|source| LearnError::Rig {
         context: format!("starting the sim rig for {task} {variant}"),
         source,
     })
+}
+
+/// How the sim rig keeps time.
+#[derive(Debug, Clone, Copy)]
+enum SimTime {
+    /// The wall clock times a factor: a model must plan within its slot, as on the robot.
+    Scaled(f64),
+    /// One control period per step, however long the step took.
+    Lockstep,
 }
 
 /// Runs one step; true when a stop request cut it short.
@@ -310,8 +324,9 @@ fn run_step(
     match step {
         Step::Record(r) => {
             let spec = TaskSpec::parse(&r.task, "base")?;
-            // Scripted policies need no time to think: the sim runs 50 times faster than real.
-            let mut rig = sim_rig(job, &r.task, "base", 50.0)?;
+            // Scripted policies need no time to think, and the data must not depend on how busy
+            // the machine is: the sim runs in lockstep, each step exactly one control period.
+            let mut rig = sim_rig(job, &r.task, "base", SimTime::Lockstep)?;
             let mut pol = policy::parse(&r.policy, spec)?;
             for i in 0..r.count {
                 if stop.load(Ordering::SeqCst) {
@@ -417,7 +432,7 @@ fn run_step(
                     FinetuneJob::without_parent(None, task.clone(), cfg, settings)
                 }
             };
-            let mut rig = sim_rig(job, task, variant, job.profile.time_scale)?;
+            let mut rig = sim_rig(job, task, variant, SimTime::Scaled(job.profile.time_scale))?;
             let r = finetune(&ft, catalog, recorder, &mut rig, None, stop)?;
             Ok(r.stopped)
         }

@@ -337,6 +337,10 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         format!("{} episodes at the task's fixed positions", p.eval_episodes)
     };
     let _ = writeln!(md, "| evaluation | {evaluation} |");
+    let _ = writeln!(
+        md,
+        "| sim clock while recording the offline data | lockstep: one control period per step |"
+    );
     let _ = writeln!(md, "| sim time scale while acting | {} |", p.time_scale);
     let t = acting_timing(job, catalog)?;
     let _ = writeln!(
@@ -373,7 +377,7 @@ fn data_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     let (job, catalog) = (page.job, page.catalog);
     let md = &mut page.md;
     let _ = writeln!(md, "## Offline data\n");
-    let _ = writeln!(md, "Recorded on the sim rig with `fowm record policy --policy scripted` (the noisy expert, about half successful, standing in for the paper's behaviour-cloning data) and `--policy explore` (random exploration, the paper's \"diverse\" trajectories), tagged, and frozen as subsets with `fowm catalog subset create NAME --query \"task=T status=complete tag=...\"`.\n");
+    let _ = writeln!(md, "Recorded on the sim rig in lockstep (`fowm record policy --lockstep`: each step exactly one control period of the sim, so the same seeds give the same episodes on any machine) with `--policy scripted` (the noisy expert at its default noise, standing in for the paper's behaviour-cloning data: about half of its reach episodes succeed, more of its pick and kitchen ones, as the table shows) and `--policy explore` (random exploration, the paper's \"diverse\" trajectories), tagged, and frozen as subsets with `fowm catalog subset create NAME --query \"task=T status=complete tag=...\"`.\n");
     let _ = writeln!(
         md,
         "| subset | episodes | successful | transitions | content hash |\n|---|---|---|---|---|"

@@ -1,10 +1,14 @@
 //! The rig around an xArm: the TCP client (every motion through its safety envelope), a camera
-//! source, the task's detector, and the control schedule. Each step moves the end-effector by the
-//! action's displacement in position mode (mode 0, wait for arrival), sets the gripper, waits for
-//! the step's slot, then reads the pose, the gripper and the cameras and asks the detector.
+//! source, the task's detector, and the control schedule. Each step sends the end-effector's
+//! move by the action's displacement in position mode (mode 0) and the gripper's target, so both
+//! move during the step, waits for the arm to arrive and for the step's slot, then reads the pose,
+//! the gripper and the cameras and asks the detector. On the sim in lockstep the slot is exactly
+//! one control period of simulated time, whatever the computation took.
 
 use std::sync::mpsc::Receiver;
 use std::time::Duration;
+
+use fowm_sim::SimClockHandle;
 
 use fowm_schemas::{CameraSpec, Millimetres, MillimetresPerSecond, MillimetresPerSecond2, Radians};
 
@@ -21,6 +25,21 @@ use fowm_xarm::pacer::Pacer;
 
 /// How long a camera may take to deliver a frame set before the episode is aborted.
 pub const CAMERA_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// In lockstep, how much simulated time a move may take past its step before it is stopped.
+pub const LOCKSTEP_MOTION_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// In lockstep, how much simulated time passes between looks at a move that overran its step
+/// (the wall-clock client polls every 20 ms too).
+const LOCKSTEP_POLL: Duration = Duration::from_millis(20);
+
+/// How the rig keeps time between control steps.
+enum Schedule {
+    /// Real time (or the sim's scaled wall clock): each step starts at its slot.
+    Wall(Pacer),
+    /// The sim in lockstep: each step lets exactly one control period of simulated time pass.
+    Lockstep(SimClockHandle),
+}
 
 /// How an arm rig is set up.
 #[derive(Debug, Clone)]
@@ -51,7 +70,7 @@ pub struct ArmRig {
     poses: Vec<(String, CameraModel)>,
     detector: Box<dyn Detector>,
     actions: ActionSpace,
-    pacer: Pacer,
+    schedule: Schedule,
     gripper_cmd: f32,
     reports: Option<Receiver<TimedReport>>,
     /// The end-effector position the last observation read, which the next step moves from
@@ -74,7 +93,7 @@ impl ArmRig {
         let reports = client.subscribe_reports(1024);
         let gripper_cmd = client.gripper_position()? as f32;
         Ok(ArmRig {
-            pacer: Pacer::new(cfg.fps * cfg.time_scale),
+            schedule: Schedule::Wall(Pacer::new(cfg.fps * cfg.time_scale)),
             actions: ActionSpace { spec: cfg.spec },
             cfg,
             client,
@@ -85,6 +104,14 @@ impl ArmRig {
             reports,
             observed: None,
         })
+    }
+
+    /// Drives the simulated controller behind `clock` in lockstep: each step lets exactly one
+    /// control period of simulated time pass instead of waiting for a wall-clock slot (the
+    /// controller must have been started with `lockstep`).
+    pub fn in_lockstep(mut self, clock: SimClockHandle) -> Self {
+        self.schedule = Schedule::Lockstep(clock);
+        self
     }
 
     /// The configuration.
@@ -104,8 +131,10 @@ impl ArmRig {
 
     /// Restarts the control schedule (after a reset, which takes its own time).
     pub fn restart_schedule(&mut self) {
-        self.pacer = Pacer::new(self.cfg.fps * self.cfg.time_scale);
-        self.pacer.wait();
+        if let Schedule::Wall(pacer) = &mut self.schedule {
+            *pacer = Pacer::new(self.cfg.fps * self.cfg.time_scale);
+            pacer.wait();
+        }
     }
 
     /// Reads pose, gripper and cameras, and judges the observation.
@@ -156,11 +185,13 @@ impl ArmRig {
             r[1],
             r[2],
         ];
-        let clamps = if delta.iter().any(|d| d.abs() > 1e-3) {
-            self.client.step_to(target, self.cfg.speed, self.cfg.acc)?
+        let moving = delta.iter().any(|d| d.abs() > 1e-3);
+        let clamps = if moving {
+            self.client.line_to(target, self.cfg.speed, self.cfg.acc)?
         } else {
             Vec::new()
         };
+        // The gripper is its own device on the tool bus: it moves while the arm does.
         if let Some(g) = gripper {
             if (g - self.gripper_cmd).abs() >= 1.0 {
                 let checked = self.client.envelope().gripper(g.round() as i32)?;
@@ -168,8 +199,29 @@ impl ArmRig {
                 self.gripper_cmd = g.round();
             }
         }
-        let slot = self.pacer.wait();
-        self.observe(!clamps.is_empty(), slot.overrun)
+        let overrun = match &mut self.schedule {
+            Schedule::Wall(pacer) => {
+                if moving {
+                    self.client.wait_until_idle()?;
+                }
+                pacer.wait().overrun
+            }
+            Schedule::Lockstep(clock) => {
+                clock.run_for(Duration::from_secs_f64(1.0 / self.cfg.fps));
+                let mut late = Duration::ZERO;
+                // A move longer than its step runs on into the next slot, as on a wall clock.
+                while moving && !self.client.is_idle()? {
+                    if late >= LOCKSTEP_MOTION_TIMEOUT {
+                        let _ = self.client.emergency_stop();
+                        return Err(fowm_xarm::client::XarmError::MotionTimeout(late).into());
+                    }
+                    clock.run_for(LOCKSTEP_POLL);
+                    late += LOCKSTEP_POLL;
+                }
+                !late.is_zero()
+            }
+        };
+        self.observe(!clamps.is_empty(), overrun)
     }
 
     /// Reports received since the last call.

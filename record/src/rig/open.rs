@@ -19,6 +19,9 @@ pub enum OpenError {
     /// The sim's clock factor is out of range.
     #[error("--time-scale must be above 0 and at most 100")]
     TimeScale(f64),
+    /// `--lockstep` asked of a real arm, whose time nobody can stop.
+    #[error("--lockstep is for the sim rig only: a real arm moves in real time")]
+    LockstepOnReal,
     /// `xarm://` without a host.
     #[error("--rig xarm://HOST needs the control box's address, e.g. xarm://192.168.1.222")]
     NoHost,
@@ -79,12 +82,14 @@ pub fn open(args: &RigArgs, spec: TaskSpec) -> Result<Box<dyn Rig>, OpenError> {
             let rig = SimRig::start(SimRigConfig {
                 image_size: args.size,
                 time_scale: args.time_scale,
+                lockstep: args.lockstep,
                 ..SimRigConfig::new(spec)
             })
             .map_err(OpenError::Sim)?;
             Ok(Box::new(rig))
         }
         other => match other.strip_prefix("xarm://") {
+            Some(_) if args.lockstep => Err(OpenError::LockstepOnReal),
             Some(host) => real(args, spec, host),
             None => Err(OpenError::UnknownRig(other.to_string())),
         },
@@ -204,6 +209,7 @@ mod tests {
         );
         assert!(err(&["--time-scale", "0"]).contains("--time-scale"));
         assert!(err(&["--rig", "xarm://"]).contains("needs the control box's address"));
+        assert!(err(&["--rig", "xarm://h", "--lockstep"]).contains("sim rig only"));
         assert!(err(&["--rig", "xarm://h", "--camera", "front"]).contains("--camera front"));
         assert!(err(&["--rig", "xarm://h", "--camera", "front=usb:1"])
             .contains("only realsense:SERIAL"));

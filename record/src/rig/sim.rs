@@ -26,8 +26,14 @@ pub struct SimRigConfig {
     pub image_size: usize,
     /// Control steps per second (sim time).
     pub fps: f64,
-    /// Sim seconds per wall second.
+    /// Sim seconds per wall second (ignored in lockstep).
     pub time_scale: f64,
+    /// Lockstep: every control step is exactly one period of simulated time, however long the
+    /// step's computation (a policy's planning, rendering, writing) took, so the same seed and
+    /// the same actions give the same episode on any machine under any load, as fast as it
+    /// computes. Off, the sim follows the wall clock times `time_scale`, as a real arm would,
+    /// and a step that takes longer than its slot overruns.
+    pub lockstep: bool,
 }
 
 impl SimRigConfig {
@@ -38,6 +44,7 @@ impl SimRigConfig {
             image_size: 224,
             fps: 5.0,
             time_scale: 1.0,
+            lockstep: false,
         }
     }
 }
@@ -57,6 +64,7 @@ impl SimRig {
         let sim = SimController::start(ControllerConfig {
             task: Some((spec, 0)),
             time_scale: cfg.time_scale as f32,
+            lockstep: cfg.lockstep,
             rich_port: None,
             ..ControllerConfig::loopback_any_port()
         })
@@ -101,6 +109,11 @@ impl SimRig {
             poses,
             for_task(spec),
         )?;
+        let rig = if cfg.lockstep {
+            rig.in_lockstep(sim.clock_handle())
+        } else {
+            rig
+        };
         Ok(SimRig { rig, sim, cfg })
     }
 

@@ -800,6 +800,7 @@ pub(crate) fn rig_args(rig: &str, task: &str, variant: &str, a: &ActRigArgs) -> 
         no_end_on_success: false,
         operator: None,
         time_scale: a.time_scale,
+        lockstep: a.lockstep,
         size: a.size,
         live: a.live,
     }
