@@ -12,13 +12,14 @@ use crate::policy::{Policy, PolicyError};
 use crate::rig::action::STEP_MM;
 use fowm_sim::task::{TaskKind, TaskSpec};
 
-/// The noise that gives about half successes within the task's time limit. Measured on the sim
-/// rig (`fowm record policy --task T --episodes 20..30 --time-scale 10`, seeds from 0): reach
-/// 9/20 at 1.0, pick 17/30 at 0.4, kitchen 9/20 at 0.3.
+/// The noise that gives about half successes within the task's time limit, as the paper's
+/// behaviour-cloning data has. Measured on the sim rig in lockstep (`fowm record policy --task T
+/// --episodes 200 --seed 0 --lockstep --size 64`): reach 48/100 of the reproduction's base data
+/// at 1.0; pick 110/200 at 0.55 (177/200 at 0.4, 74/200 at 0.6); kitchen 109/200 at 0.3.
 pub fn default_noise(kind: TaskKind) -> f32 {
     match kind {
         TaskKind::Reach => 1.0,
-        TaskKind::Pick => 0.4,
+        TaskKind::Pick => 0.55,
         TaskKind::Kitchen => 0.3,
     }
 }
