@@ -307,8 +307,7 @@ impl SimController {
 
     /// Whether simulated time moves only by [`SimController::run_for`].
     pub fn is_lockstep(&self) -> bool {
-        let w = self.shared.world.lock().unwrap_or_else(|p| p.into_inner());
-        matches!(w.clock, Clock::Lockstep)
+        self.shared.world(|w| matches!(w.clock, Clock::Lockstep))
     }
 
     /// A handle that lets simulated time pass from another owner (the rig that drives the arm
@@ -363,9 +362,7 @@ pub struct SimClockHandle(Arc<Shared>);
 impl SimClockHandle {
     /// As [`SimController::run_for`].
     pub fn run_for(&self, d: Duration) {
-        let mut w = self.0.world.lock().unwrap_or_else(|p| p.into_inner());
-        w.advance();
-        w.run_for(d);
+        self.0.world(|w| w.run_for(d));
     }
 }
 
