@@ -139,7 +139,9 @@ fn exports_pass_the_validator_and_lerobot_loads_the_same_values() {
     let o = run_lerobot_python(&[diff.as_os_str(), out.as_os_str(), golden.as_os_str()]);
     assert!(
         o.status.success(),
-        "golden writer:\n{}",
+        "golden writer ({}):\n{}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
     let last = o

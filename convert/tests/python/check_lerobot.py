@@ -15,17 +15,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
+from clean_exit import fail, finish
 
 root, expected_path = sys.argv[1], sys.argv[2]
 exp = json.load(open(expected_path))
 rows = exp["rows"]
 episodes = exp["episodes"]
 cameras = exp["cameras"]
-
-
-def fail(msg):
-    print(f"MISMATCH: {msg}", file=sys.stderr)
-    sys.exit(1)
 
 
 def pixels_hash(t):
@@ -123,4 +119,4 @@ if len(f) != last_e["length"]:
     fail(f"episodes=[{last_e['index']}] holds {len(f)} rows, expected {last_e['length']}")
 compare(f[0], last_e["from"], "filtered row 0")
 
-print(json.dumps({"ok": True, "rows": len(ds), "episodes": ds.num_episodes, "lerobot": __import__("lerobot").__version__}))
+finish(json.dumps({"ok": True, "rows": len(ds), "episodes": ds.num_episodes, "lerobot": __import__("lerobot").__version__}))

@@ -15,13 +15,9 @@ import sys
 import lerobot
 import torch
 from lerobot.datasets import LeRobotDataset
+from clean_exit import fail, finish
 
 video_root, png_root = sys.argv[1], sys.argv[2]
-
-
-def fail(msg):
-    print(f"MISMATCH: {msg}", file=sys.stderr)
-    sys.exit(1)
 
 
 def u8(t):
@@ -99,4 +95,4 @@ if mse > 0 and 10 * math.log10(255**2 / mse) < 25:
     fail(f"episodes=[{last}] row 0 shows another frame ({mse} MSE)")
 next(iter(torch.utils.data.DataLoader(one, batch_size=2)))
 
-print(json.dumps({"lerobot": lerobot.__version__, "rows": len(png), "psnr": sums["pyav"], "torchcodec": sums["torchcodec"]}))
+finish(json.dumps({"lerobot": lerobot.__version__, "rows": len(png), "psnr": sums["pyav"], "torchcodec": sums["torchcodec"]}))

@@ -13,6 +13,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 from PIL import Image
 from lerobot.datasets import LeRobotDataset
+from clean_exit import finish
 
 ours_root, golden_root = sys.argv[1], sys.argv[2]
 DEFAULT = {"timestamp", "frame_index", "episode_index", "index", "task_index"}
@@ -90,4 +91,4 @@ kb = pd.read_parquet(f"{golden_root}/meta/tasks.parquet")
 if not ka.equals(kb) or ka.index.name != kb.index.name:
     diffs.append(f"tasks differ: ours {ka.to_dict()} golden {kb.to_dict()}")
 
-print(json.dumps(diffs))
+finish(json.dumps(diffs))

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 from lerobot.datasets import LeRobotDataset
+from clean_exit import finish
 
 root = sys.argv[1]
 features = {
@@ -32,4 +33,4 @@ for e, (length, task) in enumerate([(6, "pick the cube"), (9, "push the cube"), 
         })
     ds.save_episode()
 ds.finalize()
-print("ok")
+finish("ok")

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 from lerobot.datasets import LeRobotDataset
+from clean_exit import finish
 
 root = sys.argv[1]
 H, W = 96, 96
@@ -41,4 +42,4 @@ for e, (length, task) in enumerate([(6, "pick the cube"), (9, "push the cube"), 
         n += 1
     ds.save_episode()
 ds.finalize()
-print("ok")
+finish("ok")
