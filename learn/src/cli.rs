@@ -267,6 +267,14 @@ pub enum LearnCommand {
         /// Which tasks (Table 3 and λ use reach).
         #[arg(long, value_delimiter = ',', default_value = "reach,pick,kitchen")]
         tasks: Vec<String>,
+        /// Which learners' runs: scratch, tdmpc, ours, ours-env (λ and Table 2 are ours alone).
+        /// The plan keeps its order; the others' steps wait for a run that asks for them.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "scratch,tdmpc,ours,ours-env"
+        )]
+        methods: Vec<String>,
         /// The configuration every run starts from.
         #[arg(long, default_value = "cpu")]
         config: String,

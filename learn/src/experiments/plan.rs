@@ -92,6 +92,26 @@ impl Method {
         }
     }
 
+    /// Every method, in the order the tables list them.
+    pub const ALL: [Method; 4] = [
+        Method::Scratch,
+        Method::Tdmpc,
+        Method::Ours,
+        Method::OursEnv,
+    ];
+
+    /// Parses a slug: `scratch`, `tdmpc`, `ours` or `ours-env`.
+    pub fn parse(s: &str) -> Result<Method, LearnError> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.slug() == s)
+            .ok_or_else(|| {
+                LearnError::Options(format!(
+                    "unknown method {s:?}: use scratch, tdmpc, ours or ours-env"
+                ))
+            })
+    }
+
     /// The settings besides `train.algorithm` that define the method (they go after the
     /// profile's own, so they win).
     pub fn overrides(self) -> &'static [&'static str] {
@@ -160,6 +180,9 @@ pub struct ReproduceJob {
     pub parts: Vec<Part>,
     /// Which tasks (of reach, pick, kitchen; Table 3 and λ need reach).
     pub tasks: Vec<String>,
+    /// Which learners' runs (the λ ablation and Table 2 are ours alone): to run the fast
+    /// environment-state rows first, say, or to split a plan between two machines.
+    pub methods: Vec<Method>,
     /// Where tensors live.
     pub device: tch::Device,
     /// No progress output.
@@ -345,6 +368,7 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
         }
     };
     let has = |p: Part| job.parts.contains(&p);
+    let wants = |m: Method| job.methods.contains(&m);
     let reach = job.tasks.iter().any(|t| t == "reach");
     let data = |task: &str, subset: &str, steps: &mut Vec<Step>| {
         for r in recordings(task, job.profile.data_scale) {
@@ -389,18 +413,23 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
         data(task, &main, steps);
         for &seed in seeds {
             for m in [Method::Ours, Method::Tdmpc, Method::OursEnv] {
+                if !wants(m) {
+                    continue;
+                }
                 let p = pre(task, &main, m, seed);
                 let name = pretrain_name(task, &main, m, seed);
                 push(p, steps);
                 push(ft(task, Some(name), "base", seed, None), steps);
             }
-            push(ft(task, None, "base", seed, None), steps);
+            if wants(Method::Scratch) {
+                push(ft(task, None, "base", seed, None), steps);
+            }
         }
     };
     if has(Part::Table1) && reach {
         table1("reach", &mut steps);
     }
-    if has(Part::Lambda) && reach {
+    if has(Part::Lambda) && reach && wants(Method::Ours) {
         let main = main_dataset("reach");
         data("reach", &main, &mut steps);
         for &seed in seeds {
@@ -424,11 +453,11 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
             ("repro-reach-diverse70", Method::Ours),
             ("repro-reach-diverse120", Method::Ours),
         ];
-        for (subset, _) in &cells {
+        for (subset, _) in cells.iter().filter(|(_, m)| wants(*m)) {
             data("reach", subset, &mut steps);
         }
         for &seed in seeds {
-            for (subset, m) in cells {
+            for (subset, m) in cells.into_iter().filter(|(_, m)| wants(*m)) {
                 push(pre("reach", subset, m, seed), &mut steps);
                 let name = pretrain_name("reach", subset, m, seed);
                 push(ft("reach", Some(name), "base", seed, None), &mut steps);
@@ -440,7 +469,7 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
             table1(task, &mut steps);
         }
     }
-    if has(Part::Table2) {
+    if has(Part::Table2) && wants(Method::Ours) {
         for task in &job.tasks {
             let main = main_dataset(task);
             data(task, &main, &mut steps);
@@ -468,6 +497,7 @@ mod tests {
             profile: Profile::cpu(),
             parts: parts.to_vec(),
             tasks: tasks.iter().map(|t| t.to_string()).collect(),
+            methods: Method::ALL.to_vec(),
             device: tch::Device::Cpu,
             quiet: true,
             ledger: None,
@@ -541,6 +571,54 @@ mod tests {
         assert_eq!(steps.len(), 1 + 1 + 6 + 8);
         // Table 3 and λ are reach experiments: without reach they plan nothing.
         assert!(plan(&job(&[Part::Table3, Part::Lambda], &["pick"])).is_empty());
+    }
+
+    #[test]
+    fn the_methods_asked_for_bound_the_plan_and_keep_its_order() {
+        let all = plan(&job(&Part::ALL, &["reach", "pick"]));
+        let mut j = job(&Part::ALL, &["reach", "pick"]);
+        j.methods = vec![Method::OursEnv];
+        let env = plan(&j);
+        let method_of = |s: &Step| -> Option<Method> {
+            match s {
+                Step::Pretrain { method, .. } => Some(*method),
+                Step::Finetune { from: None, .. } => Some(Method::Scratch),
+                Step::Finetune { from: Some(p), .. } => all.iter().find_map(|b| match b {
+                    Step::Pretrain { name, method, .. } if name == p => Some(*method),
+                    _ => None,
+                }),
+                _ => None,
+            }
+        };
+        // Only the environment-state runs (2 seeds of 2 tasks, pretrained and finetuned), after
+        // the data they need, in the full plan's order.
+        let trained: Vec<&Step> = env.iter().filter(|s| method_of(s).is_some()).collect();
+        assert_eq!(trained.len(), 2 * 2 * 2);
+        assert!(trained
+            .iter()
+            .all(|s| method_of(s) == Some(Method::OursEnv)));
+        let pos = |s: &Step| all.iter().position(|a| a == s).unwrap();
+        assert!(env.windows(2).all(|w| pos(&w[0]) < pos(&w[1])));
+        assert!(env
+            .iter()
+            .any(|s| matches!(s, Step::Subset { name, .. } if name == "repro-pick-data")));
+
+        // No Scratch: no finetune without a parent. No ours: no λ, no Table 2.
+        j.methods = vec![Method::Tdmpc, Method::OursEnv];
+        let p = plan(&j);
+        assert!(!p
+            .iter()
+            .any(|s| matches!(s, Step::Finetune { from: None, .. })));
+        assert!(!p.iter().any(|s| match s {
+            Step::Finetune {
+                lambda, variant, ..
+            } => lambda.is_some() || variant != "base",
+            _ => false,
+        }));
+        for m in Method::ALL {
+            assert_eq!(Method::parse(m.slug()).unwrap(), m);
+        }
+        assert!(Method::parse("iql").is_err());
     }
 
     #[test]

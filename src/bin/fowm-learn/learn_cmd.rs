@@ -337,6 +337,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
         LearnCommand::Reproduce {
             parts,
             tasks,
+            methods,
             config,
             set,
             updates,
@@ -354,7 +355,7 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
             plan,
         } => {
             use fowm_learn::experiments::ledger::{self, Ledger};
-            use fowm_learn::experiments::plan::{Part, Profile, ReproduceJob};
+            use fowm_learn::experiments::plan::{Method, Part, Profile, ReproduceJob};
             use fowm_learn::experiments::{plan as reproduce_plan, reproduce};
             let home = cli.home()?;
             for t in tasks {
@@ -385,6 +386,10 @@ pub fn run(cli: &Globals, args: &LearnArgs) -> anyhow::Result<ExitCode> {
                     .map(|p| Part::parse(p))
                     .collect::<Result<_, _>>()?,
                 tasks: tasks.clone(),
+                methods: methods
+                    .iter()
+                    .map(|m| Method::parse(m))
+                    .collect::<Result<_, _>>()?,
                 device: device(dev)?,
                 quiet: cli.json,
                 home: home.clone(),
