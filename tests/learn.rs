@@ -1241,6 +1241,13 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("moon"));
+    // So is a learner the plan does not have.
+    let out = fowm(home)
+        .args(["learn", "reproduce", "--methods", "ours,iql", "--plan"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("\"iql\""));
 }
 
 #[test]
