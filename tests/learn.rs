@@ -1487,7 +1487,8 @@ fn a_pretraining_run_cut_short_goes_on_in_a_fresh_home_from_the_ledger() {
         .arg(home.join("docs"))
         .arg("--ledger")
         .arg(&ledger)
-        .stdout(std::process::Stdio::null())
+        .arg("--json")
+        .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null());
         c.spawn().unwrap()
     };
@@ -1511,7 +1512,18 @@ fn a_pretraining_run_cut_short_goes_on_in_a_fresh_home_from_the_ledger() {
             .status()
             .unwrap();
         assert!(sent.success());
-        assert!(child.wait().unwrap().success(), "a stop is a clean exit");
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "a stop is a clean exit");
+        // The summary counts the step the stop cut short, and every one after it, as left.
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let n = |k: &str| r[k].as_u64().unwrap();
+        assert_eq!(r["stopped"], true, "{r}");
+        assert_eq!(
+            n("left"),
+            n("planned") - n("already_done") - n("restored") - n("ran") + 1,
+            "{r}"
+        );
+        assert!(n("left") > 1, "{r}");
     };
     let kept_step = || -> u64 {
         let v: serde_json::Value =

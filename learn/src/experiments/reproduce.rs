@@ -79,7 +79,8 @@ pub struct ReproduceReport {
     pub already_done: usize,
     /// Of which taken from the ledger.
     pub restored: usize,
-    /// Of which left to do (a restore-only call runs no training).
+    /// Of which still to do after this call: the runs a restore-only call does not train, and
+    /// when a stop ends it, the step it cut short and every one after.
     pub left: usize,
     /// Of which run now.
     pub ran: usize,
@@ -109,6 +110,8 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
         stopped: false,
         results: job.docs.join("results.md"),
     };
+    // Steps run to their end by this call (`ran` also counts one a stop cut short).
+    let mut finished = 0;
     for (i, step) in steps.iter().enumerate() {
         if stop.load(Ordering::SeqCst) {
             report.stopped = true;
@@ -140,7 +143,6 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
                 continue;
             }
             if job.restore_only {
-                report.left += 1;
                 continue;
             }
             // A pretraining run cut short elsewhere resumes from where it got to.
@@ -156,6 +158,9 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
         let started = Instant::now();
         let stopped = run_step(job, &mut catalog, &mut recorder, step, stop)?;
         report.ran += 1;
+        if !stopped {
+            finished += 1;
+        }
         if !job.quiet {
             eprintln!(
                 "[{}/{}] {} {} in {:.0} s",
@@ -188,6 +193,7 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
             crate::experiments::results::write(job, &catalog)?;
         }
     }
+    report.left = report.planned - report.already_done - report.restored - finished;
     crate::experiments::results::write(job, &catalog)?;
     Ok(report)
 }
