@@ -1234,20 +1234,21 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         !out.status.success(),
         "a report with other settings was written"
     );
-    // A task the sim does not have is named.
-    let out = fowm(home)
-        .args(["learn", "reproduce", "--tasks", "reach,moon", "--plan"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("moon"));
-    // So is a learner the plan does not have.
-    let out = fowm(home)
-        .args(["learn", "reproduce", "--methods", "ours,iql", "--plan"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("\"iql\""));
+    // A task the sim does not have is named, and so is a learner the plan does not have.
+    for (flag, value, named) in [
+        ("--tasks", "reach,moon", "moon"),
+        ("--methods", "ours,iql", "\"iql\""),
+    ] {
+        let out = fowm(home)
+            .args(["learn", "reproduce", flag, value, "--plan"])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{flag} {value}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(named),
+            "{flag} {value}"
+        );
+    }
 }
 
 #[test]
