@@ -1563,3 +1563,129 @@ fn a_pretraining_run_cut_short_goes_on_in_a_fresh_home_from_the_ledger() {
     );
     assert_eq!(steps, [first.to_string(), second.to_string()]);
 }
+
+#[test]
+fn a_run_this_home_left_unfinished_gives_way_to_the_one_the_ledger_holds_finished() {
+    let kept = tempfile::tempdir().unwrap();
+    let ledger = kept.path().join("ledger");
+    let reproduce = |home: &Path, extra: &[&str]| {
+        let mut c = fowm(home);
+        c.args([
+            "learn",
+            "reproduce",
+            "--tasks",
+            "reach",
+            "--parts",
+            "table1",
+        ])
+        .args(["--methods", "ours", "--config", "cpu-state"])
+        .args(["--set", "optim.batch_size=16", "--updates", "10"])
+        .args(["--seeds", "1", "--trials", "1", "--eval-every", "1"])
+        .args(["--eval-episodes", "1", "--data-scale", "0.04"])
+        .args(["--time-scale", "50", "--device", "cpu", "--docs"])
+        .arg(home.join("docs"))
+        .arg("--ledger")
+        .arg(&ledger)
+        .args(extra);
+        c
+    };
+    let run = "repro-reach-diverse120-ours-s1";
+    // Homes A and C record the data and begin the pretraining run themselves (3 of its 10
+    // updates); C's also evaluated, so it recorded an episode.
+    let begin = |home: &Path, eval: bool| {
+        json_of(&mut reproduce(home, &["--report-only"]));
+        let mut c = fowm(home);
+        c.args(["learn", "pretrain", "--subset", "repro-reach-diverse120"])
+            .args([
+                "--task",
+                "reach",
+                "--config",
+                "cpu-state",
+                "--device",
+                "cpu",
+            ])
+            .args([
+                "--set",
+                "optim.batch_size=16",
+                "--set",
+                "train.offline_steps=3",
+            ])
+            .arg("--out")
+            .arg(home.join("runs").join(run));
+        if eval {
+            c.args(["--set", "train.eval_every=3", "--eval-rig", "sim"])
+                .args(["--eval-episodes", "1", "--size", "64", "--time-scale", "50"]);
+        }
+        ok(&mut c);
+    };
+    let a = tempfile::tempdir().unwrap();
+    let c = tempfile::tempdir().unwrap();
+    begin(a.path(), false);
+    begin(c.path(), true);
+    // Home B runs the plan to its end and keeps it in the ledger.
+    let b = tempfile::tempdir().unwrap();
+    let r = json_of(&mut reproduce(b.path(), &[]));
+    assert_eq!(r["stopped"], false, "{r}");
+
+    // A takes the ledger's finished run in place of its own: only the ledger's checkpoint is
+    // in its catalog, and its own run's files are kept aside, as the run's notes say.
+    let r = json_of(&mut reproduce(a.path(), &["--report-only"]));
+    assert_eq!(
+        r["restored"], 2,
+        "the pretraining run and its finetuning: {r}"
+    );
+    let db = a.path().join("catalog.sqlite");
+    assert_eq!(
+        sqlite3(
+            &db,
+            &format!("SELECT step FROM checkpoints WHERE run = '{run}' ORDER BY step")
+        ),
+        ["10"]
+    );
+    let aside = a.path().join("runs").join(format!("{run}.superseded"));
+    assert!(
+        aside.join("checkpoints/step-00000003.json").exists(),
+        "kept"
+    );
+    assert!(!a
+        .path()
+        .join("runs")
+        .join(run)
+        .join("checkpoints/step-00000003.json")
+        .exists());
+    let notes = sqlite3(&db, &format!("SELECT notes FROM runs WHERE name = '{run}'"));
+    assert!(
+        notes[0].contains("replaced this home's unfinished run")
+            && notes[0].contains(".superseded"),
+        "{notes:?}"
+    );
+
+    // C's run recorded an episode, which must keep the run it came from: refused, naming the
+    // run and the way out, and C is as it was.
+    let out = reproduce(c.path(), &["--report-only"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(run) && err.contains("1 episodes") && err.contains("fresh home"),
+        "{err}"
+    );
+    let db = c.path().join("catalog.sqlite");
+    assert_eq!(
+        sqlite3(
+            &db,
+            &format!("SELECT step FROM checkpoints WHERE run = '{run}'")
+        ),
+        ["3"]
+    );
+    assert!(c
+        .path()
+        .join("runs")
+        .join(run)
+        .join("checkpoints/step-00000003.json")
+        .exists());
+    assert!(!c
+        .path()
+        .join("runs")
+        .join(format!("{run}.superseded"))
+        .exists());
+}

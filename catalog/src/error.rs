@@ -170,6 +170,15 @@ pub enum CatalogError {
     /// A run of that name exists already.
     #[error("a run named {0:?} exists already")]
     RunExists(String),
+    /// A run that cannot be deleted: episodes it recorded, or runs it is the parent of, refer
+    /// to it.
+    #[error("run {run:?} cannot be deleted: {why}")]
+    RunInUse {
+        /// The run.
+        run: String,
+        /// What refers to it.
+        why: String,
+    },
     /// A name (tag, subset, run) that breaks the naming rules.
     #[error("{what} {name:?} is not allowed: {why}")]
     BadName {

@@ -206,6 +206,44 @@ impl Catalog {
         Ok(ck)
     }
 
+    /// Deletes a run that nothing refers to: its record, its checkpoints' records and its
+    /// held-out split, in one transaction. Files are the caller's to keep or move. A run that
+    /// recorded episodes (trials, evaluations) or is another run's parent is refused with
+    /// [`CatalogError::RunInUse`], so no recorded data loses the run it came from.
+    pub fn delete_run(&mut self, name: &str) -> Result<()> {
+        self.run(name)?;
+        self.write(|tx| {
+            let count = |sql: &str| -> Result<i64> {
+                Ok(tx
+                    .row(sql, params![name])?
+                    .map(|r| r.get::<i64>(0))
+                    .transpose()?
+                    .unwrap_or(0))
+            };
+            let episodes = count("SELECT count(*) FROM episodes WHERE run = ?1")?;
+            let children = count("SELECT count(*) FROM runs WHERE parent_run = ?1")?;
+            if episodes > 0 || children > 0 {
+                let mut why = Vec::new();
+                if episodes > 0 {
+                    why.push(format!(
+                        "{episodes} episodes in the catalog were recorded by it"
+                    ));
+                }
+                if children > 0 {
+                    why.push(format!("{children} runs name it as their parent"));
+                }
+                return Err(CatalogError::RunInUse {
+                    run: name.to_string(),
+                    why: why.join(", and "),
+                });
+            }
+            tx.execute("DELETE FROM checkpoints WHERE run = ?1", params![name])?;
+            tx.execute("DELETE FROM run_holdout WHERE run = ?1", params![name])?;
+            tx.execute("DELETE FROM runs WHERE name = ?1", params![name])?;
+            Ok(())
+        })
+    }
+
     /// A run's checkpoints by step.
     pub fn checkpoints(&self, run: &str) -> Result<Vec<Checkpoint>> {
         self.conn()

@@ -227,3 +227,70 @@ on_both!(
         ));
     }
 );
+
+on_both!(
+    a_run_is_deleted_only_when_no_episode_or_run_refers_to_it,
+    |mut f: Fixture| {
+        let run = |name: &str, parent: Option<&str>| fowm_catalog::Run {
+            name: name.into(),
+            kind: fowm_catalog::RunKind::Pretrain,
+            task: Some("reach".into()),
+            config: None,
+            offline_subset: None,
+            subset_hash: None,
+            parent_run: parent.map(str::to_string),
+            created_at: String::new(),
+            notes: None,
+        };
+        f.cat.create_run(&run("pre", None)).unwrap();
+        f.cat.create_run(&run("ft", Some("pre"))).unwrap();
+        f.cat.add_checkpoint("pre", 10, "a", None, None).unwrap();
+        f.cat
+            .set_holdout(
+                "pre",
+                &fowm_catalog::Holdout {
+                    share: 0.1,
+                    episodes: vec!["x".into()],
+                },
+            )
+            .unwrap();
+        let items = vec![f.episode("trial", json!({"run": "ft", "trial": 0}))];
+        f.add(items);
+        // A parent and a run with episodes stay, and say why.
+        let parent = f.cat.delete_run("pre").unwrap_err();
+        assert!(
+            matches!(&parent, CatalogError::RunInUse { why, .. } if why.contains("1 runs name it")),
+            "{parent}"
+        );
+        let recorded = f.cat.delete_run("ft").unwrap_err();
+        assert!(
+            matches!(&recorded, CatalogError::RunInUse { why, .. } if why.contains("1 episodes")),
+            "{recorded}"
+        );
+        assert_eq!(f.cat.runs().unwrap().len(), 2);
+        assert_eq!(f.cat.checkpoints("pre").unwrap().len(), 1);
+
+        // A run nothing refers to goes with its checkpoints and split; its name is free again.
+        f.cat.create_run(&run("lone", None)).unwrap();
+        f.cat.add_checkpoint("lone", 5, "b", None, None).unwrap();
+        f.cat
+            .set_holdout(
+                "lone",
+                &fowm_catalog::Holdout {
+                    share: 0.1,
+                    episodes: vec!["x".into()],
+                },
+            )
+            .unwrap();
+        f.cat.delete_run("lone").unwrap();
+        assert!(matches!(f.cat.run("lone"), Err(CatalogError::NoSuchRun(_))));
+        assert!(f.cat.checkpoints("lone").unwrap().is_empty());
+        f.cat.create_run(&run("lone", None)).unwrap();
+        assert_eq!(f.cat.holdout("lone").unwrap(), None, "no split left behind");
+        assert!(f.cat.checkpoints("lone").unwrap().is_empty());
+        assert!(matches!(
+            f.cat.delete_run("nope"),
+            Err(CatalogError::NoSuchRun(_))
+        ));
+    }
+);

@@ -109,6 +109,11 @@ impl Ledger {
         })
     }
 
+    /// The ledger's folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
     fn run_dir(&self, run: &str) -> PathBuf {
         self.dir.join("runs").join(run)
     }
@@ -226,12 +231,14 @@ impl Ledger {
     /// Restores `run` from the ledger into the catalog and `run_dir`: its record (its parent and
     /// offline subset must be here already, as the plan's order makes them), held-out split,
     /// episodes' metadata, model reports and carried checkpoint. A partial run is then resumed
-    /// by the plan from that checkpoint.
+    /// by the plan from that checkpoint. `replaced` is where this home's own unfinished run of
+    /// that name was moved aside, if it had one; the restored record's notes say so.
     pub fn restore(
         &self,
         catalog: &mut Catalog,
         run: &str,
         run_dir: &Path,
+        replaced: Option<&Path>,
     ) -> Result<(), LearnError> {
         let dir = self.run_dir(run);
         let entry = self
@@ -267,6 +274,14 @@ impl Ledger {
                 .map(|h| format!(", where its subset's files hashed to {h}"))
                 .unwrap_or_default()
         );
+        let note = match replaced {
+            Some(p) => format!(
+                "{note}; it replaced this home's unfinished run of the same name, whose files \
+                 are kept in {}",
+                p.display()
+            ),
+            None => note,
+        };
         record.notes = Some(match &entry.run.notes {
             Some(n) => format!("{n}; {note}"),
             None => note,

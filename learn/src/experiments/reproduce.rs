@@ -45,6 +45,54 @@ pub fn is_done(job: &ReproduceJob, catalog: &Catalog, step: &Step) -> Result<boo
     })
 }
 
+/// Makes way for the ledger's finished `run` where this home began it too (a pretraining run
+/// stopped here, then resumed and finished in another home): the finished run replaces this
+/// one. Its folder is moved aside, to `RUN.superseded` (or `RUN.superseded-N`), and kept; its
+/// catalog record goes. Returns where the folder went, or `None` when this home has no such run.
+/// A run that recorded episodes here (a finetuning run's trials and evaluations) is refused:
+/// those episodes are this home's data and must keep the run they came from.
+fn set_aside(
+    job: &ReproduceJob,
+    catalog: &mut Catalog,
+    ledger: &Ledger,
+    run: &str,
+) -> Result<Option<PathBuf>, LearnError> {
+    let dir = job.runs.join(run);
+    let recorded = catalog.run(run).is_ok();
+    if !recorded && !dir.exists() {
+        return Ok(None);
+    }
+    let aside = (1u32..)
+        .map(|n| match n {
+            1 => job.runs.join(format!("{run}.superseded")),
+            n => job.runs.join(format!("{run}.superseded-{n}")),
+        })
+        .find(|p| !p.exists())
+        .expect("a free name");
+    if dir.exists() {
+        std::fs::rename(&dir, &aside).map_err(LearnError::io(&dir))?;
+    }
+    if recorded {
+        if let Err(e) = catalog.delete_run(run) {
+            // Leave the home as it was.
+            if aside.exists() {
+                std::fs::rename(&aside, &dir).map_err(LearnError::io(&aside))?;
+            }
+            return Err(match e {
+                CatalogError::RunInUse { why, .. } => LearnError::Run(format!(
+                    "this home holds run {run} unfinished and the ledger {} holds it finished, \
+                     trained in another home; this home's run cannot give way to it ({why}). \
+                     Run the plan in a fresh home to use the ledger's run, or go on here \
+                     without --ledger to finish this one",
+                    ledger.dir().display()
+                )),
+                e => e.into(),
+            });
+        }
+    }
+    Ok(Some(aside))
+}
+
 /// The id the episode of `tag` from start `seed` is recorded under, or `None` when it is
 /// already recorded. The id is derived from the tag and seed, so every home that runs the plan
 /// names the same episodes the same (the held-out split and a carried run's subset depend on
@@ -130,7 +178,17 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
         }
         if let Some(run) = run {
             if let Some(l) = ledger.as_ref().filter(|l| l.has(run)) {
-                l.restore(&mut catalog, run, &job.runs.join(run))?;
+                let replaced = set_aside(job, &mut catalog, l, run)?;
+                if let (Some(p), false) = (&replaced, job.quiet) {
+                    eprintln!(
+                        "[{}/{}] {run}: this home's unfinished run is replaced by the ledger's \
+                         finished one; its files are kept in {}",
+                        i + 1,
+                        steps.len(),
+                        p.display()
+                    );
+                }
+                l.restore(&mut catalog, run, &job.runs.join(run), replaced.as_deref())?;
                 report.restored += 1;
                 if !job.quiet {
                     eprintln!(
@@ -148,7 +206,7 @@ pub fn reproduce(job: &ReproduceJob, stop: &AtomicBool) -> Result<ReproduceRepor
             // A pretraining run cut short elsewhere resumes from where it got to.
             if let Some(l) = ledger.as_ref().filter(|l| l.has_partial(run)) {
                 if catalog.run(run).is_err() {
-                    l.restore(&mut catalog, run, &job.runs.join(run))?;
+                    l.restore(&mut catalog, run, &job.runs.join(run), None)?;
                 }
             }
         }
