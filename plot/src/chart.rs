@@ -393,7 +393,11 @@ impl Chart {
         for (i, s) in self.series.iter().enumerate() {
             let colour = PALETTE[i % PALETTE.len()];
             let style = line_style(i, n);
-            for run in drawable_runs(&s.points, |y| self.drawable(y)) {
+            // A run of one point has no line (an SVG polyline needs two points; renderers drop
+            // it with a warning): it always gets its marker instead, below.
+            let runs = drawable_runs(&s.points, |y| self.drawable(y));
+            let (lines, lone): (Vec<_>, Vec<_>) = runs.into_iter().partition(|r| r.len() > 1);
+            for run in lines {
                 chart
                     .draw_series(LineSeries::new(run, style))
                     .map_err(err)?;
@@ -408,7 +412,13 @@ impl Chart {
             if !finite.is_empty() {
                 let every = finite.len().div_ceil(MARKERS).max(1);
                 let offset = (i * every / n.max(1)).min(every - 1);
-                let marks = finite.iter().copied().skip(offset).step_by(every);
+                let mut marks: Vec<(f64, f64)> =
+                    finite.iter().copied().skip(offset).step_by(every).collect();
+                for p in lone.iter().flatten() {
+                    if !marks.contains(p) {
+                        marks.push(*p);
+                    }
+                }
                 for p in marks {
                     draw_marker(chart.plotting_area(), i, n, p, colour).map_err(err)?;
                 }
@@ -599,9 +609,20 @@ mod tests {
         let (a, b, c) = (tick_y("0.01"), tick_y("0.1"), tick_y("1"));
         assert!(a > b && b > c, "{a} {b} {c}");
         assert!(((a - b) - (b - c)).abs() <= 1, "{a} {b} {c}");
-        // The zero cannot be drawn on a log axis: the line breaks there (two runs; a single
-        // series has no legend), and the 0.1 point does not join the 0.01 one.
-        assert_eq!(svg.matches("stroke=\"#0072B2\"").count(), 2, "{svg}");
+        // The zero cannot be drawn on a log axis: the line breaks there, and the 0.1 point does
+        // not join the 0.01 one. The 0.01 point is alone, so it is its marker only: one line (a
+        // single series has no legend) and no polyline of one point.
+        assert_eq!(svg.matches("stroke=\"#0072B2\"").count(), 1, "{svg}");
+        assert_eq!(
+            svg.matches("<circle").count(),
+            3,
+            "a marker on each point: {svg}"
+        );
+        for line in svg.split("<polyline").skip(1) {
+            let points = line.split("points=\"").nth(1).unwrap();
+            let points = &points[..points.find('"').unwrap()];
+            assert!(points.split_whitespace().count() >= 2, "{points}");
+        }
     }
 
     #[test]
@@ -625,6 +646,34 @@ mod tests {
             let x: i32 = x[..x.find('"').unwrap()].parse().unwrap();
             assert!(x > right, "{name} at x {x}, plot ends at {right}");
         }
+    }
+
+    #[test]
+    fn a_lone_point_among_many_keeps_its_marker() {
+        // 40 points thin the markers to every 4th; the point left alone by gaps at 21 and 23
+        // is one of those the thinning would skip.
+        let mut points: Vec<(f64, f64)> = (0..40).map(|x| (x as f64, 1.0 + x as f64)).collect();
+        points[21].1 = f64::NAN;
+        points[23].1 = f64::NAN;
+        let svg = Chart::new("t", "x", "y")
+            .with(Series::new("s", points.clone()))
+            .svg()
+            .unwrap()
+            .svg;
+        let thinned = Chart::new("t", "x", "y")
+            .with(Series::new("s", {
+                let mut p = points;
+                p[22].1 = f64::NAN;
+                p
+            }))
+            .svg()
+            .unwrap()
+            .svg;
+        assert_eq!(
+            svg.matches("<circle").count(),
+            thinned.matches("<circle").count() + 1,
+            "{svg}"
+        );
     }
 
     #[test]
