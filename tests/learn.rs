@@ -1396,9 +1396,12 @@ fn a_run_holds_out_episodes_by_id_hash_and_reports_its_model_on_them() {
     }
     assert_eq!(report["starts"]["step_limit"], 15);
 
-    // Resuming with another share would train on what the report was measured on: refused.
+    // Resuming with another split would train on what the report was measured on: refused.
+    // Holding out none differs from the non-empty split above whatever the ids; another share
+    // such as 0.1 can pick the very same episodes (odds 0.65¹² ≈ 0.6 % with these random ids),
+    // and resuming is then rightly allowed.
     let mut more = args.to_vec();
-    more[5] = "train.holdout=0.1";
+    more[5] = "train.holdout=0";
     more.push("--resume");
     let out = pretrain(h, &run, &more).output().unwrap();
     assert!(!out.status.success());
