@@ -253,3 +253,96 @@ fn losses_and_gradients_match_an_independent_pytorch_computation() {
     // and the model's parameters get none from the AWR loss (its weight is detached).
     assert!(l.objective.requires_grad() && !l.latents.requires_grad());
 }
+
+/// `loss.absorbing_success` changes only the TD target of a transition whose mask is 0 (a
+/// success that ended its episode), to r/(1 − γ): its Q loss is the faithful path's on a batch
+/// whose reward there is r/(1 − γ), for both learners; V's and the dynamics' are unchanged, and
+/// the reward head still regresses on r.
+#[test]
+fn an_absorbing_success_is_valued_as_its_reward_forever_and_nothing_else_changes() {
+    tch::manual_seed(11);
+    let cfg = ModelConfig {
+        arch: Architecture {
+            latent_dim: 16,
+            mlp_dim: 32,
+            normalize_state: false,
+            ..Architecture::paper()
+        },
+        cameras: 0,
+        state_dim: Some(4),
+        action_dim: 3,
+    };
+    let model = Told::new(cfg, Device::Cpu);
+    let target = Target::of(&model);
+    perturb(&model.vars, 0.05);
+    perturb(&target.vars, 0.05);
+    let (h, b) = (3i64, 6i64);
+    let f = (Kind::Float, Device::Cpu);
+    // Sample 2 succeeds at step 1 and its episode ends there; the others run on.
+    let done = Tensor::zeros([h, b, 1], f);
+    let _ = done.get(1).get(2).fill_(1.0);
+    let mask = Tensor::ones([h, b, 1], f);
+    let _ = mask.get(1).get(2).fill_(0.0);
+    let reward = Tensor::rand([h, b, 1], f);
+    let _ = reward.get(1).get(2).fill_(1.0);
+    let batch = |reward: &Tensor| Batch {
+        images: Vec::new(),
+        state: Some(Tensor::from_slice(&[0.1f32; 24]).reshape([b, 4])),
+        next_images: Vec::new(),
+        next_state: Some(Tensor::linspace(-1.0, 1.0, h * b * 4, f).reshape([h, b, 4])),
+        action: Tensor::linspace(-0.9, 0.9, h * b * 3, f).reshape([h, b, 3]),
+        reward: reward.shallow_clone(),
+        mask: mask.shallow_clone(),
+        done: done.shallow_clone(),
+        weights: Tensor::ones([b], f),
+        next_ids: None,
+    };
+    let faithful = LossConfig::paper();
+    let absorbing = LossConfig {
+        absorbing_success: true,
+        ..faithful
+    };
+    let forever = reward.copy();
+    let _ = forever.get(1).get(2).fill_(1.0 / (1.0 - faithful.discount));
+    for objectives in [
+        Objectives::fowm(),
+        Objectives {
+            value_target: ValueTarget::PolicyQ,
+            policy_objective: PolicyObjective::MaxQ,
+        },
+    ] {
+        let run = |lc: &LossConfig, r: &Tensor| {
+            tch::no_grad(|| {
+                model_losses(
+                    &model,
+                    &target,
+                    &batch(r),
+                    lc,
+                    objectives,
+                    (1, 3),
+                    &mut Laps::off(),
+                )
+            })
+        };
+        let on = run(&absorbing, &reward);
+        let off = run(&faithful, &reward);
+        let by_hand = run(&faithful, &forever);
+        close("q_value", &on.q_value, &by_hand.q_value, 1e-5);
+        close("priorities", &on.priorities, &by_hand.priorities, 1e-5);
+        close("v_value", &on.v_value, &off.v_value, 1e-6);
+        close("reward", &on.reward, &off.reward, 1e-6);
+        close("consistency", &on.consistency, &off.consistency, 1e-6);
+        // Only the sample that succeeded moves, and its target rose.
+        let moved = (&on.q_value - &off.q_value).abs().squeeze_dim(-1);
+        let moved: Vec<f64> = Vec::try_from(moved.to_kind(Kind::Double)).unwrap();
+        for (i, m) in moved.iter().enumerate() {
+            assert_eq!(*m > 1e-6, i == 2, "sample {i}: {moved:?}");
+        }
+    }
+    // Off, the option is not written: configurations resolved before it existed are unchanged.
+    let text = toml::to_string(&faithful).unwrap();
+    assert!(!text.contains("absorbing"), "{text}");
+    assert!(toml::to_string(&absorbing)
+        .unwrap()
+        .contains("absorbing_success = true"));
+}

@@ -61,13 +61,22 @@ pub fn encode_all(model: &dyn Inspected, buf: &ReplayBuffer, device: Device) -> 
 
 /// Per transition of `buf`, the discounted return Σ_k γ^k r_{t+k} to its episode's end. An
 /// episode cut by its time limit has no rewards after it, so its last steps' returns miss the
-/// tail a value bootstraps (γ^steps left of it).
-pub fn returns_to_go(buf: &ReplayBuffer, gamma: f64) -> Vec<f64> {
+/// tail a value bootstraps (γ^steps left of it). With `absorbing`, an episode that ended at a
+/// success (mask 0) goes on earning its last reward, as the learner values it
+/// ([`crate::model::losses::LossConfig::absorbing_success`]): that transition's return is
+/// r/(1 − γ).
+pub fn returns_to_go(buf: &ReplayBuffer, gamma: f64, absorbing: bool) -> Vec<f64> {
     let mut out = vec![0.0; buf.transitions()];
     for e in &buf.episodes {
         let mut g = 0.0;
-        for i in (e.step_start..e.step_start + e.steps).rev() {
-            g = buf.rewards[i] as f64 + gamma * g;
+        let last = e.step_start + e.steps;
+        for i in (e.step_start..last).rev() {
+            let r = buf.rewards[i] as f64;
+            g = if absorbing && i + 1 == last && buf.masks[i] == 0.0 {
+                r / (1.0 - gamma)
+            } else {
+                r + gamma * g
+            };
             out[i] = g;
         }
     }
@@ -149,6 +158,7 @@ pub fn predictions(
     buf: &ReplayBuffer,
     z: &Tensor,
     gamma: f64,
+    absorbing: bool,
     with_v: bool,
 ) -> Predictions {
     let device = z.device();
@@ -175,7 +185,7 @@ pub fn predictions(
         true_reward: buf.rewards.clone(),
         q,
         v: with_v.then_some(v),
-        obtained: returns_to_go(buf, gamma),
+        obtained: returns_to_go(buf, gamma, absorbing),
     }
 }
 
@@ -266,10 +276,11 @@ pub fn replay_planner(
     z: &Tensor,
     cfg: PlannerConfig,
     gamma: f64,
+    absorbing: bool,
     stride: usize,
     seed: u64,
 ) -> PlanReplay {
-    let obtained_all = returns_to_go(buf, gamma);
+    let obtained_all = returns_to_go(buf, gamma, absorbing);
     let mut planner = Planner::new(cfg, gamma);
     let (mut expected, mut obtained) = (Vec::new(), Vec::new());
     for (e, span) in buf.episodes.iter().enumerate() {

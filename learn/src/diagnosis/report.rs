@@ -28,6 +28,9 @@ pub struct ReportSettings {
     pub levels: Vec<f32>,
     /// The discount γ of the returns.
     pub discount: f64,
+    /// Whether a success that ended its episode is valued as absorbing, as the model learnt it
+    /// (the returns obtained then count its reward on past the episode's end).
+    pub absorbing_success: bool,
     /// Steps the latent rollout is checked to (at least the training horizon).
     pub rollout_steps: usize,
     /// How the model plans (`None` for a model that acts with its policy).
@@ -111,7 +114,7 @@ impl ModelReport {
                 r.held_out_episodes = b.episodes.len();
                 r.held_out_transitions = b.transitions();
                 let z = encode_all(model, b, device);
-                let p = predictions(model, b, &z, s.discount, s.learns_v);
+                let p = predictions(model, b, &z, s.discount, s.absorbing_success, s.learns_v);
                 r.reward = Some(reward_figure(&s.levels, &p.reward, &p.true_reward));
                 let q_mean = p.q_mean();
                 r.q = Some(calibration(&q_mean, &p.obtained, CALIBRATION_BINS));
@@ -136,7 +139,16 @@ impl ModelReport {
         match (s.planner, evals.filter(|b| b.transitions() > 0)) {
             (Some(cfg), Some(b)) => {
                 let z = encode_all(model, b, device);
-                let rp = replay_planner(model, b, &z, cfg, s.discount, s.plan_stride, s.seed);
+                let rp = replay_planner(
+                    model,
+                    b,
+                    &z,
+                    cfg,
+                    s.discount,
+                    s.absorbing_success,
+                    s.plan_stride,
+                    s.seed,
+                );
                 r.planning = Some(PlanningFigure {
                     episodes: rp.episodes,
                     lambda: cfg.lambda,
@@ -490,6 +502,7 @@ mod tests {
         ReportSettings {
             levels: vec![0.0, 1.0],
             discount: GAMMA,
+            absorbing_success: false,
             rollout_steps: 4,
             planner: None,
             plan_stride: 2,
@@ -581,6 +594,28 @@ mod tests {
         };
         let u = measure(&against, &settings()).uncertainty.unwrap();
         assert!(u.spearman.unwrap() < -0.999, "{u:?}");
+    }
+
+    #[test]
+    fn an_absorbing_success_counts_its_reward_on_past_the_episode_end() {
+        use crate::diagnosis::probe::returns_to_go;
+        let mut b = world();
+        // Episode 1 ends at a success: its last transition is terminal.
+        b.masks[2 * STEPS - 1] = 0.0;
+        let plain = returns_to_go(&b, GAMMA, false);
+        let absorbing = returns_to_go(&b, GAMMA, true);
+        let tail = 1.0 / (1.0 - GAMMA);
+        for t in 0..STEPS {
+            // By hand: rewards 1 at t = 4 and 5, then (absorbing) 1 at every step after.
+            let by_hand: f64 = (t..STEPS)
+                .map(|k| GAMMA.powi((k - t) as i32) * b.rewards[STEPS + k] as f64)
+                .sum();
+            assert!((plain[STEPS + t] - by_hand).abs() < 1e-9, "{t}");
+            let on = by_hand + GAMMA.powi((STEPS - t) as i32) * tail;
+            assert!((absorbing[STEPS + t] - on).abs() < 1e-9, "{t}");
+            // Episodes that ran out their time are counted as before.
+            assert_eq!(absorbing[t], plain[t]);
+        }
     }
 
     #[test]

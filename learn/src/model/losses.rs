@@ -28,6 +28,15 @@ pub struct LossConfig {
     pub reward_coef: f64,
     /// Weight of the Q and V terms (0.1).
     pub value_coef: f64,
+    /// Whether a success that ended its episode (the transition whose mask is 0 in recorded
+    /// xArm data) is valued as absorbing: its TD target is r/(1 − γ), the return of staying in
+    /// success, which is what the reference sees when its episodes run on to their time limit.
+    /// Off (the default, and not written when off): the success is terminal, target r. Where
+    /// lower reward levels can be held (pick's grasp, kitchen's pot at 0.5 a step), a terminal
+    /// success is worth less than holding on (0.5/(1 − γ) = 5 at γ 0.9), so a value learner
+    /// prefers never to finish. docs/learning-algorithm.md §2.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub absorbing_success: bool,
 }
 
 /// Which learner an update is: what Q regresses towards and what the policy step optimises. A
@@ -86,6 +95,7 @@ impl LossConfig {
             consistency_coef: 20.0,
             reward_coef: 0.5,
             value_coef: 0.1,
+            absorbing_success: false,
         }
     }
 }
@@ -253,7 +263,13 @@ pub fn model_losses(
                     .reshape([hh, b, 1])
             }
         };
-        let y = &batch.reward + cfg.discount * &batch.mask * next_value;
+        let bootstrap = &batch.mask * next_value;
+        let bootstrap = if cfg.absorbing_success {
+            bootstrap + (1.0 - &batch.mask) * &batch.reward / (1.0 - cfg.discount)
+        } else {
+            bootstrap
+        };
+        let y = &batch.reward + cfg.discount * bootstrap;
         laps.lap(Part::ValueHeads);
         (zt, y)
     });

@@ -39,6 +39,7 @@ pub fn settings_of(
     Ok(ReportSettings {
         levels: spec.reward_levels().to_vec(),
         discount: cfg.loss.discount,
+        absorbing_success: cfg.loss.absorbing_success,
         rollout_steps: (cfg.optim.horizon as usize).max(PLAN_STRIDE),
         planner: match acting {
             Acting::Plan(p) => Some(p),
