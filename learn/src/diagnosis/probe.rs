@@ -59,13 +59,25 @@ pub fn encode_all(model: &dyn Inspected, buf: &ReplayBuffer, device: Device) -> 
     })
 }
 
+/// How the return obtained from a step is counted: discounted by `gamma`, and with `absorbing`
+/// an episode that ended at a success (mask 0) goes on earning its last reward, as the learner
+/// values it ([`crate::model::losses::LossConfig::absorbing_success`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Returns {
+    /// The discount γ.
+    pub gamma: f64,
+    /// Whether a success that ended its episode is absorbing.
+    pub absorbing: bool,
+}
+
 /// Per transition of `buf`, the discounted return Σ_k γ^k r_{t+k} to its episode's end. An
 /// episode cut by its time limit has no rewards after it, so its last steps' returns miss the
 /// tail a value bootstraps (γ^steps left of it). With `absorbing`, an episode that ended at a
 /// success (mask 0) goes on earning its last reward, as the learner values it
 /// ([`crate::model::losses::LossConfig::absorbing_success`]): that transition's return is
 /// r/(1 − γ).
-pub fn returns_to_go(buf: &ReplayBuffer, gamma: f64, absorbing: bool) -> Vec<f64> {
+pub fn returns_to_go(buf: &ReplayBuffer, returns: Returns) -> Vec<f64> {
+    let Returns { gamma, absorbing } = returns;
     let mut out = vec![0.0; buf.transitions()];
     for e in &buf.episodes {
         let mut g = 0.0;
@@ -157,8 +169,7 @@ pub fn predictions(
     model: &dyn Inspected,
     buf: &ReplayBuffer,
     z: &Tensor,
-    gamma: f64,
-    absorbing: bool,
+    returns: Returns,
     with_v: bool,
 ) -> Predictions {
     let device = z.device();
@@ -185,7 +196,7 @@ pub fn predictions(
         true_reward: buf.rewards.clone(),
         q,
         v: with_v.then_some(v),
-        obtained: returns_to_go(buf, gamma, absorbing),
+        obtained: returns_to_go(buf, returns),
     }
 }
 
@@ -275,13 +286,12 @@ pub fn replay_planner(
     buf: &ReplayBuffer,
     z: &Tensor,
     cfg: PlannerConfig,
-    gamma: f64,
-    absorbing: bool,
+    returns: Returns,
     stride: usize,
     seed: u64,
 ) -> PlanReplay {
-    let obtained_all = returns_to_go(buf, gamma, absorbing);
-    let mut planner = Planner::new(cfg, gamma);
+    let obtained_all = returns_to_go(buf, returns);
+    let mut planner = Planner::new(cfg, returns.gamma);
     let (mut expected, mut obtained) = (Vec::new(), Vec::new());
     for (e, span) in buf.episodes.iter().enumerate() {
         tch::manual_seed((seed + e as u64) as i64);

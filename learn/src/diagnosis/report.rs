@@ -43,6 +43,16 @@ pub struct ReportSettings {
     pub learns_v: bool,
 }
 
+impl ReportSettings {
+    /// How the returns obtained are counted.
+    pub fn returns(&self) -> crate::diagnosis::probe::Returns {
+        crate::diagnosis::probe::Returns {
+            gamma: self.discount,
+            absorbing: self.absorbing_success,
+        }
+    }
+}
+
 /// The planning figure: the planner's expectation against the evaluation's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanningFigure {
@@ -114,7 +124,7 @@ impl ModelReport {
                 r.held_out_episodes = b.episodes.len();
                 r.held_out_transitions = b.transitions();
                 let z = encode_all(model, b, device);
-                let p = predictions(model, b, &z, s.discount, s.absorbing_success, s.learns_v);
+                let p = predictions(model, b, &z, s.returns(), s.learns_v);
                 r.reward = Some(reward_figure(&s.levels, &p.reward, &p.true_reward));
                 let q_mean = p.q_mean();
                 r.q = Some(calibration(&q_mean, &p.obtained, CALIBRATION_BINS));
@@ -139,16 +149,7 @@ impl ModelReport {
         match (s.planner, evals.filter(|b| b.transitions() > 0)) {
             (Some(cfg), Some(b)) => {
                 let z = encode_all(model, b, device);
-                let rp = replay_planner(
-                    model,
-                    b,
-                    &z,
-                    cfg,
-                    s.discount,
-                    s.absorbing_success,
-                    s.plan_stride,
-                    s.seed,
-                );
+                let rp = replay_planner(model, b, &z, cfg, s.returns(), s.plan_stride, s.seed);
                 r.planning = Some(PlanningFigure {
                     episodes: rp.episodes,
                     lambda: cfg.lambda,
@@ -598,12 +599,16 @@ mod tests {
 
     #[test]
     fn an_absorbing_success_counts_its_reward_on_past_the_episode_end() {
-        use crate::diagnosis::probe::returns_to_go;
+        use crate::diagnosis::probe::{returns_to_go, Returns};
         let mut b = world();
         // Episode 1 ends at a success: its last transition is terminal.
         b.masks[2 * STEPS - 1] = 0.0;
-        let plain = returns_to_go(&b, GAMMA, false);
-        let absorbing = returns_to_go(&b, GAMMA, true);
+        let rule = |absorbing| Returns {
+            gamma: GAMMA,
+            absorbing,
+        };
+        let plain = returns_to_go(&b, rule(false));
+        let absorbing = returns_to_go(&b, rule(true));
         let tail = 1.0 / (1.0 - GAMMA);
         for t in 0..STEPS {
             // By hand: rewards 1 at t = 4 and 5, then (absorbing) 1 at every step after.
