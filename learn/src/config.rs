@@ -73,6 +73,9 @@ impl Algorithm {
     }
 }
 
+/// Keys a configuration file may leave out (their default applies) that `--set` can still set.
+const OPTIONAL_KEYS: &[(&str, &str)] = &[("loss", "absorbing_success")];
+
 /// Applies `section.key=value` overrides to a parsed configuration.
 fn apply_overrides(
     table: &mut toml::Table,
@@ -92,6 +95,7 @@ fn apply_overrides(
             .pop()
             .filter(|l| !l.is_empty())
             .ok_or_else(|| invalid(&format!("--set {o}"), "no key"))?;
+        let optional = OPTIONAL_KEYS.contains(&(parts.join(".").as_str(), leaf));
         let mut t = &mut *table;
         for p in parts {
             t = t
@@ -99,7 +103,7 @@ fn apply_overrides(
                 .and_then(|v| v.as_table_mut())
                 .ok_or_else(|| invalid(&format!("--set {o}"), format!("no section {p:?}")))?;
         }
-        if !t.contains_key(leaf) {
+        if !t.contains_key(leaf) && !optional {
             return Err(invalid(
                 &format!("--set {o}"),
                 format!("no key {key:?} in {origin}"),
@@ -389,6 +393,19 @@ mod tests {
         let f = TrainConfig::resolve("cpu", &["train.in_sample=false".into()]).unwrap();
         let a = f.objectives();
         assert_eq!((a.value_target, a.learns_v()), (ValueTarget::PolicyQ, true));
+        // A key the file leaves out for its default can still be set, and only such a key.
+        assert!(
+            !TrainConfig::resolve("cpu", &[])
+                .unwrap()
+                .loss
+                .absorbing_success
+        );
+        let on = TrainConfig::resolve("cpu", &["loss.absorbing_success=true".into()]).unwrap();
+        assert!(on.loss.absorbing_success);
+        let e = TrainConfig::resolve("cpu", &["planner.absorbing_success=true".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("planner.absorbing_success"), "{e}");
         let e = TrainConfig::resolve("cpu", &["planner.lamda=3".into()])
             .unwrap_err()
             .to_string();
