@@ -48,7 +48,7 @@ pub fn is_done(job: &ReproduceJob, catalog: &Catalog, step: &Step) -> Result<boo
 /// Makes way for the ledger's finished `run` where this home began it too (a pretraining run
 /// stopped here, then resumed and finished in another home): the finished run replaces this
 /// one. Its folder is moved aside, to `RUN.superseded` (or `RUN.superseded-N`), and kept; its
-/// catalog record goes. Returns where the folder went, or `None` when this home has no such run.
+/// catalog record goes. Returns where the folder went, or `None` when this home had no folder.
 /// A run that recorded episodes here (a finetuning run's trials and evaluations) is refused:
 /// those episodes are this home's data and must keep the run they came from.
 fn set_aside(
@@ -69,13 +69,14 @@ fn set_aside(
         })
         .find(|p| !p.exists())
         .expect("a free name");
-    if dir.exists() {
+    let moved = dir.exists();
+    if moved {
         std::fs::rename(&dir, &aside).map_err(LearnError::io(&dir))?;
     }
     if recorded {
         if let Err(e) = catalog.delete_run(run) {
             // Leave the home as it was.
-            if aside.exists() {
+            if moved {
                 std::fs::rename(&aside, &dir).map_err(LearnError::io(&aside))?;
             }
             return Err(match e {
@@ -90,7 +91,8 @@ fn set_aside(
             });
         }
     }
-    Ok(Some(aside))
+    // A record without a folder leaves no files to point to.
+    Ok(moved.then_some(aside))
 }
 
 /// The id the episode of `tag` from start `seed` is recorded under, or `None` when it is
