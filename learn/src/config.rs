@@ -344,7 +344,11 @@ mod tests {
             TrainConfig::resolve(name, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
         let real = TrainConfig::resolve("xarm-real", &[]).unwrap();
-        assert_eq!(real.agent_config(), AgentConfig::paper());
+        // The paper's values, and a final success valued as the reference's time-limited
+        // episodes value it (docs/learning-algorithm.md §6).
+        let mut paper = AgentConfig::paper();
+        paper.loss.absorbing_success = true;
+        assert_eq!(real.agent_config(), paper);
         assert_eq!(real.planner, PlannerConfig::paper());
         assert_eq!(
             real.model_config(1, Some(8), 4),
@@ -393,14 +397,39 @@ mod tests {
         let f = TrainConfig::resolve("cpu", &["train.in_sample=false".into()]).unwrap();
         let a = f.objectives();
         assert_eq!((a.value_target, a.learns_v()), (ValueTarget::PolicyQ, true));
-        // A key the file leaves out for its default can still be set, and only such a key.
+        // Every built-in config values a final success as absorbing; off, the resolved text is
+        // the one written before the option existed, so older runs' profiles still match.
+        for (name, _) in BUILTIN {
+            let c = TrainConfig::resolve(name, &[]).unwrap();
+            assert!(c.loss.absorbing_success, "{name}");
+            assert!(toml::to_string(&c)
+                .unwrap()
+                .contains("absorbing_success = true"));
+            let off = TrainConfig::resolve(name, &["loss.absorbing_success=false".into()]).unwrap();
+            assert!(!off.loss.absorbing_success, "{name}");
+            assert!(
+                !toml::to_string(&off).unwrap().contains("absorbing"),
+                "{name}"
+            );
+        }
+        // A key a file leaves out takes its default (terminal), and `--set` can still set it,
+        // but only such a key.
+        let dir = tempfile::tempdir().unwrap();
+        let own = dir.path().join("own.toml");
+        let text: String = include_str!("../configs/cpu.toml")
+            .lines()
+            .filter(|l| !l.starts_with("absorbing_success"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        std::fs::write(&own, text).unwrap();
+        let own = own.to_str().unwrap();
         assert!(
-            !TrainConfig::resolve("cpu", &[])
+            !TrainConfig::resolve(own, &[])
                 .unwrap()
                 .loss
                 .absorbing_success
         );
-        let on = TrainConfig::resolve("cpu", &["loss.absorbing_success=true".into()]).unwrap();
+        let on = TrainConfig::resolve(own, &["loss.absorbing_success=true".into()]).unwrap();
         assert!(on.loss.absorbing_success);
         let e = TrainConfig::resolve("cpu", &["planner.absorbing_success=true".into()])
             .unwrap_err()

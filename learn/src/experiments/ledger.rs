@@ -501,5 +501,14 @@ mod tests {
             e.contains("configuration.replay.augment: false there, true here"),
             "{e}"
         );
+        // Overrides that restate what the file says are the same experiment.
+        let restated = Profile {
+            set: vec![
+                "replay.augment=false".into(),
+                "loss.absorbing_success=true".into(),
+            ],
+            ..Profile::cpu()
+        };
+        Ledger::open(dir.path(), &restated).expect("the same configuration, spelt out");
     }
 }

@@ -279,7 +279,9 @@ pub fn check_profile(job: &ReproduceJob, record: bool) -> Result<(), LearnError>
 /// (`updates: 25000 there, 3000 here`); when none is kept there, writes it if `record`. Shared
 /// by the home's profile and a ledger's. The profile is kept with the configuration its runs
 /// resolve to, so an edit to a built-in configuration's file between two commits is caught as
-/// surely as a different `--config` name.
+/// surely as a different `--config` name. The overrides themselves (`set`) are kept but not
+/// compared: their effect is in that configuration, so `--set K=V` where a config file now
+/// says V is the same experiment as the file alone.
 pub(crate) fn same_settings(
     path: &Path,
     profile: &Profile,
@@ -296,9 +298,14 @@ pub(crate) fn same_settings(
     );
     match std::fs::read_to_string(path) {
         Ok(text) => {
-            let was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            let mut was: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
                 LearnError::Run(format!("{} is not a profile: {e}", path.display()))
             })?;
+            for v in [&mut was, &mut now] {
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("set");
+                }
+            }
             if let Some(d) = first_difference("", &was, &now) {
                 return Err(LearnError::Run(mismatch(&d)));
             }
