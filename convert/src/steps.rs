@@ -464,6 +464,17 @@ pub fn steps_from_bytes(
                     rgb.width, rgb.height
                 )));
             }
+            // Asking for larger images than were recorded is a wrong option, not a damaged file.
+            if rgb.width.min(rgb.height) < side {
+                return Err(ConvertError::Options(format!(
+                    "episode {id}: camera {cam} recorded {}x{} images, smaller than the \
+                     {side}x{side} asked for (model.image_size); ask for at most {} or record \
+                     at that size",
+                    rgb.width,
+                    rgb.height,
+                    rgb.width.min(rgb.height)
+                )));
+            }
             let px = image::to_square(rgb, side)
                 .map_err(|e| damaged(format!("camera {cam}, step {obs}: {e}")))?;
             images[ci].extend_from_slice(&px);

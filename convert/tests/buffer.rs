@@ -111,6 +111,37 @@ fn a_subset_buffer_holds_its_transitions_and_only_its_statistics() {
 }
 
 #[test]
+fn asking_for_larger_images_than_recorded_is_a_wrong_option_not_a_damaged_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let home = Home::new(tmp.path().join("home"));
+    let ids = crate::common::record(&home, "pick", "base", 1, 3, 0, false);
+    let catalog = Catalog::open(&home).unwrap();
+    let m = catalog.get(&ids[0]).unwrap();
+    let err = read_steps(
+        &ids[0],
+        &catalog.resolve_path(&m.meta.file),
+        5.0,
+        &StepOptions {
+            image_size: Some(4096),
+            cameras: None,
+        },
+    )
+    .unwrap_err();
+    assert!(
+        matches!(err, fowm_convert::ConvertError::Options(_)),
+        "{err:?}"
+    );
+    let text = err.to_string();
+    assert!(
+        text.contains("camera front recorded")
+            && text.contains("images, smaller than the 4096x4096 asked for")
+            && text.contains("ask for at most")
+            && !text.contains("damaged"),
+        "{text}"
+    );
+}
+
+#[test]
 fn the_cache_is_hit_again_and_never_stale() {
     let tmp = tempfile::tempdir().unwrap();
     let home = Home::new(tmp.path().join("home"));

@@ -212,6 +212,12 @@ pub struct ConsistencyAt {
     /// `mse` over the mean per-dimension variance of the encodings: 1 is no better than
     /// predicting the average latent.
     pub relative: f64,
+    /// The reward predicted at the k-th step of the rollout, R(ẑ_{t+k−1}, a_{t+k−1}) (k = 1 is
+    /// the reward head on h(o_t) itself), less the true r_{t+k−1}: mean over rollouts, so
+    /// positive is a rollout that expects more reward than the episode got.
+    pub reward_bias: f64,
+    /// The mean |R(ẑ_{t+k−1}, a_{t+k−1}) − r_{t+k−1}|.
+    pub reward_mae: f64,
 }
 
 /// From every transition t of `buf` with k steps left, ẑ_{t+k} = d(…d(h(o_t), a_t)…, a_{t+k−1})
@@ -243,7 +249,15 @@ pub fn consistency(
                 break;
             }
             let a: Vec<usize> = alive.iter().map(|&i| i + k - 1).collect();
-            zh = model.next(&zh, &actions(buf, &a, device));
+            let at = actions(buf, &a, device);
+            let truth: Vec<f32> = a.iter().map(|&i| buf.rewards[i]).collect();
+            let miss = model.reward(&zh, &at).squeeze_dim(-1).to_kind(Kind::Double)
+                - Tensor::from_slice(&truth)
+                    .to_device(device)
+                    .to_kind(Kind::Double);
+            let reward_bias = miss.mean(Kind::Double).double_value(&[]);
+            let reward_mae = miss.abs().mean(Kind::Double).double_value(&[]);
+            zh = model.next(&zh, &at);
             let target = z.index_select(0, &obs(&alive, k));
             let mse = (&zh - &target)
                 .square()
@@ -254,6 +268,8 @@ pub fn consistency(
                 n: alive.len(),
                 mse,
                 relative: mse / var.max(1e-12),
+                reward_bias,
+                reward_mae,
             });
             // Those with another step in their episode go on.
             let keep: Vec<i64> = (0..alive.len() as i64)
@@ -273,8 +289,70 @@ pub struct PlanReplay {
     pub expected: Vec<f64>,
     /// The discounted return the episode obtained from that step.
     pub obtained: Vec<f64>,
+    /// Per planned step, G taken apart ([`plan_parts`]).
+    pub parts: Vec<PlanParts>,
     /// Episodes replayed.
     pub episodes: usize,
+}
+
+/// A plan's score G taken apart, beside the same parts of what the episode obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlanParts {
+    /// Σ_{t<H} γ^t R(ẑ_t, a_t) along the chosen sequence.
+    pub rewards: f64,
+    /// γ^H mean_k Q_k(ẑ_H, π(ẑ_H)), π's mean action: the value the plan ends on.
+    pub terminal: f64,
+    /// G less the two: the λ·std(Q) penalties and the pair minimum's pessimism (≤ 0 mostly).
+    pub rest: f64,
+    /// Σ_{t<H} γ^t r_t the episode got over the same steps (fewer where it ended first).
+    pub rewards_obtained: f64,
+    /// The rest of the return obtained, from H steps on.
+    pub tail_obtained: f64,
+}
+
+/// `plan`'s score `expected` from the latent `z` [1, L] taken apart along its sequence
+/// [H, A]; `obtained` is the return from there, `short` its first H steps' part.
+pub fn plan_parts(
+    model: &dyn Inspected,
+    z: &Tensor,
+    sequence: &Tensor,
+    expected: f64,
+    gamma: f64,
+    (obtained, short): (f64, f64),
+) -> PlanParts {
+    tch::no_grad(|| {
+        let mut z = z.shallow_clone();
+        let (mut rewards, mut discount) = (0.0, 1.0);
+        for t in 0..sequence.size()[0] {
+            let a = sequence.get(t).unsqueeze(0);
+            rewards += discount * model.reward(&z, &a).double_value(&[0, 0]);
+            z = model.next(&z, &a);
+            discount *= gamma;
+        }
+        let q = model.q_all(&z, &model.pi(&z).clamp(-1.0, 1.0));
+        let terminal = discount * q.mean(Kind::Double).double_value(&[]);
+        PlanParts {
+            rewards,
+            terminal,
+            rest: expected - rewards - terminal,
+            rewards_obtained: short,
+            tail_obtained: obtained - short,
+        }
+    })
+}
+
+/// Per transition of `buf`, Σ_{k<h} γ^k r_{t+k} over the next `h` steps of its episode.
+fn short_returns(buf: &ReplayBuffer, gamma: f64, h: usize) -> Vec<f64> {
+    let mut out = vec![0.0; buf.transitions()];
+    for e in &buf.episodes {
+        for k in 0..e.steps {
+            let i = e.step_start + k;
+            out[i] = (0..h.min(e.steps - k))
+                .map(|j| gamma.powi(j as i32) * buf.rewards[i + j] as f64)
+                .sum();
+        }
+    }
+    out
 }
 
 /// Replans at steps 0, `stride`, 2·`stride`… of each episode of `buf` (encoded by `z`) with
@@ -291,20 +369,31 @@ pub fn replay_planner(
     seed: u64,
 ) -> PlanReplay {
     let obtained_all = returns_to_go(buf, returns);
+    let short_all = short_returns(buf, returns.gamma, cfg.horizon.max(0) as usize);
     let mut planner = Planner::new(cfg, returns.gamma);
-    let (mut expected, mut obtained) = (Vec::new(), Vec::new());
+    let (mut expected, mut obtained, mut parts) = (Vec::new(), Vec::new(), Vec::new());
     for (e, span) in buf.episodes.iter().enumerate() {
         tch::manual_seed((seed + e as u64) as i64);
         for k in (0..span.steps).step_by(stride.max(1)) {
             let zt = z.get((span.obs_start + k) as i64).unsqueeze(0);
             let plan = planner.plan(model, &zt, true, true);
+            let i = span.step_start + k;
+            parts.push(plan_parts(
+                model,
+                &zt,
+                &plan.sequence,
+                plan.expected,
+                returns.gamma,
+                (obtained_all[i], short_all[i]),
+            ));
             expected.push(plan.expected);
-            obtained.push(obtained_all[span.step_start + k]);
+            obtained.push(obtained_all[i]);
         }
     }
     PlanReplay {
         expected,
         obtained,
+        parts,
         episodes: buf.episodes.len(),
     }
 }

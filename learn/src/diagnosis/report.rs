@@ -13,8 +13,9 @@ use crate::diagnosis::figures::{
     calibration, reward_figure, uncertainty, Calibration, RewardFigure, UncertaintyFigure,
 };
 use crate::diagnosis::probe::{
-    consistency, encode_all, predictions, replay_planner, ConsistencyAt, Inspected,
+    consistency, encode_all, predictions, replay_planner, ConsistencyAt, Inspected, PlanParts,
 };
+use crate::diagnosis::readout::{readout, EnvTargets, ReadoutFigure};
 use crate::diagnosis::starts::StartsFigure;
 use crate::model::planner::PlannerConfig;
 
@@ -62,6 +63,25 @@ pub struct PlanningFigure {
     pub lambda: f64,
     /// Expected score G (predicted) against the discounted return obtained.
     pub calibration: Calibration,
+    /// G taken apart, mean over the plans, beside the same parts of what was obtained: whether
+    /// the optimism is in the rewards the rollout predicts or in the value it ends on.
+    pub parts: PlanParts,
+}
+
+/// The model on its own evaluation episodes: the states and actions its planner chose, which
+/// the held-out figures (the offline data's actions) do not show.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OnPolicyFigure {
+    /// Evaluation episodes measured.
+    pub episodes: usize,
+    /// Their transitions.
+    pub transitions: usize,
+    /// The reward head on h(o_t) of those episodes.
+    pub reward: RewardFigure,
+    /// mean_k Q_k(h(o_t), a_t) against the return obtained.
+    pub q: Calibration,
+    /// The latent rollout along the actions taken, and the rewards it predicts on the way.
+    pub dynamics: Vec<ConsistencyAt>,
 }
 
 /// A model report.
@@ -87,6 +107,11 @@ pub struct ModelReport {
     pub uncertainty: Option<UncertaintyFigure>,
     /// The planner on the evaluation episodes (`None` without them, or for a policy).
     pub planning: Option<PlanningFigure>,
+    /// The reward, value and rollout figures on the evaluation episodes (`None` without them).
+    pub on_policy: Option<OnPolicyFigure>,
+    /// The objects' positions read out of the latent of the held-out episodes (`None` until
+    /// [`ModelReport::with_readout`], or without an environment state).
+    pub readout: Option<ReadoutFigure>,
     /// The evaluation episodes by start distance (`None` until [`ModelReport::with_starts`]).
     pub starts: Option<StartsFigure>,
     /// What could not be measured, and why.
@@ -116,6 +141,8 @@ impl ModelReport {
             dynamics: Vec::new(),
             uncertainty: None,
             planning: None,
+            on_policy: None,
+            readout: None,
             starts: None,
             notes: Vec::new(),
         };
@@ -146,14 +173,26 @@ impl ModelReport {
                     .into(),
             ),
         }
-        match (s.planner, evals.filter(|b| b.transitions() > 0)) {
-            (Some(cfg), Some(b)) => {
-                let z = encode_all(model, b, device);
-                let rp = replay_planner(model, b, &z, cfg, s.returns(), s.plan_stride, s.seed);
+        let evals = evals.filter(|b| b.transitions() > 0);
+        let ez = evals.map(|b| encode_all(model, b, device));
+        if let (Some(b), Some(z)) = (evals, &ez) {
+            let p = predictions(model, b, z, s.returns(), false);
+            r.on_policy = Some(OnPolicyFigure {
+                episodes: b.episodes.len(),
+                transitions: b.transitions(),
+                reward: reward_figure(&s.levels, &p.reward, &p.true_reward),
+                q: calibration(&p.q_mean(), &p.obtained, CALIBRATION_BINS),
+                dynamics: consistency(model, b, z, s.rollout_steps),
+            });
+        }
+        match (s.planner, evals.zip(ez.as_ref())) {
+            (Some(cfg), Some((b, z))) => {
+                let rp = replay_planner(model, b, z, cfg, s.returns(), s.plan_stride, s.seed);
                 r.planning = Some(PlanningFigure {
                     episodes: rp.episodes,
                     lambda: cfg.lambda,
                     calibration: calibration(&rp.expected, &rp.obtained, CALIBRATION_BINS),
+                    parts: mean_parts(&rp.parts),
                 });
             }
             (None, _) => r
@@ -165,6 +204,37 @@ impl ModelReport {
             )),
         }
         r
+    }
+
+    /// This report with the read-out of `env`, the environment state of the held-out episodes
+    /// `held` (as [`ModelReport::measure`] got them), from `model`'s latent; a note says when
+    /// too few of their observations saw the objects.
+    pub fn with_readout(
+        mut self,
+        model: &dyn Inspected,
+        held: &ReplayBuffer,
+        env: &EnvTargets,
+        device: Device,
+    ) -> Self {
+        let z = encode_all(model, held, device);
+        // The baseline is proprioception: a state that carries the environment state itself
+        // would read it out trivially.
+        let proprio = held.state_dim.saturating_sub(held.env_dim) as i64;
+        let state = (proprio > 0).then(|| {
+            crate::data::replay::obs_states(held, &(0..held.observations()).collect::<Vec<_>>())
+                .narrow(1, 0, proprio)
+                .to_device(device)
+        });
+        let starts: Vec<usize> = held.episodes.iter().map(|e| e.obs_start).collect();
+        self.readout = readout(&z, state.as_ref(), &starts, env);
+        if self.readout.is_none() {
+            self.notes.push(
+                "no read-out of the objects: fewer than two held-out episodes with the objects \
+                 seen"
+                    .into(),
+            );
+        }
+        self
     }
 
     /// This report with the evaluation episodes' starts figure (kept out only when no episode
@@ -208,9 +278,27 @@ impl ModelReport {
         }
         if let Some(p) = &self.planning {
             parts.push(format!(
-                "plans expect {:+.2} over what they got",
-                p.calibration.bias
+                "plans expect {:+.2} over what they got ({:+.2} of it in the rewards, {:+.2} in \
+                 the end value)",
+                p.calibration.bias,
+                p.parts.rewards - p.parts.rewards_obtained,
+                p.parts.terminal - p.parts.tail_obtained,
             ));
+        }
+        if let Some(o) = &self.on_policy {
+            parts.push(format!(
+                "on its own episodes reward {:.0} % right, Q bias {:+.2}",
+                100.0 * o.reward.accuracy,
+                o.q.bias
+            ));
+        }
+        if let Some(f) = &self.readout {
+            let r2: Vec<String> = f
+                .variables
+                .iter()
+                .map(|v| format!("{} {:.2}", v.name, v.r2_latent))
+                .collect();
+            parts.push(format!("read-out R² {}", r2.join(" ")));
         }
         if let Some(f) = &self.starts {
             let thirds: Vec<String> = f
@@ -300,14 +388,9 @@ impl ModelReport {
         if !self.dynamics.is_empty() {
             md += "## Dynamics\n\nLatent rollout d(ẑ, a) from h(o_t) along the recorded actions, \
                    against h(o_{t+k}). Relative is the error over the latents' variance (1: no \
-                   better than their mean).\n\n| steps | rollouts | MSE | relative |\n|---|---|---|---|\n";
-            for c in &self.dynamics {
-                md += &format!(
-                    "| {} | {} | {:.5} | {:.3} |\n",
-                    c.steps, c.n, c.mse, c.relative
-                );
-            }
-            md += "\n";
+                   better than their mean). The reward columns are R(ẑ, a) at the k-th step of \
+                   the same rollout against the reward recorded there.\n\n";
+            md += &dynamics_table(&self.dynamics);
         }
         if let Some(u) = &self.uncertainty {
             md += &format!(
@@ -331,6 +414,51 @@ impl ModelReport {
                 p.episodes, p.lambda
             );
             md += &cal("expected G", &p.calibration);
+            let q = &p.parts;
+            md += &format!(
+                "Taken apart (means over the plans): the rewards predicted along the chosen \
+                 sequence against those the episode got over the same steps, and the value the \
+                 plan ends on against the rest of the return. The rest of G is the λ·std(Q) \
+                 penalties and the pair minimum.\n\n| part | expected | obtained |\n|---|---|---|\n\
+                 | rewards over the horizon | {:.3} | {:.3} |\n| end value γ^H·Q | {:.3} | {:.3} \
+                 |\n| penalties | {:.3} | |\n\n",
+                q.rewards, q.rewards_obtained, q.terminal, q.tail_obtained, q.rest
+            );
+        }
+        if let Some(o) = &self.on_policy {
+            md += &format!(
+                "## On its own episodes\n\nThe same figures on the {} evaluation episodes ({} \
+                 transitions), whose states and actions the planner chose: a model right on the \
+                 offline data's actions and wrong here is one the planner exploits.\n\nReward \
+                 head at the right level: {:.1} %; mean abs. error {:.4}.\n\n",
+                o.episodes,
+                o.transitions,
+                100.0 * o.reward.accuracy,
+                o.reward.mean_abs_error
+            );
+            md += &cal("mean Q", &o.q);
+            md += &dynamics_table(&o.dynamics);
+        }
+        if let Some(f) = &self.readout {
+            md += &format!(
+                "## What the latent knows of the objects\n\nThe environment state read out of \
+                 h(o) by ridge regression, fitted on {} held-out episodes and scored on {} others \
+                 ({} observations with every object seen); the proprioceptive state alone is the \
+                 baseline.\n\n| variable | R² from the latent | RMSE | R² from the state alone \
+                 | std |\n|---|---|---|---|---|\n",
+                f.fit_episodes, f.score_episodes, f.observations
+            );
+            for v in &f.variables {
+                md += &format!(
+                    "| {} | {:.3} | {:.2} | {} | {:.2} |\n",
+                    v.name,
+                    v.r2_latent,
+                    v.rmse_latent,
+                    v.r2_state.map_or("n/a".into(), |r| format!("{r:.3}")),
+                    v.std
+                );
+            }
+            md += "\n";
         }
         if let Some(f) = &self.starts {
             md += &format!(
@@ -374,6 +502,33 @@ impl ModelReport {
             md += &format!("![{title}]({file})\n");
         }
         md
+    }
+}
+
+/// The dynamics table of a rollout figure.
+fn dynamics_table(rows: &[ConsistencyAt]) -> String {
+    let mut md = "| steps | rollouts | MSE | relative | reward bias | reward MAE |\n\
+                  |---|---|---|---|---|---|\n"
+        .to_string();
+    for c in rows {
+        md += &format!(
+            "| {} | {} | {:.5} | {:.3} | {:+.4} | {:.4} |\n",
+            c.steps, c.n, c.mse, c.relative, c.reward_bias, c.reward_mae
+        );
+    }
+    md + "\n"
+}
+
+/// The mean of each part over `parts` (zeros for none).
+fn mean_parts(parts: &[PlanParts]) -> PlanParts {
+    let n = parts.len().max(1) as f64;
+    let sum = |f: fn(&PlanParts) -> f64| parts.iter().map(f).sum::<f64>() / n;
+    PlanParts {
+        rewards: sum(|p| p.rewards),
+        terminal: sum(|p| p.terminal),
+        rest: sum(|p| p.rest),
+        rewards_obtained: sum(|p| p.rewards_obtained),
+        tail_obtained: sum(|p| p.tail_obtained),
     }
 }
 
@@ -649,6 +804,120 @@ mod tests {
         // Without a planner there is no planning figure, and the report says why.
         let r = measure(&RIGHT, &settings());
         assert!(r.planning.is_none() && r.notes.iter().any(|n| n.contains("policy")));
+    }
+
+    #[test]
+    fn the_rollout_is_checked_for_the_rewards_it_predicts_on_the_way() {
+        let r = measure(&RIGHT, &settings());
+        assert!(r
+            .dynamics
+            .iter()
+            .all(|c| c.reward_bias.abs() < 1e-9 && c.reward_mae < 1e-9));
+        let frozen = Toy {
+            moves: false,
+            ..RIGHT
+        };
+        let d = measure(&frozen, &settings()).dynamics;
+        // Step 1 is the reward head on h(o_t) itself: right.
+        assert!(d[0].reward_mae < 1e-9, "{:?}", d[0]);
+        // Step 2 from t = 0..4 (stuck at t, so R = [t ≥ 4] where r = [t ≥ 3]): the rollout
+        // misses the reward from t = 3, one of 5 per episode.
+        assert!((d[1].reward_bias + 0.2).abs() < 1e-6, "{:?}", d[1]);
+        assert!((d[1].reward_mae - 0.2).abs() < 1e-6, "{:?}", d[1]);
+        assert!(d[2].reward_bias < d[1].reward_bias, "{d:?}");
+    }
+
+    #[test]
+    fn the_model_is_measured_on_its_own_episodes_too() {
+        let r = measure(&RIGHT, &settings());
+        let o = r.on_policy.as_ref().unwrap();
+        assert_eq!((o.episodes, o.transitions), (4, 24));
+        assert_eq!(o.reward.accuracy, 1.0);
+        assert!((o.q.bias - 0.35).abs() < 1e-5, "{}", o.q.bias);
+        assert_eq!(o.dynamics.len(), 4);
+        assert!(r
+            .summary()
+            .contains("on its own episodes reward 100 % right, Q bias +0.35"));
+        assert!(r.markdown(&[]).contains("## On its own episodes"));
+        // Without evaluation episodes there is nothing to measure there.
+        let b = world();
+        let r = ModelReport::measure(
+            &RIGHT,
+            "toy@0",
+            "reach",
+            Some(&b),
+            None,
+            &settings(),
+            tch::Device::Cpu,
+        );
+        assert!(r.on_policy.is_none());
+    }
+
+    #[test]
+    fn a_plan_is_taken_apart_into_its_rewards_and_its_end_value() {
+        let flat = Toy {
+            flat: true,
+            ..RIGHT
+        };
+        let mut cfg = PlannerConfig::paper();
+        cfg.samples = 32;
+        cfg.elites = 4;
+        cfg.iterations = 2;
+        let s = ReportSettings {
+            planner: Some(cfg),
+            ..settings()
+        };
+        let p = measure(&flat, &s).planning.unwrap();
+        let h = cfg.horizon as i32;
+        let rewards: f64 = (0..h).map(|t| GAMMA.powi(t)).sum();
+        let q = &p.parts;
+        assert!((q.rewards - rewards).abs() < 1e-5, "{q:?}");
+        assert!((q.terminal - GAMMA.powi(h) * 2.0).abs() < 1e-5, "{q:?}");
+        assert!(q.rest.abs() < 1e-5, "{q:?}");
+        // What was got over the next 5 steps from t = 0, 2, 4 (rewards at t = 4 and 5), and the
+        // rest of the return after them.
+        let g = |k: i32| GAMMA.powi(k);
+        let short = (g(4) + (g(2) + g(3)) + (g(0) + g(1))) / 3.0;
+        assert!((q.rewards_obtained - short).abs() < 1e-9, "{q:?}");
+        let obtained: f64 = [0.0, 2.0, 4.0].iter().map(|&t| true_return(t)).sum::<f64>() / 3.0;
+        assert!((q.rewards_obtained + q.tail_obtained - obtained).abs() < 1e-9);
+        assert!((q.tail_obtained - g(5) / 3.0).abs() < 1e-9, "{q:?}");
+    }
+
+    #[test]
+    fn the_objects_are_read_out_of_the_latent_of_the_held_out_episodes() {
+        let b = world();
+        // The object at 10 mm per position, seen throughout: the toy's latent is the position.
+        let env = EnvTargets {
+            names: vec!["object_x_mm".into(), "object_seen".into()],
+            values: b
+                .states
+                .iter()
+                .flat_map(|&p| [10.0 * p + 3.0, 1.0])
+                .collect(),
+        };
+        let r = measure(&RIGHT, &settings()).with_readout(&RIGHT, &b, &env, tch::Device::Cpu);
+        let f = r.readout.as_ref().unwrap();
+        assert_eq!(
+            (f.fit_episodes, f.score_episodes, f.observations),
+            (2, 2, 28)
+        );
+        assert!(f.variables[0].r2_latent > 0.999, "{f:?}");
+        assert!(
+            r.summary().contains("read-out R² object_x_mm 1.00"),
+            "{}",
+            r.summary()
+        );
+        assert!(r
+            .markdown(&[])
+            .contains("## What the latent knows of the objects"));
+        // Never seen: no figure, and a note.
+        let unseen = EnvTargets {
+            values: b.states.iter().flat_map(|&p| [p, 0.0]).collect(),
+            ..env
+        };
+        let r = measure(&RIGHT, &settings()).with_readout(&RIGHT, &b, &unseen, tch::Device::Cpu);
+        assert!(r.readout.is_none() && r.notes.iter().any(|n| n.contains("read-out")));
     }
 
     #[test]

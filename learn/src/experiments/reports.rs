@@ -26,6 +26,18 @@ pub struct Figures {
     pub spread_rho: Option<f64>,
     /// The planner's expected score − the return obtained.
     pub plan_bias: Option<f64>,
+    /// The part of it in the value plans end on: γ^H·Q at the horizon − the return obtained
+    /// after it.
+    pub end_bias: Option<f64>,
+    /// Spearman's ρ of mean Q against the return obtained on the model's own evaluation
+    /// episodes.
+    pub own_q_rho: Option<f64>,
+    /// The share of its own evaluation transitions whose reward is at the right level.
+    pub own_reward_right: Option<f64>,
+    /// The latent error at the longest rollout on its own evaluation episodes.
+    pub own_latent: Option<f64>,
+    /// Mean R² of the planar object positions (`*_x_mm`, `*_y_mm`) read out of the latent.
+    pub readout_r2: Option<f64>,
     /// Share of the far third of the evaluation starts that succeeded.
     pub far_success: Option<f64>,
     /// Distance the far third's episodes closed per step, mm.
@@ -52,6 +64,31 @@ impl Figures {
             latent: last.and_then(|c| c["relative"].as_f64()),
             spread_rho: f("/uncertainty/spearman"),
             plan_bias: f("/planning/calibration/bias"),
+            end_bias: f("/planning/parts/terminal")
+                .zip(f("/planning/parts/tail_obtained"))
+                .map(|(e, t)| e - t),
+            own_q_rho: f("/on_policy/q/spearman"),
+            own_reward_right: f("/on_policy/reward/accuracy"),
+            own_latent: v
+                .pointer("/on_policy/dynamics")
+                .and_then(serde_json::Value::as_array)
+                .and_then(|d| d.last())
+                .and_then(|c| c["relative"].as_f64()),
+            readout_r2: {
+                let planar: Vec<f64> = v
+                    .pointer("/readout/variables")
+                    .and_then(serde_json::Value::as_array)
+                    .into_iter()
+                    .flatten()
+                    .filter(|x| {
+                        x["name"]
+                            .as_str()
+                            .is_some_and(|n| n.ends_with("_x_mm") || n.ends_with("_y_mm"))
+                    })
+                    .filter_map(|x| x["r2_latent"].as_f64())
+                    .collect();
+                (!planar.is_empty()).then(|| planar.iter().sum::<f64>() / planar.len() as f64)
+            },
             far_success: far_f("successes")
                 .zip(far_f("episodes").filter(|&n| n > 0.0))
                 .map(|(s, n)| s / n),
@@ -73,6 +110,11 @@ impl Figures {
             latent: m(|f| f.latent),
             spread_rho: m(|f| f.spread_rho),
             plan_bias: m(|f| f.plan_bias),
+            end_bias: m(|f| f.end_bias),
+            own_q_rho: m(|f| f.own_q_rho),
+            own_reward_right: m(|f| f.own_reward_right),
+            own_latent: m(|f| f.own_latent),
+            readout_r2: m(|f| f.readout_r2),
             far_success: m(|f| f.far_success),
             far_progress: m(|f| f.far_progress),
         }
@@ -114,12 +156,17 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
          against the Q error, which λ·std(Q) relies on); \"latent\" is the rollout error at the \
          planning horizon over the latents' variance (1: no better than their mean); \"plan \
          bias\" is the planner's expected return less the return its evaluation episodes \
-         obtained. \"far third\" is the evaluation episodes whose start was farthest from the \
+         obtained, and \"of it, end value\" the part of that in the value its plans end on \
+         (γ^H·Q at the horizon less the return obtained after it); the \"own\" columns are the \
+         reward head, the latent error and Q's rank correlation again on those evaluation \
+         episodes, the states and actions its planner chose; \"object \
+         R²\" is how well the objects' planar positions are read out of the latent (a ridge \
+         regression on held-out episodes, 1: exactly). \"far third\" is the evaluation episodes whose start was farthest from the \
          goal (a third of them): their success and the distance they closed per step.\n"
     );
     let _ = writeln!(
         md,
-        "| task | method | after | held out | reward right | Q ρ | Q bias | latent | spread~error ρ | plan bias | far third: success | far third: mm/step |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| task | method | after | held out | reward right | Q ρ | Q bias | latent | spread~error ρ | plan bias | of it, end value | own: reward right | own: latent | own: Q ρ | object R² | far third: success | far third: mm/step |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for task in &job.tasks {
         let main = main_dataset(task);
@@ -140,7 +187,7 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
                 let f = Figures::mean(&all);
                 let _ = writeln!(
                     md,
-                    "| {task} | {} | {after} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {task} | {} | {after} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     m.label(),
                     f.held_out.map_or("—".into(), |n| format!("{n:.0}")),
                     num(f.reward_right, true),
@@ -149,6 +196,11 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
                     f.latent.map_or("—".into(), |x| format!("{x:.2}")),
                     num(f.spread_rho, false),
                     num(f.plan_bias, false),
+                    num(f.end_bias, false),
+                    num(f.own_reward_right, true),
+                    f.own_latent.map_or("—".into(), |x| format!("{x:.2}")),
+                    num(f.own_q_rho, false),
+                    f.readout_r2.map_or("—".into(), |x| format!("{x:.2}")),
                     num(f.far_success, true),
                     f.far_progress.map_or("—".into(), |x| format!("{x:.1}")),
                 );
@@ -167,7 +219,14 @@ mod tests {
         let a = serde_json::json!({
             "held_out_episodes": 5, "reward": {"accuracy": 0.9}, "q": {"spearman": 0.5, "bias": 0.2},
             "dynamics": [{"relative": 0.1}, {"relative": 0.4}],
-            "uncertainty": {"spearman": null}, "planning": {"calibration": {"bias": 1.0}},
+            "uncertainty": {"spearman": null},
+            "planning": {"calibration": {"bias": 1.0}, "parts": {"terminal": 3.0, "tail_obtained": 2.5}},
+            "on_policy": {"q": {"spearman": -0.1}, "reward": {"accuracy": 0.5},
+                "dynamics": [{"relative": 0.3}, {"relative": 0.9}]},
+            "readout": {"variables": [
+                {"name": "object_x_mm", "r2_latent": 0.8}, {"name": "object_y_mm", "r2_latent": 0.6},
+                {"name": "object_z_mm", "r2_latent": -0.5}, {"name": "sink_x_mm", "r2_latent": null}
+            ]},
             "starts": {"bands": [
                 {"successes": 4, "episodes": 4, "mean_progress_mm": 20.0},
                 {"successes": 4, "episodes": 4, "mean_progress_mm": 18.0},
@@ -180,6 +239,14 @@ mod tests {
         });
         let (fa, fb) = (Figures::of(&a), Figures::of(&b));
         assert_eq!(fa.latent, Some(0.4), "the longest rollout");
+        assert_eq!((fa.end_bias, fa.own_q_rho), (Some(0.5), Some(-0.1)));
+        assert_eq!((fa.own_reward_right, fa.own_latent), (Some(0.5), Some(0.9)));
+        // Planar positions only, and a constant one (no R²) left out.
+        assert!((fa.readout_r2.unwrap() - 0.7).abs() < 1e-12);
+        assert_eq!(
+            (fb.end_bias, fb.own_q_rho, fb.readout_r2),
+            (None, None, None)
+        );
         assert_eq!((fa.far_success, fa.far_progress), (Some(0.25), Some(9.5)));
         // A report from before the starts figure has no far third.
         assert_eq!((fb.far_success, fb.far_progress), (None, None));

@@ -227,6 +227,9 @@ pub struct Plan {
     pub mean: Tensor,
     /// The final std: [H, A].
     pub std: Tensor,
+    /// The elite sequence the action was drawn from: [H, A] (its first row is `action` before
+    /// exploration noise), the one `expected` scores.
+    pub sequence: Tensor,
     /// What the planner expects of the sequence it took the action from: its score G (predicted
     /// discounted rewards and terminal value, less λ times the ensemble's spread), which the
     /// model report sets against the return the episode obtained.
@@ -307,7 +310,8 @@ impl Planner {
             let (elite_a, s, elite_g) = last.expect("at least one iteration");
             let pick = s.multinomial(1, true).int64_value(&[0]);
             let expected = elite_g.double_value(&[pick]);
-            let mut action = elite_a.get(0).get(pick);
+            let sequence = elite_a.select(1, pick);
+            let mut action = sequence.get(0).copy();
             if !eval {
                 action += std.get(0) * Tensor::randn([a_dim], f);
             }
@@ -316,6 +320,7 @@ impl Planner {
                 action: action.clamp(-1.0, 1.0),
                 mean,
                 std,
+                sequence,
                 expected,
             }
         })

@@ -15,6 +15,7 @@ use fowm_sim::task::TaskSpec;
 
 use crate::config::TrainConfig;
 use crate::data::inputs::Layout;
+use crate::diagnosis::readout::EnvTargets;
 use crate::diagnosis::report::{ModelReport, ReportSettings};
 use crate::diagnosis::starts::{starts_figure, StartOutcome, StartsFigure};
 use crate::error::LearnError;
@@ -115,6 +116,65 @@ pub fn starts_of(
     Ok(starts_figure(&outcomes, spec.episode_steps()))
 }
 
+/// The detectors' environment state of every observation of `held`, read from its episodes'
+/// files (no images decoded), for the report's read-out. `None` when an episode recorded none,
+/// or its file's observations do not line up with the buffer's.
+pub fn env_targets(
+    catalog: &Catalog,
+    held: &ReplayBuffer,
+) -> Result<Option<EnvTargets>, LearnError> {
+    if held.episodes.is_empty() {
+        return Ok(None);
+    }
+    let ids: Vec<&str> = held.episodes.iter().map(|e| e.id.as_str()).collect();
+    let sel = Selection::Query(format!("id={}", ids.join(",")));
+    let opts = StepOptions {
+        image_size: None,
+        cameras: Some(Vec::new()),
+    };
+    let mut by_id = std::collections::HashMap::new();
+    for m in sel.resolve(catalog)?.members {
+        let steps = m.read_steps(&opts)?;
+        by_id.insert(m.id.clone(), steps);
+    }
+    let mut names: Option<Vec<String>> = None;
+    let mut values = Vec::with_capacity(held.observations() * 4);
+    for e in &held.episodes {
+        let Some(steps) = by_id.get(&e.id) else {
+            return Ok(None);
+        };
+        if steps.env_dim() == 0 || steps.observations != e.steps + 1 {
+            return Ok(None);
+        }
+        match &names {
+            Some(n) if *n != steps.env_names => return Ok(None),
+            Some(_) => {}
+            None => names = Some(steps.env_names.clone()),
+        }
+        for o in 0..steps.observations {
+            values.extend_from_slice(steps.env_state(o));
+        }
+    }
+    Ok(names.map(|names| EnvTargets { names, values }))
+}
+
+/// `report` with the read-out of `model` on `held`, when its episodes recorded an environment
+/// state.
+fn with_readout(
+    catalog: &Catalog,
+    report: ModelReport,
+    model: &Told,
+    held: Option<&ReplayBuffer>,
+) -> Result<ModelReport, LearnError> {
+    let Some(held) = held.filter(|b| b.transitions() > 0) else {
+        return Ok(report);
+    };
+    Ok(match env_targets(catalog, held)? {
+        Some(env) => report.with_readout(model, held, &env, model.vars.device()),
+        None => report,
+    })
+}
+
 /// The complete evaluation episodes of checkpoint `ckpt_id` (`RUN@STEP`) in the catalog whose
 /// files are in this home (a run restored from a reproduction ledger has its episodes'
 /// metadata here, but their files stayed in the home that recorded them).
@@ -183,6 +243,7 @@ pub fn report_on(
         model.vars.device(),
     )
     .with_starts(starts_of(catalog, &task, &eval_ids)?);
+    let report = with_readout(catalog, report, model, held.as_ref())?;
     let root = path
         .parent()
         .and_then(Path::parent)
@@ -228,6 +289,7 @@ pub fn report_now(
         model.vars.device(),
     )
     .with_starts(starts_of(catalog, run.task, eval_ids)?);
+    let report = with_readout(catalog, report, model, run.held)?;
     write_report(&report, run.dir, step)?;
     Ok(report)
 }
