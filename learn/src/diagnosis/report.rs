@@ -54,6 +54,16 @@ impl ReportSettings {
     }
 }
 
+/// The episodes a run held out, as a report measures them.
+#[derive(Debug, Clone, Copy)]
+pub struct HeldOut<'a> {
+    /// The episodes, laid out and normalised as the model was trained.
+    pub episodes: &'a ReplayBuffer,
+    /// The detectors' environment state of their observations, for the read-out (`None`: the
+    /// episodes recorded none).
+    pub env: Option<&'a EnvTargets>,
+}
+
 /// The planning figure: the planner's expectation against the evaluation's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanningFigure {
@@ -109,8 +119,8 @@ pub struct ModelReport {
     pub planning: Option<PlanningFigure>,
     /// The reward, value and rollout figures on the evaluation episodes (`None` without them).
     pub on_policy: Option<OnPolicyFigure>,
-    /// The objects' positions read out of the latent of the held-out episodes (`None` until
-    /// [`ModelReport::with_readout`], or without an environment state).
+    /// The objects' positions read out of the latent of the held-out episodes (`None` without
+    /// an environment state).
     pub readout: Option<ReadoutFigure>,
     /// The evaluation episodes by start distance (`None` until [`ModelReport::with_starts`]).
     pub starts: Option<StartsFigure>,
@@ -120,12 +130,13 @@ pub struct ModelReport {
 
 impl ModelReport {
     /// Measures `model` (checkpoint `checkpoint` of `task`) on the held-out episodes `held` and
-    /// the evaluation episodes `evals`, both laid out and normalised as the model was trained.
+    /// the evaluation episodes `evals`, both laid out and normalised as the model was trained;
+    /// the read-out too, when `held` carries its environment state.
     pub fn measure(
         model: &dyn Inspected,
         checkpoint: &str,
         task: &str,
-        held: Option<&ReplayBuffer>,
+        held: Option<HeldOut<'_>>,
         evals: Option<&ReplayBuffer>,
         s: &ReportSettings,
         device: Device,
@@ -146,8 +157,8 @@ impl ModelReport {
             starts: None,
             notes: Vec::new(),
         };
-        match held.filter(|b| b.transitions() > 0) {
-            Some(b) => {
+        match held.filter(|h| h.episodes.transitions() > 0) {
+            Some(HeldOut { episodes: b, env }) => {
                 r.held_out_episodes = b.episodes.len();
                 r.held_out_transitions = b.transitions();
                 let z = encode_all(model, b, device);
@@ -165,6 +176,16 @@ impl ModelReport {
                     .collect();
                 r.uncertainty = Some(uncertainty(&p.q_spread(), &error));
                 r.dynamics = consistency(model, b, &z, s.rollout_steps);
+                if let Some(env) = env {
+                    r.readout = readout_of(b, &z, env, device);
+                    if r.readout.is_none() {
+                        r.notes.push(
+                            "no read-out of the objects: fewer than two held-out episodes with \
+                             the objects seen"
+                                .into(),
+                        );
+                    }
+                }
             }
             None => r.notes.push(
                 "no held-out episodes: the reward, value, dynamics and uncertainty figures need \
@@ -204,37 +225,6 @@ impl ModelReport {
             )),
         }
         r
-    }
-
-    /// This report with the read-out of `env`, the environment state of the held-out episodes
-    /// `held` (as [`ModelReport::measure`] got them), from `model`'s latent; a note says when
-    /// too few of their observations saw the objects.
-    pub fn with_readout(
-        mut self,
-        model: &dyn Inspected,
-        held: &ReplayBuffer,
-        env: &EnvTargets,
-        device: Device,
-    ) -> Self {
-        let z = encode_all(model, held, device);
-        // The baseline is proprioception: a state that carries the environment state itself
-        // would read it out trivially.
-        let proprio = held.state_dim.saturating_sub(held.env_dim) as i64;
-        let state = (proprio > 0).then(|| {
-            crate::data::replay::obs_states(held, &(0..held.observations()).collect::<Vec<_>>())
-                .narrow(1, 0, proprio)
-                .to_device(device)
-        });
-        let starts: Vec<usize> = held.episodes.iter().map(|e| e.obs_start).collect();
-        self.readout = readout(&z, state.as_ref(), &starts, env);
-        if self.readout.is_none() {
-            self.notes.push(
-                "no read-out of the objects: fewer than two held-out episodes with the objects \
-                 seen"
-                    .into(),
-            );
-        }
-        self
     }
 
     /// This report with the evaluation episodes' starts figure (kept out only when no episode
@@ -505,6 +495,25 @@ impl ModelReport {
     }
 }
 
+/// The read-out of `env` from the latents `z` of the held-out episodes `held`. The baseline is
+/// proprioception: a state that carries the environment state itself would read it out
+/// trivially.
+fn readout_of(
+    held: &ReplayBuffer,
+    z: &tch::Tensor,
+    env: &EnvTargets,
+    device: Device,
+) -> Option<ReadoutFigure> {
+    let proprio = held.state_dim.saturating_sub(held.env_dim) as i64;
+    let state = (proprio > 0).then(|| {
+        crate::data::replay::obs_states(held, &(0..held.observations()).collect::<Vec<_>>())
+            .narrow(1, 0, proprio)
+            .to_device(device)
+    });
+    let starts: Vec<usize> = held.episodes.iter().map(|e| e.obs_start).collect();
+    readout(z, state.as_ref(), &starts, env)
+}
+
 /// The dynamics table of a rollout figure.
 fn dynamics_table(rows: &[ConsistencyAt]) -> String {
     let mut md = "| steps | rollouts | MSE | relative | reward bias | reward MAE |\n\
@@ -668,16 +677,40 @@ mod tests {
     }
 
     fn measure(toy: &Toy, s: &ReportSettings) -> ModelReport {
+        measure_with(toy, s, None)
+    }
+
+    /// [`measure`] with the held-out episodes' environment state `env`.
+    fn measure_with(toy: &Toy, s: &ReportSettings, env: Option<&EnvTargets>) -> ModelReport {
         let b = world();
+        let held = HeldOut { episodes: &b, env };
         ModelReport::measure(
             toy,
             "toy@0",
             "reach",
-            Some(&b),
+            Some(held),
             Some(&b),
             s,
             tch::Device::Cpu,
         )
+    }
+
+    /// The report of a flat world (R = 1 and Q = 2 everywhere, no spread) planned by a small
+    /// planner, and that planner's settings.
+    fn flat_plans() -> (PlannerConfig, ModelReport) {
+        let flat = Toy {
+            flat: true,
+            ..RIGHT
+        };
+        let mut cfg = PlannerConfig::paper();
+        cfg.samples = 32;
+        cfg.elites = 4;
+        cfg.iterations = 2;
+        let s = ReportSettings {
+            planner: Some(cfg),
+            ..settings()
+        };
+        (cfg, measure(&flat, &s))
     }
 
     const RIGHT: Toy = Toy {
@@ -781,19 +814,7 @@ mod tests {
     #[test]
     fn the_planner_expects_what_its_scores_say() {
         // R = 1 and Q = 2 everywhere, no spread: every sequence scores Σ_{t<H} γ^t + γ^H·2.
-        let flat = Toy {
-            flat: true,
-            ..RIGHT
-        };
-        let mut cfg = PlannerConfig::paper();
-        cfg.samples = 32;
-        cfg.elites = 4;
-        cfg.iterations = 2;
-        let s = ReportSettings {
-            planner: Some(cfg),
-            ..settings()
-        };
-        let r = measure(&flat, &s);
+        let (cfg, r) = flat_plans();
         let p = r.planning.unwrap();
         let h = cfg.horizon as i32;
         let g: f64 = (0..h).map(|t| GAMMA.powi(t)).sum::<f64>() + GAMMA.powi(h) * 2.0;
@@ -845,7 +866,10 @@ mod tests {
             &RIGHT,
             "toy@0",
             "reach",
-            Some(&b),
+            Some(HeldOut {
+                episodes: &b,
+                env: None,
+            }),
             None,
             &settings(),
             tch::Device::Cpu,
@@ -855,19 +879,8 @@ mod tests {
 
     #[test]
     fn a_plan_is_taken_apart_into_its_rewards_and_its_end_value() {
-        let flat = Toy {
-            flat: true,
-            ..RIGHT
-        };
-        let mut cfg = PlannerConfig::paper();
-        cfg.samples = 32;
-        cfg.elites = 4;
-        cfg.iterations = 2;
-        let s = ReportSettings {
-            planner: Some(cfg),
-            ..settings()
-        };
-        let p = measure(&flat, &s).planning.unwrap();
+        let (cfg, r) = flat_plans();
+        let p = r.planning.unwrap();
         let h = cfg.horizon as i32;
         let rewards: f64 = (0..h).map(|t| GAMMA.powi(t)).sum();
         let q = &p.parts;
@@ -896,7 +909,7 @@ mod tests {
                 .flat_map(|&p| [10.0 * p + 3.0, 1.0])
                 .collect(),
         };
-        let r = measure(&RIGHT, &settings()).with_readout(&RIGHT, &b, &env, tch::Device::Cpu);
+        let r = measure_with(&RIGHT, &settings(), Some(&env));
         let f = r.readout.as_ref().unwrap();
         assert_eq!(
             (f.fit_episodes, f.score_episodes, f.observations),
@@ -916,7 +929,7 @@ mod tests {
             values: b.states.iter().flat_map(|&p| [p, 0.0]).collect(),
             ..env
         };
-        let r = measure(&RIGHT, &settings()).with_readout(&RIGHT, &b, &unseen, tch::Device::Cpu);
+        let r = measure_with(&RIGHT, &settings(), Some(&unseen));
         assert!(r.readout.is_none() && r.notes.iter().any(|n| n.contains("read-out")));
     }
 

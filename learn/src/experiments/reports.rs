@@ -74,21 +74,7 @@ impl Figures {
                 .and_then(serde_json::Value::as_array)
                 .and_then(|d| d.last())
                 .and_then(|c| c["relative"].as_f64()),
-            readout_r2: {
-                let planar: Vec<f64> = v
-                    .pointer("/readout/variables")
-                    .and_then(serde_json::Value::as_array)
-                    .into_iter()
-                    .flatten()
-                    .filter(|x| {
-                        x["name"]
-                            .as_str()
-                            .is_some_and(|n| n.ends_with("_x_mm") || n.ends_with("_y_mm"))
-                    })
-                    .filter_map(|x| x["r2_latent"].as_f64())
-                    .collect();
-                (!planar.is_empty()).then(|| planar.iter().sum::<f64>() / planar.len() as f64)
-            },
+            readout_r2: planar_readout_r2(v),
             far_success: far_f("successes")
                 .zip(far_f("episodes").filter(|&n| n > 0.0))
                 .map(|(s, n)| s / n),
@@ -119,6 +105,24 @@ impl Figures {
             far_progress: m(|f| f.far_progress),
         }
     }
+}
+
+/// The mean R² of a report's read-out over the planar positions (`*_x_mm`, `*_y_mm`) that have
+/// one.
+fn planar_readout_r2(report: &serde_json::Value) -> Option<f64> {
+    let planar: Vec<f64> = report
+        .pointer("/readout/variables")
+        .and_then(serde_json::Value::as_array)
+        .into_iter()
+        .flatten()
+        .filter(|x| {
+            x["name"]
+                .as_str()
+                .is_some_and(|n| n.ends_with("_x_mm") || n.ends_with("_y_mm"))
+        })
+        .filter_map(|x| x["r2_latent"].as_f64())
+        .collect();
+    (!planar.is_empty()).then(|| planar.iter().sum::<f64>() / planar.len() as f64)
 }
 
 /// The run in `dir`'s first report (`latest` false) or its latest, if it wrote any. A

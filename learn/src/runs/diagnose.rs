@@ -16,7 +16,7 @@ use fowm_sim::task::TaskSpec;
 use crate::config::TrainConfig;
 use crate::data::inputs::Layout;
 use crate::diagnosis::readout::EnvTargets;
-use crate::diagnosis::report::{ModelReport, ReportSettings};
+use crate::diagnosis::report::{HeldOut, ModelReport, ReportSettings};
 use crate::diagnosis::starts::{starts_figure, StartOutcome, StartsFigure};
 use crate::error::LearnError;
 use crate::model::told::Told;
@@ -158,21 +158,18 @@ pub fn env_targets(
     Ok(names.map(|names| EnvTargets { names, values }))
 }
 
-/// `report` with the read-out of `model` on `held`, when its episodes recorded an environment
-/// state.
-fn with_readout(
-    catalog: &Catalog,
-    report: ModelReport,
-    model: &Told,
-    held: Option<&ReplayBuffer>,
-) -> Result<ModelReport, LearnError> {
-    let Some(held) = held.filter(|b| b.transitions() > 0) else {
-        return Ok(report);
-    };
-    Ok(match env_targets(catalog, held)? {
-        Some(env) => report.with_readout(model, held, &env, model.vars.device()),
-        None => report,
-    })
+/// [`env_targets`] of a run's held-out episodes, read once when the run starts. A failure costs
+/// the run's reports their read-out, said on stderr unless `quiet`, not the run.
+pub fn held_env(catalog: &Catalog, held: Option<&ReplayBuffer>, quiet: bool) -> Option<EnvTargets> {
+    match env_targets(catalog, held?) {
+        Ok(env) => env,
+        Err(e) => {
+            if !quiet {
+                eprintln!("the model reports will have no read-out of the objects: {e}");
+            }
+            None
+        }
+    }
 }
 
 /// The complete evaluation episodes of checkpoint `ckpt_id` (`RUN@STEP`) in the catalog whose
@@ -226,6 +223,10 @@ pub fn report_on(
         .map(|h| h.episodes)
         .unwrap_or_default();
     let held = episodes_buffer(catalog, &held_ids, &meta.layout)?;
+    let env = match &held {
+        Some(b) => env_targets(catalog, b)?,
+        None => None,
+    };
     let ckpt_id = format!("{}@{}", meta.run, meta.step);
     let eval_ids = match evals {
         Some(ids) => ids.to_vec(),
@@ -237,13 +238,15 @@ pub fn report_on(
         model,
         &ckpt_id,
         &task,
-        held.as_ref(),
+        held.as_ref().map(|episodes| HeldOut {
+            episodes,
+            env: env.as_ref(),
+        }),
         ev.as_ref(),
         &settings,
         model.vars.device(),
     )
     .with_starts(starts_of(catalog, &task, &eval_ids)?);
-    let report = with_readout(catalog, report, model, held.as_ref())?;
     let root = path
         .parent()
         .and_then(Path::parent)
@@ -261,8 +264,9 @@ pub struct InRun<'a> {
     pub task: &'a str,
     /// The model's inputs.
     pub layout: &'a Layout,
-    /// Its held-out episodes, laid out as `layout` (`None`: it holds none out).
-    pub held: Option<&'a ReplayBuffer>,
+    /// Its held-out episodes, laid out as `layout`, with their environment state read once
+    /// ([`held_env`]) (`None`: it holds none out).
+    pub held: Option<HeldOut<'a>>,
     /// Its run directory.
     pub dir: &'a RunDir,
 }
@@ -289,7 +293,6 @@ pub fn report_now(
         model.vars.device(),
     )
     .with_starts(starts_of(catalog, run.task, eval_ids)?);
-    let report = with_readout(catalog, report, model, run.held)?;
     write_report(&report, run.dir, step)?;
     Ok(report)
 }

@@ -32,9 +32,10 @@ use crate::config::TrainConfig;
 use crate::data::inputs::Layout;
 use crate::data::replay::Prioritized;
 use crate::data::trainer::Trainer;
+use crate::diagnosis::report::HeldOut;
 use crate::error::LearnError;
 use crate::runs::checkpoint;
-use crate::runs::diagnose::{report_now, InRun};
+use crate::runs::diagnose::{held_env, report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary, EVAL_TAG};
 use crate::runs::metrics::Row;
 use fowm_plot::{Chart, Series};
@@ -129,6 +130,11 @@ pub fn finetune(
     if let Some(h) = held.as_mut() {
         layout.normalize_states(&mut h.buffer.states);
     }
+    let held_env = held_env(
+        catalog,
+        held.as_ref().map(|h| &h.buffer),
+        job.settings.quiet,
+    );
     record_run(
         job,
         catalog,
@@ -258,7 +264,10 @@ pub fn finetune(
                 cfg: &job.cfg,
                 task: &job.task,
                 layout: &layout,
-                held: held.as_ref().map(|h| &h.buffer),
+                held: held.as_ref().map(|h| HeldOut {
+                    episodes: &h.buffer,
+                    env: held_env.as_ref(),
+                }),
                 dir: &dir,
             };
             let step = trainer.agent.step;

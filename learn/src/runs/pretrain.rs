@@ -20,9 +20,10 @@ use crate::config::TrainConfig;
 use crate::data::inputs::Layout;
 use crate::data::replay::Prioritized;
 use crate::data::trainer::Trainer;
+use crate::diagnosis::report::HeldOut;
 use crate::error::LearnError;
 use crate::runs::checkpoint::{self};
-use crate::runs::diagnose::{report_now, InRun};
+use crate::runs::diagnose::{held_env, report_now, InRun};
 use crate::runs::evaluate::{evaluate, EvalOptions, EvalSummary};
 use crate::runs::metrics::Row;
 use crate::runs::scaffold::{
@@ -113,6 +114,7 @@ pub fn pretrain(
     );
     layout.normalize_states(&mut buffer.states);
     layout.normalize_states(&mut held_out.states);
+    let held_env = held_env(catalog, Some(&held_out), job.quiet);
     if !job.quiet {
         eprintln!(
             "data: {} ({} episodes, {} held out, {} transitions, {}{}), hash {}",
@@ -223,7 +225,10 @@ pub fn pretrain(
             cfg: &job.cfg,
             task: &job.task,
             layout: &layout,
-            held: Some(&held_out),
+            held: Some(HeldOut {
+                episodes: &held_out,
+                env: held_env.as_ref(),
+            }),
             dir: &dir,
         };
         let step = trainer.agent.step;
