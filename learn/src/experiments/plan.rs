@@ -19,11 +19,20 @@ pub enum Part {
     Table2,
     /// The uncertainty coefficient λ ∈ {0, 1, 3, 20}, offline and after the trials, on reach.
     Lambda,
+    /// Updates per online step (`train.utd` ∈ {1, 4}) while finetuning ours, on every task:
+    /// not in the paper, which runs 1 (docs/results-discussion.md says why we measure it).
+    Utd,
 }
 
 impl Part {
     /// Every part, in the order the plan runs them.
-    pub const ALL: [Part; 4] = [Part::Table1, Part::Lambda, Part::Table3, Part::Table2];
+    pub const ALL: [Part; 5] = [
+        Part::Table1,
+        Part::Lambda,
+        Part::Table3,
+        Part::Table2,
+        Part::Utd,
+    ];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -32,18 +41,20 @@ impl Part {
             Part::Table2 => "table2",
             Part::Table3 => "table3",
             Part::Lambda => "lambda",
+            Part::Utd => "utd",
         }
     }
 
-    /// Parses `table1`, `table2`, `table3` or `lambda`.
+    /// Parses `table1`, `table2`, `table3`, `lambda` or `utd`.
     pub fn parse(s: &str) -> Result<Part, LearnError> {
         match s {
             "table1" => Ok(Part::Table1),
             "table2" => Ok(Part::Table2),
             "table3" => Ok(Part::Table3),
             "lambda" => Ok(Part::Lambda),
+            "utd" => Ok(Part::Utd),
             other => Err(LearnError::Options(format!(
-                "unknown part {other:?}: use table1, table2, table3 or lambda"
+                "unknown part {other:?}: use table1, table2, table3, lambda or utd"
             ))),
         }
     }
@@ -248,6 +259,8 @@ pub enum Step {
         seed: u64,
         /// The planner's λ, when not the configuration's.
         lambda: Option<f64>,
+        /// Updates per online step (`train.utd`), when not the configuration's.
+        utd: Option<f64>,
     },
 }
 
@@ -328,8 +341,8 @@ pub fn pretrain_name(task: &str, dataset: &str, method: Method, seed: u64) -> St
 }
 
 /// A finetuning run's name: its parent's (or `repro-TASK-scratch-sSEED`) with `-ft`, the variant
-/// when not base, and λ when set.
-pub fn finetune_name(parent: &str, variant: &str, lambda: Option<f64>) -> String {
+/// when not base, λ when set and the updates per online step when set.
+pub fn finetune_name(parent: &str, variant: &str, lambda: Option<f64>, utd: Option<f64>) -> String {
     let mut s = format!("{parent}-ft");
     if variant != "base" {
         s.push('-');
@@ -337,6 +350,9 @@ pub fn finetune_name(parent: &str, variant: &str, lambda: Option<f64>) -> String
     }
     if let Some(l) = lambda {
         s.push_str(&format!("-lambda{l}"));
+    }
+    if let Some(u) = utd {
+        s.push_str(&format!("-utd{u}"));
     }
     s
 }
@@ -357,6 +373,11 @@ pub fn variants(task: &str) -> &'static [&'static str] {
 
 /// The λ values of the ablation (1 is Table 1's own run).
 pub const LAMBDAS: [f64; 4] = [0.0, 1.0, 3.0, 20.0];
+
+/// The updates per online step of the `utd` part (1 is Table 1's own run, the paper's; 4 gives
+/// each online step as many sampled transitions as the paper's batch of 256 does, at the `cpu`
+/// configuration's 64).
+pub const UTDS: [f64; 2] = [1.0, 4.0];
 
 /// The plan: every step, in the order they run (most informative first: reach's Table 1 for all
 /// seeds, then the λ ablation, Table 3, the other tasks, the variants), each once.
@@ -396,16 +417,25 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
         method,
         seed,
     };
-    let ft = |task: &str, from: Option<String>, variant: &str, seed: u64, lambda: Option<f64>| {
+    let ft_with = |task: &str,
+                   from: Option<String>,
+                   variant: &str,
+                   seed: u64,
+                   lambda: Option<f64>,
+                   utd: Option<f64>| {
         let stem = from.clone().unwrap_or_else(|| scratch_stem(task, seed));
         Step::Finetune {
-            name: finetune_name(&stem, variant, lambda),
+            name: finetune_name(&stem, variant, lambda, utd),
             task: task.to_string(),
             variant: variant.to_string(),
             from,
             seed,
             lambda,
+            utd,
         }
+    };
+    let ft = |task: &str, from: Option<String>, variant: &str, seed: u64, lambda: Option<f64>| {
+        ft_with(task, from, variant, seed, lambda, None)
     };
     let seeds = &job.profile.seeds;
     let table1 = |task: &str, steps: &mut Vec<Step>| {
@@ -482,6 +512,23 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
             }
         }
     }
+    if has(Part::Utd) && wants(Method::Ours) {
+        for task in &job.tasks {
+            let main = main_dataset(task);
+            data(task, &main, &mut steps);
+            for &seed in seeds {
+                let parent = pretrain_name(task, &main, Method::Ours, seed);
+                push(pre(task, &main, Method::Ours, seed), &mut steps);
+                for u in UTDS {
+                    let utd = (u != 1.0).then_some(u);
+                    push(
+                        ft_with(task, Some(parent.clone()), "base", seed, None, utd),
+                        &mut steps,
+                    );
+                }
+            }
+        }
+    }
     steps
 }
 
@@ -548,11 +595,21 @@ mod tests {
         // Table 1's) × 2 seeds.
         assert_eq!(count(|s| matches!(s, Step::Pretrain { .. })), 18 + 8);
         // Finetuning: Table 1 3 × 4 × 2, λ 3 × 2 (λ 1 is Table 1's), Table 3 4 × 2, Table 2
-        // 5 variants × 2.
+        // 5 variants × 2, utd 4 on 3 tasks × 2 (utd 1 is Table 1's).
         assert_eq!(
             count(|s| matches!(s, Step::Finetune { .. })),
-            24 + 6 + 8 + 10
+            24 + 6 + 8 + 10 + 6
         );
+        // The utd runs start from Table 1's pretrained models of ours.
+        assert!(steps.iter().all(|s| match s {
+            Step::Finetune {
+                utd: Some(_),
+                from: Some(p),
+                ..
+            } => p.contains("-ours-s"),
+            Step::Finetune { utd: Some(_), .. } => false,
+            _ => true,
+        }));
         assert_eq!(
             count(|s| matches!(s, Step::Finetune { from: None, .. })),
             6,
@@ -569,6 +626,26 @@ mod tests {
             Step::Subset { name, .. } => name == "repro-pick-data",
         }));
         assert_eq!(steps.len(), 1 + 1 + 6 + 8);
+        // utd on pick: the data, ours pretrained per seed, and per seed Table 1's finetuning run
+        // (utd 1) and the utd 4 one from the same parent.
+        let utd = plan(&job(&[Part::Utd], &["pick"]));
+        assert_eq!(utd.len(), 1 + 1 + 2 + 2 * 2);
+        let names: Vec<&str> = utd
+            .iter()
+            .filter_map(|s| match s {
+                Step::Finetune { name, .. } => Some(name.as_str()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "repro-pick-data-ours-s1-ft",
+                "repro-pick-data-ours-s1-ft-utd4",
+                "repro-pick-data-ours-s2-ft",
+                "repro-pick-data-ours-s2-ft-utd4"
+            ]
+        );
         // Table 3 and λ are reach experiments: without reach they plan nothing.
         assert!(plan(&job(&[Part::Table3, Part::Lambda], &["pick"])).is_empty());
     }
@@ -603,7 +680,7 @@ mod tests {
             .iter()
             .any(|s| matches!(s, Step::Subset { name, .. } if name == "repro-pick-data")));
 
-        // No Scratch: no finetune without a parent. No ours: no λ, no Table 2.
+        // No Scratch: no finetune without a parent. No ours: no λ, no Table 2, no utd.
         j.methods = vec![Method::Tdmpc, Method::OursEnv];
         let p = plan(&j);
         assert!(!p
@@ -611,8 +688,11 @@ mod tests {
             .any(|s| matches!(s, Step::Finetune { from: None, .. })));
         assert!(!p.iter().any(|s| match s {
             Step::Finetune {
-                lambda, variant, ..
-            } => lambda.is_some() || variant != "base",
+                lambda,
+                variant,
+                utd,
+                ..
+            } => lambda.is_some() || utd.is_some() || variant != "base",
             _ => false,
         }));
         for m in Method::ALL {
@@ -644,15 +724,19 @@ mod tests {
         let p = pretrain_name("reach", "repro-reach-base50", Method::Ours, 2);
         assert_eq!(p, "repro-reach-base50-ours-s2");
         assert_eq!(
-            finetune_name(&p, "base", None),
+            finetune_name(&p, "base", None, None),
             "repro-reach-base50-ours-s2-ft"
         );
         assert_eq!(
-            finetune_name(&p, "shape", Some(3.0)),
+            finetune_name(&p, "shape", Some(3.0), None),
             "repro-reach-base50-ours-s2-ft-shape-lambda3"
         );
         assert_eq!(
-            finetune_name(&scratch_stem("pick", 1), "base", None),
+            finetune_name(&p, "base", None, Some(4.0)),
+            "repro-reach-base50-ours-s2-ft-utd4"
+        );
+        assert_eq!(
+            finetune_name(&scratch_stem("pick", 1), "base", None, None),
             "repro-pick-scratch-s1-ft"
         );
         assert!(Part::parse("table4").is_err());

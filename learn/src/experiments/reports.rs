@@ -1,12 +1,14 @@
-//! The results page's model-report section: for every Table 1 method, the figures of its runs'
-//! latest reports (docs/model-report.md), after offline pretraining and after the last online
-//! trial, averaged over seeds. This is what says which part of a model falls short where a
+//! The results page's model-report section: for every Table 1 method (and the `utd` part's
+//! runs), the figures of its runs' first and latest reports (docs/model-report.md), after
+//! offline pretraining and after the last online trial, averaged over seeds. This is what says which part of a model falls short where a
 //! success rate diverges from the paper's.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::experiments::plan::{finetune_name, main_dataset, pretrain_name, Method, ReproduceJob};
+use crate::experiments::plan::{
+    finetune_name, main_dataset, pretrain_name, Method, Part, ReproduceJob, UTDS,
+};
 use crate::runs::scaffold::RunDir;
 
 /// The figures a row shows, read from a report's JSON (missing ones are `None`).
@@ -32,6 +34,8 @@ pub struct Figures {
     /// Spearman's ρ of mean Q against the return obtained on the model's own evaluation
     /// episodes.
     pub own_q_rho: Option<f64>,
+    /// mean Q − the return obtained on its own evaluation episodes.
+    pub own_q_bias: Option<f64>,
     /// The share of its own evaluation transitions whose reward is at the right level.
     pub own_reward_right: Option<f64>,
     /// The latent error at the longest rollout on its own evaluation episodes.
@@ -68,6 +72,7 @@ impl Figures {
                 .zip(f("/planning/parts/tail_obtained"))
                 .map(|(e, t)| e - t),
             own_q_rho: f("/on_policy/q/spearman"),
+            own_q_bias: f("/on_policy/q/bias"),
             own_reward_right: f("/on_policy/reward/accuracy"),
             own_latent: v
                 .pointer("/on_policy/dynamics")
@@ -98,6 +103,7 @@ impl Figures {
             plan_bias: m(|f| f.plan_bias),
             end_bias: m(|f| f.end_bias),
             own_q_rho: m(|f| f.own_q_rho),
+            own_q_bias: m(|f| f.own_q_bias),
             own_reward_right: m(|f| f.own_reward_right),
             own_latent: m(|f| f.own_latent),
             readout_r2: m(|f| f.readout_r2),
@@ -163,25 +169,40 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
          obtained, and \"of it, end value\" the part of that in the value its plans end on \
          (γ^H·Q at the horizon less the return obtained after it); the \"own\" columns are the \
          reward head, the latent error and Q's rank correlation again on those evaluation \
-         episodes, the states and actions its planner chose; \"object \
+         episodes, the states and actions its planner chose, with Q's bias there; \"object \
          R²\" is how well the objects' planar positions are read out of the latent (a ridge \
          regression on held-out episodes, 1: exactly). \"far third\" is the evaluation episodes whose start was farthest from the \
          goal (a third of them): their success and the distance they closed per step.\n"
     );
     let _ = writeln!(
         md,
-        "| task | method | after | held out | reward right | Q ρ | Q bias | latent | spread~error ρ | plan bias | of it, end value | own: reward right | own: latent | own: Q ρ | object R² | far third: success | far third: mm/step |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| task | method | after | held out | reward right | Q ρ | Q bias | latent | spread~error ρ | plan bias | of it, end value | own: reward right | own: latent | own: Q ρ | own: Q bias | object R² | far third: success | far third: mm/step |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for task in &job.tasks {
         let main = main_dataset(task);
-        for m in [Method::Ours, Method::Tdmpc, Method::OursEnv] {
+        // The utd part's runs share their pretrained models with ours: after pretraining they
+        // are ours' row again, so only their last report is shown.
+        let mut rows = vec![(Method::Ours, None)];
+        if job.parts.contains(&Part::Utd) {
+            rows.extend(
+                UTDS.iter()
+                    .filter(|&&u| u != 1.0)
+                    .map(|&u| (Method::Ours, Some(u))),
+            );
+        }
+        rows.extend([(Method::Tdmpc, None), (Method::OursEnv, None)]);
+        for (m, utd) in rows {
             for (after, latest) in [("pretraining", false), ("the last trial", true)] {
+                if utd.is_some() && !latest {
+                    continue;
+                }
                 let all: Vec<Figures> = job
                     .profile
                     .seeds
                     .iter()
                     .filter_map(|&s| {
-                        let name = finetune_name(&pretrain_name(task, &main, m, s), "base", None);
+                        let name =
+                            finetune_name(&pretrain_name(task, &main, m, s), "base", None, utd);
                         report_of(&job.runs.join(name), latest).map(|v| Figures::of(&v))
                     })
                     .collect();
@@ -191,8 +212,11 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
                 let f = Figures::mean(&all);
                 let _ = writeln!(
                     md,
-                    "| {task} | {} | {after} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                    m.label(),
+                    "| {task} | {} | {after} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    match utd {
+                        Some(u) => format!("{}, utd {u}", m.label()),
+                        None => m.label().to_string(),
+                    },
                     f.held_out.map_or("—".into(), |n| format!("{n:.0}")),
                     num(f.reward_right, true),
                     num(f.q_rho, false),
@@ -204,6 +228,7 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
                     num(f.own_reward_right, true),
                     f.own_latent.map_or("—".into(), |x| format!("{x:.2}")),
                     num(f.own_q_rho, false),
+                    num(f.own_q_bias, false),
                     f.readout_r2.map_or("—".into(), |x| format!("{x:.2}")),
                     num(f.far_success, true),
                     f.far_progress.map_or("—".into(), |x| format!("{x:.1}")),
@@ -225,7 +250,7 @@ mod tests {
             "dynamics": [{"relative": 0.1}, {"relative": 0.4}],
             "uncertainty": {"spearman": null},
             "planning": {"calibration": {"bias": 1.0}, "parts": {"terminal": 3.0, "tail_obtained": 2.5}},
-            "on_policy": {"q": {"spearman": -0.1}, "reward": {"accuracy": 0.5},
+            "on_policy": {"q": {"spearman": -0.1, "bias": 2.5}, "reward": {"accuracy": 0.5},
                 "dynamics": [{"relative": 0.3}, {"relative": 0.9}]},
             "readout": {"variables": [
                 {"name": "object_x_mm", "r2_latent": 0.8}, {"name": "object_y_mm", "r2_latent": 0.6},
@@ -243,13 +268,16 @@ mod tests {
         });
         let (fa, fb) = (Figures::of(&a), Figures::of(&b));
         assert_eq!(fa.latent, Some(0.4), "the longest rollout");
-        assert_eq!((fa.end_bias, fa.own_q_rho), (Some(0.5), Some(-0.1)));
+        assert_eq!(
+            (fa.end_bias, fa.own_q_rho, fa.own_q_bias),
+            (Some(0.5), Some(-0.1), Some(2.5))
+        );
         assert_eq!((fa.own_reward_right, fa.own_latent), (Some(0.5), Some(0.9)));
         // Planar positions only, and a constant one (no R²) left out.
         assert!((fa.readout_r2.unwrap() - 0.7).abs() < 1e-12);
         assert_eq!(
-            (fb.end_bias, fb.own_q_rho, fb.readout_r2),
-            (None, None, None)
+            (fb.end_bias, fb.own_q_rho, fb.own_q_bias, fb.readout_r2),
+            (None, None, None, None)
         );
         assert_eq!((fa.far_success, fa.far_progress), (Some(0.25), Some(9.5)));
         // A report from before the starts figure has no far third.

@@ -467,10 +467,14 @@ fn run_step(
             from,
             seed,
             lambda,
+            utd,
         } => {
             let mut set: Vec<String> = Vec::new();
             if let Some(l) = lambda {
                 set.push(format!("planner.lambda={l}"));
+            }
+            if let Some(u) = utd {
+                set.push(format!("train.utd={u}"));
             }
             let out = job.runs.join(name);
             let settings = FinetuneSettings {

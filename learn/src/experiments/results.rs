@@ -15,7 +15,7 @@ use crate::error::LearnError;
 use crate::experiments::interval::Difference;
 use crate::experiments::plan::{
     datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
-    Part, ReproduceJob, Step, LAMBDAS,
+    Part, ReproduceJob, Step, LAMBDAS, UTDS,
 };
 use crate::experiments::table::{run_success, Cell};
 
@@ -142,6 +142,7 @@ fn runs_of(
     m: Method,
     variant: &str,
     lambda: Option<f64>,
+    utd: Option<f64>,
 ) -> Vec<String> {
     job.profile
         .seeds
@@ -151,7 +152,7 @@ fn runs_of(
                 Method::Scratch => scratch_stem(task, s),
                 _ => pretrain_name(task, dataset, m, s),
             };
-            finetune_name(&stem, variant, lambda)
+            finetune_name(&stem, variant, lambda, utd)
         })
         .collect()
 }
@@ -240,6 +241,9 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
     }
     if job.parts.contains(&Part::Lambda) && reach {
         lambda_section(&mut page)?;
+    }
+    if job.parts.contains(&Part::Utd) {
+        utd_section(&mut page)?;
     }
     findings_section(&mut page)?;
     write_atomically(&job.docs.join("results.md"), page.md.as_bytes())
@@ -449,7 +453,7 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
         let mut banded = Vec::new();
         let mut at20 = Vec::new();
         for m in methods {
-            let runs = runs_of(job, task, &main, m, "base", None);
+            let runs = runs_of(job, task, &main, m, "base", None, None);
             let mut cells = Vec::new();
             for &t in &at {
                 if let Some(x) = measure(catalog, &runs, p.eval_episodes, t)? {
@@ -462,7 +466,7 @@ fn table1(page: &mut Page<'_>) -> Result<(), LearnError> {
         for (k, &t) in at.iter().enumerate() {
             let mut row = format!("| {task} | {t} |");
             for m in methods {
-                let runs = runs_of(job, task, &main, m, "base", None);
+                let runs = runs_of(job, task, &main, m, "base", None, None);
                 let _ = write!(
                     row,
                     " {} |",
@@ -527,7 +531,7 @@ fn table3(page: &mut Page<'_>) -> Result<(), LearnError> {
     let mut at0 = std::collections::HashMap::new();
     for (m, data, pr) in PAPER_TABLE3 {
         let subset = format!("repro-reach-{data}");
-        let runs = runs_of(job, "reach", &subset, m, "base", None);
+        let runs = runs_of(job, "reach", &subset, m, "base", None, None);
         let mut row = format!("| {} | {data} |", m.label());
         for &t in &at {
             let x = measure(catalog, &runs, p.eval_episodes, t)?;
@@ -574,7 +578,7 @@ fn table2(page: &mut Page<'_>) -> Result<(), LearnError> {
     for task in &job.tasks {
         let main = main_dataset(task);
         for v in variants(task) {
-            let runs = runs_of(job, task, &main, Method::Ours, v, None);
+            let runs = runs_of(job, task, &main, Method::Ours, v, None, None);
             let mut row = format!("| {task} | {v} |");
             let mut got = Vec::new();
             for &t in &at {
@@ -644,6 +648,7 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
             Method::Ours,
             "base",
             (l != 1.0).then_some(l),
+            None,
         );
         let mut row = format!("| {l} |");
         let mut got = Vec::new();
@@ -704,6 +709,82 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
             .map(|(o, t)| vec![(o, t)])
             .unwrap_or_default(),
     });
+    Ok(())
+}
+
+/// Updates per online step while finetuning ours: not a finding of the paper, so each row's
+/// difference from Table 1's run (utd 1) is shown with its interval beside it, not among the
+/// findings.
+fn utd_section(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last) = (page.job, page.catalog, page.n, page.last);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let md = &mut page.md;
+    let _ = writeln!(md, "## Updates per online step (ours)\n");
+    let _ = writeln!(
+        md,
+        "Not in the paper, which makes one update per online step (utd 1, Table 1's runs). Every \
+         row finetunes the same pretrained models as Table 1's `ours`, making `train.utd` updates \
+         per step of each trial; the last column is the difference from utd 1 after {last} \
+         trials, in points, with its 95 % interval (Newcombe's, from the pooled episodes).\n"
+    );
+    let mut h = "| task | updates per step |".to_string();
+    for (i, t) in at.iter().enumerate() {
+        let _ = write!(
+            h,
+            "{}",
+            if i == 0 {
+                format!(" {t} trials |")
+            } else {
+                format!(" {t} |")
+            }
+        );
+    }
+    let _ = write!(h, " Δ after {last} against utd 1 |");
+    let cols = h.matches('|').count() - 1;
+    let _ = writeln!(md, "{h}\n|{}", "---|".repeat(cols));
+    for task in &job.tasks {
+        let main = main_dataset(task);
+        let base = measure(
+            catalog,
+            &runs_of(job, task, &main, Method::Ours, "base", None, None),
+            p.eval_episodes,
+            last,
+        )?;
+        for u in UTDS {
+            let runs = runs_of(
+                job,
+                task,
+                &main,
+                Method::Ours,
+                "base",
+                None,
+                (u != 1.0).then_some(u),
+            );
+            let mut row = format!("| {task} | {u} |");
+            let mut end = None;
+            for &t in &at {
+                let x = measure(catalog, &runs, p.eval_episodes, t)?;
+                end = x;
+                let _ = write!(row, " {} |", cell(x, n));
+            }
+            let delta = match (end, base) {
+                (Some(a), Some(b)) if u != 1.0 => {
+                    let d = Difference::of(a.pooled, b.pooled);
+                    format!(
+                        "{:+.0} [{:+.0}, {:+.0}]{}",
+                        d.delta,
+                        d.lo,
+                        d.hi,
+                        if d.clears() { "" } else { " (within noise)" }
+                    )
+                }
+                _ => "—".into(),
+            };
+            let _ = writeln!(md, "{row} {delta} |");
+        }
+    }
+    let _ = writeln!(md);
     Ok(())
 }
 
