@@ -257,12 +257,13 @@ pub enum LearnCommand {
     /// docs/results.md with its plots from the catalog. A rerun skips what is done and resumes
     /// what a crash or Ctrl-C cut short.
     Reproduce {
-        /// Which experiments: table1, lambda, table3, table2, utd (ours finetuned with 4
-        /// updates per online step beside Table 1's 1; not in the paper).
+        /// Which experiments: table1, lambda, table3, table2 (the paper's, the default), and
+        /// utd (ours finetuned with 4 updates per online step beside Table 1's 1; not in the
+        /// paper, so only when asked for).
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "table1,lambda,table3,table2,utd"
+            default_value = "table1,lambda,table3,table2"
         )]
         parts: Vec<String>,
         /// Which tasks (Table 3 and λ use reach).

@@ -157,8 +157,8 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
     let _ = writeln!(
         md,
         "## Model reports\n\n\
-         What each Table 1 finetuning run's model gets right on the offline episodes it held out \
-         (and, for the plans, on its evaluation episodes): its report before the first trial \
+         What each Table 1 finetuning run's model{utd} gets right on the offline episodes it \
+         held out (and, for the plans, on its evaluation episodes): its report before the first trial \
          (the pretrained model) and after the last (`fowm learn diagnose RUN@STEP`; \
          docs/model-report.md), mean over the seeds that have one. \"reward right\" is the \
          share of held-out transitions whose predicted reward is nearest its true level; ρ is \
@@ -171,8 +171,16 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
          reward head, the latent error and Q's rank correlation again on those evaluation \
          episodes, the states and actions its planner chose, with Q's bias there; \"object \
          R²\" is how well the objects' planar positions are read out of the latent (a ridge \
-         regression on held-out episodes, 1: exactly). \"far third\" is the evaluation episodes whose start was farthest from the \
-         goal (a third of them): their success and the distance they closed per step.\n"
+         regression on held-out episodes, 1: exactly). \"far third\" is the evaluation \
+         episodes whose start was farthest from the goal (a third of them): their success and \
+         the distance they closed per step. A high \"own: Q bias\" with a low \"own: Q ρ\" is a \
+         Q the planner cannot follow; the bias alone also falls when the episodes obtain \
+         more.\n",
+        utd = if job.parts.contains(&Part::Utd) {
+            " (and each utd run's, after its trials)"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         md,

@@ -370,7 +370,12 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
          random weights, online trials only, states standardised by its first trial. Each \
          finetuning run acts its trials with the planner's exploration noise, records them into \
          the catalog (source `online`) and learns from balanced offline/online batches, \
-         len(trial) updates per trial.\n"
+         len(trial) updates per trial (the paper's utd 1){}.\n",
+        if job.parts.contains(&Part::Utd) {
+            "; the utd section's rows make 4 × len(trial)"
+        } else {
+            ""
+        }
     );
 
     Ok(())
