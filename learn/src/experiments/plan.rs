@@ -499,35 +499,39 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
             table1(task, &mut steps);
         }
     }
-    if has(Part::Table2) && wants(Method::Ours) {
+    // Finetuning runs that start from Table 1's pretrained `ours` of every task and seed.
+    let from_ours = |children: &dyn Fn(&str, String, u64) -> Vec<Step>, steps: &mut Vec<Step>| {
         for task in &job.tasks {
             let main = main_dataset(task);
-            data(task, &main, &mut steps);
+            data(task, &main, steps);
             for &seed in seeds {
+                push(pre(task, &main, Method::Ours, seed), steps);
                 let parent = pretrain_name(task, &main, Method::Ours, seed);
-                push(pre(task, &main, Method::Ours, seed), &mut steps);
-                for v in variants(task) {
-                    push(ft(task, Some(parent.clone()), v, seed, None), &mut steps);
+                for s in children(task, parent, seed) {
+                    push(s, steps);
                 }
             }
         }
+    };
+    if has(Part::Table2) && wants(Method::Ours) {
+        let table2 = |task: &str, parent: String, seed: u64| -> Vec<Step> {
+            variants(task)
+                .iter()
+                .map(|v| ft(task, Some(parent.clone()), v, seed, None))
+                .collect()
+        };
+        from_ours(&table2, &mut steps);
     }
     if has(Part::Utd) && wants(Method::Ours) {
-        for task in &job.tasks {
-            let main = main_dataset(task);
-            data(task, &main, &mut steps);
-            for &seed in seeds {
-                let parent = pretrain_name(task, &main, Method::Ours, seed);
-                push(pre(task, &main, Method::Ours, seed), &mut steps);
-                for u in UTDS {
+        let utd = |task: &str, parent: String, seed: u64| -> Vec<Step> {
+            UTDS.iter()
+                .map(|&u| {
                     let utd = (u != 1.0).then_some(u);
-                    push(
-                        ft_with(task, Some(parent.clone()), "base", seed, None, utd),
-                        &mut steps,
-                    );
-                }
-            }
-        }
+                    ft_with(task, Some(parent.clone()), "base", seed, None, utd)
+                })
+                .collect()
+        };
+        from_ours(&utd, &mut steps);
     }
     steps
 }

@@ -1,7 +1,7 @@
 //! The results page's model-report section: for every Table 1 method (and the `utd` part's
 //! runs), the figures of its runs' first and latest reports (docs/model-report.md), after
-//! offline pretraining and after the last online trial, averaged over seeds. This is what says which part of a model falls short where a
-//! success rate diverges from the paper's.
+//! offline pretraining and after the last online trial, averaged over seeds. This is what says
+//! which part of a model falls short where a success rate diverges from the paper's.
 
 use std::fmt::Write as _;
 use std::path::Path;

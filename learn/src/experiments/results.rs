@@ -175,20 +175,24 @@ fn noise_text(f: &Finding) -> String {
     let parts: Vec<String> = f
         .gaps
         .iter()
-        .map(|&(a, b)| {
-            let d = Difference::of(a.pooled, b.pooled);
-            // A difference that rounds to 0 reads +0, not -0.
-            let shown = |x: f64| if x.abs() < 0.5 { 0.0 } else { x };
-            format!(
-                "Δ {:+.0} [{:+.0}, {:+.0}]{}",
-                shown(d.delta),
-                shown(d.lo),
-                shown(d.hi),
-                if d.clears() { "" } else { " (within noise)" }
-            )
-        })
+        .map(|&(a, b)| format!("Δ {}", gap_text(a, b)))
         .collect();
     parts.join("; ")
+}
+
+/// `a` − `b` in points with its 95 % interval (Newcombe's, from the pooled episodes of each
+/// side), marked when it does not clear it.
+fn gap_text(a: Measured, b: Measured) -> String {
+    let d = Difference::of(a.pooled, b.pooled);
+    // A difference that rounds to 0 reads +0, not -0.
+    let shown = |x: f64| if x.abs() < 0.5 { 0.0 } else { x };
+    format!(
+        "{:+.0} [{:+.0}, {:+.0}]{}",
+        shown(d.delta),
+        shown(d.lo),
+        shown(d.hi),
+        if d.clears() { "" } else { " (within noise)" }
+    )
 }
 
 /// A finding holds only where its claim is true of the measured rates and every gap it rests on
@@ -372,9 +376,12 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
          the catalog (source `online`) and learns from balanced offline/online batches, \
          len(trial) updates per trial (the paper's utd 1){}.\n",
         if job.parts.contains(&Part::Utd) {
-            "; the utd section's rows make 4 × len(trial)"
+            format!(
+                "; the utd section's rows make {} × len(trial)",
+                UTDS[UTDS.len() - 1]
+            )
         } else {
-            ""
+            String::new()
         }
     );
 
@@ -733,57 +740,33 @@ fn utd_section(page: &mut Page<'_>) -> Result<(), LearnError> {
          per step of each trial; the last column is the difference from utd 1 after {last} \
          trials, in points, with its 95 % interval (Newcombe's, from the pooled episodes).\n"
     );
-    let mut h = "| task | updates per step |".to_string();
-    for (i, t) in at.iter().enumerate() {
-        let _ = write!(
-            h,
-            "{}",
-            if i == 0 {
-                format!(" {t} trials |")
-            } else {
-                format!(" {t} |")
-            }
-        );
-    }
-    let _ = write!(h, " Δ after {last} against utd 1 |");
-    let cols = h.matches('|').count() - 1;
-    let _ = writeln!(md, "{h}\n|{}", "---|".repeat(cols));
+    let last_column = format!("Δ after {last} against utd 1");
+    let _ = writeln!(
+        md,
+        "{}",
+        header_with(&["task", "updates per step"], &at, false, &[&last_column])
+    );
     for task in &job.tasks {
         let main = main_dataset(task);
-        let base = measure(
-            catalog,
-            &runs_of(job, task, &main, Method::Ours, "base", None, None),
-            p.eval_episodes,
-            last,
-        )?;
+        let mut rows = Vec::new();
         for u in UTDS {
-            let runs = runs_of(
-                job,
-                task,
-                &main,
-                Method::Ours,
-                "base",
-                None,
-                (u != 1.0).then_some(u),
-            );
-            let mut row = format!("| {task} | {u} |");
-            let mut end = None;
+            let utd = (u != 1.0).then_some(u);
+            let runs = runs_of(job, task, &main, Method::Ours, "base", None, utd);
+            let mut cells = Vec::new();
             for &t in &at {
-                let x = measure(catalog, &runs, p.eval_episodes, t)?;
-                end = x;
+                cells.push(measure(catalog, &runs, p.eval_episodes, t)?);
+            }
+            rows.push((u, cells));
+        }
+        // UTDS begins with 1, Table 1's runs: the base every other row is compared with.
+        let base = rows[0].1.last().copied().flatten();
+        for (u, cells) in &rows {
+            let mut row = format!("| {task} | {u} |");
+            for &x in cells {
                 let _ = write!(row, " {} |", cell(x, n));
             }
-            let delta = match (end, base) {
-                (Some(a), Some(b)) if u != 1.0 => {
-                    let d = Difference::of(a.pooled, b.pooled);
-                    format!(
-                        "{:+.0} [{:+.0}, {:+.0}]{}",
-                        d.delta,
-                        d.lo,
-                        d.hi,
-                        if d.clears() { "" } else { " (within noise)" }
-                    )
-                }
+            let delta = match (cells.last().copied().flatten(), base) {
+                (Some(a), Some(b)) if *u != 1.0 => gap_text(a, b),
                 _ => "—".into(),
             };
             let _ = writeln!(md, "{row} {delta} |");
@@ -841,6 +824,11 @@ fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
 /// A table header: `first` columns, then one per trial count (and the paper's when shaped
 /// like it), and the separator line.
 fn header(first: &[&str], at: &[u32], paper_shaped: bool) -> String {
+    header_with(first, at, paper_shaped, &[])
+}
+
+/// [`header`] with `trailing` columns after the trial counts.
+fn header_with(first: &[&str], at: &[u32], paper_shaped: bool, trailing: &[&str]) -> String {
     let mut h = String::from("|");
     for f in first {
         h.push_str(&format!(" {f} |"));
@@ -860,6 +848,9 @@ fn header(first: &[&str], at: &[u32], paper_shaped: bool) -> String {
                 format!(" {t} |")
             });
         }
+    }
+    for c in trailing {
+        h.push_str(&format!(" {c} |"));
     }
     let cols = h.matches('|').count() - 1;
     format!("{h}\n|{}", "---|".repeat(cols))
