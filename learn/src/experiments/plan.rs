@@ -19,7 +19,8 @@ pub enum Part {
     Table2,
     /// The uncertainty coefficient λ ∈ {0, 1, 3, 20}, offline and after the trials, on reach.
     Lambda,
-    /// Updates per online step (`train.utd` ∈ {1, 4}) while finetuning ours, on every task:
+    /// Updates per online step (`train.utd` ∈ {1, 4}) while finetuning ours and TD-MPC
+    /// (+offline), on every task:
     /// not in the paper, which runs 1 (docs/results-discussion.md says why we measure it).
     Utd,
 }
@@ -379,6 +380,10 @@ pub const LAMBDAS: [f64; 4] = [0.0, 1.0, 3.0, 20.0];
 /// configuration's 64).
 pub const UTDS: [f64; 2] = [1.0, 4.0];
 
+/// The methods the `utd` part finetunes at every [`UTDS`] value, from Table 1's pretrained
+/// models: ours, and TD-MPC (+offline) to tell whether a gain is our method's or finetuning's.
+pub const UTD_METHODS: [Method; 2] = [Method::Ours, Method::Tdmpc];
+
 /// The plan: every step, in the order they run (most informative first: reach's Table 1 for all
 /// seeds, then the λ ablation, Table 3, the other tasks, the variants), each once.
 pub fn plan(job: &ReproduceJob) -> Vec<Step> {
@@ -499,14 +504,17 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
             table1(task, &mut steps);
         }
     }
-    // Finetuning runs that start from Table 1's pretrained `ours` of every task and seed.
-    let from_ours = |children: &dyn Fn(&str, String, u64) -> Vec<Step>, steps: &mut Vec<Step>| {
+    // Finetuning runs that start from Table 1's pretrained models of `method`, every task and
+    // seed.
+    let from_pretrained = |method: Method,
+                           children: &dyn Fn(&str, String, u64) -> Vec<Step>,
+                           steps: &mut Vec<Step>| {
         for task in &job.tasks {
             let main = main_dataset(task);
             data(task, &main, steps);
             for &seed in seeds {
-                push(pre(task, &main, Method::Ours, seed), steps);
-                let parent = pretrain_name(task, &main, Method::Ours, seed);
+                push(pre(task, &main, method, seed), steps);
+                let parent = pretrain_name(task, &main, method, seed);
                 for s in children(task, parent, seed) {
                     push(s, steps);
                 }
@@ -520,9 +528,9 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
                 .map(|v| ft(task, Some(parent.clone()), v, seed, None))
                 .collect()
         };
-        from_ours(&table2, &mut steps);
+        from_pretrained(Method::Ours, &table2, &mut steps);
     }
-    if has(Part::Utd) && wants(Method::Ours) {
+    if has(Part::Utd) {
         let utd = |task: &str, parent: String, seed: u64| -> Vec<Step> {
             UTDS.iter()
                 .map(|&u| {
@@ -531,7 +539,9 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
                 })
                 .collect()
         };
-        from_ours(&utd, &mut steps);
+        for m in UTD_METHODS.into_iter().filter(|&m| wants(m)) {
+            from_pretrained(m, &utd, &mut steps);
+        }
     }
     steps
 }
@@ -599,18 +609,18 @@ mod tests {
         // Table 1's) × 2 seeds.
         assert_eq!(count(|s| matches!(s, Step::Pretrain { .. })), 18 + 8);
         // Finetuning: Table 1 3 × 4 × 2, λ 3 × 2 (λ 1 is Table 1's), Table 3 4 × 2, Table 2
-        // 5 variants × 2, utd 4 on 3 tasks × 2 (utd 1 is Table 1's).
+        // 5 variants × 2, utd 4 on 3 tasks × 2 for ours and TD-MPC (utd 1 is Table 1's).
         assert_eq!(
             count(|s| matches!(s, Step::Finetune { .. })),
-            24 + 6 + 8 + 10 + 6
+            24 + 6 + 8 + 10 + 12
         );
-        // The utd runs start from Table 1's pretrained models of ours.
+        // The utd runs start from Table 1's pretrained models of ours and TD-MPC.
         assert!(steps.iter().all(|s| match s {
             Step::Finetune {
                 utd: Some(_),
                 from: Some(p),
                 ..
-            } => p.contains("-ours-s"),
+            } => p.contains("-ours-s") || p.contains("-tdmpc-s"),
             Step::Finetune { utd: Some(_), .. } => false,
             _ => true,
         }));
@@ -630,10 +640,10 @@ mod tests {
             Step::Subset { name, .. } => name == "repro-pick-data",
         }));
         assert_eq!(steps.len(), 1 + 1 + 6 + 8);
-        // utd on pick: the data, ours pretrained per seed, and per seed Table 1's finetuning run
-        // (utd 1) and the utd 4 one from the same parent.
+        // utd on pick: the data, then for ours and for TD-MPC their pretraining per seed, and per
+        // seed Table 1's finetuning run (utd 1) and the utd 4 one from the same parent.
         let utd = plan(&job(&[Part::Utd], &["pick"]));
-        assert_eq!(utd.len(), 1 + 1 + 2 + 2 * 2);
+        assert_eq!(utd.len(), 1 + 1 + 2 * (2 + 2 * 2));
         let names: Vec<&str> = utd
             .iter()
             .filter_map(|s| match s {
@@ -647,7 +657,11 @@ mod tests {
                 "repro-pick-data-ours-s1-ft",
                 "repro-pick-data-ours-s1-ft-utd4",
                 "repro-pick-data-ours-s2-ft",
-                "repro-pick-data-ours-s2-ft-utd4"
+                "repro-pick-data-ours-s2-ft-utd4",
+                "repro-pick-data-tdmpc-s1-ft",
+                "repro-pick-data-tdmpc-s1-ft-utd4",
+                "repro-pick-data-tdmpc-s2-ft",
+                "repro-pick-data-tdmpc-s2-ft-utd4"
             ]
         );
         // Table 3 and λ are reach experiments: without reach they plan nothing.
@@ -684,7 +698,8 @@ mod tests {
             .iter()
             .any(|s| matches!(s, Step::Subset { name, .. } if name == "repro-pick-data")));
 
-        // No Scratch: no finetune without a parent. No ours: no λ, no Table 2, no utd.
+        // No Scratch: no finetune without a parent. No ours: no λ, no Table 2, and utd runs
+        // only from TD-MPC's pretrained models.
         j.methods = vec![Method::Tdmpc, Method::OursEnv];
         let p = plan(&j);
         assert!(!p
@@ -692,13 +707,23 @@ mod tests {
             .any(|s| matches!(s, Step::Finetune { from: None, .. })));
         assert!(!p.iter().any(|s| match s {
             Step::Finetune {
-                lambda,
-                variant,
-                utd,
-                ..
-            } => lambda.is_some() || utd.is_some() || variant != "base",
+                lambda, variant, ..
+            } => lambda.is_some() || variant != "base",
             _ => false,
         }));
+        let utd_parents: Vec<&str> = p
+            .iter()
+            .filter_map(|s| match s {
+                Step::Finetune {
+                    utd: Some(_),
+                    from: Some(f),
+                    ..
+                } => Some(f.as_str()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(utd_parents.len(), 2 * 2);
+        assert!(utd_parents.iter().all(|f| f.contains("-tdmpc-s")));
         for m in Method::ALL {
             assert_eq!(Method::parse(m.slug()).unwrap(), m);
         }

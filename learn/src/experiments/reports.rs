@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::experiments::plan::{
-    finetune_name, main_dataset, pretrain_name, Method, Part, ReproduceJob, UTDS,
+    finetune_name, main_dataset, pretrain_name, Method, Part, ReproduceJob, UTDS, UTD_METHODS,
 };
 use crate::runs::scaffold::RunDir;
 
@@ -188,17 +188,15 @@ pub fn section(md: &mut String, job: &ReproduceJob) {
     );
     for task in &job.tasks {
         let main = main_dataset(task);
-        // The utd part's runs share their pretrained models with ours: after pretraining they
-        // are ours' row again, so only their last report is shown.
-        let mut rows = vec![(Method::Ours, None)];
-        if job.parts.contains(&Part::Utd) {
-            rows.extend(
-                UTDS.iter()
-                    .filter(|&&u| u != 1.0)
-                    .map(|&u| (Method::Ours, Some(u))),
-            );
+        // The utd part's runs share their pretrained models with their method's Table 1 run:
+        // after pretraining they are that row again, so only their last report is shown.
+        let mut rows = Vec::new();
+        for m in [Method::Ours, Method::Tdmpc, Method::OursEnv] {
+            rows.push((m, None));
+            if job.parts.contains(&Part::Utd) && UTD_METHODS.contains(&m) {
+                rows.extend(UTDS.iter().filter(|&&u| u != 1.0).map(|&u| (m, Some(u))));
+            }
         }
-        rows.extend([(Method::Tdmpc, None), (Method::OursEnv, None)]);
         for (m, utd) in rows {
             for (after, latest) in [("pretraining", false), ("the last trial", true)] {
                 if utd.is_some() && !latest {

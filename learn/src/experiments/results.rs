@@ -15,7 +15,7 @@ use crate::error::LearnError;
 use crate::experiments::interval::Difference;
 use crate::experiments::plan::{
     datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
-    Part, ReproduceJob, Step, LAMBDAS, UTDS,
+    Part, ReproduceJob, Step, LAMBDAS, UTDS, UTD_METHODS,
 };
 use crate::experiments::table::{run_success, Cell};
 
@@ -724,52 +724,60 @@ fn lambda_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     Ok(())
 }
 
-/// Updates per online step while finetuning ours: not a finding of the paper, so each row's
-/// difference from Table 1's run (utd 1) is shown with its interval beside it, not among the
-/// findings.
+/// Updates per online step while finetuning ours and TD-MPC (+offline): not a finding of the
+/// paper, so each row's difference from the same method's Table 1 run (utd 1) is shown with its
+/// interval beside it, not among the findings.
 fn utd_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     let (job, catalog, n, last) = (page.job, page.catalog, page.n, page.last);
     let p = &job.profile;
     let at = page.at.clone();
     let md = &mut page.md;
-    let _ = writeln!(md, "## Updates per online step (ours)\n");
+    let _ = writeln!(md, "## Updates per online step\n");
     let _ = writeln!(
         md,
         "Not in the paper, which makes one update per online step (utd 1, Table 1's runs). Every \
-         row finetunes the same pretrained models as Table 1's `ours`, making `train.utd` updates \
-         per step of each trial; the last column is the difference from utd 1 after {last} \
-         trials, in points, with its 95 % interval (Newcombe's, from the pooled episodes).\n"
+         row finetunes the same pretrained models as Table 1's row of its method, making \
+         `train.utd` updates per step of each trial; the last column is the difference from the \
+         same method at utd 1 after {last} trials, in points, with its 95 % interval (Newcombe's, \
+         from the pooled episodes).\n"
     );
     let last_column = format!("Δ after {last} against utd 1");
     let _ = writeln!(
         md,
         "{}",
-        header_with(&["task", "updates per step"], &at, false, &[&last_column])
+        header_with(
+            &["task", "method", "updates per step"],
+            &at,
+            false,
+            &[&last_column]
+        )
     );
     for task in &job.tasks {
         let main = main_dataset(task);
-        let mut rows = Vec::new();
-        for u in UTDS {
-            let utd = (u != 1.0).then_some(u);
-            let runs = runs_of(job, task, &main, Method::Ours, "base", None, utd);
-            let mut cells = Vec::new();
-            for &t in &at {
-                cells.push(measure(catalog, &runs, p.eval_episodes, t)?);
+        for m in UTD_METHODS.into_iter().filter(|m| job.methods.contains(m)) {
+            let mut rows = Vec::new();
+            for u in UTDS {
+                let utd = (u != 1.0).then_some(u);
+                let runs = runs_of(job, task, &main, m, "base", None, utd);
+                let mut cells = Vec::new();
+                for &t in &at {
+                    cells.push(measure(catalog, &runs, p.eval_episodes, t)?);
+                }
+                rows.push((u, cells));
             }
-            rows.push((u, cells));
-        }
-        // UTDS begins with 1, Table 1's runs: the base every other row is compared with.
-        let base = rows[0].1.last().copied().flatten();
-        for (u, cells) in &rows {
-            let mut row = format!("| {task} | {u} |");
-            for &x in cells {
-                let _ = write!(row, " {} |", cell(x, n));
+            // UTDS begins with 1, Table 1's runs: the base every other row is compared with.
+            let base = rows[0].1.last().copied().flatten();
+            for (u, cells) in &rows {
+                let mut row = format!("| {task} | {} | {u} |", m.label());
+                for &x in cells {
+                    let _ = write!(row, " {} |", cell(x, n));
+                }
+                let delta = match (cells.last().copied().flatten(), base) {
+                    (Some(a), Some(b)) if *u != 1.0 => gap_text(a, b),
+                    _ => "—".into(),
+                };
+                let _ = writeln!(md, "{row} {delta} |");
             }
-            let delta = match (cells.last().copied().flatten(), base) {
-                (Some(a), Some(b)) if *u != 1.0 => gap_text(a, b),
-                _ => "—".into(),
-            };
-            let _ = writeln!(md, "{row} {delta} |");
         }
     }
     let _ = writeln!(md);
