@@ -909,7 +909,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "--tasks",
             "reach",
             "--parts",
-            "table1,lambda",
+            "table1,lambda,utd",
         ])
         .args(["--config", "cpu-state", "--set", "optim.batch_size=16"])
         .args(["--updates", updates, "--seeds", "1", "--trials", "1"])
@@ -930,10 +930,10 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     args(&mut c, "10");
     let r = json_of(&mut c);
     // 3 recordings, 1 subset, 3 pretraining runs (TD-MPC, ours, ours on the environment
-    // state), 4 Table 1 finetunings, 3 more λ.
+    // state), 4 Table 1 finetunings, 3 more λ, 2 at utd 4 (ours and TD-MPC).
     assert_eq!(
         (r["planned"].as_u64(), r["ran"].as_u64()),
-        (Some(14), Some(14)),
+        (Some(16), Some(16)),
         "{r}"
     );
     assert_eq!(r["stopped"], false);
@@ -944,9 +944,9 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             &home.join("catalog.sqlite"),
             "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY tag"
         ),
-        // Two evaluations (before and after the trial) of one episode for each of 7 runs.
+        // Two evaluations (before and after the trial) of one episode for each of 9 runs.
         [
-            "eval|14",
+            "eval|18",
             "repro-reach-bc-a|2",
             "repro-reach-bc-b|2",
             "repro-reach-explore|1"
@@ -974,8 +974,10 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "repro-reach-diverse120-ours-s1-ft-lambda0|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft-lambda20|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft-lambda3|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft-utd4|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-tdmpc-s1|pretrain|-|repro-reach-diverse120",
             "repro-reach-diverse120-tdmpc-s1-ft|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-tdmpc-s1-ft-utd4|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
             "repro-reach-scratch-s1-ft|finetune|-|-",
         ]
     );
@@ -1047,6 +1049,13 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "lambda",
             "20.0",
         ),
+        (
+            "repro-reach-diverse120-tdmpc-s1-ft-utd4",
+            "train",
+            "utd",
+            "4.0",
+        ),
+        ("repro-reach-diverse120-ours-s1-ft", "train", "utd", "1.0"),
     ] {
         assert_eq!(
             cfg(run)[section][key].to_string(),
@@ -1060,7 +1069,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "SELECT run, count(*) FROM episodes WHERE source = 'online' GROUP BY run ORDER BY run"
         )
         .len(),
-        7,
+        9,
         "one trial per finetuning run"
     );
 
@@ -1088,6 +1097,32 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     ] {
         assert!(md.contains(row), "{row}: {md}");
     }
+    // The utd section: each method at 1 and 4 updates per online step, the latter with its
+    // difference from the former and that difference's interval; their model reports after
+    // the trial.
+    for (row, brackets) in [
+        ("| reach | ours | 1 |", 2),
+        ("| reach | ours | 4 |", 3),
+        ("| reach | TD-MPC (+offline) | 1 |", 2),
+        ("| reach | TD-MPC (+offline) | 4 |", 3),
+    ] {
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("{row}: {md}"));
+        assert_eq!(line.matches(" ± ").count(), 2, "{line}");
+        assert_eq!(line.matches(" [").count(), brackets, "{line}");
+    }
+    for row in [
+        "| reach | ours, utd 4 | the last trial |",
+        "| reach | TD-MPC (+offline), utd 4 | the last trial |",
+    ] {
+        assert!(md.contains(row), "{row}: {md}");
+    }
+    assert!(
+        !md.contains("| reach | ours, utd 4 | pretraining |"),
+        "{md}"
+    );
     assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
     // The timing row counts every step that acted: evaluation (source rl) and trials (online).
     let steps = |source: &str| {
@@ -1111,7 +1146,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     }
     assert!(md.contains("## The paper's findings, checked"), "{md}");
     assert!(
-        md.contains("learn reproduce --tasks reach --parts table1,lambda"),
+        md.contains("learn reproduce --tasks reach --parts table1,lambda,utd "),
         "{md}"
     );
     for png in ["table1-reach.png", "lambda.png"] {
@@ -1137,7 +1172,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let r = json_of(&mut c);
     assert_eq!(
         (r["ran"].as_u64(), r["already_done"].as_u64()),
-        (Some(0), Some(14)),
+        (Some(0), Some(16)),
         "{r}"
     );
 
@@ -1147,7 +1182,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let mut c = fowm(other.path());
     args(&mut c, "10");
     let plan = ok(c.arg("--plan"));
-    assert_eq!(plan.matches(" kept ").count(), 10, "{plan}");
+    assert_eq!(plan.matches(" kept ").count(), 12, "{plan}");
     assert_eq!(plan.matches(" to do ").count(), 4, "the data: {plan}");
     let mut c = fowm(other.path());
     args(&mut c, "10");
@@ -1158,8 +1193,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             r["restored"].as_u64(),
             r["left"].as_u64()
         ),
-        (Some(4), Some(10), Some(0)),
-        "the data is recorded again, the 10 runs restored: {r}"
+        (Some(4), Some(12), Some(0)),
+        "the data is recorded again, the 12 runs restored: {r}"
     );
     let ids = |h: &std::path::Path| {
         sqlite3(
@@ -1182,7 +1217,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         &other.path().join("catalog.sqlite"),
         "SELECT count(*) FROM runs WHERE notes LIKE '%restored from the ledger%'",
     );
-    assert_eq!(notes, ["10"]);
+    assert_eq!(notes, ["12"]);
     // A restored pretraining run starts a finetuning run as one trained here would.
     let out = fowm(other.path())
         .args([
