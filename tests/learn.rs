@@ -1144,6 +1144,39 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "{of}: {timing}"
         );
     }
+    // And by method: every method that acted has its own share, and they add up to the whole.
+    let by_method = md
+        .lines()
+        .find(|l| l.starts_with("| the same, by method |"))
+        .unwrap_or_else(|| panic!("{md}"));
+    let methods: Vec<&str> = by_method
+        .trim_start_matches("| the same, by method |")
+        .trim_end_matches('|')
+        .split("; ")
+        .collect();
+    let labels: Vec<&str> = methods
+        .iter()
+        .map(|m| m.split(':').next().unwrap().trim())
+        .collect();
+    assert_eq!(
+        labels,
+        [
+            "TD-MPC (scratch)",
+            "TD-MPC (+offline)",
+            "ours",
+            "ours (env. state)"
+        ],
+        "{by_method}"
+    );
+    let eval_steps: u64 = methods
+        .iter()
+        .map(|m| {
+            let after = m.split("evaluation ").nth(1).unwrap();
+            let of = after.split(" of ").nth(1).unwrap();
+            of.split(' ').next().unwrap().parse::<u64>().unwrap()
+        })
+        .sum();
+    assert_eq!(eval_steps.to_string(), steps("rl"), "{by_method}");
     assert!(md.contains("## The paper's findings, checked"), "{md}");
     assert!(
         md.contains("learn reproduce --tasks reach --parts table1,lambda,utd "),

@@ -350,13 +350,28 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         "| sim clock while recording the offline data | lockstep: one control period per step |"
     );
     let _ = writeln!(md, "| sim time scale while acting | {} |", p.time_scale);
-    let t = acting_timing(job, catalog)?;
+    let (t, by_method) = acting_timing(job, catalog)?;
     let _ = writeln!(
         md,
         "| control steps that overran their slot while acting | evaluation {}, online trials {} |",
         share(t.eval),
         share(t.trials)
     );
+    // Planners differ in cost, so the share differs by method: each acts under its own timing.
+    let each: Vec<String> = by_method
+        .iter()
+        .map(|(m, t)| {
+            format!(
+                "{}: evaluation {}, online trials {}",
+                m.label(),
+                share(t.eval),
+                share(t.trials)
+            )
+        })
+        .collect();
+    if !each.is_empty() {
+        let _ = writeln!(md, "| the same, by method | {} |", each.join("; "));
+    }
     let _ = writeln!(md, "| data scale | {} |", p.data_scale);
     let holdout = TrainConfig::resolve(&p.config, &p.set)?.train.holdout;
     let _ = writeln!(
@@ -943,15 +958,32 @@ struct ActingTiming {
     trials: (u64, u64),
 }
 
-fn acting_timing(job: &ReproduceJob, catalog: &Catalog) -> Result<ActingTiming, LearnError> {
-    let mut t = ActingTiming::default();
-    for step in plan(job) {
-        let Step::Finetune { name, .. } = step else {
+/// The plan's overall timing, and each method's that acted (in [`Method::ALL`]'s order).
+fn acting_timing(
+    job: &ReproduceJob,
+    catalog: &Catalog,
+) -> Result<(ActingTiming, Vec<(Method, ActingTiming)>), LearnError> {
+    let steps = plan(job);
+    let method_of = |from: &Option<String>| match from {
+        None => Some(Method::Scratch),
+        Some(parent) => steps.iter().find_map(|s| match s {
+            Step::Pretrain { name, method, .. } if name == parent => Some(*method),
+            _ => None,
+        }),
+    };
+    let mut total = ActingTiming::default();
+    let mut by_method: Vec<(Method, ActingTiming)> = Method::ALL
+        .iter()
+        .map(|&m| (m, ActingTiming::default()))
+        .collect();
+    for step in &steps {
+        let Step::Finetune { name, from, .. } = step else {
             continue;
         };
-        if catalog.run(&name).is_err() {
+        if catalog.run(name).is_err() {
             continue;
         }
+        let method = method_of(from);
         for id in catalog.query_ids(&Query::parse(&format!("run={name}"))?)? {
             let meta = catalog.get(&id)?.meta;
             let overran = meta
@@ -960,12 +992,19 @@ fn acting_timing(job: &ReproduceJob, catalog: &Catalog) -> Result<ActingTiming, 
                 .and_then(|v| v.as_u64())
                 .unwrap_or(0);
             let eval = meta.extra.get("eval").and_then(|v| v.as_bool()) == Some(true);
-            let slot = if eval { &mut t.eval } else { &mut t.trials };
-            slot.0 += overran;
-            slot.1 += meta.length;
+            let add = |t: &mut ActingTiming| {
+                let slot = if eval { &mut t.eval } else { &mut t.trials };
+                slot.0 += overran;
+                slot.1 += meta.length;
+            };
+            add(&mut total);
+            if let Some((_, t)) = by_method.iter_mut().find(|(m, _)| Some(*m) == method) {
+                add(t);
+            }
         }
     }
-    Ok(t)
+    by_method.retain(|(_, t)| t.eval.1 + t.trials.1 > 0);
+    Ok((total, by_method))
 }
 
 /// "130 of 2917 (4.5 %)", or "—" before anything acted.
