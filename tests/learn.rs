@@ -909,7 +909,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "--tasks",
             "reach",
             "--parts",
-            "table1,lambda,utd",
+            "table1,lambda,utd,lockstep",
         ])
         .args(["--config", "cpu-state", "--set", "optim.batch_size=16"])
         .args(["--updates", updates, "--seeds", "1", "--trials", "1"])
@@ -930,10 +930,11 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     args(&mut c, "10");
     let r = json_of(&mut c);
     // 3 recordings, 1 subset, 3 pretraining runs (TD-MPC, ours, ours on the environment
-    // state), 4 Table 1 finetunings, 3 more λ, 2 at utd 4 (ours and TD-MPC).
+    // state), 4 Table 1 finetunings, 3 more λ, 2 at utd 4 (ours and TD-MPC), and those 4 (utd
+    // 1 and 4) again in lockstep.
     assert_eq!(
         (r["planned"].as_u64(), r["ran"].as_u64()),
-        (Some(16), Some(16)),
+        (Some(20), Some(20)),
         "{r}"
     );
     assert_eq!(r["stopped"], false);
@@ -944,9 +945,9 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             &home.join("catalog.sqlite"),
             "SELECT tag, count(*) FROM tags GROUP BY tag ORDER BY tag"
         ),
-        // Two evaluations (before and after the trial) of one episode for each of 9 runs.
+        // Two evaluations (before and after the trial) of one episode for each of 13 runs.
         [
-            "eval|18",
+            "eval|26",
             "repro-reach-bc-a|2",
             "repro-reach-bc-b|2",
             "repro-reach-explore|1"
@@ -974,10 +975,14 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "repro-reach-diverse120-ours-s1-ft-lambda0|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft-lambda20|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft-lambda3|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft-lockstep|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-ours-s1-ft-utd4|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-ours-s1-ft-utd4-lockstep|finetune|repro-reach-diverse120-ours-s1|repro-reach-diverse120",
             "repro-reach-diverse120-tdmpc-s1|pretrain|-|repro-reach-diverse120",
             "repro-reach-diverse120-tdmpc-s1-ft|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-tdmpc-s1-ft-lockstep|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
             "repro-reach-diverse120-tdmpc-s1-ft-utd4|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
+            "repro-reach-diverse120-tdmpc-s1-ft-utd4-lockstep|finetune|repro-reach-diverse120-tdmpc-s1|repro-reach-diverse120",
             "repro-reach-scratch-s1-ft|finetune|-|-",
         ]
     );
@@ -1056,6 +1061,12 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "4.0",
         ),
         ("repro-reach-diverse120-ours-s1-ft", "train", "utd", "1.0"),
+        (
+            "repro-reach-diverse120-tdmpc-s1-ft-utd4-lockstep",
+            "train",
+            "utd",
+            "4.0",
+        ),
     ] {
         assert_eq!(
             cfg(run)[section][key].to_string(),
@@ -1069,9 +1080,25 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             "SELECT run, count(*) FROM episodes WHERE source = 'online' GROUP BY run ORDER BY run"
         )
         .len(),
-        9,
+        13,
         "one trial per finetuning run"
     );
+    // Lockstep: the sim waits for the model, so none of those runs' steps overran, though at
+    // time scale 50 (a 4 ms slot) the same runs on the wall clock overrun.
+    let overruns = |lockstep: &str| {
+        sqlite3(
+            &home.join("catalog.sqlite"),
+            &format!(
+                "SELECT sum(json_extract(m.meta_json, '$.extra.control_overruns')) FROM episodes \
+                 e JOIN episode_meta m ON m.seq = e.seq WHERE e.run LIKE '%-ft%' \
+                 AND (e.run LIKE '%-lockstep') = {lockstep}"
+            ),
+        )[0]
+        .parse::<u64>()
+        .unwrap()
+    };
+    assert_eq!(overruns("1"), 0);
+    assert!(overruns("0") > 0);
 
     // The report: every cell measured is a number, the plots are PNGs.
     let md = std::fs::read_to_string(docs.join("results.md")).unwrap();
@@ -1123,12 +1150,42 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         !md.contains("| reach | ours, utd 4 | pretraining |"),
         "{md}"
     );
+    // The lockstep section: each utd run beside its lockstep repeat, the latter with its
+    // difference from the former; ours against TD-MPC under each clock.
+    assert!(md.contains("## Acting in lockstep"), "{md}");
+    for (row, brackets) in [
+        ("| reach | ours | 4 | real time |", 2),
+        ("| reach | ours | 4 | lockstep |", 3),
+        ("| reach | TD-MPC (+offline) | 1 | real time |", 2),
+        ("| reach | TD-MPC (+offline) | 1 | lockstep |", 3),
+    ] {
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("{row}: {md}"));
+        assert_eq!(line.matches(" ± ").count(), 2, "{line}");
+        assert_eq!(line.matches(" [").count(), brackets, "{line}");
+    }
+    for u in [4, 1] {
+        let line = format!("- reach, utd {u}, after 1 trials: ours − TD-MPC (+offline) ");
+        let found = md
+            .lines()
+            .find(|l| l.starts_with(&line))
+            .unwrap_or_else(|| panic!("{line}: {md}"));
+        assert!(
+            found.contains(" in real time, ") && found.matches(" [").count() == 2,
+            "{found}"
+        );
+    }
     assert!(md.contains("`repro-reach-diverse120` | 5 |"), "{md}");
     // The timing row counts every step that acted: evaluation (source rl) and trials (online).
     let steps = |source: &str| {
         sqlite3(
             &home.join("catalog.sqlite"),
-            &format!("SELECT sum(length) FROM episodes WHERE source = '{source}'"),
+            &format!(
+                "SELECT sum(length) FROM episodes WHERE source = '{source}' \
+                 AND coalesce(run, '') NOT LIKE '%-lockstep'"
+            ),
         )[0]
         .clone()
     };
@@ -1179,7 +1236,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     assert_eq!(eval_steps.to_string(), steps("rl"), "{by_method}");
     assert!(md.contains("## The paper's findings, checked"), "{md}");
     assert!(
-        md.contains("learn reproduce --tasks reach --parts table1,lambda,utd "),
+        md.contains("learn reproduce --tasks reach --parts table1,lambda,utd,lockstep "),
         "{md}"
     );
     for png in ["table1-reach.png", "lambda.png"] {
@@ -1205,7 +1262,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let r = json_of(&mut c);
     assert_eq!(
         (r["ran"].as_u64(), r["already_done"].as_u64()),
-        (Some(0), Some(16)),
+        (Some(0), Some(20)),
         "{r}"
     );
 
@@ -1215,7 +1272,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     let mut c = fowm(other.path());
     args(&mut c, "10");
     let plan = ok(c.arg("--plan"));
-    assert_eq!(plan.matches(" kept ").count(), 12, "{plan}");
+    assert_eq!(plan.matches(" kept ").count(), 16, "{plan}");
     assert_eq!(plan.matches(" to do ").count(), 4, "the data: {plan}");
     let mut c = fowm(other.path());
     args(&mut c, "10");
@@ -1226,8 +1283,8 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
             r["restored"].as_u64(),
             r["left"].as_u64()
         ),
-        (Some(4), Some(12), Some(0)),
-        "the data is recorded again, the 12 runs restored: {r}"
+        (Some(4), Some(16), Some(0)),
+        "the data is recorded again, the 16 runs restored: {r}"
     );
     let ids = |h: &std::path::Path| {
         sqlite3(
@@ -1250,7 +1307,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         &other.path().join("catalog.sqlite"),
         "SELECT count(*) FROM runs WHERE notes LIKE '%restored from the ledger%'",
     );
-    assert_eq!(notes, ["12"]);
+    assert_eq!(notes, ["16"]);
     // A restored pretraining run starts a finetuning run as one trained here would.
     let out = fowm(other.path())
         .args([

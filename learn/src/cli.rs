@@ -257,9 +257,10 @@ pub enum LearnCommand {
     /// docs/results.md with its plots from the catalog. A rerun skips what is done and resumes
     /// what a crash or Ctrl-C cut short.
     Reproduce {
-        /// Which experiments: table1, lambda, table3, table2 (the paper's, the default), and
-        /// utd (ours finetuned with 4 updates per online step beside Table 1's 1; not in the
-        /// paper, so only when asked for).
+        /// Which experiments: table1, lambda, table3, table2 (the paper's, the default); utd
+        /// (ours and TD-MPC (+offline) finetuned with 4 updates per online step beside the
+        /// paper's one) and lockstep (the utd part's runs again with the sim waiting for the
+        /// model, so no step overruns): not in the paper, so only when asked for.
         #[arg(
             long,
             value_delimiter = ',',

@@ -23,16 +23,22 @@ pub enum Part {
     /// (+offline), on every task:
     /// not in the paper, which runs 1 (docs/results-discussion.md says why we measure it).
     Utd,
+    /// The `utd` part's finetuning runs again in lockstep: the sim waits for the model, each
+    /// control step exactly one period of simulated time however long planning took, so no step
+    /// overruns its slot. Not in the paper (its robot runs in real time); it takes the time a
+    /// method needs to plan out of the comparison between methods.
+    Lockstep,
 }
 
 impl Part {
     /// Every part, in the order the plan runs them.
-    pub const ALL: [Part; 5] = [
+    pub const ALL: [Part; 6] = [
         Part::Table1,
         Part::Lambda,
         Part::Table3,
         Part::Table2,
         Part::Utd,
+        Part::Lockstep,
     ];
 
     /// Its name on the command line.
@@ -43,10 +49,11 @@ impl Part {
             Part::Table3 => "table3",
             Part::Lambda => "lambda",
             Part::Utd => "utd",
+            Part::Lockstep => "lockstep",
         }
     }
 
-    /// Parses `table1`, `table2`, `table3`, `lambda` or `utd`.
+    /// Parses `table1`, `table2`, `table3`, `lambda`, `utd` or `lockstep`.
     pub fn parse(s: &str) -> Result<Part, LearnError> {
         match s {
             "table1" => Ok(Part::Table1),
@@ -54,8 +61,9 @@ impl Part {
             "table3" => Ok(Part::Table3),
             "lambda" => Ok(Part::Lambda),
             "utd" => Ok(Part::Utd),
+            "lockstep" => Ok(Part::Lockstep),
             other => Err(LearnError::Options(format!(
-                "unknown part {other:?}: use table1, table2, table3, lambda or utd"
+                "unknown part {other:?}: use table1, table2, table3, lambda, utd or lockstep"
             ))),
         }
     }
@@ -262,6 +270,9 @@ pub enum Step {
         lambda: Option<f64>,
         /// Updates per online step (`train.utd`), when not the configuration's.
         utd: Option<f64>,
+        /// Trials and evaluations run in lockstep (the sim waits for the model) instead of on
+        /// the profile's scaled wall clock.
+        lockstep: bool,
     },
 }
 
@@ -358,6 +369,11 @@ pub fn finetune_name(parent: &str, variant: &str, lambda: Option<f64>, utd: Opti
     s
 }
 
+/// The name of the run that repeats finetuning run `name` in lockstep.
+pub fn lockstep_name(name: &str) -> String {
+    format!("{name}-lockstep")
+}
+
 /// The scratch baseline's stem (a finetuning run without a parent).
 pub fn scratch_stem(task: &str, seed: u64) -> String {
     format!("repro-{task}-scratch-s{seed}")
@@ -427,20 +443,23 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
                    variant: &str,
                    seed: u64,
                    lambda: Option<f64>,
-                   utd: Option<f64>| {
+                   utd: Option<f64>,
+                   lockstep: bool| {
         let stem = from.clone().unwrap_or_else(|| scratch_stem(task, seed));
+        let name = finetune_name(&stem, variant, lambda, utd);
         Step::Finetune {
-            name: finetune_name(&stem, variant, lambda, utd),
+            name: if lockstep { lockstep_name(&name) } else { name },
             task: task.to_string(),
             variant: variant.to_string(),
             from,
             seed,
             lambda,
             utd,
+            lockstep,
         }
     };
     let ft = |task: &str, from: Option<String>, variant: &str, seed: u64, lambda: Option<f64>| {
-        ft_with(task, from, variant, seed, lambda, None)
+        ft_with(task, from, variant, seed, lambda, None, false)
     };
     let seeds = &job.profile.seeds;
     let table1 = |task: &str, steps: &mut Vec<Step>| {
@@ -535,12 +554,31 @@ pub fn plan(job: &ReproduceJob) -> Vec<Step> {
             UTDS.iter()
                 .map(|&u| {
                     let utd = (u != 1.0).then_some(u);
-                    ft_with(task, Some(parent.clone()), "base", seed, None, utd)
+                    ft_with(task, Some(parent.clone()), "base", seed, None, utd, false)
                 })
                 .collect()
         };
         for m in UTD_METHODS.into_iter().filter(|&m| wants(m)) {
             from_pretrained(m, &utd, &mut steps);
+        }
+    }
+    if has(Part::Lockstep) {
+        // The highest utd first, where the method comparison rests; seeds before the next utd
+        // and the methods side by side within a seed, so a plan cut short still compares them.
+        for task in &job.tasks {
+            let main = main_dataset(task);
+            data(task, &main, &mut steps);
+            for &u in UTDS.iter().rev() {
+                let utd = (u != 1.0).then_some(u);
+                for &seed in seeds {
+                    for m in UTD_METHODS.into_iter().filter(|&m| wants(m)) {
+                        push(pre(task, &main, m, seed), &mut steps);
+                        let parent = pretrain_name(task, &main, m, seed);
+                        let s = ft_with(task, Some(parent), "base", seed, None, utd, true);
+                        push(s, &mut steps);
+                    }
+                }
+            }
         }
     }
     steps
@@ -609,10 +647,15 @@ mod tests {
         // Table 1's) × 2 seeds.
         assert_eq!(count(|s| matches!(s, Step::Pretrain { .. })), 18 + 8);
         // Finetuning: Table 1 3 × 4 × 2, λ 3 × 2 (λ 1 is Table 1's), Table 3 4 × 2, Table 2
-        // 5 variants × 2, utd 4 on 3 tasks × 2 for ours and TD-MPC (utd 1 is Table 1's).
+        // 5 variants × 2, utd 4 on 3 tasks × 2 for ours and TD-MPC (utd 1 is Table 1's), and
+        // in lockstep both utds of both methods on 3 tasks × 2.
         assert_eq!(
             count(|s| matches!(s, Step::Finetune { .. })),
-            24 + 6 + 8 + 10 + 12
+            24 + 6 + 8 + 10 + 12 + 24
+        );
+        assert_eq!(
+            count(|s| matches!(s, Step::Finetune { lockstep: true, .. })),
+            24
         );
         // The utd runs start from Table 1's pretrained models of ours and TD-MPC.
         assert!(steps.iter().all(|s| match s {
@@ -664,6 +707,41 @@ mod tests {
                 "repro-pick-data-tdmpc-s2-ft-utd4"
             ]
         );
+        // lockstep on pick: the same parents as the utd part, utd 4 first, the methods side by
+        // side within a seed; every run named after its real-time twin.
+        let lock = plan(&job(&[Part::Lockstep], &["pick"]));
+        let runs: Vec<(&str, &Option<String>, bool)> = lock
+            .iter()
+            .filter_map(|s| match s {
+                Step::Finetune {
+                    name,
+                    from,
+                    lockstep,
+                    ..
+                } => Some((name.as_str(), from, *lockstep)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            runs.iter().map(|r| r.0).collect::<Vec<_>>(),
+            [
+                "repro-pick-data-ours-s1-ft-utd4-lockstep",
+                "repro-pick-data-tdmpc-s1-ft-utd4-lockstep",
+                "repro-pick-data-ours-s2-ft-utd4-lockstep",
+                "repro-pick-data-tdmpc-s2-ft-utd4-lockstep",
+                "repro-pick-data-ours-s1-ft-lockstep",
+                "repro-pick-data-tdmpc-s1-ft-lockstep",
+                "repro-pick-data-ours-s2-ft-lockstep",
+                "repro-pick-data-tdmpc-s2-ft-lockstep"
+            ]
+        );
+        assert!(runs.iter().all(|r| r.2));
+        assert_eq!(runs[1].1.as_deref(), Some("repro-pick-data-tdmpc-s1"));
+        // Nothing else plans a lockstep run.
+        assert!(!utd
+            .iter()
+            .chain(&steps)
+            .any(|s| matches!(s, Step::Finetune { lockstep: true, .. })));
         // Table 3 and λ are reach experiments: without reach they plan nothing.
         assert!(plan(&job(&[Part::Table3, Part::Lambda], &["pick"])).is_empty());
     }
@@ -717,6 +795,7 @@ mod tests {
                 Step::Finetune {
                     utd: Some(_),
                     from: Some(f),
+                    lockstep: false,
                     ..
                 } => Some(f.as_str()),
                 _ => None,
@@ -767,6 +846,10 @@ mod tests {
         assert_eq!(
             finetune_name(&scratch_stem("pick", 1), "base", None, None),
             "repro-pick-scratch-s1-ft"
+        );
+        assert_eq!(
+            lockstep_name(&finetune_name(&p, "base", None, Some(4.0))),
+            "repro-reach-base50-ours-s2-ft-utd4-lockstep"
         );
         assert!(Part::parse("table4").is_err());
         for p in Part::ALL {

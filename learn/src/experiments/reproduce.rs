@@ -468,6 +468,7 @@ fn run_step(
             seed,
             lambda,
             utd,
+            lockstep,
         } => {
             let mut set: Vec<String> = Vec::new();
             if let Some(l) = lambda {
@@ -509,7 +510,12 @@ fn run_step(
                     FinetuneJob::without_parent(None, task.clone(), cfg, settings)
                 }
             };
-            let mut rig = sim_rig(job, task, variant, SimTime::Scaled(job.profile.time_scale))?;
+            let clock = if *lockstep {
+                SimTime::Lockstep
+            } else {
+                SimTime::Scaled(job.profile.time_scale)
+            };
+            let mut rig = sim_rig(job, task, variant, clock)?;
             let r = finetune(&ft, catalog, recorder, &mut rig, None, stop)?;
             Ok(r.stopped)
         }

@@ -14,8 +14,8 @@ use crate::config::TrainConfig;
 use crate::error::LearnError;
 use crate::experiments::interval::Difference;
 use crate::experiments::plan::{
-    datasets, finetune_name, main_dataset, plan, pretrain_name, scratch_stem, variants, Method,
-    Part, ReproduceJob, Step, LAMBDAS, UTDS, UTD_METHODS,
+    datasets, finetune_name, lockstep_name, main_dataset, plan, pretrain_name, scratch_stem,
+    variants, Method, Part, ReproduceJob, Step, LAMBDAS, UTDS, UTD_METHODS,
 };
 use crate::experiments::table::{run_success, Cell};
 
@@ -249,6 +249,9 @@ pub fn write(job: &ReproduceJob, catalog: &Catalog) -> Result<(), LearnError> {
     if job.parts.contains(&Part::Utd) {
         utd_section(&mut page)?;
     }
+    if job.parts.contains(&Part::Lockstep) {
+        lockstep_section(&mut page)?;
+    }
     findings_section(&mut page)?;
     write_atomically(&job.docs.join("results.md"), page.md.as_bytes())
 }
@@ -349,7 +352,16 @@ fn setup_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         md,
         "| sim clock while recording the offline data | lockstep: one control period per step |"
     );
-    let _ = writeln!(md, "| sim time scale while acting | {} |", p.time_scale);
+    let _ = writeln!(
+        md,
+        "| sim time scale while acting | {}{} |",
+        p.time_scale,
+        if job.parts.contains(&Part::Lockstep) {
+            " (the lockstep section's runs: lockstep)"
+        } else {
+            ""
+        }
+    );
     let (t, by_method) = acting_timing(job, catalog)?;
     let _ = writeln!(
         md,
@@ -799,6 +811,101 @@ fn utd_section(page: &mut Page<'_>) -> Result<(), LearnError> {
     Ok(())
 }
 
+/// The `utd` part's runs beside their repeats in lockstep, and the method comparison each clock
+/// gives: not a finding of the paper, a check on how much of a gap between methods is the time
+/// they take to plan.
+fn lockstep_section(page: &mut Page<'_>) -> Result<(), LearnError> {
+    let (job, catalog, n, last) = (page.job, page.catalog, page.n, page.last);
+    let p = &job.profile;
+    let at = page.at.clone();
+    let md = &mut page.md;
+    let _ = writeln!(md, "## Acting in lockstep\n");
+    let _ = writeln!(
+        md,
+        "Not in the paper, whose robot runs in real time. Every lockstep row repeats the \
+         real-time row above it from the same pretrained models and seeds, with the sim waiting \
+         for the model: each control step is exactly one period of simulated time however long \
+         planning took, so no step overruns its slot, while the real-time rows act on the wall \
+         clock at time scale {} (the Setup table gives their overrun shares). The last column is \
+         the lockstep row's difference from the real-time one after {last} trials, in points, \
+         with its 95 % interval (Newcombe's, from the pooled episodes).\n",
+        p.time_scale
+    );
+    let last_column = format!("Δ after {last}, lockstep against real time");
+    let _ = writeln!(
+        md,
+        "{}",
+        header_with(
+            &["task", "method", "updates per step", "clock"],
+            &at,
+            false,
+            &[&last_column]
+        )
+    );
+    let methods: Vec<Method> = UTD_METHODS
+        .into_iter()
+        .filter(|m| job.methods.contains(m))
+        .collect();
+    // (task, utd, method, real-time and lockstep cells after the last trial) for the comparison
+    // of methods under each clock below the table.
+    let mut finals = Vec::new();
+    for task in &job.tasks {
+        let main = main_dataset(task);
+        for &m in &methods {
+            for u in UTDS.iter().rev().copied() {
+                let utd = (u != 1.0).then_some(u);
+                let wall = runs_of(job, task, &main, m, "base", None, utd);
+                let lock: Vec<String> = wall.iter().map(|r| lockstep_name(r)).collect();
+                let mut ends = Vec::new();
+                for (clock, runs) in [("real time", &wall), ("lockstep", &lock)] {
+                    let mut row = format!("| {task} | {} | {u} | {clock} |", m.label());
+                    let mut cells = Vec::new();
+                    for &t in &at {
+                        let c = measure(catalog, runs, p.eval_episodes, t)?;
+                        let _ = write!(row, " {} |", cell(c, n));
+                        cells.push(c);
+                    }
+                    ends.push(cells.last().copied().flatten());
+                    let delta = match (clock, ends.as_slice()) {
+                        ("lockstep", [Some(w), Some(l)]) => gap_text(*l, *w),
+                        _ => "—".into(),
+                    };
+                    let _ = writeln!(md, "{row} {delta} |");
+                }
+                finals.push((task.clone(), u, m, ends[0], ends[1]));
+            }
+        }
+    }
+    let _ = writeln!(md);
+    // Ours against TD-MPC (+offline) under each clock, where both are measured.
+    let mut lines = Vec::new();
+    for (task, u, m, wall, lock) in &finals {
+        if *m != Method::Ours {
+            continue;
+        }
+        let Some((_, _, _, twall, tlock)) = finals
+            .iter()
+            .find(|(t, v, o, ..)| t == task && v == u && *o == Method::Tdmpc)
+        else {
+            continue;
+        };
+        let gap = |a: &Option<Measured>, b: &Option<Measured>| match (a, b) {
+            (Some(a), Some(b)) => gap_text(*a, *b),
+            _ => "not measured yet".into(),
+        };
+        lines.push(format!(
+            "- {task}, utd {u}, after {last} trials: ours − TD-MPC (+offline) {} in real time, \
+             {} in lockstep.",
+            gap(wall, twall),
+            gap(lock, tlock)
+        ));
+    }
+    if !lines.is_empty() {
+        let _ = writeln!(md, "{}\n", lines.join("\n"));
+    }
+    Ok(())
+}
+
 /// The paper's findings, each checked against the measured gaps and their noise, then the
 /// discussion kept beside the page.
 fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
@@ -949,7 +1056,7 @@ fn write_success_chart(
 }
 
 /// How often the model thought longer than one control period while it acted, over the plan's
-/// finetuning runs so far: (steps that overran their slot, steps), for the evaluation episodes
+/// finetuning runs on the wall clock so far (the lockstep part's cannot overrun): (steps that overran their slot, steps), for the evaluation episodes
 /// and for the online trials. An overrun lets the arm travel longer on the previous command, so
 /// this says how far the timing of the sim at this time scale stood from the rig's.
 #[derive(Debug, Default, PartialEq)]
@@ -977,7 +1084,14 @@ fn acting_timing(
         .map(|&m| (m, ActingTiming::default()))
         .collect();
     for step in &steps {
-        let Step::Finetune { name, from, .. } = step else {
+        // Lockstep runs keep no wall clock: none of their steps can overrun.
+        let Step::Finetune {
+            name,
+            from,
+            lockstep: false,
+            ..
+        } = step
+        else {
             continue;
         };
         if catalog.run(name).is_err() {
