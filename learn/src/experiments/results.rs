@@ -12,7 +12,7 @@ use fowm_catalog::{Catalog, Query};
 
 use crate::config::TrainConfig;
 use crate::error::LearnError;
-use crate::experiments::interval::Difference;
+use crate::experiments::interval::{Difference, RunDifference, RunRates};
 use crate::experiments::plan::{
     datasets, finetune_name, lockstep_name, main_dataset, plan, pretrain_name, scratch_stem,
     variants, Method, Part, ReproduceJob, Step, LAMBDAS, UTDS, UTD_METHODS,
@@ -180,28 +180,55 @@ fn noise_text(f: &Finding) -> String {
     parts.join("; ")
 }
 
+/// The runs behind a cell, for the interval over runs.
+fn run_rates(c: Measured) -> RunRates {
+    RunRates {
+        mean: c.mean,
+        std: c.std,
+        runs: c.runs,
+    }
+}
+
 /// `a` − `b` in points with its 95 % interval (Newcombe's, from the pooled episodes of each
-/// side), marked when it does not clear it.
+/// side) and, where both sides have 2 runs or more, Welch's over the runs' rates; marked when
+/// either includes 0.
 fn gap_text(a: Measured, b: Measured) -> String {
     let d = Difference::of(a.pooled, b.pooled);
+    let r = RunDifference::of(run_rates(a), run_rates(b));
     // A difference that rounds to 0 reads +0, not -0.
     let shown = |x: f64| if x.abs() < 0.5 { 0.0 } else { x };
-    format!(
-        "{:+.0} [{:+.0}, {:+.0}]{}",
+    let mut text = format!(
+        "{:+.0} [{:+.0}, {:+.0}]",
         shown(d.delta),
         shown(d.lo),
-        shown(d.hi),
-        if d.clears() { "" } else { " (within noise)" }
-    )
+        shown(d.hi)
+    );
+    if let Some(r) = r {
+        let _ = write!(
+            text,
+            ", over runs [{:+.0}, {:+.0}]",
+            shown(r.lo),
+            shown(r.hi)
+        );
+    }
+    let beyond = d.excludes_zero() && r.is_none_or(|r| r.excludes_zero());
+    if !beyond {
+        text.push_str(" (within noise)");
+    }
+    text
+}
+
+/// Whether `a` is above `b` beyond both intervals of [`gap_text`].
+fn gap_clears(a: Measured, b: Measured) -> bool {
+    Difference::of(a.pooled, b.pooled).clears()
+        && RunDifference::of(run_rates(a), run_rates(b)).is_none_or(|r| r.clears())
 }
 
 /// A finding holds only where its claim is true of the measured rates and every gap it rests on
-/// clears its 95 % interval; a true claim whose gaps do not is within noise, evidence either way.
+/// clears its 95 % intervals, the episodes' and the runs'; a true claim whose gaps do not is
+/// within noise, evidence either way.
 fn verdict(f: &Finding) -> &'static str {
-    let clear = f
-        .gaps
-        .iter()
-        .all(|&(a, b)| Difference::of(a.pooled, b.pooled).clears());
+    let clear = f.gaps.iter().all(|&(a, b)| gap_clears(a, b));
     match f.verdict {
         Some(true) if clear => "holds",
         Some(true) => "within noise",
@@ -765,8 +792,8 @@ fn utd_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         "Not in the paper, which makes one update per online step (utd 1, Table 1's runs). Every \
          row finetunes the same pretrained models as Table 1's row of its method, making \
          `train.utd` updates per step of each trial; the last column is the difference from the \
-         same method at utd 1 after {last} trials, in points, with its 95 % interval (Newcombe's, \
-         from the pooled episodes).\n"
+         same method at utd 1 after {last} trials, in points, with its 95 % intervals (Newcombe's, \
+         from the pooled episodes, and Welch's over runs).\n"
     );
     let last_column = format!("Δ after {last} against utd 1");
     let _ = writeln!(
@@ -828,7 +855,10 @@ fn lockstep_section(page: &mut Page<'_>) -> Result<(), LearnError> {
          planning took, so no step overruns its slot, while the real-time rows act on the wall \
          clock at time scale {} (the Setup table gives their overrun shares). The last column is \
          the lockstep row's difference from the real-time one after {last} trials, in points, \
-         with its 95 % interval (Newcombe's, from the pooled episodes).\n",
+         with its 95 % intervals (Newcombe's, from the pooled episodes, and Welch's over runs). \
+         Below the table, ours against TD-MPC (+offline) under each clock, then with both \
+         clocks' runs together: a lockstep run is another draw of its real-time twin's setting, \
+         so together they are twice the runs.\n",
         p.time_scale
     );
     let last_column = format!("Δ after {last}, lockstep against real time");
@@ -846,8 +876,8 @@ fn lockstep_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         .into_iter()
         .filter(|m| job.methods.contains(m))
         .collect();
-    // (task, utd, method, real-time and lockstep cells after the last trial) for the comparison
-    // of methods under each clock below the table.
+    // (task, utd, method, real-time and lockstep cells after the last trial, and the cell of
+    // both clocks' runs together) for the comparisons below the table.
     let mut finals = Vec::new();
     for task in &job.tasks {
         let main = main_dataset(task);
@@ -872,32 +902,52 @@ fn lockstep_section(page: &mut Page<'_>) -> Result<(), LearnError> {
                     };
                     let _ = writeln!(md, "{row} {delta} |");
                 }
-                finals.push((task.clone(), u, m, ends[0], ends[1]));
+                let both: Vec<String> = wall.iter().chain(&lock).cloned().collect();
+                let together = measure(catalog, &both, p.eval_episodes, last)?;
+                finals.push((task.clone(), u, m, ends[0], ends[1], together));
             }
         }
     }
     let _ = writeln!(md);
     // Ours against TD-MPC (+offline) under each clock, where both are measured.
     let mut lines = Vec::new();
-    for (task, u, m, wall, lock) in &finals {
+    let gap = |a: &Option<Measured>, b: &Option<Measured>| match (a, b) {
+        (Some(a), Some(b)) => gap_text(*a, *b),
+        _ => "not measured yet".into(),
+    };
+    let find = |task: &str, u: f64, m: Method| {
+        finals
+            .iter()
+            .find(|(t, v, o, ..)| t == task && *v == u && *o == m)
+    };
+    for (task, u, m, wall, lock, _) in &finals {
         if *m != Method::Ours {
             continue;
         }
-        let Some((_, _, _, twall, tlock)) = finals
-            .iter()
-            .find(|(t, v, o, ..)| t == task && v == u && *o == Method::Tdmpc)
-        else {
+        let Some((_, _, _, twall, tlock, _)) = find(task, *u, Method::Tdmpc) else {
             continue;
-        };
-        let gap = |a: &Option<Measured>, b: &Option<Measured>| match (a, b) {
-            (Some(a), Some(b)) => gap_text(*a, *b),
-            _ => "not measured yet".into(),
         };
         lines.push(format!(
             "- {task}, utd {u}, after {last} trials: ours − TD-MPC (+offline) {} in real time, \
              {} in lockstep.",
             gap(wall, twall),
             gap(lock, tlock)
+        ));
+    }
+    let (high, low) = (UTDS[UTDS.len() - 1], UTDS[0]);
+    for task in &job.tasks {
+        let both = |u: f64, m: Method| find(task, u, m).and_then(|f| f.5);
+        if !methods.contains(&Method::Ours) || !methods.contains(&Method::Tdmpc) {
+            break;
+        }
+        lines.push(format!(
+            "- {task}, both clocks together, after {last} trials: ours − TD-MPC (+offline) {} at \
+             utd {high}, {} at utd {low}; utd {high} − utd {low} {} for ours, {} for TD-MPC \
+             (+offline).",
+            gap(&both(high, Method::Ours), &both(high, Method::Tdmpc)),
+            gap(&both(low, Method::Ours), &both(low, Method::Tdmpc)),
+            gap(&both(high, Method::Ours), &both(low, Method::Ours)),
+            gap(&both(high, Method::Tdmpc), &both(low, Method::Tdmpc)),
         ));
     }
     if !lines.is_empty() {
@@ -918,10 +968,13 @@ fn findings_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         md,
         "Δ is the measured difference behind a finding in points, with its 95 % interval \
          (Newcombe's, from the Wilson intervals of all the evaluation episodes behind each \
-         side: {} per seed). A finding holds only when its claim is true and every gap it rests \
-         on clears its interval; a true claim whose gaps do not is within noise, evidence \
-         neither way. Cells show mean ± std over seeds and, in brackets, the 95 % Wilson \
-         interval of the pooled episodes.\n",
+         side: {} per seed) and, \"over runs\", Welch's 95 % interval for the difference of \
+         the mean success over the seeds, each run one draw: the episodes of one run share its \
+         model, so runs of one setting can differ by more than the pooled episodes allow. A \
+         finding holds only when its claim is true and every gap it rests on clears both \
+         intervals; a true claim whose gaps do not is within noise, evidence neither way. Cells \
+         show mean ± std over seeds and, in brackets, the 95 % Wilson interval of the pooled \
+         episodes.\n",
         p.eval_episodes
     );
     let _ = writeln!(
@@ -1056,8 +1109,8 @@ fn write_success_chart(
 }
 
 /// How often the model thought longer than one control period while it acted, over the plan's
-/// finetuning runs on the wall clock so far (the lockstep part's cannot overrun): (steps that overran their slot, steps), for the evaluation episodes
-/// and for the online trials. An overrun lets the arm travel longer on the previous command, so
+/// finetuning runs on the wall clock so far (the lockstep part's cannot overrun): (steps that
+/// overran their slot, steps), for the evaluation episodes and for the online trials. An overrun lets the arm travel longer on the previous command, so
 /// this says how far the timing of the sim at this time scale stood from the rig's.
 #[derive(Debug, Default, PartialEq)]
 struct ActingTiming {
@@ -1188,7 +1241,7 @@ mod tests {
         // 27 of 36 against 9 of 36 clears (Δ 50, interval [+27, +66]).
         let f = finding(Some(true), vec![(m(27, 2), m(9, 2))]);
         assert_eq!(verdict(&f), "holds");
-        assert_eq!(noise_text(&f), "Δ +50 [+27, +66]");
+        assert_eq!(noise_text(&f), "Δ +50 [+27, +66], over runs [+50, +50]");
         // 10 of 18 against 8 of 18 is true of the rates but within noise.
         let f = finding(Some(true), vec![(m(10, 1), m(8, 1))]);
         assert_eq!(verdict(&f), "within noise");
@@ -1202,6 +1255,30 @@ mod tests {
             verdict(&finding(Some(false), vec![(m(8, 1), m(10, 1))])),
             "does not hold"
         );
+        // Clear over the pooled episodes but not over runs that spread widely: within noise.
+        // 44 against 27 of 108 (3 runs of 36 each), runs at 44/44/31 % and 25/31/19 %.
+        let spread = |successes: usize, std: f64| {
+            let pooled = Rate::of(successes, 108).unwrap();
+            Measured {
+                mean: pooled.percent,
+                std,
+                runs: 3,
+                episodes: 108,
+                pooled,
+            }
+        };
+        let (a, b) = (spread(44, 6.5), spread(27, 4.5));
+        assert!(Difference::of(a.pooled, b.pooled).clears());
+        let f = finding(Some(true), vec![(a, b)]);
+        assert_eq!(verdict(&f), "within noise", "{}", noise_text(&f));
+        assert!(
+            noise_text(&f).contains(", over runs [-"),
+            "{}",
+            noise_text(&f)
+        );
+        // A drop beyond the interval is no "within noise".
+        let f = finding(Some(false), vec![(m(9, 2), m(27, 2))]);
+        assert_eq!(noise_text(&f), "Δ -50 [-66, -27], over runs [-50, -50]");
         // A claim with no gap to check (a rate that stays at 0) holds when true.
         assert_eq!(verdict(&finding(Some(true), Vec::new())), "holds");
         assert_eq!(verdict(&finding(None, Vec::new())), "not measured yet");
