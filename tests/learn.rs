@@ -1124,6 +1124,15 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
     ] {
         assert!(md.contains(row), "{row}: {md}");
     }
+    // A row whose two trial columns (0 and 1) are measured, with `brackets` intervals in all.
+    let cells_and_intervals = |row: &str, brackets: usize| {
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("{row}: {md}"));
+        assert_eq!(line.matches(" ± ").count(), 2, "{line}");
+        assert_eq!(line.matches(" [").count(), brackets, "{line}");
+    };
     // The utd section: each method at 1 and 4 updates per online step, the latter with its
     // difference from the former and that difference's interval; their model reports after
     // the trial.
@@ -1133,12 +1142,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         ("| reach | TD-MPC (+offline) | 1 |", 2),
         ("| reach | TD-MPC (+offline) | 4 |", 3),
     ] {
-        let line = md
-            .lines()
-            .find(|l| l.starts_with(row))
-            .unwrap_or_else(|| panic!("{row}: {md}"));
-        assert_eq!(line.matches(" ± ").count(), 2, "{line}");
-        assert_eq!(line.matches(" [").count(), brackets, "{line}");
+        cells_and_intervals(row, brackets);
     }
     for row in [
         "| reach | ours, utd 4 | the last trial |",
@@ -1159,12 +1163,7 @@ fn the_reproduction_runs_its_plan_once_and_reports_what_it_measured() {
         ("| reach | TD-MPC (+offline) | 1 | real time |", 2),
         ("| reach | TD-MPC (+offline) | 1 | lockstep |", 3),
     ] {
-        let line = md
-            .lines()
-            .find(|l| l.starts_with(row))
-            .unwrap_or_else(|| panic!("{row}: {md}"));
-        assert_eq!(line.matches(" ± ").count(), 2, "{line}");
-        assert_eq!(line.matches(" [").count(), brackets, "{line}");
+        cells_and_intervals(row, brackets);
     }
     for u in [4, 1] {
         let line = format!("- reach, utd {u}, after 1 trials: ours − TD-MPC (+offline) ");

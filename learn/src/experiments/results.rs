@@ -935,11 +935,9 @@ fn lockstep_section(page: &mut Page<'_>) -> Result<(), LearnError> {
         ));
     }
     let (high, low) = (UTDS[UTDS.len() - 1], UTDS[0]);
-    for task in &job.tasks {
+    let both_methods = methods.contains(&Method::Ours) && methods.contains(&Method::Tdmpc);
+    for task in job.tasks.iter().filter(|_| both_methods) {
         let both = |u: f64, m: Method| find(task, u, m).and_then(|f| f.5);
-        if !methods.contains(&Method::Ours) || !methods.contains(&Method::Tdmpc) {
-            break;
-        }
         lines.push(format!(
             "- {task}, both clocks together, after {last} trials: ours − TD-MPC (+offline) {} at \
              utd {high}, {} at utd {low}; utd {high} − utd {low} {} for ours, {} for TD-MPC \
