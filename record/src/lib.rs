@@ -6,9 +6,11 @@
 //!
 //! Modules: [`observation`], [`detect`] (the success detectors), [`rig`] (sim and real rigs,
 //! opened from a spec), [`policy`] (scripted, exploration, teleoperation), [`episode`] (MCAP files,
-//! salvage), [`recorder`] (one episode), [`session`] (several, as the `record` commands run them)
-//! and [`recovery`] (the sweep over crashed recordings).
+//! salvage), [`recorder`] (one episode), [`session`] (several, as the `record` commands run them),
+//! [`recovery`] (the sweep over crashed recordings) and [`acting`] (the claim a paced episode
+//! holds so that pretraining on the same machine gives way to it).
 
+pub mod acting;
 pub mod cli;
 pub mod detect;
 pub mod episode;

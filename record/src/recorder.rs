@@ -107,6 +107,7 @@ pub struct Recorder {
     home: Home,
     progress: Option<Progress>,
     live: Option<std::sync::Arc<crate::live::LiveView>>,
+    acting_lock: Option<std::path::PathBuf>,
 }
 
 impl Recorder {
@@ -124,6 +125,7 @@ impl Recorder {
             home: home.clone(),
             progress: None,
             live: None,
+            acting_lock: crate::acting::lock_path(),
         };
         let recovered = r.recover()?;
         Ok((r, recovered))
@@ -132,6 +134,12 @@ impl Recorder {
     /// Publishes every episode recorded from now on to `live` as it is written.
     pub fn set_live(&mut self, live: std::sync::Arc<crate::live::LiveView>) {
         self.live = Some(live);
+    }
+
+    /// Where a paced episode takes its claim on the machine ([`crate::acting`]); `None`: no
+    /// claim. Defaults to [`crate::acting::lock_path`].
+    pub fn set_acting_lock(&mut self, path: Option<std::path::PathBuf>) {
+        self.acting_lock = path;
     }
 
     /// The catalog.
@@ -224,7 +232,12 @@ impl Recorder {
             progress: self.progress.take(),
             ..Run::default()
         };
+        // A paced episode claims the machine for its length: pretraining elsewhere on it waits.
+        let claim = rig
+            .paced()
+            .then(|| crate::acting::ActingClaim::take(self.acting_lock.as_deref()));
         let result = run.steps(&mut w, rig, policy, opts, stop);
+        drop(claim);
         self.progress = run.progress.take();
         let aborted = match result {
             Ok(reason) => reason,

@@ -484,3 +484,71 @@ fn in_lockstep_an_episode_does_not_depend_on_how_long_its_steps_take() {
         "{fast50:?}"
     );
 }
+
+/// Says at every step whether some process holds an acting claim on `lock`, then acts as the
+/// policy it wraps.
+struct ClaimProbe {
+    inner: Box<dyn policy::Policy>,
+    probe: fowm_record::acting::TrainingYield,
+    seen: std::sync::Arc<std::sync::Mutex<Vec<bool>>>,
+}
+
+impl policy::Policy for ClaimProbe {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+    fn reset(&mut self, seed: u64) {
+        self.inner.reset(seed)
+    }
+    fn act(
+        &mut self,
+        obs: &fowm_record::observation::Observation,
+    ) -> Result<Vec<f32>, policy::PolicyError> {
+        self.seen
+            .lock()
+            .unwrap()
+            .push(self.probe.acting_elsewhere());
+        self.inner.act(obs)
+    }
+}
+
+#[test]
+fn a_paced_episode_claims_the_machine_from_pretraining_and_a_lockstep_one_does_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let locks = tempfile::tempdir().unwrap();
+    let lock = locks.path().join("acting.lock");
+    let home = Home::new(dir.path());
+    let (mut rec, _) = Recorder::open(&home).unwrap();
+    rec.set_acting_lock(Some(lock.clone()));
+    for lockstep in [false, true] {
+        let mut rig = SimRig::start(SimRigConfig {
+            image_size: 64,
+            time_scale: 20.0,
+            lockstep,
+            ..SimRigConfig::new(TaskSpec::parse("reach", "base").unwrap())
+        })
+        .unwrap();
+        assert_eq!(rig.paced(), !lockstep);
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut p = ClaimProbe {
+            inner: policy::parse("explore", rig.spec()).unwrap(),
+            probe: fowm_record::acting::TrainingYield::new(Some(&lock)),
+            seen: seen.clone(),
+        };
+        rec.record(
+            &mut rig,
+            &mut p,
+            &opts(Source::Bc, 3, 6),
+            &AtomicBool::new(false),
+        )
+        .unwrap();
+        let seen = seen.lock().unwrap().clone();
+        assert_eq!(seen.len(), 6);
+        assert!(
+            seen.iter().all(|&held| held != lockstep),
+            "lockstep {lockstep}: claim held at each step {seen:?}"
+        );
+        let after = fowm_record::acting::TrainingYield::new(Some(&lock));
+        assert!(!after.acting_elsewhere(), "released when the episode ends");
+    }
+}

@@ -13,6 +13,7 @@ use tch::Device;
 
 use fowm_catalog::{Catalog, Run, RunKind};
 use fowm_convert::{BufferOptions, Selection};
+use fowm_record::acting::{lock_path, TrainingYield};
 use fowm_record::recorder::Recorder;
 use fowm_record::rig::Rig;
 
@@ -246,10 +247,23 @@ pub fn pretrain(
         }
         Ok(Some(s))
     };
+    // Pretraining is batch work: it gives way to any episode acting in real time on this
+    // machine (record/src/acting.rs), whose control steps would otherwise overrun.
+    let mut yielding = TrainingYield::new(lock_path().as_deref());
     while trainer.agent.step < total {
         if stop.load(Ordering::SeqCst) {
             stopped = true;
             break;
+        }
+        let waited = yielding.wait(stop, || {
+            bar.note("pretraining waits: another process is acting in real time on this machine")
+        });
+        if !waited.is_zero() {
+            bar.note(&format!(
+                "pretraining goes on after {:.0} s",
+                waited.as_secs_f64()
+            ));
+            continue;
         }
         let s = trainer.update();
         let step = trainer.agent.step;

@@ -101,4 +101,8 @@ pub trait Rig: Send {
     fn camera_drops(&self) -> Vec<(String, u64)>;
     /// Stops the arm (an episode ended early, or the program is quitting).
     fn stop(&mut self);
+    /// Whether its control steps are paced by the wall clock, so that a step whose computation
+    /// takes longer than its slot overruns: a real arm always, the sim unless in lockstep. An
+    /// episode on a paced rig claims the machine from batch work ([`crate::acting`]).
+    fn paced(&self) -> bool;
 }

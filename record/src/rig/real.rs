@@ -160,6 +160,10 @@ impl Rig for RealRig {
         self.cfg.spec
     }
 
+    fn paced(&self) -> bool {
+        true
+    }
+
     fn robot(&self) -> String {
         self.rig.config().robot.clone()
     }

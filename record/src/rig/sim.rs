@@ -133,6 +133,10 @@ impl Rig for SimRig {
         self.cfg.spec
     }
 
+    fn paced(&self) -> bool {
+        !self.cfg.lockstep
+    }
+
     fn robot(&self) -> String {
         self.rig.config().robot.clone()
     }
