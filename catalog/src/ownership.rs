@@ -88,9 +88,28 @@ pub fn probe(path: &Path) -> std::io::Result<Owner> {
 /// holds one. The lock belongs to the open file description, so it is released when its last
 /// handle closes, including when the process dies.
 fn try_lock(file: &File) -> std::io::Result<bool> {
+    try_flock(file, Flock::Exclusive)
+}
+
+/// The two kinds of `flock`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flock {
+    /// Many open files may hold it at once; none while one holds [`Flock::Exclusive`].
+    Shared,
+    /// One open file holds it, and nothing else.
+    Exclusive,
+}
+
+/// Takes a `flock` of `kind` on `file` without waiting (retrying an interrupted call):
+/// `Ok(false)` when another open file holds a conflicting one.
+pub fn try_flock(file: &File, kind: Flock) -> std::io::Result<bool> {
+    let op = match kind {
+        Flock::Shared => libc::LOCK_SH,
+        Flock::Exclusive => libc::LOCK_EX,
+    };
     loop {
         // SAFETY: flock takes a file descriptor we own for the duration of the call.
-        let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        let r = unsafe { libc::flock(file.as_raw_fd(), op | libc::LOCK_NB) };
         if r == 0 {
             return Ok(true);
         }
@@ -101,6 +120,12 @@ fn try_lock(file: &File) -> std::io::Result<bool> {
             _ => return Err(e),
         }
     }
+}
+
+/// Releases the `flock` `file` holds (closing its last handle would too; this is sooner).
+pub fn unlock(file: &File) {
+    // SAFETY: as in `try_flock`.
+    unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_UN) };
 }
 
 /// Whether a process is writing `path` now (holds its lock). A missing file is not live.

@@ -22,6 +22,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use fowm_catalog::ownership::{try_flock, unlock, Flock};
+
 /// The environment variable that names the lock file, or `off`.
 pub const LOCK_ENV: &str = "FOWM_ACTING_LOCK";
 
@@ -44,69 +46,30 @@ pub fn lock_path() -> Option<PathBuf> {
 /// all where this process creates it, and opened read-only where it cannot be written (a
 /// `flock` needs no write access).
 fn open(path: &Path) -> std::io::Result<File> {
-    #[cfg(unix)]
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    match std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o666)
+        .open(path)
     {
-        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
-        match std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .mode(0o666)
-            .open(path)
-        {
-            Ok(f) => {
-                // The umask narrowed the mode: widen it, best effort (another user's file
-                // cannot be changed, and need not be).
-                let _ = f.set_permissions(std::fs::Permissions::from_mode(0o666));
-                Ok(f)
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => File::open(path),
-            Err(e) => Err(e),
+        Ok(f) => {
+            // The umask narrowed the mode: widen it, best effort (another user's file cannot
+            // be changed, and need not be).
+            let _ = f.set_permissions(std::fs::Permissions::from_mode(0o666));
+            Ok(f)
         }
+        Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => File::open(path),
+        Err(e) => Err(e),
     }
-    #[cfg(not(unix))]
-    {
-        std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(path)
-    }
-}
-
-/// One non-blocking `flock` call: `Ok(true)` when taken, `Ok(false)` when another open file
-/// holds a conflicting lock.
-#[cfg(unix)]
-fn try_flock(file: &File, op: libc::c_int) -> std::io::Result<bool> {
-    use std::os::fd::AsRawFd;
-    loop {
-        // SAFETY: flock takes a file descriptor we own for the duration of the call.
-        let r = unsafe { libc::flock(file.as_raw_fd(), op | libc::LOCK_NB) };
-        if r == 0 {
-            return Ok(true);
-        }
-        let e = std::io::Error::last_os_error();
-        match e.raw_os_error() {
-            Some(libc::EWOULDBLOCK) => return Ok(false),
-            Some(libc::EINTR) => continue,
-            _ => return Err(e),
-        }
-    }
-}
-
-#[cfg(unix)]
-fn unlock(file: &File) {
-    use std::os::fd::AsRawFd;
-    // SAFETY: as above; closing the file would release it too, this only does it sooner.
-    unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_UN) };
 }
 
 /// A held claim: released when dropped.
 #[derive(Debug)]
 pub struct ActingClaim {
-    _file: Option<File>,
+    file: Option<File>,
 }
 
 impl ActingClaim {
@@ -116,7 +79,7 @@ impl ActingClaim {
     /// depend on it.
     pub fn take(path: Option<&Path>) -> ActingClaim {
         let Some(path) = path else {
-            return ActingClaim { _file: None };
+            return ActingClaim { file: None };
         };
         let file = match open(path) {
             Ok(f) => f,
@@ -125,41 +88,34 @@ impl ActingClaim {
                     "acting without a claim: cannot open {}: {e}",
                     path.display()
                 );
-                return ActingClaim { _file: None };
+                return ActingClaim { file: None };
             }
         };
-        #[cfg(unix)]
-        {
-            let start = Instant::now();
-            loop {
-                match try_flock(&file, libc::LOCK_SH) {
-                    Ok(true) => return ActingClaim { _file: Some(file) },
-                    Ok(false) if start.elapsed() < CLAIM_PATIENCE => {
-                        std::thread::sleep(Duration::from_millis(1))
-                    }
-                    Ok(false) => {
-                        log::warn!(
-                            "acting without a claim: {} stayed locked for {CLAIM_PATIENCE:?}",
-                            path.display()
-                        );
-                        return ActingClaim { _file: None };
-                    }
-                    Err(e) => {
-                        log::warn!("acting without a claim: flock {}: {e}", path.display());
-                        return ActingClaim { _file: None };
-                    }
+        let start = Instant::now();
+        loop {
+            match try_flock(&file, Flock::Shared) {
+                Ok(true) => return ActingClaim { file: Some(file) },
+                Ok(false) if start.elapsed() < CLAIM_PATIENCE => {
+                    std::thread::sleep(Duration::from_millis(1))
+                }
+                Ok(false) => {
+                    log::warn!(
+                        "acting without a claim: {} stayed locked for {CLAIM_PATIENCE:?}",
+                        path.display()
+                    );
+                    return ActingClaim { file: None };
+                }
+                Err(e) => {
+                    log::warn!("acting without a claim: flock {}: {e}", path.display());
+                    return ActingClaim { file: None };
                 }
             }
-        }
-        #[cfg(not(unix))]
-        {
-            ActingClaim { _file: Some(file) }
         }
     }
 
     /// Whether the claim is held (false when it was turned off or could not be taken).
     pub fn held(&self) -> bool {
-        self._file.is_some()
+        self.file.is_some()
     }
 }
 
@@ -193,18 +149,18 @@ impl TrainingYield {
 
     /// Whether any process holds an acting claim now.
     pub fn acting_elsewhere(&self) -> bool {
-        #[cfg(unix)]
-        if let Some(f) = &self.file {
-            return match try_flock(f, libc::LOCK_EX) {
-                Ok(true) => {
-                    unlock(f);
-                    false
-                }
-                Ok(false) => true,
-                Err(_) => false,
-            };
+        match self
+            .file
+            .as_ref()
+            .map(|f| (f, try_flock(f, Flock::Exclusive)))
+        {
+            Some((f, Ok(true))) => {
+                unlock(f);
+                false
+            }
+            Some((_, Ok(false))) => true,
+            _ => false,
         }
-        false
     }
 
     /// Returns once no process holds an acting claim, or as soon as `stop` is set; how long
@@ -225,7 +181,7 @@ impl TrainingYield {
     }
 }
 
-#[cfg(all(test, unix))]
+#[cfg(test)]
 mod tests {
     use super::*;
     use std::sync::mpsc;
