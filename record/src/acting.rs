@@ -33,6 +33,11 @@ const CLAIM_PATIENCE: Duration = Duration::from_secs(1);
 /// How often a waiting trainer looks again (and at its stop request).
 const YIELD_POLL: Duration = Duration::from_millis(50);
 
+/// How long a trainer's probe that finds the file locked keeps trying before it reads the
+/// lock as an actor's claim: another trainer's probe holds it for microseconds, so two
+/// probes that meet must not read as acting, while an actor holds it for a whole episode.
+const PROBE_PATIENCE: Duration = Duration::from_millis(50);
+
 /// The lock file this process uses: `None` when `FOWM_ACTING_LOCK=off`.
 pub fn lock_path() -> Option<PathBuf> {
     match std::env::var_os(LOCK_ENV) {
@@ -147,19 +152,27 @@ impl TrainingYield {
         }
     }
 
-    /// Whether any process holds an acting claim now.
+    /// Whether any process holds an acting claim now. A lock held only briefly (another
+    /// trainer probing at the same moment) is not a claim: the probe tries again for up to
+    /// [`PROBE_PATIENCE`] before it answers yes.
     pub fn acting_elsewhere(&self) -> bool {
-        match self
-            .file
-            .as_ref()
-            .map(|f| (f, try_flock(f, Flock::Exclusive)))
-        {
-            Some((f, Ok(true))) => {
-                unlock(f);
-                false
+        let Some(f) = self.file.as_ref() else {
+            return false;
+        };
+        let start = Instant::now();
+        loop {
+            match try_flock(f, Flock::Exclusive) {
+                Ok(true) => {
+                    unlock(f);
+                    return false;
+                }
+                Ok(false) if start.elapsed() < PROBE_PATIENCE => {
+                    std::thread::sleep(Duration::from_millis(1))
+                }
+                Ok(false) => return true,
+                // A lock that cannot be probed cannot make training wait.
+                Err(_) => return false,
             }
-            Some((_, Ok(false))) => true,
-            _ => false,
         }
     }
 
@@ -225,6 +238,29 @@ mod tests {
             assert_eq!(b.wait(&stop, || panic!("no actor")), Duration::ZERO);
         }
         assert!(!a.acting_elsewhere());
+    }
+
+    #[test]
+    fn a_lock_held_for_a_moment_by_another_trainer_is_not_a_claim() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = lock_in(&dir);
+        let mut trainer = TrainingYield::new(Some(&path));
+        // Another trainer's probe, stretched to 2 ms so that ours surely meets it.
+        let other = open(&path).unwrap();
+        assert!(try_flock(&other, Flock::Exclusive).unwrap());
+        let (tx, rx) = mpsc::channel();
+        let t = std::thread::spawn(move || {
+            tx.send(()).unwrap();
+            std::thread::sleep(Duration::from_millis(2));
+            unlock(&other);
+        });
+        rx.recv().unwrap();
+        let stop = AtomicBool::new(false);
+        assert_eq!(
+            trainer.wait(&stop, || panic!("a probe is not acting")),
+            Duration::ZERO
+        );
+        t.join().unwrap();
     }
 
     #[test]
