@@ -71,6 +71,18 @@ fn open(path: &Path) -> std::io::Result<File> {
     }
 }
 
+/// Tries to take a `flock` of `kind` on `file` for up to `patience`, every millisecond:
+/// `Ok(false)` when it stayed held by another open file all that time.
+fn try_flock_for(file: &File, kind: Flock, patience: Duration) -> std::io::Result<bool> {
+    let start = Instant::now();
+    loop {
+        match try_flock(file, kind)? {
+            false if start.elapsed() < patience => std::thread::sleep(Duration::from_millis(1)),
+            taken => return Ok(taken),
+        }
+    }
+}
+
 /// A held claim: released when dropped.
 #[derive(Debug)]
 pub struct ActingClaim {
@@ -96,24 +108,18 @@ impl ActingClaim {
                 return ActingClaim { file: None };
             }
         };
-        let start = Instant::now();
-        loop {
-            match try_flock(&file, Flock::Shared) {
-                Ok(true) => return ActingClaim { file: Some(file) },
-                Ok(false) if start.elapsed() < CLAIM_PATIENCE => {
-                    std::thread::sleep(Duration::from_millis(1))
-                }
-                Ok(false) => {
-                    log::warn!(
-                        "acting without a claim: {} stayed locked for {CLAIM_PATIENCE:?}",
-                        path.display()
-                    );
-                    return ActingClaim { file: None };
-                }
-                Err(e) => {
-                    log::warn!("acting without a claim: flock {}: {e}", path.display());
-                    return ActingClaim { file: None };
-                }
+        match try_flock_for(&file, Flock::Shared, CLAIM_PATIENCE) {
+            Ok(true) => ActingClaim { file: Some(file) },
+            Ok(false) => {
+                log::warn!(
+                    "acting without a claim: {} stayed locked for {CLAIM_PATIENCE:?}",
+                    path.display()
+                );
+                ActingClaim { file: None }
+            }
+            Err(e) => {
+                log::warn!("acting without a claim: flock {}: {e}", path.display());
+                ActingClaim { file: None }
             }
         }
     }
@@ -159,20 +165,14 @@ impl TrainingYield {
         let Some(f) = self.file.as_ref() else {
             return false;
         };
-        let start = Instant::now();
-        loop {
-            match try_flock(f, Flock::Exclusive) {
-                Ok(true) => {
-                    unlock(f);
-                    return false;
-                }
-                Ok(false) if start.elapsed() < PROBE_PATIENCE => {
-                    std::thread::sleep(Duration::from_millis(1))
-                }
-                Ok(false) => return true,
-                // A lock that cannot be probed cannot make training wait.
-                Err(_) => return false,
+        match try_flock_for(f, Flock::Exclusive, PROBE_PATIENCE) {
+            Ok(true) => {
+                unlock(f);
+                false
             }
+            Ok(false) => true,
+            // A lock that cannot be probed cannot make training wait.
+            Err(_) => false,
         }
     }
 
